@@ -1,0 +1,44 @@
+"""Shared fixtures: the Warp device(s) under test and the shared data folder."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import warp as wp
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED_MESHES = ROOT.parent / "shared" / "data" / "meshes"
+PROJECT_DATA = ROOT / "data"
+
+wp.config.quiet = True
+wp.init()
+
+
+def _devices() -> list[str]:
+    devices = ["cpu"]
+    if wp.is_cuda_available():
+        devices.append("cuda:0")
+    only = os.environ.get("WARPSKIN_TEST_DEVICE")
+    return [only] if only else devices
+
+
+@pytest.fixture(params=_devices())
+def device(request) -> str:
+    """Each test body runs once per Warp device: ``cpu``, plus ``cuda:0`` when present."""
+    return request.param
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(20261213)
+
+
+def shared_mesh(name: str) -> Path:
+    """Path of a mesh in ``../shared/data/meshes``; skips the test when the folder is absent."""
+    path = SHARED_MESHES / name
+    if not path.exists():
+        pytest.skip(f"shared data not available: {path}")
+    return path

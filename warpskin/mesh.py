@@ -1,0 +1,314 @@
+"""The mesh container: points and triangles on the host, uploaded to a Warp device on demand."""
+
+from __future__ import annotations
+
+import os
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import warp as wp
+
+from .errors import MeshError, MeshWarning
+from .topology import Topology, build_topology
+
+__all__ = ["Mesh", "DeviceMesh"]
+
+
+@dataclass(frozen=True, eq=False)
+class DeviceMesh:
+    """Static mesh arrays on one Warp device (uploaded once, read by kernels).
+
+    Attributes:
+        device: The Warp device holding the arrays.
+        points: ``(V,)`` ``wp.vec3`` rest positions (float32, metres).
+        faces: ``(F, 3)`` int32 triangle indices.
+        star_offsets: ``(V + 1,)`` int32 1-star CSR offsets.
+        star_faces: ``(3F,)`` int32 1-star face indices.
+        ring_offsets: ``(V + 1,)`` int32 1-ring CSR offsets.
+        ring_vertices: ``(2E,)`` int32 1-ring neighbour indices.
+    """
+
+    device: wp.context.Device
+    points: wp.array
+    faces: wp.array
+    star_offsets: wp.array
+    star_faces: wp.array
+    ring_offsets: wp.array
+    ring_vertices: wp.array
+
+    @property
+    def vertex_count(self) -> int:
+        return self.points.shape[0]
+
+    @property
+    def face_count(self) -> int:
+        return self.faces.shape[0]
+
+
+class Mesh:
+    """A triangle mesh with get/set access to vertices and faces.
+
+    Derived data is cached on the mesh and dropped when what it depends on changes:
+    adjacency (:attr:`topology`) when a face changes, geometric quantities (normals, device
+    copies) when a vertex or a face changes.
+
+    Args:
+        points: ``(V, 3)`` vertex positions (stored as float64).
+        faces: ``(F, 3)`` triangle vertex indices (stored as int32), counter-clockwise.
+        vertex_colors: Optional ``(V, 3)`` or ``(V, 4)`` float colours in ``[0, 1]``.
+        name: A short name (used for USD prim names).
+        source: The file the mesh came from, used in error messages.
+        polygon_of_face: Optional ``(F,)`` int32 index of the original polygon each triangle
+            was cut from (files with quads or larger polygons).
+
+    Raises:
+        MeshError: If the arrays have the wrong shape, non-finite coordinates, face indices out
+            of range, or no faces.
+    """
+
+    def __init__(
+        self,
+        points: np.ndarray,
+        faces: np.ndarray,
+        *,
+        vertex_colors: np.ndarray | None = None,
+        name: str = "mesh",
+        source: str | os.PathLike | None = None,
+        polygon_of_face: np.ndarray | None = None,
+    ):
+        self.source = None if source is None else str(source)
+        self.name = name
+        self._points = _validated_points(points, self.source)
+        self._faces = _validated_faces(faces, self._points.shape[0], self.source)
+        self.vertex_colors = None if vertex_colors is None else np.asarray(vertex_colors, float)
+        self.polygon_of_face = polygon_of_face
+        self._topology_cache: dict[str, Any] = {}
+        self._geometry_cache: dict[Any, Any] = {}
+
+    # -- construction ---------------------------------------------------------------------
+    @classmethod
+    def load(cls, path: str | os.PathLike, **kwargs: Any) -> Mesh:
+        """Load a mesh file (OFF, OBJ, PLY, STL, GLB); see :func:`warpskin.io.load_mesh`."""
+        from .io import load_mesh
+
+        return load_mesh(path, **kwargs)
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the mesh; the format follows the extension (see :func:`warpskin.io.save_mesh`)."""
+        from .io import save_mesh
+
+        save_mesh(self, path)
+
+    def copy(self) -> Mesh:
+        """A deep copy without cached data."""
+        return self.with_points(self._points)
+
+    def with_points(self, points: np.ndarray) -> Mesh:
+        """A new mesh with the same faces (and colours) and other vertex positions.
+
+        Args:
+            points: ``(V, 3)`` positions, same vertex count.
+        """
+        points = np.asarray(points)
+        if points.shape != self._points.shape:
+            raise MeshError(f"expected points of shape {self._points.shape}, got {points.shape}")
+        mesh = Mesh(
+            points,
+            self._faces.copy(),
+            vertex_colors=None if self.vertex_colors is None else self.vertex_colors.copy(),
+            name=self.name,
+            source=self.source,
+            polygon_of_face=self.polygon_of_face,
+        )
+        if "topology" in self._topology_cache:
+            mesh._topology_cache["topology"] = self._topology_cache["topology"]
+        return mesh
+
+    # -- sizes and arrays -----------------------------------------------------------------
+    @property
+    def vertex_count(self) -> int:
+        """Number of vertices ``V``."""
+        return int(self._points.shape[0])
+
+    @property
+    def face_count(self) -> int:
+        """Number of triangles ``F``."""
+        return int(self._faces.shape[0])
+
+    @property
+    def points(self) -> np.ndarray:
+        """``(V, 3)`` float64 positions (read-only view; use :meth:`set_vertex` to edit)."""
+        view = self._points.view()
+        view.flags.writeable = False
+        return view
+
+    @property
+    def faces(self) -> np.ndarray:
+        """``(F, 3)`` int32 triangles (read-only view; use :meth:`set_face` to edit)."""
+        view = self._faces.view()
+        view.flags.writeable = False
+        return view
+
+    @property
+    def bounds(self) -> np.ndarray:
+        """``(2, 3)`` axis-aligned bounding box: minimum corner, maximum corner."""
+        return np.stack([self._points.min(axis=0), self._points.max(axis=0)])
+
+    @property
+    def diagonal(self) -> float:
+        """Length of the bounding-box diagonal (the mesh's size, in metres)."""
+        lo, hi = self.bounds
+        return float(np.linalg.norm(hi - lo))
+
+    # -- the lab's get/set access -----------------------------------------------------------
+    def get_vertex(self, i: int) -> np.ndarray:
+        """Position of vertex ``i`` as a ``(3,)`` float64 copy."""
+        return self._points[self._vertex_index(i)].copy()
+
+    def set_vertex(self, i: int, xyz: Any) -> None:
+        """Move vertex ``i`` to ``xyz`` (3 finite numbers); drops geometric caches."""
+        i = self._vertex_index(i)
+        value = np.asarray(xyz, dtype=np.float64)
+        if value.shape != (3,) or not np.isfinite(value).all():
+            raise MeshError(f"vertex {i}: expected 3 finite coordinates, got {xyz!r}")
+        self._points[i] = value
+        self._geometry_cache.clear()
+
+    def get_face(self, j: int) -> tuple[int, int, int]:
+        """Vertex indices of triangle ``j``."""
+        a, b, c = self._faces[self._face_index(j)]
+        return int(a), int(b), int(c)
+
+    def set_face(self, j: int, corners: Any) -> None:
+        """Replace triangle ``j`` by ``corners`` (3 vertex indices); drops all derived data."""
+        j = self._face_index(j)
+        value = np.asarray(corners)
+        if value.shape != (3,) or not np.issubdtype(value.dtype, np.integer):
+            raise MeshError(f"face {j}: expected 3 integer vertex indices, got {corners!r}")
+        if value.min() < 0 or value.max() >= self.vertex_count:
+            raise MeshError(
+                f"face {j}: vertex index out of range [0, {self.vertex_count}): {value.tolist()}"
+            )
+        self._faces[j] = value
+        self._topology_cache.clear()
+        self._geometry_cache.clear()
+
+    def _vertex_index(self, i: int) -> int:
+        if not (-self.vertex_count <= int(i) < self.vertex_count):
+            raise IndexError(f"vertex index {i} out of range for {self.vertex_count} vertices")
+        return int(i) % self.vertex_count
+
+    def _face_index(self, j: int) -> int:
+        if not (-self.face_count <= int(j) < self.face_count):
+            raise IndexError(f"face index {j} out of range for {self.face_count} faces")
+        return int(j) % self.face_count
+
+    # -- derived data -----------------------------------------------------------------------
+    @property
+    def topology(self) -> Topology:
+        """Adjacency (1-star, 1-ring, edges), built on first use and cached until a face changes."""
+        topo = self._topology_cache.get("topology")
+        if topo is None:
+            topo = build_topology(self._faces, self.vertex_count)
+            self._topology_cache["topology"] = topo
+        return topo
+
+    def cached(self, key: Any, compute: Callable[[], Any]) -> Any:
+        """Return geometric data cached under ``key``, computing it once with ``compute()``.
+
+        The cache is dropped whenever a vertex or a face changes.
+        """
+        if key not in self._geometry_cache:
+            self._geometry_cache[key] = compute()
+        return self._geometry_cache[key]
+
+    def to_device(self, device: wp.context.Device | str | None = None) -> DeviceMesh:
+        """Upload points, faces and CSR adjacency to ``device`` once and cache the copy.
+
+        Args:
+            device: A Warp device (``"cpu"``, ``"cuda:0"``); Warp's default when None.
+        """
+        device = wp.get_device(device)
+        return self.cached(("device", str(device)), lambda: self._upload(device))
+
+    def _upload(self, device: wp.context.Device) -> DeviceMesh:
+        topo = self.topology
+        return DeviceMesh(
+            device=device,
+            points=wp.array(self._points.astype(np.float32), dtype=wp.vec3, device=device),
+            faces=wp.array(self._faces, dtype=wp.int32, device=device),
+            star_offsets=wp.array(topo.star_offsets, dtype=wp.int32, device=device),
+            star_faces=wp.array(topo.star_faces, dtype=wp.int32, device=device),
+            ring_offsets=wp.array(topo.ring_offsets, dtype=wp.int32, device=device),
+            ring_vertices=wp.array(topo.ring_vertices, dtype=wp.int32, device=device),
+        )
+
+    def check(self) -> dict[str, int]:
+        """Count degenerate faces and unreferenced vertices, warning about each kind found.
+
+        Returns:
+            ``{"degenerate_faces": n, "unreferenced_vertices": m}``.
+        """
+        f = self._faces
+        repeated = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 2] == f[:, 0])
+        p = self._points
+        cross = np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]])
+        double_area = np.linalg.norm(cross, axis=1)
+        scale = max(self.diagonal, np.finfo(float).tiny)
+        degenerate = int(np.count_nonzero(repeated | (double_area <= 1e-12 * scale * scale)))
+        used = np.zeros(self.vertex_count, dtype=bool)
+        used[f.ravel()] = True
+        unreferenced = int(self.vertex_count - np.count_nonzero(used))
+        where = f"{self.source}: " if self.source else ""
+        if degenerate:
+            warnings.warn(
+                f"{where}{degenerate} degenerate face(s) (repeated vertex or zero area)",
+                MeshWarning,
+                stacklevel=2,
+            )
+        if unreferenced:
+            warnings.warn(
+                f"{where}{unreferenced} unreferenced vertex(es) (used by no face)",
+                MeshWarning,
+                stacklevel=2,
+            )
+        return {"degenerate_faces": degenerate, "unreferenced_vertices": unreferenced}
+
+    def __repr__(self) -> str:
+        return f"Mesh(name={self.name!r}, vertices={self.vertex_count}, faces={self.face_count})"
+
+
+def _validated_points(points: Any, source: str | None) -> np.ndarray:
+    array = np.array(points, dtype=np.float64)
+    if array.ndim != 2 or array.shape[1] != 3:
+        raise MeshError(f"points must have shape (V, 3), got {array.shape}", path=source)
+    if array.shape[0] == 0:
+        raise MeshError("mesh has no vertices", path=source)
+    finite = np.isfinite(array).all(axis=1)
+    if not finite.all():
+        bad = int(np.argmin(finite))
+        raise MeshError(f"vertex {bad} has a non-finite coordinate: {array[bad].tolist()}", path=source)
+    return np.ascontiguousarray(array)
+
+
+def _validated_faces(faces: Any, vertex_count: int, source: str | None) -> np.ndarray:
+    array = np.asarray(faces)
+    if array.size == 0:
+        raise MeshError("mesh has no faces", path=source)
+    if array.ndim != 2 or array.shape[1] != 3:
+        raise MeshError(f"faces must have shape (F, 3), got {array.shape}", path=source)
+    if not np.issubdtype(array.dtype, np.integer):
+        if not np.all(np.mod(array, 1) == 0):
+            raise MeshError("face indices must be integers", path=source)
+    array = np.array(array, dtype=np.int64)
+    bad_rows = ((array < 0) | (array >= vertex_count)).any(axis=1)
+    if bad_rows.any():
+        bad = int(np.argmax(bad_rows))
+        raise MeshError(
+            f"face {bad} has vertex index out of range [0, {vertex_count}): {array[bad].tolist()}",
+            path=source,
+        )
+    return np.ascontiguousarray(array, dtype=np.int32)
