@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Union
+from typing import Any
 
 import numpy as np
 
@@ -52,7 +52,7 @@ class Keyframes:
         return np.array([np.interp(t, times, values[:, d]) for d in range(values.shape[1])])
 
 
-Param = Union[float, Sequence[float], np.ndarray, Keyframes, Callable[[float], Any]]
+Param = float | Sequence[float] | np.ndarray | Keyframes | Callable[[float], Any]
 
 
 def evaluate(param: Param, t: float) -> Any:

@@ -131,13 +131,13 @@ def quat_from_matrix(m) -> np.ndarray:
         q = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1], s * s / 4.0]) / s
     else:
         i = k - 1
-        j, l = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * np.sqrt(max(1.0 + r[i, i] - r[j, j] - r[l, l], 0.0))
+        j, m_ = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * np.sqrt(max(1.0 + r[i, i] - r[j, j] - r[m_, m_], 0.0))
         q = np.empty(4)
         q[i] = s / 4.0
         q[j] = (r[j, i] + r[i, j]) / s
-        q[l] = (r[l, i] + r[i, l]) / s
-        q[3] = (r[l, j] - r[j, l]) / s
+        q[m_] = (r[m_, i] + r[i, m_]) / s
+        q[3] = (r[m_, j] - r[j, m_]) / s
     q /= np.linalg.norm(q)
     return q if q[3] >= 0 else -q
 
