@@ -63,6 +63,15 @@ def single_threaded() -> Iterator[None]:
         _state.single -= 1
 
 
+def _cpu_capture_active() -> bool:
+    """Whether a ``wp.ScopedCapture`` is recording (launches must then stay on this thread)."""
+    try:
+        from warp._src import context as warp_context  # private: no public query in Warp 1.19
+    except ImportError:  # pragma: no cover - other Warp layouts
+        return False
+    return getattr(warp_context.runtime, "_apic_capture", None) is not None
+
+
 def _get_pool() -> ThreadPoolExecutor:
     global _pool
     with _pool_lock:
@@ -91,7 +100,7 @@ def launch_elements(
     if count <= 0:
         return
     device = wp.get_device(device)
-    threads = cpu_thread_count() if device.is_cpu else 1
+    threads = cpu_thread_count() if device.is_cpu and not _cpu_capture_active() else 1
     key = (id(kernel), str(device))
     if threads <= 1 or count < SPLIT_THRESHOLD or key not in _loaded:
         # The first launch of a kernel on a device loads (and maybe compiles) its module: do it

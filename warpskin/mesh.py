@@ -12,9 +12,9 @@ import numpy as np
 import warp as wp
 
 from .errors import MeshError, MeshWarning
-from .topology import Topology, build_topology
+from .topology import MeshIndexError, Topology, build_topology
 
-__all__ = ["Mesh", "DeviceMesh"]
+__all__ = ["Mesh", "DeviceMesh", "MeshIndexError"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -26,7 +26,7 @@ class DeviceMesh:
         points: ``(V,)`` ``wp.vec3`` rest positions (float32, metres).
         faces: ``(F, 3)`` int32 triangle indices.
         star_offsets: ``(V + 1,)`` int32 1-star CSR offsets.
-        star_faces: ``(3F,)`` int32 1-star face indices.
+        star_faces: ``(S,)`` int32 1-star face indices (``S = 3F`` without degenerate faces).
         ring_offsets: ``(V + 1,)`` int32 1-ring CSR offsets.
         ring_vertices: ``(2E,)`` int32 1-ring neighbour indices.
     """
@@ -83,7 +83,12 @@ class Mesh:
         self.name = name
         self._points = _validated_points(points, self.source)
         self._faces = _validated_faces(faces, self._points.shape[0], self.source)
-        self.vertex_colors = None if vertex_colors is None else np.asarray(vertex_colors, float)
+        self.vertex_colors = _validated_colors(vertex_colors, self._points.shape[0], self.source)
+        if polygon_of_face is not None:
+            polygon_of_face = np.asarray(polygon_of_face, dtype=np.int32)
+            if polygon_of_face.shape != (self._faces.shape[0],):
+                raise MeshError(f"polygon_of_face must have shape ({self._faces.shape[0]},), "
+                                f"got {polygon_of_face.shape}", path=self.source)
         self.polygon_of_face = polygon_of_face
         self._topology_cache: dict[str, Any] = {}
         self._geometry_cache: dict[Any, Any] = {}
@@ -171,8 +176,11 @@ class Mesh:
     def set_vertex(self, i: int, xyz: Any) -> None:
         """Move vertex ``i`` to ``xyz`` (3 finite numbers); drops geometric caches."""
         i = self._vertex_index(i)
-        value = np.asarray(xyz, dtype=np.float64)
-        if value.shape != (3,) or not np.isfinite(value).all():
+        try:
+            value = np.asarray(xyz, dtype=np.float64)
+        except (TypeError, ValueError):
+            value = None
+        if value is None or value.shape != (3,) or not np.isfinite(value).all():
             raise MeshError(f"vertex {i}: expected 3 finite coordinates, got {xyz!r}")
         self._points[i] = value
         self._geometry_cache.clear()
@@ -186,7 +194,7 @@ class Mesh:
         """Replace triangle ``j`` by ``corners`` (3 vertex indices); drops all derived data."""
         j = self._face_index(j)
         value = np.asarray(corners)
-        if value.shape != (3,) or not np.issubdtype(value.dtype, np.integer):
+        if value.shape != (3,) or value.dtype == bool or not np.issubdtype(value.dtype, np.integer):
             raise MeshError(f"face {j}: expected 3 integer vertex indices, got {corners!r}")
         if value.min() < 0 or value.max() >= self.vertex_count:
             raise MeshError(
@@ -198,12 +206,12 @@ class Mesh:
 
     def _vertex_index(self, i: int) -> int:
         if not (-self.vertex_count <= int(i) < self.vertex_count):
-            raise IndexError(f"vertex index {i} out of range for {self.vertex_count} vertices")
+            raise MeshIndexError(f"vertex index {i} out of range for {self.vertex_count} vertices")
         return int(i) % self.vertex_count
 
     def _face_index(self, j: int) -> int:
         if not (-self.face_count <= int(j) < self.face_count):
-            raise IndexError(f"face index {j} out of range for {self.face_count} faces")
+            raise MeshIndexError(f"face index {j} out of range for {self.face_count} faces")
         return int(j) % self.face_count
 
     # -- derived data -----------------------------------------------------------------------
@@ -282,33 +290,58 @@ class Mesh:
 
 
 def _validated_points(points: Any, source: str | None) -> np.ndarray:
-    array = np.array(points, dtype=np.float64)
+    try:
+        array = np.array(points, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise MeshError(f"points must be a (V, 3) array of numbers: {exc}", path=source) from None
     if array.ndim != 2 or array.shape[1] != 3:
         raise MeshError(f"points must have shape (V, 3), got {array.shape}", path=source)
     if array.shape[0] == 0:
-        raise MeshError("mesh has no vertices", path=source)
+        raise MeshError("empty mesh: no vertices", path=source)
     finite = np.isfinite(array).all(axis=1)
     if not finite.all():
         bad = int(np.argmin(finite))
-        raise MeshError(f"vertex {bad} has a non-finite coordinate: {array[bad].tolist()}", path=source)
+        raise MeshError(f"vertex {bad} has a non-finite coordinate: {array[bad].tolist()}",
+                        path=source)
     return np.ascontiguousarray(array)
 
 
 def _validated_faces(faces: Any, vertex_count: int, source: str | None) -> np.ndarray:
-    array = np.asarray(faces)
+    try:
+        array = np.asarray(faces)
+    except (TypeError, ValueError) as exc:
+        raise MeshError(f"faces must be an (F, 3) array of integers: {exc}", path=source) from None
     if array.size == 0:
-        raise MeshError("mesh has no faces", path=source)
+        raise MeshError("empty mesh: no faces", path=source)
     if array.ndim != 2 or array.shape[1] != 3:
         raise MeshError(f"faces must have shape (F, 3), got {array.shape}", path=source)
-    if not np.issubdtype(array.dtype, np.integer):
-        if not np.all(np.mod(array, 1) == 0):
-            raise MeshError("face indices must be integers", path=source)
-    array = np.array(array, dtype=np.int64)
-    bad_rows = ((array < 0) | (array >= vertex_count)).any(axis=1)
+    if array.dtype == bool or not (np.issubdtype(array.dtype, np.integer)
+                                   or np.issubdtype(array.dtype, np.floating)):
+        raise MeshError(f"face indices must be integers, got dtype {array.dtype}", path=source)
+    if not np.issubdtype(array.dtype, np.integer) and not np.all(np.mod(array, 1) == 0):
+        raise MeshError("face indices must be integers", path=source)
+    bad_rows = ((array < 0) | (array >= vertex_count)).any(axis=1)  # before any cast
     if bad_rows.any():
         bad = int(np.argmax(bad_rows))
         raise MeshError(
             f"face {bad} has vertex index out of range [0, {vertex_count}): {array[bad].tolist()}",
             path=source,
         )
-    return np.ascontiguousarray(array, dtype=np.int32)
+    return np.array(array, dtype=np.int32, order="C")
+
+
+def _validated_colors(colors: Any, vertex_count: int, source: str | None) -> np.ndarray | None:
+    if colors is None:
+        return None
+    try:
+        array = np.array(colors, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise MeshError(f"vertex colours must be numbers: {exc}", path=source) from None
+    if array.ndim != 2 or array.shape[0] != vertex_count or array.shape[1] not in (3, 4):
+        raise MeshError(f"vertex colours must have shape ({vertex_count}, 3) or "
+                        f"({vertex_count}, 4), got {array.shape}", path=source)
+    inside = np.isfinite(array) & (array >= 0) & (array <= 1)
+    if not inside.all():
+        bad = int(np.argmin(inside.all(axis=1)))
+        raise MeshError(f"vertex {bad}: colour {array[bad].tolist()} outside [0, 1]", path=source)
+    return array

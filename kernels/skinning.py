@@ -1,0 +1,245 @@
+"""Linear blend skinning (LBS) and dual quaternion skinning (DQS, Kavan et al. 2007).
+
+Influences use the UsdSkel layout: ``(V, K)`` joint indices and weights per vertex. Skinning
+matrices are ``world · inverse_bind`` (column vectors). DQS follows UsdSkel's
+``dualQuaternion`` method: each matrix is split into a rigid part ``R, t`` (polar
+decomposition) and a stretch ``S = Rᵀ L`` (``L`` its 3×3 block); the stretches are blended
+linearly and applied first, then the normalized blend of the rigid dual quaternions, each
+flipped into the hemisphere of the most-weighted influence.
+"""
+
+import warp as wp
+
+
+@wp.func
+def linear_part(m: wp.mat44) -> wp.mat33:
+    """Upper-left 3×3 block of a 4×4 matrix."""
+    return wp.mat33(
+        m[0, 0], m[0, 1], m[0, 2], m[1, 0], m[1, 1], m[1, 2], m[2, 0], m[2, 1], m[2, 2]
+    )
+
+
+@wp.func
+def cofactor(m: wp.mat33) -> wp.mat33:
+    """Cofactor matrix ``det(M) · M⁻ᵀ`` (defined for singular ``M`` too)."""
+    c0 = wp.vec3(m[0, 0], m[1, 0], m[2, 0])
+    c1 = wp.vec3(m[0, 1], m[1, 1], m[2, 1])
+    c2 = wp.vec3(m[0, 2], m[1, 2], m[2, 2])
+    return wp.matrix_from_cols(wp.cross(c1, c2), wp.cross(c2, c0), wp.cross(c0, c1))
+
+
+@wp.func
+def transform_normal(m: wp.mat33, n: wp.vec3) -> wp.vec3:
+    """Unit normal ``normalize(M⁻ᵀ n)``, through the cofactor and the sign of ``det M``."""
+    v = cofactor(m) @ n
+    if wp.determinant(m) < 0.0:
+        v = -v
+    return wp.normalize(v)
+
+
+@wp.func
+def pivot_influence(
+    i: int, joint_indices: wp.array2d(dtype=wp.int32), joint_weights: wp.array2d(dtype=wp.float32)
+) -> int:
+    """Joint of vertex ``i``'s largest weight (the first one on ties), as UsdSkel picks it."""
+    best = joint_indices[i, 0]
+    best_w = joint_weights[i, 0]
+    for k in range(1, joint_weights.shape[1]):
+        if joint_weights[i, k] > best_w:
+            best_w = joint_weights[i, k]
+            best = joint_indices[i, k]
+    return best
+
+
+@wp.kernel
+def skin_points_lbs_kernel(
+    element_offset: int,
+    points: wp.array(dtype=wp.vec3),
+    joint_indices: wp.array2d(dtype=wp.int32),
+    joint_weights: wp.array2d(dtype=wp.float32),
+    joint_skin: wp.array(dtype=wp.mat44),
+    points_out: wp.array(dtype=wp.vec3),
+):
+    """One thread per vertex: ``p' = Σ_k w_k M_k p`` (weights of 0 are skipped).
+
+    Args:
+        element_offset: First vertex of this launch.
+        points: ``(V,)`` bind-pose positions (metres).
+        joint_indices: ``(V, K)`` joint of each influence.
+        joint_weights: ``(V, K)`` weight of each influence (rows sum to 1).
+        joint_skin: ``(J,)`` skinning matrices ``world · inverse_bind``.
+        points_out: ``(V,)`` skinned positions.
+    """
+    i = element_offset + wp.tid()
+    p = points[i]
+    out = wp.vec3(0.0)
+    for k in range(joint_weights.shape[1]):
+        w = joint_weights[i, k]
+        if w != 0.0:
+            out += w * wp.transform_point(joint_skin[joint_indices[i, k]], p)
+    points_out[i] = out
+
+
+@wp.kernel
+def skin_normals_lbs_kernel(
+    element_offset: int,
+    normals: wp.array(dtype=wp.vec3),
+    joint_indices: wp.array2d(dtype=wp.int32),
+    joint_weights: wp.array2d(dtype=wp.float32),
+    joint_skin: wp.array(dtype=wp.mat44),
+    normals_out: wp.array(dtype=wp.vec3),
+):
+    """One thread per vertex: ``n' = normalize((Σ_k w_k L_k)⁻ᵀ n)``, ``L_k`` the 3×3 blocks.
+
+    Args:
+        element_offset: First vertex of this launch.
+        normals: ``(V,)`` bind-pose unit normals.
+        joint_indices: ``(V, K)`` joint of each influence.
+        joint_weights: ``(V, K)`` weight of each influence.
+        joint_skin: ``(J,)`` skinning matrices.
+        normals_out: ``(V,)`` skinned unit normals.
+    """
+    i = element_offset + wp.tid()
+    blend = wp.mat33(0.0)
+    for k in range(joint_weights.shape[1]):
+        w = joint_weights[i, k]
+        if w != 0.0:
+            blend += w * linear_part(joint_skin[joint_indices[i, k]])
+    normals_out[i] = transform_normal(blend, normals[i])
+
+
+@wp.kernel
+def convert_skin_dual_quats_kernel(
+    element_offset: int,
+    joint_skin: wp.array(dtype=wp.mat44),
+    joint_real_out: wp.array(dtype=wp.quat),
+    joint_dual_out: wp.array(dtype=wp.quat),
+    joint_stretch_out: wp.array(dtype=wp.mat33),
+):
+    """One thread per joint: split a skinning matrix into a unit dual quaternion and a stretch.
+
+    ``L = R S`` with ``R`` the closest rotation (polar decomposition by SVD, ``det R = +1``) and
+    ``S = Rᵀ L`` (the identity for a rigid matrix); the dual quaternion ``(q, ½ t q)`` encodes
+    ``p ↦ R p + t``.
+
+    Args:
+        element_offset: First joint of this launch.
+        joint_skin: ``(J,)`` skinning matrices.
+        joint_real_out: ``(J,)`` rotation quaternions ``q`` (x, y, z, w).
+        joint_dual_out: ``(J,)`` dual parts ``½ (t, 0) ⊗ q``.
+        joint_stretch_out: ``(J,)`` stretch ``S`` applied before the rigid part.
+    """
+    j = element_offset + wp.tid()
+    m = joint_skin[j]
+    lin = linear_part(m)
+    u = wp.mat33()
+    sigma = wp.vec3()
+    v = wp.mat33()
+    wp.svd3(lin, u, sigma, v)
+    r = u @ wp.transpose(v)
+    if wp.determinant(r) < 0.0:
+        u = wp.matrix_from_cols(
+            wp.vec3(u[0, 0], u[1, 0], u[2, 0]),
+            wp.vec3(u[0, 1], u[1, 1], u[2, 1]),
+            -wp.vec3(u[0, 2], u[1, 2], u[2, 2]),
+        )
+        r = u @ wp.transpose(v)
+    q = wp.normalize(wp.quat_from_matrix(r))
+    t = wp.quat(m[0, 3], m[1, 3], m[2, 3], 0.0)
+    joint_real_out[j] = q
+    joint_dual_out[j] = 0.5 * (t * q)
+    joint_stretch_out[j] = wp.transpose(r) @ lin
+
+
+@wp.func
+def blend_dual_quat(
+    i: int,
+    joint_indices: wp.array2d(dtype=wp.int32),
+    joint_weights: wp.array2d(dtype=wp.float32),
+    joint_real: wp.array(dtype=wp.quat),
+    joint_dual: wp.array(dtype=wp.quat),
+    joint_stretch: wp.array(dtype=wp.mat33),
+):
+    """Normalized weighted sum of vertex ``i``'s dual quaternions and blended stretch.
+
+    Returns:
+        ``(real, dual, stretch)``: unit rotation quaternion, dual part scaled by the same
+        norm, and ``Σ w_k S_k``.
+    """
+    pivot = joint_real[pivot_influence(i, joint_indices, joint_weights)]
+    real = wp.quat(0.0, 0.0, 0.0, 0.0)
+    dual = wp.quat(0.0, 0.0, 0.0, 0.0)
+    stretch = wp.mat33(0.0)
+    for k in range(joint_weights.shape[1]):
+        w = joint_weights[i, k]
+        if w != 0.0:
+            j = joint_indices[i, k]
+            stretch += w * joint_stretch[j]
+            q = joint_real[j]
+            if wp.dot(q, pivot) < 0.0:
+                w = -w
+            real += w * q
+            dual += w * joint_dual[j]
+    norm = wp.length(real)
+    return real / norm, dual / norm, stretch
+
+
+@wp.kernel
+def skin_points_dqs_kernel(
+    element_offset: int,
+    points: wp.array(dtype=wp.vec3),
+    joint_indices: wp.array2d(dtype=wp.int32),
+    joint_weights: wp.array2d(dtype=wp.float32),
+    joint_real: wp.array(dtype=wp.quat),
+    joint_dual: wp.array(dtype=wp.quat),
+    joint_stretch: wp.array(dtype=wp.mat33),
+    points_out: wp.array(dtype=wp.vec3),
+):
+    """One thread per vertex: ``p' = R̂ (Σ w_k S_k p) + t̂`` from the blended dual quaternion.
+
+    Args:
+        element_offset: First vertex of this launch.
+        points: ``(V,)`` bind-pose positions (metres).
+        joint_indices: ``(V, K)`` joint of each influence.
+        joint_weights: ``(V, K)`` weight of each influence (rows sum to 1).
+        joint_real: ``(J,)`` rotation quaternions from :func:`convert_skin_dual_quats_kernel`.
+        joint_dual: ``(J,)`` dual parts.
+        joint_stretch: ``(J,)`` stretch matrices.
+        points_out: ``(V,)`` skinned positions.
+    """
+    i = element_offset + wp.tid()
+    real, dual, stretch = blend_dual_quat(
+        i, joint_indices, joint_weights, joint_real, joint_dual, joint_stretch
+    )
+    t = 2.0 * (dual * wp.quat_inverse(real))
+    points_out[i] = wp.quat_rotate(real, stretch @ points[i]) + wp.vec3(t[0], t[1], t[2])
+
+
+@wp.kernel
+def skin_normals_dqs_kernel(
+    element_offset: int,
+    normals: wp.array(dtype=wp.vec3),
+    joint_indices: wp.array2d(dtype=wp.int32),
+    joint_weights: wp.array2d(dtype=wp.float32),
+    joint_real: wp.array(dtype=wp.quat),
+    joint_dual: wp.array(dtype=wp.quat),
+    joint_stretch: wp.array(dtype=wp.mat33),
+    normals_out: wp.array(dtype=wp.vec3),
+):
+    """One thread per vertex: ``n' = R̂ normalize((Σ w_k S_k)⁻ᵀ n)``.
+
+    Args:
+        element_offset: First vertex of this launch.
+        normals: ``(V,)`` bind-pose unit normals.
+        joint_indices: ``(V, K)`` joint of each influence.
+        joint_weights: ``(V, K)`` weight of each influence.
+        joint_real: ``(J,)`` rotation quaternions.
+        joint_dual: ``(J,)`` dual parts.
+        joint_stretch: ``(J,)`` stretch matrices.
+        normals_out: ``(V,)`` skinned unit normals.
+    """
+    i = element_offset + wp.tid()
+    real, dual, stretch = blend_dual_quat(
+        i, joint_indices, joint_weights, joint_real, joint_dual, joint_stretch
+    )
+    normals_out[i] = wp.quat_rotate(real, transform_normal(stretch, normals[i]))

@@ -1,0 +1,112 @@
+"""Laplacian smoothing: edge weights, one explicit step, and the implicit system's values.
+
+Weights live on the 1-ring CSR (one per directed edge ``i → j``, entry ``k`` of
+``ring_vertices``). Every kernel gathers over a vertex's own ring or star; no atomics.
+"""
+
+import warp as wp
+
+from .curvature import cotangent
+
+
+@wp.kernel
+def compute_cotan_weights_kernel(
+    element_offset: int,
+    points: wp.array(dtype=wp.vec3),
+    faces: wp.array2d(dtype=wp.int32),
+    star_offsets: wp.array(dtype=wp.int32),
+    star_faces: wp.array(dtype=wp.int32),
+    ring_offsets: wp.array(dtype=wp.int32),
+    ring_vertices: wp.array(dtype=wp.int32),
+    clamp_negative: int,
+    weights_out: wp.array(dtype=wp.float32),
+):
+    """One thread per vertex i: ``w_ij = (cot α_ij + cot β_ij) / 2`` for each ring entry j.
+
+    ``α, β`` are the angles opposite edge ``(i, j)`` in its one or two faces. With
+    ``clamp_negative`` a negative weight (the two opposite angles sum to more than π) is set
+    to 0. The same arithmetic runs at ``i`` and at ``j``, so ``w_ij == w_ji`` exactly.
+    """
+    i = element_offset + wp.tid()
+    p = points[i]
+    for r in range(ring_offsets[i], ring_offsets[i + 1]):
+        j = ring_vertices[r]
+        w = float(0.0)
+        for k in range(star_offsets[i], star_offsets[i + 1]):
+            f = star_faces[k]
+            a = faces[f, 0]
+            b = faces[f, 1]
+            c = faces[f, 2]
+            if a == j or b == j or c == j:
+                other = a + b + c - i - j
+                w += 0.5 * cotangent(points[other], p, points[j])
+        if clamp_negative != 0 and w < 0.0:
+            w = 0.0
+        weights_out[r] = w
+
+
+@wp.kernel
+def smooth_points_kernel(
+    element_offset: int,
+    points: wp.array(dtype=wp.vec3),
+    ring_offsets: wp.array(dtype=wp.int32),
+    ring_vertices: wp.array(dtype=wp.int32),
+    ring_weights: wp.array(dtype=wp.float32),
+    lam: float,
+    points_out: wp.array(dtype=wp.vec3),
+):
+    """One thread per vertex: ``y_i = (1 − λ)·x_i + λ·Σ_j w_ij x_j / Σ_j w_ij``.
+
+    A vertex whose weights sum to 0 (isolated, or all weights clamped) keeps its position.
+    """
+    i = element_offset + wp.tid()
+    x = points[i]
+    total = wp.vec3(0.0)
+    weight = float(0.0)
+    for r in range(ring_offsets[i], ring_offsets[i + 1]):
+        w = ring_weights[r]
+        total += w * points[ring_vertices[r]]
+        weight += w
+    if weight > 0.0:
+        points_out[i] = (1.0 - lam) * x + (lam / weight) * total
+    else:
+        points_out[i] = x
+
+
+@wp.kernel
+def fill_implicit_system_kernel(
+    element_offset: int,
+    points: wp.array(dtype=wp.vec3),
+    ring_offsets: wp.array(dtype=wp.int32),
+    ring_weights: wp.array(dtype=wp.float32),
+    lam: float,
+    matrix_offsets: wp.array(dtype=wp.int32),
+    matrix_columns: wp.array(dtype=wp.int32),
+    values_out: wp.array(dtype=wp.mat33),
+    inverse_diagonal_out: wp.array(dtype=wp.vec3),
+    rhs_out: wp.array(dtype=wp.vec3),
+):
+    """One thread per row i of ``(D + λ(D − W))·y = D·x`` (``D = diag Σ_j w_ij``).
+
+    The matrix row holds the ring of ``i`` plus the diagonal, sorted by column, so its
+    off-diagonal entries follow the ring's order. Blocks are ``value · I₃``. A row with no
+    weight becomes ``y_i = x_i``.
+    """
+    i = element_offset + wp.tid()
+    d = float(0.0)
+    for r in range(ring_offsets[i], ring_offsets[i + 1]):
+        d += ring_weights[r]
+    r = ring_offsets[i]
+    diagonal = (1.0 + lam) * d
+    rhs = d * points[i]
+    if d <= 0.0:
+        diagonal = 1.0
+        rhs = points[i]
+    for k in range(matrix_offsets[i], matrix_offsets[i + 1]):
+        if matrix_columns[k] == i:
+            values_out[k] = wp.identity(n=3, dtype=float) * diagonal
+        else:
+            values_out[k] = wp.identity(n=3, dtype=float) * (-lam * ring_weights[r])
+            r += 1
+    inverse_diagonal_out[i] = wp.vec3(1.0 / diagonal)
+    rhs_out[i] = rhs

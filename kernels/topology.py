@@ -1,0 +1,223 @@
+"""Building CSR adjacency: the vertex → face 1-star and the vertex → vertex 1-ring.
+
+The build runs in five launches (the host does the two prefix sums in between):
+
+1. :func:`count_vertex_faces_kernel` counts the distinct faces of each vertex (integer atomics);
+2. :func:`scatter_vertex_faces_kernel` drops each face into its corners' rows (integer atomics,
+   so the order inside a row depends on scheduling);
+3. :func:`sort_vertex_faces_kernel` sorts every row, which makes the 1-star independent of that
+   order (needed only where the scatter ran on many threads: one thread scatters faces in
+   increasing order);
+4. :func:`count_vertex_neighbors_kernel` lists, for each vertex, the other corners of its faces,
+   sorts them and counts the distinct ones;
+5. :func:`write_vertex_neighbors_kernel` writes the 1-ring, the edges and their face counts.
+
+Kernels 1 and 2 use integer atomics: on the CPU device they must run on one thread (Warp's CPU
+atomics are not thread-safe), which the host wrapper ensures. Every other kernel writes only its
+own vertex's rows, and the result is the same on every device and every run.
+
+Faces are passed flat, ``faces[3 * f + k]`` is corner ``k`` of face ``f``. A face with a repeated
+corner is counted once per distinct corner, and two equal corners give one neighbour.
+"""
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})
+
+#: Rows up to this length are insertion-sorted; longer ones are heap-sorted.
+INSERTION_SORT_MAX = wp.constant(32)
+
+
+@wp.func
+def is_new_corner(faces: wp.array(dtype=wp.int32), f: int, k: int) -> bool:
+    """Whether corner ``k`` of face ``f`` differs from the face's earlier corners."""
+    v = faces[3 * f + k]
+    new = bool(True)  # noqa: UP018 (a dynamic Warp variable)
+    for q in range(k):
+        if faces[3 * f + q] == v:
+            new = False
+    return new
+
+
+@wp.func
+def sift_down_range(values: wp.array(dtype=wp.int32), start: int, root: int, count: int):
+    """Restore the max-heap ``values[start : start + count]`` below position ``root``."""
+    r = int(root)
+    child = int(2 * r + 1)
+    while child < count:
+        c = int(child)
+        if c + 1 < count:
+            if values[start + c + 1] > values[start + c]:
+                c = c + 1
+        if values[start + r] >= values[start + c]:
+            child = count  # heap property holds: stop
+        else:
+            tmp = values[start + r]
+            values[start + r] = values[start + c]
+            values[start + c] = tmp
+            r = c
+            child = 2 * r + 1
+
+
+@wp.func
+def sort_range(values: wp.array(dtype=wp.int32), start: int, end: int):
+    """Sort ``values[start:end]`` increasingly in place (insertion sort, heapsort if long)."""
+    count = end - start
+    if count <= INSERTION_SORT_MAX:
+        for i in range(start + 1, end):
+            x = values[i]
+            j = int(i)
+            moving = bool(True)  # noqa: UP018 (a dynamic Warp variable)
+            while moving:
+                if j > start:
+                    if values[j - 1] > x:
+                        values[j] = values[j - 1]
+                        j = j - 1
+                    else:
+                        moving = False
+                else:
+                    moving = False
+            values[j] = x
+    else:
+        root = int(count // 2 - 1)
+        while root >= 0:
+            sift_down_range(values, start, root, count)
+            root = root - 1
+        last = int(count - 1)
+        while last > 0:
+            tmp = values[start]
+            values[start] = values[start + last]
+            values[start + last] = tmp
+            sift_down_range(values, start, 0, last)
+            last = last - 1
+
+
+@wp.kernel
+def count_vertex_faces_kernel(
+    element_offset: int,
+    faces: wp.array(dtype=wp.int32),
+    counts_out: wp.array(dtype=wp.int32),
+):
+    """One thread per face: add 1 to the face count of each distinct corner (atomics)."""
+    f = element_offset + wp.tid()
+    for k in range(3):
+        if is_new_corner(faces, f, k):
+            wp.atomic_add(counts_out, faces[3 * f + k], 1)
+
+
+@wp.kernel
+def scatter_vertex_faces_kernel(
+    element_offset: int,
+    faces: wp.array(dtype=wp.int32),
+    star_offsets: wp.array(dtype=wp.int32),
+    cursor_out: wp.array(dtype=wp.int32),
+    star_faces_out: wp.array(dtype=wp.int32),
+):
+    """One thread per face: append the face to the 1-star row of each distinct corner."""
+    f = element_offset + wp.tid()
+    for k in range(3):
+        if is_new_corner(faces, f, k):
+            v = faces[3 * f + k]
+            slot = wp.atomic_add(cursor_out, v, 1)
+            star_faces_out[star_offsets[v] + slot] = f
+
+
+@wp.kernel
+def sort_vertex_faces_kernel(
+    element_offset: int,
+    star_offsets: wp.array(dtype=wp.int32),
+    star_faces_out: wp.array(dtype=wp.int32),
+):
+    """One thread per vertex: sort the vertex's 1-star row in place."""
+    v = element_offset + wp.tid()
+    sort_range(star_faces_out, star_offsets[v], star_offsets[v + 1])
+
+
+@wp.kernel
+def count_vertex_neighbors_kernel(
+    element_offset: int,
+    faces: wp.array(dtype=wp.int32),
+    star_offsets: wp.array(dtype=wp.int32),
+    star_faces: wp.array(dtype=wp.int32),
+    candidates_out: wp.array(dtype=wp.int32),
+    ring_counts_out: wp.array(dtype=wp.int32),
+    upper_counts_out: wp.array(dtype=wp.int32),
+):
+    """One thread per vertex: sorted other corners of its faces, and how many are distinct.
+
+    The candidates of vertex ``v`` fill ``candidates_out[2 * star_offsets[v] : 2 *
+    star_offsets[v + 1]]``, ``-1`` standing for a missing corner of a degenerate face;
+    ``ring_counts_out[v]`` is the number of distinct neighbours and ``upper_counts_out[v]`` the
+    number of those greater than ``v``.
+    """
+    v = element_offset + wp.tid()
+    start = 2 * star_offsets[v]
+    end = 2 * star_offsets[v + 1]
+    slot = int(start)
+    for s in range(star_offsets[v], star_offsets[v + 1]):
+        f = star_faces[s]
+        first = int(-1)  # noqa: UP018 (a dynamic Warp variable)
+        second = int(-1)  # noqa: UP018 (a dynamic Warp variable)
+        for k in range(3):
+            u = faces[3 * f + k]
+            if u != v:
+                if first < 0:
+                    first = u
+                elif u != first:
+                    second = u
+        candidates_out[slot] = first
+        candidates_out[slot + 1] = second
+        slot = slot + 2
+    sort_range(candidates_out, start, end)
+    distinct = int(0)  # noqa: UP018 (a dynamic Warp variable)
+    upper = int(0)  # noqa: UP018 (a dynamic Warp variable)
+    previous = int(-1)  # noqa: UP018 (a dynamic Warp variable)
+    for s in range(start, end):
+        u = candidates_out[s]
+        if u >= 0 and u != previous:
+            distinct = distinct + 1
+            if u > v:
+                upper = upper + 1
+        previous = u
+    ring_counts_out[v] = distinct
+    upper_counts_out[v] = upper
+
+
+@wp.kernel
+def write_vertex_neighbors_kernel(
+    element_offset: int,
+    star_offsets: wp.array(dtype=wp.int32),
+    candidates: wp.array(dtype=wp.int32),
+    ring_offsets: wp.array(dtype=wp.int32),
+    edge_offsets: wp.array(dtype=wp.int32),
+    ring_vertices_out: wp.array(dtype=wp.int32),
+    edges_out: wp.array(dtype=wp.int32),
+    edge_face_counts_out: wp.array(dtype=wp.int32),
+):
+    """One thread per vertex: write its 1-ring and the edges ``(v, u)``, ``u > v``, it owns.
+
+    ``edges_out[2 * e]``, ``edges_out[2 * e + 1]`` are the ends of edge ``e`` and
+    ``edge_face_counts_out[e]`` the number of faces that use it (how often ``u`` is a candidate).
+    """
+    v = element_offset + wp.tid()
+    r = int(ring_offsets[v])
+    e = int(edge_offsets[v])
+    end = 2 * star_offsets[v + 1]
+    s = int(2 * star_offsets[v])
+    while s < end:
+        u = candidates[s]
+        run = int(s + 1)
+        while run < end:
+            if candidates[run] == u:
+                run = run + 1
+            else:
+                break
+        if u >= 0:
+            ring_vertices_out[r] = u
+            r = r + 1
+            if u > v:
+                edges_out[2 * e] = v
+                edges_out[2 * e + 1] = u
+                edge_face_counts_out[e] = run - s
+                e = e + 1
+        s = run

@@ -1,0 +1,142 @@
+"""Vertex and face normals against a numpy float64 reference and libigl."""
+
+import warnings
+
+import igl
+import numpy as np
+import pytest
+import trimesh
+import warp as wp
+
+from warpskin.errors import MeshError, MeshWarning
+from warpskin.mesh import Mesh
+from warpskin.normals import (
+    compute_face_normals,
+    compute_vertex_normals,
+    launch_vertex_normals,
+    vertex_normals,
+)
+
+
+def reference_vertex_normals(points, faces, weighting):
+    """Readable float64 reference: loop over faces, add each corner's weighted normal."""
+    p = np.asarray(points, dtype=np.float64)
+    total = np.zeros_like(p)
+    for face in faces:
+        corners = p[face]
+        cross = np.cross(corners[1] - corners[0], corners[2] - corners[0])
+        length = np.linalg.norm(cross)
+        unit = cross / length if length > 0 else np.zeros(3)
+        for c in range(3):
+            if weighting == "area":
+                weight_normal = cross
+            elif weighting == "uniform":
+                weight_normal = unit
+            else:
+                u = corners[(c + 1) % 3] - corners[c]
+                v = corners[(c + 2) % 3] - corners[c]
+                angle = np.arctan2(np.linalg.norm(np.cross(u, v)), np.dot(u, v))
+                weight_normal = angle * unit
+            total[face[c]] += weight_normal
+    length = np.linalg.norm(total, axis=1, keepdims=True)
+    return np.divide(total, length, out=np.zeros_like(total), where=length > 0)
+
+
+@pytest.fixture
+def bumpy(rng):
+    sphere = trimesh.creation.icosphere(2, radius=1.5)
+    points = sphere.vertices * (1 + 0.1 * rng.standard_normal((len(sphere.vertices), 1)))
+    return Mesh(points, sphere.faces)
+
+
+@pytest.mark.parametrize("weighting", ["uniform", "area", "angle"])
+def test_vertex_normals_match_numpy_reference(device, bumpy, weighting):
+    got = vertex_normals(bumpy, weighting=weighting, device=device)
+    expected = reference_vertex_normals(bumpy.points, bumpy.faces, weighting)
+    np.testing.assert_allclose(got, expected, atol=1e-5)
+    np.testing.assert_allclose(np.linalg.norm(got, axis=1), 1.0, atol=1e-6)
+
+
+@pytest.mark.parametrize("weighting", ["uniform", "area", "angle"])
+def test_vertex_normals_match_libigl(device, bumpy, weighting):
+    kind = getattr(igl, f"PER_VERTEX_NORMALS_WEIGHTING_TYPE_{weighting.upper()}")
+    expected = igl.per_vertex_normals(bumpy.points, bumpy.faces.astype(np.int64), kind)
+    got = vertex_normals(bumpy, weighting=weighting, device=device)
+    np.testing.assert_allclose(got, expected, atol=1e-5)
+
+
+def test_weightings_differ_on_irregular_mesh(bumpy):
+    area = vertex_normals(bumpy, weighting="area", device="cpu")
+    angle = vertex_normals(bumpy, weighting="angle", device="cpu")
+    assert np.abs(area - angle).max() > 1e-3
+
+
+def test_sphere_normals_are_radial(device):
+    sphere = trimesh.creation.icosphere(3, radius=2.0)
+    mesh = Mesh(sphere.vertices, sphere.faces)
+    normals = vertex_normals(mesh, device=device)
+    radial = mesh.points / np.linalg.norm(mesh.points, axis=1, keepdims=True)
+    assert np.min(np.sum(normals * radial, axis=1)) > 0.9999
+
+
+def test_face_normals_match_reference(device, bumpy):
+    got = compute_face_normals(bumpy, device=device).numpy()
+    p = bumpy.points[bumpy.faces]
+    cross = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    np.testing.assert_allclose(got, cross / np.linalg.norm(cross, axis=1, keepdims=True), atol=1e-6)
+
+
+def test_isolated_vertex_gets_zero_normal_and_warning(device):
+    points = [[0, 0, 0], [1, 0, 0], [0, 1, 0], [5, 5, 5], [6, 6, 6]]
+    mesh = Mesh(points, [[0, 1, 2]])
+    with pytest.warns(MeshWarning, match="2 isolated"):
+        normals = compute_vertex_normals(mesh, device=device).numpy()
+    assert np.isfinite(normals).all()
+    np.testing.assert_array_equal(normals[3:], 0.0)
+    np.testing.assert_allclose(normals[:3], [[0, 0, 1]] * 3, atol=1e-7)
+
+
+def test_degenerate_face_gives_no_nan(device):
+    mesh = Mesh([[0, 0, 0], [1, 0, 0], [2, 0, 0]], [[0, 1, 2]])
+    for weighting in ("uniform", "area", "angle"):
+        normals = vertex_normals(mesh, weighting=weighting, device=device)
+        np.testing.assert_array_equal(normals, 0.0)
+
+
+def test_out_buffer_is_reused_and_inner_call_matches(device, bumpy):
+    out = wp.zeros(bumpy.vertex_count, dtype=wp.vec3, device=device)
+    result = compute_vertex_normals(bumpy, weighting="angle", device=device, out=out)
+    assert result is out
+    device_mesh = bumpy.to_device(device)
+    moved = wp.array((bumpy.points * 2.0).astype(np.float32), dtype=wp.vec3, device=device)
+    inner = wp.empty_like(moved)
+    assert launch_vertex_normals(device_mesh, moved, inner, weighting="angle") is inner
+    # scaling does not change normals
+    np.testing.assert_allclose(inner.numpy(), out.numpy(), atol=1e-6)
+
+
+def test_points_override_and_device_mesh_input(device, bumpy, rng):
+    moved = bumpy.points + 0.05 * rng.standard_normal(bumpy.points.shape)
+    from_mesh = vertex_normals(bumpy, moved, device=device)
+    from_device_mesh = compute_vertex_normals(bumpy.to_device(device), moved).numpy()
+    np.testing.assert_array_equal(from_mesh, from_device_mesh)
+    np.testing.assert_allclose(from_mesh, reference_vertex_normals(moved, bumpy.faces, "area"),
+                               atol=1e-5)
+
+
+def test_deterministic(device, bumpy):
+    a = vertex_normals(bumpy, weighting="angle", device=device)
+    b = vertex_normals(bumpy, weighting="angle", device=device)
+    np.testing.assert_array_equal(a, b)
+
+
+def test_bad_input_raises(bumpy):
+    with pytest.raises(MeshError, match="unknown normal weighting 'mean'"):
+        vertex_normals(bumpy, weighting="mean")
+    with pytest.raises(MeshError, match="points must have shape"):
+        vertex_normals(bumpy, np.zeros((3, 3)))
+    with pytest.raises(MeshError, match="out must be"):
+        compute_vertex_normals(bumpy, out=wp.zeros(2, dtype=wp.vec3, device="cpu"), device="cpu")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        vertex_normals(bumpy, device="cpu")  # a clean mesh warns nothing

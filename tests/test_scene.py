@@ -1,0 +1,161 @@
+"""Scene / Model / State / Evaluator: results against numpy references, no per-frame allocation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import warp as wp
+from conftest import PROJECT_DATA
+
+from warpskin import Mesh
+from warpskin.deform.rigid import Rotate
+from warpskin.errors import SceneError
+from warpskin.launch import single_threaded
+from warpskin.scene import Evaluator, Scene, SceneObject, prim_name
+from warpskin.timeline import Timeline
+from warpskin.transforms import axis_angle_matrix
+
+
+def area_normals_reference(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area-weighted vertex normals in float64: normalized sum of the faces' cross products."""
+    p = points.astype(np.float64)
+    cross = np.cross(p[faces[:, 1]] - p[faces[:, 0]], p[faces[:, 2]] - p[faces[:, 0]])
+    normals = np.zeros_like(p)
+    for corner in range(3):
+        np.add.at(normals, faces[:, corner], cross)
+    return normals / np.linalg.norm(normals, axis=1, keepdims=True)
+
+
+class Spin(Rotate):
+    """Rotation by 2πt about +z that records the normalized times it is applied at."""
+
+    def __init__(self):
+        super().__init__(lambda t: 2 * np.pi * t, (0.0, 0.0, 1.0), name="spin")
+        self.seen: list[float] = []
+
+    def apply(self, points_in, points_out, time):
+        self.seen.append(time.t)
+        super().apply(points_in, points_out, time)
+
+
+@pytest.fixture
+def sphere() -> Mesh:
+    return Mesh.load(PROJECT_DATA / "sphere.off")
+
+
+def rotate_reference(points: np.ndarray, t: float) -> np.ndarray:
+    return points @ axis_angle_matrix((0, 0, 1), 2 * np.pi * t).T
+
+
+def test_step_matches_reference_points_and_normals(device, sphere):
+    scene = Scene("s", timeline=Timeline(5, 24.0))
+    spin = Spin()
+    scene.add(sphere, deformers=[spin])
+    model = scene.finalize(device)
+    state = model.state()
+    evaluator = Evaluator(model)
+    for time in scene.timeline:
+        evaluator.step(state, time)
+        expected = rotate_reference(sphere.points, time.t)
+        points = state.objects[0].points.numpy()
+        np.testing.assert_allclose(points, expected, atol=1e-5)
+        normals = state.objects[0].normals.numpy()
+        np.testing.assert_allclose(normals, area_normals_reference(expected, sphere.faces), atol=1e-5)
+    assert spin.seen == pytest.approx([0.0, 0.25, 0.5, 0.75, 1.0])
+    assert state.time.frame == 4
+
+
+def test_empty_stack_copies_rest_points(device, sphere):
+    scene = Scene("rest", timeline=Timeline(2))
+    scene.add(sphere)
+    model = scene.finalize(device)
+    state = model.state()
+    Evaluator(model).step(state, scene.timeline.at(1))
+    np.testing.assert_array_equal(state.objects[0].points.numpy(), sphere.points.astype(np.float32))
+
+
+def test_finalize_uploads_static_data_once(device, sphere):
+    scene = Scene("once", timeline=Timeline(3))
+    scene.add(sphere, deformers=[Spin()])
+    model = scene.finalize(device)
+    assert model.objects[0].device_mesh is sphere.to_device(device)
+    state = model.state()
+    evaluator = Evaluator(model)
+    before = model.objects[0].device_mesh.points.ptr
+    for _ in evaluator.frames(state):
+        pass
+    assert model.objects[0].device_mesh.points.ptr == before
+
+
+def test_step_allocates_nothing_and_replays_under_cpu_capture(sphere, monkeypatch):
+    scene = Scene("capture", timeline=Timeline(9, 24.0))
+    scene.add(sphere, deformers=[Spin()])
+    model = scene.finalize("cpu")
+    state = model.state()
+    evaluator = Evaluator(model)
+    evaluator.step(state, scene.timeline.at(0))  # loads the kernels before the capture
+    allocations = []
+    original_new = wp.array._init_new
+    original_data = wp.array._init_from_data
+
+    def counting_new(self, *args, **kwargs):
+        allocations.append("new")
+        return original_new(self, *args, **kwargs)
+
+    def counting_data(self, *args, **kwargs):
+        allocations.append("data")
+        return original_data(self, *args, **kwargs)
+
+    monkeypatch.setattr(wp.array, "_init_new", counting_new)
+    monkeypatch.setattr(wp.array, "_init_from_data", counting_data)
+    with single_threaded(), wp.ScopedCapture(device="cpu") as capture:
+        evaluator.step(state, scene.timeline.at(6))
+    assert allocations == []
+    monkeypatch.undo()
+    expected = rotate_reference(sphere.points, 0.75)
+    evaluator.step(state, scene.timeline.at(1))
+    assert not np.allclose(state.objects[0].points.numpy(), expected, atol=1e-3)
+    wp.capture_launch(capture.graph)
+    np.testing.assert_allclose(state.objects[0].points.numpy(), expected, atol=1e-5)
+    np.testing.assert_allclose(
+        state.objects[0].normals.numpy(), area_normals_reference(expected, sphere.faces), atol=1e-5
+    )
+
+
+def test_several_objects_keep_their_own_buffers(device, sphere):
+    other = Mesh.load(PROJECT_DATA / "cube_quad.off")
+    scene = Scene("two", timeline=Timeline(3))
+    scene.add(sphere, deformers=[Spin()], name="a")
+    scene.add(other, name="b", transform=np.diag([1.0, 1.0, 1.0, 1.0]))
+    model = scene.finalize(device)
+    state = model.state()
+    Evaluator(model).step(state, scene.timeline.at(2))
+    np.testing.assert_allclose(state.objects[0].points.numpy(), rotate_reference(sphere.points, 1.0),
+                               atol=1e-5)
+    np.testing.assert_array_equal(state.objects[1].points.numpy(), other.points.astype(np.float32))
+    assert scene.vertex_count == sphere.vertex_count + other.vertex_count
+
+
+def test_scene_errors(sphere):
+    scene = Scene("bad")
+    with pytest.raises(SceneError, match="no object"):
+        scene.finalize("cpu")
+    scene.add(sphere, name="pig")
+    with pytest.raises(SceneError, match="two objects are named 'pig'"):
+        scene.add(sphere, name="pig")
+    with pytest.raises(SceneError, match="deformer 0 is a str"):
+        SceneObject("x", sphere, deformers=["rotate"])
+    with pytest.raises(SceneError, match="transform"):
+        SceneObject("x", sphere, transform=np.eye(3))
+    with pytest.raises(SceneError, match="display_color"):
+        SceneObject("x", sphere, display_color=np.zeros((3, 3)))
+    with pytest.raises(SceneError, match="up axis"):
+        Scene("s", up_axis="X")
+    with pytest.raises(SceneError, match="meters per unit"):
+        Scene("s", meters_per_unit=0.0)
+
+
+def test_prim_name():
+    assert prim_name("pig head") == "pig_head"
+    assert prim_name("3torus") == "_3torus"
+    assert prim_name("a/b.c") == "a_b_c"

@@ -1,0 +1,295 @@
+"""LBS and DQS against numpy float64 references and OpenUSD's UsdSkel.SkinPoints.
+
+Also: invariants, the candy wrapper, the Skinning deformer and the pig rig.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg
+import warp as wp
+from conftest import shared_mesh
+from pxr import Gf, UsdSkel, Vt
+from scipy.spatial.transform import Rotation
+
+from warpskin.deform.skin import Skinning
+from warpskin.errors import SkeletonError
+from warpskin.mesh import Mesh
+from warpskin.rigs import candy_wrapper_weight_options, make_candy_wrapper, make_pig_rig
+from warpskin.skeleton import Skeleton
+from warpskin.skinning import convert_skin_dual_quats, skin_mesh, skin_normals, skin_points
+from warpskin.timeline import Timeline
+from warpskin.weights import SkinWeights, compute_skin_weights
+
+# -- numpy float64 references ---------------------------------------------------------------
+
+
+def lbs_reference(points, idx, w, mats):
+    out = np.zeros_like(points)
+    for k in range(idx.shape[1]):
+        m = mats[idx[:, k]]
+        out += w[:, k, None] * (np.einsum("vij,vj->vi", m[:, :3, :3], points) + m[:, :3, 3])
+    return out
+
+
+def lbs_normals_reference(normals, idx, w, mats):
+    out = np.empty_like(normals)
+    for v in range(len(normals)):
+        blend = sum(w[v, k] * mats[idx[v, k], :3, :3] for k in range(idx.shape[1]))
+        n = np.linalg.inv(blend).T @ normals[v]
+        out[v] = n / np.linalg.norm(n)
+    return out
+
+
+def qmul(a, b):
+    """Hamilton product of (x, y, z, w) quaternions."""
+    av, aw, bv, bw = a[:3], a[3], b[:3], b[3]
+    return np.append(aw * bv + bw * av + np.cross(av, bv), aw * bw - av @ bv)
+
+
+def dual_quat_reference(m):
+    """Rotation quaternion, dual part and stretch of a 4x4 (right polar decomposition)."""
+    rot, stretch = scipy.linalg.polar(m[:3, :3], side="right")  # L = rot @ stretch
+    q = Rotation.from_matrix(rot).as_quat()
+    dual = 0.5 * qmul(np.append(m[:3, 3], 0.0), q)
+    return q, dual, stretch
+
+
+def dqs_reference(points, idx, w, mats):
+    parts = [dual_quat_reference(m) for m in mats]
+    out = np.empty_like(points)
+    for v, p in enumerate(points):
+        pivot = parts[idx[v, int(np.argmax(w[v]))]][0]
+        real, dual, stretch = np.zeros(4), np.zeros(4), np.zeros((3, 3))
+        for k in range(idx.shape[1]):
+            q, d, s = parts[idx[v, k]]
+            sign = -1.0 if q @ pivot < 0 else 1.0
+            real += sign * w[v, k] * q
+            dual += sign * w[v, k] * d
+            stretch += w[v, k] * s
+        norm = np.linalg.norm(real)
+        real, dual = real / norm, dual / norm
+        t = 2.0 * qmul(dual, real * [-1, -1, -1, 1])[:3]
+        out[v] = Rotation.from_quat(real).apply(stretch @ p) + t
+    return out
+
+
+def usd_skin_points(method, points, idx, w, mats):
+    """OpenUSD's own skinning (row-vector Gf matrices: transpose ours)."""
+    pts = Vt.Vec3fArray([Gf.Vec3f(*map(float, p)) for p in points])
+    xforms = Vt.Matrix4dArray([Gf.Matrix4d(m.T.tolist()) for m in mats])
+    token = UsdSkel.Tokens.classicLinear if method == "lbs" else UsdSkel.Tokens.dualQuaternion
+    ok = UsdSkel.SkinPoints(
+        token, Gf.Matrix4d(1), xforms, Vt.IntArray(idx.ravel().tolist()),
+        Vt.FloatArray(w.ravel().tolist()), idx.shape[1], pts,
+    )
+    assert ok
+    return np.array(pts, dtype=np.float64)
+
+
+# -- fixtures ---------------------------------------------------------------------------------
+
+
+def random_rigid(rng, count, *, scale=False):
+    out = np.repeat(np.eye(4)[None], count, axis=0)
+    rot = Rotation.random(count, random_state=rng.integers(1 << 31)).as_matrix()
+    s = rng.uniform(0.6, 1.5, (count, 3)) if scale else np.ones((count, 3))
+    out[:, :3, :3] = rot * s[:, None, :]
+    out[:, :3, 3] = rng.uniform(-0.5, 0.5, (count, 3))
+    return out
+
+
+def random_influences(rng, vertex_count, joint_count, k):
+    idx = np.stack([rng.choice(joint_count, k, replace=False) for _ in range(vertex_count)])
+    w = rng.dirichlet(np.ones(k), vertex_count)
+    order = np.argsort(-w, axis=1)
+    return np.take_along_axis(idx, order, 1).astype(np.int32), np.take_along_axis(w, order, 1)
+
+
+def upload(device, points, idx, w, mats):
+    return (
+        wp.array(points.astype(np.float32), dtype=wp.vec3, device=device),
+        wp.array(idx, dtype=wp.int32, device=device),
+        wp.array(w.astype(np.float32), dtype=wp.float32, device=device),
+        wp.array(mats.astype(np.float32), dtype=wp.mat44, device=device),
+    )
+
+
+@pytest.fixture(scope="module")
+def pig():
+    return Mesh.load(shared_mesh("pig.off"))
+
+
+# -- kernels against references -----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("scale", [False, True])
+def test_lbs_points_match_numpy_and_usd(device, rng, scale):
+    points = rng.uniform(-1, 1, (200, 3))
+    idx, w = random_influences(rng, 200, 6, 3)
+    mats = random_rigid(rng, 6, scale=scale)
+    out = skin_points(*upload(device, points, idx, w, mats), method="lbs").numpy()
+    np.testing.assert_allclose(out, lbs_reference(points, idx, w, mats), atol=1e-5)
+    np.testing.assert_allclose(out, usd_skin_points("lbs", points, idx, w, mats), atol=1e-5)
+
+
+@pytest.mark.parametrize("scale", [False, True])
+def test_dqs_points_match_numpy_and_usd(device, rng, scale):
+    points = rng.uniform(-1, 1, (200, 3))
+    idx, w = random_influences(rng, 200, 6, 4)
+    mats = random_rigid(rng, 6, scale=scale)
+    out = skin_points(*upload(device, points, idx, w, mats), method="dqs").numpy()
+    np.testing.assert_allclose(out, dqs_reference(points, idx, w, mats), atol=2e-5)
+    np.testing.assert_allclose(out, usd_skin_points("dqs", points, idx, w, mats), atol=2e-5)
+
+
+def test_dual_quat_conversion_matches_reference(device, rng):
+    mats = random_rigid(rng, 8, scale=True)
+    dq = convert_skin_dual_quats(wp.array(mats.astype(np.float32), dtype=wp.mat44, device=device))
+    for j, m in enumerate(mats):
+        q, d, s = dual_quat_reference(m)
+        sign = np.sign(dq.real.numpy()[j] @ q)
+        np.testing.assert_allclose(dq.real.numpy()[j], sign * q, atol=2e-6)
+        np.testing.assert_allclose(dq.dual.numpy()[j], sign * d, atol=2e-6)
+        np.testing.assert_allclose(dq.stretch.numpy()[j], s, atol=1e-5)
+
+
+@pytest.mark.parametrize("method", ["lbs", "dqs"])
+def test_normals_match_reference_and_are_unit(device, rng, method):
+    normals = rng.normal(size=(100, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    idx, w = random_influences(rng, 100, 5, 2)
+    mats = random_rigid(rng, 5, scale=True)
+    out = skin_normals(*upload(device, normals, idx, w, mats), method=method).numpy()
+    np.testing.assert_allclose(np.linalg.norm(out, axis=1), 1.0, atol=1e-6)
+    if method == "lbs":
+        np.testing.assert_allclose(out, lbs_normals_reference(normals, idx, w, mats), atol=1e-5)
+    else:  # single-joint vertices: the exact inverse transpose of the joint's 3x3
+        one = np.zeros_like(w)
+        one[:, 0] = 1
+        out1 = skin_normals(*upload(device, normals, idx, one, mats), method="dqs").numpy()
+        np.testing.assert_allclose(out1, lbs_normals_reference(normals, idx, one, mats), atol=1e-5)
+
+
+def test_dqs_equals_lbs_when_influences_agree(device, rng):
+    points = rng.uniform(-1, 1, (150, 3))
+    idx, w = random_influences(rng, 150, 6, 3)
+    mats = random_rigid(rng, 6)
+    # vertices 0..49: all influences on joints 0 and 1, which get the same matrix
+    mats[1] = mats[0]
+    idx[:50] = [0, 1, 0]
+    # vertices 50..99: a single influence
+    w[50:100] = [1, 0, 0]
+    args = upload(device, points, idx, w, mats)
+    lbs = skin_points(*args, method="lbs").numpy()
+    dqs = skin_points(*args, method="dqs").numpy()
+    np.testing.assert_allclose(dqs[:100], lbs[:100], atol=2e-6)
+    assert np.abs(dqs[100:] - lbs[100:]).max() > 1e-3  # blended vertices do differ
+
+
+# -- invariants on a real mesh ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("method", ["lbs", "dqs"])
+def test_identity_pose_returns_the_rest_mesh(device, pig, method):
+    skel, _ = make_pig_rig()
+    weights = compute_skin_weights(pig, skel, device=device)
+    out = skin_mesh(pig, skel, weights, skel.rest_local, method=method, device=device)
+    assert np.abs(out - pig.points).max() <= 1e-6
+
+
+@pytest.mark.parametrize("method", ["lbs", "dqs"])
+def test_rigid_pose_of_all_joints_moves_the_mesh_rigidly(device, pig, rng, method):
+    skel, _ = make_pig_rig()
+    weights = compute_skin_weights(pig, skel, device=device)
+    g = random_rigid(rng, 1)[0]
+    local = skel.rest_local.copy()
+    local[0] = g @ local[0]  # move the root: every skinning matrix becomes g
+    out = skin_mesh(pig, skel, weights, local, method=method, device=device)
+    expected = pig.points @ g[:3, :3].T + g[:3, 3]
+    assert np.abs(out - expected).max() <= 5e-6
+
+
+# -- the candy wrapper ----------------------------------------------------------------------
+
+
+def signed_volume(points, faces):
+    a, b, c = points[faces[:, 0]], points[faces[:, 1]], points[faces[:, 2]]
+    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+
+
+def ring_areas(points, rings, sides):
+    """Area of each side ring projected on the plane x = const (shoelace in y, z)."""
+    ring = points[: rings * sides].reshape(rings, sides, 3)
+    y, z = ring[..., 1], ring[..., 2]
+    return 0.5 * np.abs((y * np.roll(z, -1, axis=1) - np.roll(y, -1, axis=1) * z).sum(axis=1))
+
+
+def test_candy_wrapper_dqs_keeps_the_cross_section_where_lbs_collapses(device):
+    mesh, skel, anim = make_candy_wrapper(sides=24, rings=21)
+    weights = compute_skin_weights(mesh, skel, device=device, **candy_wrapper_weight_options())
+    rest_volume = signed_volume(mesh.points, mesh.faces)
+    rest_area = ring_areas(mesh.points, 21, 24).min()
+    assert rest_volume > 0
+    local = anim.sample_local(1.0)  # twist by pi
+    lbs = skin_mesh(mesh, skel, weights, local, method="lbs", device=device).astype(float)
+    dqs = skin_mesh(mesh, skel, weights, local, method="dqs", device=device).astype(float)
+    assert ring_areas(lbs, 21, 24).min() < 0.01 * rest_area
+    assert ring_areas(dqs, 21, 24).min() > 0.98 * rest_area
+    assert signed_volume(lbs, mesh.faces) < 0.75 * rest_volume
+    assert abs(signed_volume(dqs, mesh.faces) / rest_volume - 1) < 0.02
+    # the twisted end is rotated by pi about x: (x, y, z) -> (x, -y, -z)
+    end = mesh.points[:, 0] > 0.99
+    np.testing.assert_allclose(dqs[end], mesh.points[end] * [1, -1, -1], atol=1e-5)
+
+
+# -- the deformer -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("method", ["lbs", "dqs"])
+def test_skinning_deformer_matches_one_shot_and_allocates_nothing(device, pig, method):
+    skel, anim = make_pig_rig()
+    deformer = Skinning(skel, anim, method=method)
+    deformer.bind(pig, device)
+    points_in = pig.to_device(device).points
+    points_out = wp.empty_like(points_in)
+    timeline = Timeline(frame_count=9)
+    buffers = [deformer.device_skeleton.local, deformer.device_skeleton.world, deformer.device_skeleton.skin]
+    ptrs = [b.ptr for b in buffers]
+    for time in timeline:
+        deformer.apply(points_in, points_out, time)
+        expected = skin_mesh(
+            pig, skel, deformer.weights, anim.sample_local(time), method=method, device=device
+        )
+        np.testing.assert_allclose(points_out.numpy(), expected, atol=1e-6)
+    assert [b.ptr for b in buffers] == ptrs
+    moved = np.abs(points_out.numpy() - pig.points).max()
+    assert moved < 1e-6  # the loop ends where it started (t = 1 ~ t = 0)
+    deformer.apply(points_in, points_out, timeline.at(2))
+    assert np.abs(points_out.numpy() - pig.points).max() > 0.02
+    assert len(deformer.joint_positions(timeline.at(2))) == skel.joint_count
+
+
+def test_pig_rig_has_five_levels_and_weights_everywhere(pig):
+    skel, anim = make_pig_rig()
+    assert skel.depths.max() >= 4
+    assert "body/spine/head/snout/snout_tip" in skel.joint_paths
+    weights = compute_skin_weights(pig, skel)
+    dominant = {skel.names[j] for j in np.unique(weights.joint_indices[:, 0])}
+    assert {"body", "spine", "head", "snout", "ear_l", "ear_r", "leg_fl", "leg_rr"} <= dominant
+    snout_tip = pig.points[:, 2] < -0.47
+    assert set(weights.joint_indices[snout_tip, 0]) <= {skel.index("snout"), skel.index("snout_tip")}
+
+
+def test_skinning_errors(pig):
+    skel, anim = make_pig_rig()
+    with pytest.raises(SkeletonError, match="unknown skinning method 'cubic'"):
+        Skinning(skel, anim, method="cubic")
+    other = Skeleton.from_positions(["a"], [None], [[0, 0, 0]])
+    with pytest.raises(SkeletonError, match="another skeleton"):
+        Skinning(other, anim)
+    with pytest.raises(SkeletonError, match="rows for a mesh"):
+        Skinning(skel, weights=SkinWeights.rigid([0, 0, 0])).bind(pig, "cpu")
+    with pytest.raises(SkeletonError, match="bind must be called"):
+        Skinning(skel).pose(Timeline().at(0))

@@ -1,0 +1,245 @@
+"""Laplacian smoothing against numpy float64 references, trimesh, and the eigenvalue prediction."""
+
+import warnings
+
+import numpy as np
+import pytest
+import scipy.linalg
+import scipy.sparse
+import scipy.sparse.linalg
+import trimesh
+import trimesh.smoothing
+import warp as wp
+
+from warpskin.errors import StabilityWarning
+from warpskin.measures import enclosed_volume
+from warpskin.mesh import Mesh
+from warpskin.smoothing import (
+    LaplacianSmoother,
+    SmoothingError,
+    check_lambda,
+    smooth_mesh,
+    smooth_points,
+)
+
+
+def adjacency(mesh):
+    """Symmetric 0/1 vertex adjacency (scipy CSR) from the faces."""
+    f = mesh.faces
+    rows = np.concatenate([f[:, 0], f[:, 1], f[:, 2], f[:, 1], f[:, 2], f[:, 0]])
+    cols = np.concatenate([f[:, 1], f[:, 2], f[:, 0], f[:, 0], f[:, 1], f[:, 2]])
+    a = scipy.sparse.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(mesh.vertex_count,) * 2)
+    a = a.tocsr()
+    a.data[:] = 1.0
+    return a
+
+
+def cotan_weights(points, faces, clamp=True):
+    """w_ij = (cot α + cot β) / 2 as a symmetric scipy matrix, float64."""
+    p = np.asarray(points, dtype=np.float64)
+    rows, cols, vals = [], [], []
+    for face in faces:
+        for c in range(3):
+            i, j, k = face[c], face[(c + 1) % 3], face[(c + 2) % 3]
+            u, v = p[i] - p[k], p[j] - p[k]
+            cot = np.dot(u, v) / np.linalg.norm(np.cross(u, v))
+            rows += [i, j]
+            cols += [j, i]
+            vals += [cot / 2, cot / 2]
+    w = scipy.sparse.coo_matrix((vals, (rows, cols)), shape=(len(p),) * 2).tocsr()
+    if clamp:
+        w.data = np.maximum(w.data, 0.0)
+    return w
+
+
+def reference_step(points, w, lam):
+    """y = (1 − λ)x + λ D⁻¹W x."""
+    d = np.asarray(w.sum(axis=1)).ravel()
+    return (1 - lam) * points + lam * (w @ points) / d[:, None]
+
+
+def reference_implicit(points, w, lam):
+    """Solve (D + λ(D − W)) y = D x in float64."""
+    d = scipy.sparse.diags(np.asarray(w.sum(axis=1)).ravel())
+    return scipy.sparse.linalg.spsolve((d + lam * (d - w)).tocsc(), d @ points)
+
+
+@pytest.fixture
+def noisy(rng):
+    sphere = trimesh.creation.icosphere(2, radius=1.0)
+    points = sphere.vertices + 0.03 * rng.standard_normal(sphere.vertices.shape)
+    return Mesh(points, sphere.faces)
+
+
+def test_uniform_step_matches_reference(device, noisy):
+    got = smooth_points(noisy, method="uniform", lam=0.7, iterations=1, device=device)
+    expected = reference_step(noisy.points, adjacency(noisy), 0.7)
+    np.testing.assert_allclose(got, expected, atol=1e-5)
+
+
+def test_cotan_step_matches_reference(device, noisy):
+    got = smooth_points(noisy, method="cotan", lam=0.6, iterations=1, device=device)
+    expected = reference_step(noisy.points, cotan_weights(noisy.points, noisy.faces), 0.6)
+    np.testing.assert_allclose(got, expected, atol=1e-5)
+
+
+def test_cotan_weights_are_symmetric_and_clamped(device):
+    # an obtuse configuration: a flat quad split along its long diagonal
+    mesh = Mesh([[0, 0, 0], [4, 0, 0], [4.2, 1, 0], [0.2, 1, 0], [2, -3, 0]],
+                [[0, 1, 2], [0, 2, 3], [0, 4, 1]])
+    reference = cotan_weights(mesh.points, mesh.faces, clamp=False)
+    assert reference.data.min() < 0  # the test mesh does have a negative weight
+    for clamp in (True, False):
+        smoother = LaplacianSmoother(mesh, method="cotan", clamp_negative=clamp, device=device)
+        smoother._update_weights(mesh.to_device(device).points)
+        w = smoother._ring_weights.numpy()
+        topo = mesh.topology
+        rows = np.repeat(np.arange(mesh.vertex_count), np.diff(topo.ring_offsets))
+        expected = np.asarray(reference[rows, topo.ring_vertices]).ravel()
+        np.testing.assert_allclose(w, np.maximum(expected, 0) if clamp else expected, atol=1e-5)
+        got = scipy.sparse.coo_matrix((w, (rows, topo.ring_vertices))).toarray()
+        np.testing.assert_array_equal(got, got.T)
+
+
+def test_taubin_matches_reference(device, noisy):
+    got = smooth_points(noisy, method="taubin", lam=0.5, mu=-0.53, iterations=3, device=device)
+    w = adjacency(noisy)
+    expected = noisy.points
+    for _ in range(3):
+        expected = reference_step(reference_step(expected, w, 0.5), w, -0.53)
+    np.testing.assert_allclose(got, expected, atol=1e-5)
+
+
+@pytest.mark.parametrize("weights", ["uniform", "cotan"])
+def test_implicit_matches_sparse_solve(device, noisy, weights):
+    smoother = LaplacianSmoother(noisy, method="implicit", weights=weights, tolerance=1e-7,
+                                 device=device)
+    points_in = wp.array(noisy.points.astype(np.float32), dtype=wp.vec3, device=device)
+    points_out = wp.empty_like(points_in)
+    smoother.smooth(points_in, points_out, lam=2.0)
+    w = adjacency(noisy) if weights == "uniform" else cotan_weights(noisy.points, noisy.faces)
+    np.testing.assert_allclose(points_out.numpy(), reference_implicit(noisy.points, w, 2.0),
+                               atol=2e-5)
+    iterations, residual, atol = smoother.last_solve
+    assert 0 < iterations < 500 and residual <= atol
+
+
+def test_uniform_matches_trimesh_filter_laplacian(device, noisy):
+    # trimesh's lamb is our λ: vertices += lamb * (mean(neighbours) − vertices)
+    tm = trimesh.Trimesh(noisy.points.copy(), noisy.faces.copy(), process=False)
+    trimesh.smoothing.filter_laplacian(tm, lamb=0.4, iterations=8, volume_constraint=False,
+                                       implicit_time_integration=False)
+    got = smooth_points(noisy, method="uniform", lam=0.4, iterations=8, device=device)
+    np.testing.assert_allclose(got, tm.vertices, atol=1e-5)
+
+
+def test_implicit_matches_trimesh_implicit(device, noisy):
+    tm = trimesh.Trimesh(noisy.points.copy(), noisy.faces.copy(), process=False)
+    trimesh.smoothing.filter_laplacian(tm, lamb=3.0, iterations=2, volume_constraint=False,
+                                       implicit_time_integration=True)
+    got = smooth_points(noisy, method="implicit", lam=3.0, iterations=2, device=device)
+    np.testing.assert_allclose(got, tm.vertices, atol=5e-5)
+
+
+def test_highest_frequency_growth_matches_eigenvalue_prediction(device):
+    sphere = trimesh.creation.icosphere(1, radius=1.0)
+    mesh = Mesh(sphere.vertices, sphere.faces)
+    a = adjacency(mesh).toarray()
+    d = np.diag(a.sum(axis=1))
+    mu_w, vectors = scipy.linalg.eigh(a, d)  # W = D⁻¹A has eigenvalues mu_w in [−1, 1]
+    mode = vectors[:, 0] / np.abs(vectors[:, 0]).max()  # the highest frequency: smallest mu_w
+    lam = 1.4
+    predicted = 1 - lam * (1 - mu_w[0])
+    assert abs(predicted) > 1  # λ beyond the range: this mode must grow
+    points = np.outer(mode, [1.0, -0.5, 0.25])
+    with pytest.warns(StabilityWarning, match=r"outside \[0, 1\]"):
+        got = smooth_points(mesh, points, method="uniform", lam=lam, iterations=5, device=device)
+    ratio = np.sum(got * points) / np.sum(points * points)
+    assert ratio == pytest.approx(predicted**5, rel=1e-4)
+    # in the range the same mode decays by the predicted factor
+    got = smooth_points(mesh, points, method="uniform", lam=0.3, iterations=1, device=device)
+    ratio = np.sum(got * points) / np.sum(points * points)
+    assert ratio == pytest.approx(1 - 0.3 * (1 - mu_w[0]), rel=1e-5)
+
+
+def test_beyond_range_diverges_and_implicit_is_stable_at_lambda_10(device, noisy):
+    with pytest.warns(StabilityWarning):
+        wild = smooth_points(noisy, method="uniform", lam=1.8, iterations=30, device=device)
+    assert np.abs(wild).max() > 100 * np.abs(noisy.points).max()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        calm = smooth_points(noisy, method="implicit", lam=10.0, iterations=20, device=device)
+    assert np.isfinite(calm).all()
+    # (D + λ(D − W))⁻¹D is a non-negative matrix with unit row sums: y stays in the hull of x
+    lo, hi = noisy.bounds
+    assert np.all(calm >= lo - 1e-5) and np.all(calm <= hi + 1e-5)
+    spread = np.linalg.norm(calm - calm.mean(axis=0), axis=1).max()
+    assert spread < np.linalg.norm(noisy.points - noisy.points.mean(axis=0), axis=1).max()
+
+
+def test_taubin_keeps_volume_far_better_than_uniform(device, rng):
+    sphere = trimesh.creation.icosphere(3, radius=1.0)
+    mesh = Mesh(sphere.vertices + 0.01 * rng.standard_normal(sphere.vertices.shape), sphere.faces)
+    v0 = enclosed_volume(mesh)
+    uniform = smooth_points(mesh, method="uniform", lam=0.5, iterations=50, device=device)
+    taubin = smooth_points(mesh, method="taubin", lam=0.5, iterations=50, device=device)
+    change_uniform = abs(1 - enclosed_volume(mesh, uniform) / v0)
+    change_taubin = abs(1 - enclosed_volume(mesh, taubin) / v0)
+    # measured: uniform loses 57 % of the volume, Taubin changes it by 4.7 % (its pass band
+    # amplifies the lowest frequencies slightly)
+    assert change_uniform > 0.5
+    assert change_taubin < 0.06
+    assert change_taubin < change_uniform / 10
+
+
+def test_smoothing_reduces_noise(device, noisy):
+    radius = np.linalg.norm(noisy.points, axis=1)
+    smoothed = smooth_points(noisy, method="taubin", iterations=10, device=device)
+    assert np.linalg.norm(smoothed, axis=1).std() < 0.5 * radius.std()
+
+
+def test_check_lambda_ranges():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert check_lambda("uniform", 0.0) and check_lambda("uniform", 1.0)
+        assert check_lambda("cotan", 0.5)
+        assert check_lambda("taubin", 0.5, -0.53)
+        assert check_lambda("implicit", 1e6)
+    with pytest.warns(StabilityWarning, match=r"1 − 2λ = -2"):
+        assert not check_lambda("uniform", 1.5)
+    with pytest.warns(StabilityWarning, match="outside"):
+        assert not check_lambda("cotan", -0.2)
+    with pytest.warns(StabilityWarning, match="Taubin"):
+        assert not check_lambda("taubin", 1.0, -1.0)
+    with pytest.warns(StabilityWarning, match="μ < −λ"):
+        assert not check_lambda("taubin", 0.5, -0.3)
+    with pytest.raises(SmoothingError, match="λ >= 0"):
+        check_lambda("implicit", -0.1)
+    with pytest.raises(SmoothingError, match="unknown smoothing method"):
+        check_lambda("gaussian", 0.5)
+
+
+@pytest.mark.parametrize("method", ["uniform", "cotan", "taubin", "implicit"])
+def test_deterministic(device, noisy, method):
+    a = smooth_points(noisy, method=method, lam=0.5, iterations=4, device=device)
+    b = smooth_points(noisy, method=method, lam=0.5, iterations=4, device=device)
+    np.testing.assert_array_equal(a, b)
+
+
+def test_lambda_as_function_of_t_and_zero_iterations(device, noisy):
+    a = smooth_points(noisy, lam=lambda t: 0.2 + 0.6 * t, t=0.5, iterations=2, device=device)
+    b = smooth_points(noisy, lam=0.5, iterations=2, device=device)
+    np.testing.assert_array_equal(a, b)
+    same = smooth_points(noisy, iterations=0, device=device)
+    np.testing.assert_array_equal(same, noisy.points.astype(np.float32))
+    smoothed = smooth_mesh(noisy, iterations=2, device=device)
+    np.testing.assert_array_equal(smoothed.faces, noisy.faces)
+
+
+def test_bad_arguments(noisy):
+    with pytest.raises(SmoothingError, match="unknown smoothing method"):
+        LaplacianSmoother(noisy, method="bilateral")
+    with pytest.raises(SmoothingError, match="weights"):
+        LaplacianSmoother(noisy, method="uniform", weights="cotan")
+    with pytest.raises(SmoothingError, match="iterations"):
+        smooth_points(noisy, iterations=-1)

@@ -1,0 +1,160 @@
+"""The UsdSkel rig: USD's own skinning of the exported rig reproduces warpskin's baked points."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pxr import Usd, UsdGeom, UsdSkel
+
+from warpskin import Mesh
+from warpskin.animation import JointTrack, SkeletonAnimation, axis_angle_rotation
+from warpskin.deform.rigid import Rotate
+from warpskin.deform.skin import Skinning
+from warpskin.scene import Scene
+from warpskin.skeleton import Skeleton
+from warpskin.timeline import Timeline
+from warpskin.transforms import quat_from_axis_angle, rotation_about
+from warpskin.usd import bake_scene, baked_points, validate_file
+
+FRAMES = 6
+
+
+def tube(rings: int = 13, segments: int = 16, radius: float = 0.2, length: float = 2.0) -> Mesh:
+    """An open tube along +y from y = 0 to ``length``, counter-clockwise seen from outside."""
+    angles = 2 * np.pi * np.arange(segments) / segments
+    heights = np.linspace(0.0, length, rings)
+    points = np.array([[radius * np.cos(a), h, -radius * np.sin(a)] for h in heights for a in angles])
+    faces = []
+    for r in range(rings - 1):
+        for s in range(segments):
+            a, b = r * segments + s, r * segments + (s + 1) % segments
+            c, d = a + segments, b + segments
+            faces += [[a, b, d], [a, d, c]]
+    return Mesh(points, np.array(faces), name="tube")
+
+
+def branching_skeleton() -> Skeleton:
+    """root → spine → (neck → head, arm): 3 levels and a branch, given child-first."""
+    names = ["head", "arm", "neck", "spine", "root"]
+    parents = ["neck", "spine", "spine", "root", None]
+    positions = [(0, 2.0, 0), (0.1, 1.2, 0), (0, 1.5, 0), (0, 0.7, 0), (0, 0.0, 0)]
+    return Skeleton.from_positions(names, parents, positions)
+
+
+def animated_skinning(method: str) -> Skinning:
+    skeleton = branching_skeleton()
+    tracks = {
+        "spine": JointTrack(rotation=axis_angle_rotation((0, 0, 1), lambda t: 0.6 * t)),
+        "neck": JointTrack(rotation=axis_angle_rotation((0, 1, 0), lambda t: 2.0 * t),
+                           relative_rotation=True),
+        "head": JointTrack(translation=lambda t: (0.1 * t, 0.5, 0.0)),
+        "arm": JointTrack(rotation=axis_angle_rotation((1, 0, 0), lambda t: -1.0 * t)),
+    }
+    animation = SkeletonAnimation(skeleton, tracks)
+    return Skinning(skeleton, animation, method=method, weight_options={"influences": 3})
+
+
+def skinned_scene(method: str, *, placement: np.ndarray | None = None, after=()) -> Scene:
+    scene = Scene(f"skel_{method}", timeline=Timeline(FRAMES, 24.0))
+    scene.add(tube(), skinning=animated_skinning(method), deformers=list(after), name="tube",
+              transform=placement)
+    return scene
+
+
+def usd_skinned_points(path, frames: int) -> np.ndarray:
+    """``(frames, V, 3)`` points USD computes from the rig (UsdSkel's own skinning)."""
+    stage = Usd.Stage.Open(str(path))
+    cache = UsdSkel.Cache()
+    root = UsdSkel.Root(stage.GetPrimAtPath(f"{stage.GetDefaultPrim().GetPath()}/tube"))
+    cache.Populate(root, Usd.PrimDefaultPredicate)
+    mesh = stage.GetPrimAtPath(root.GetPath().AppendChild("mesh"))
+    query = cache.GetSkinningQuery(mesh)
+    skel_query = cache.GetSkelQuery(UsdSkel.Skeleton(stage.GetPrimAtPath(root.GetPath().AppendChild("skeleton"))))
+    rest = UsdGeom.Mesh(mesh).GetPointsAttr().Get()
+    out = []
+    for frame in range(frames):
+        transforms = skel_query.ComputeSkinningTransforms(frame)
+        points = UsdGeom.Mesh(mesh).GetPointsAttr().Get()
+        assert query.ComputeSkinnedPoints(transforms, points, frame)
+        out.append(np.asarray(points, dtype=np.float64))
+    assert len(rest) == len(out[0])
+    return np.stack(out)
+
+
+@pytest.mark.parametrize("method", ["lbs", "dqs"])
+def test_usd_skinning_reproduces_baked_points(tmp_path, method):
+    placement = rotation_about((0.0, 0.0, 0.0), (0, 1, 0), 0.3)
+    placement[:3, 3] = (1.0, 0.0, 0.5)
+    scene = skinned_scene(method, placement=placement)
+    path = tmp_path / f"rig_{method}.usdc"
+    result = bake_scene(scene, path, device="cpu", format="both")
+    assert result.format == "both" and not result.notes
+    assert [i for i in validate_file(path) if i.severity == "error"] == []
+    ours = baked_points(path, f"/skel_{method}/tube/baked").astype(np.float64)
+    theirs = usd_skinned_points(path, FRAMES)
+    size = scene.objects[0].mesh.diagonal
+    assert np.abs(ours[-1] - ours[0]).max() > 0.1 * size  # the pose really changes
+    for frame in range(FRAMES):
+        error = np.abs(theirs[frame] - ours[frame]).max()
+        assert error <= 1e-5 * size, f"frame {frame}: {error / size:.2e} of the mesh size"
+
+    stage = Usd.Stage.Open(str(path))
+    binding = UsdSkel.BindingAPI(stage.GetPrimAtPath(f"/skel_{method}/tube/mesh"))
+    expected = {"lbs": "classicLinear", "dqs": "dualQuaternion"}[method]
+    assert binding.GetSkinningMethodAttr().Get() == expected
+    assert binding.GetJointIndicesPrimvar().GetElementSize() == 3
+    weights = np.asarray(binding.GetJointWeightsPrimvar().Get()).reshape(-1, 3)
+    np.testing.assert_allclose(weights.sum(axis=1), 1.0, atol=1e-6)
+    baked = UsdGeom.Mesh(stage.GetPrimAtPath(f"/skel_{method}/tube/baked"))
+    assert baked.GetVisibilityAttr().Get() == UsdGeom.Tokens.invisible
+    assert list(baked.GetFaceVertexIndicesAttr().Get()) == list(
+        UsdGeom.Mesh(binding.GetPrim()).GetFaceVertexIndicesAttr().Get())
+
+
+def test_skeleton_and_animation_prims(tmp_path):
+    scene = skinned_scene("lbs")
+    path = tmp_path / "rig.usda"
+    assert bake_scene(scene, path, device="cpu").format == "skel"  # the default for pure skinning
+    stage = Usd.Stage.Open(str(path))
+    skeleton = scene.objects[0].skinning.skeleton
+    skel = UsdSkel.Skeleton(stage.GetPrimAtPath("/skel_lbs/tube/skeleton"))
+    joints = list(skel.GetJointsAttr().Get())
+    assert sorted(joints) == ["root", "root/spine", "root/spine/arm", "root/spine/neck",
+                              "root/spine/neck/head"]
+    assert joints == list(skeleton.joint_paths)
+    for k, joint in enumerate(joints):  # parents before children
+        parent = joint.rpartition("/")[0]
+        assert parent == "" or joints.index(parent) < k
+    bind = np.array([np.array(m).T for m in skel.GetBindTransformsAttr().Get()])
+    np.testing.assert_allclose(bind, skeleton.bind_world, atol=1e-12)
+    rest = np.array([np.array(m).T for m in skel.GetRestTransformsAttr().Get()])
+    np.testing.assert_allclose(rest, skeleton.rest_local, atol=1e-12)
+    anim = UsdSkel.Animation(stage.GetPrimAtPath("/skel_lbs/tube/animation"))
+    assert UsdSkel.BindingAPI(skel.GetPrim()).GetAnimationSourceRel().GetTargets() == [anim.GetPath()]
+    for attr in (anim.GetTranslationsAttr(), anim.GetRotationsAttr(), anim.GetScalesAttr()):
+        assert attr.GetTimeSamples() == [float(f) for f in range(FRAMES)]
+    # the neck turns by 2 t about +y on top of its (identity) rest rotation
+    neck = joints.index("root/spine/neck")
+    q = anim.GetRotationsAttr().Get(FRAMES - 1)[neck]
+    expected = quat_from_axis_angle((0, 1, 0), 2.0)
+    got = np.array([*q.GetImaginary(), q.GetReal()])
+    np.testing.assert_allclose(np.abs(np.dot(got, expected)), 1.0, atol=1e-6)
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/skel_lbs/tube/mesh"))
+    assert mesh.GetPointsAttr().GetNumTimeSamples() == 0
+    bones = UsdGeom.BasisCurves(stage.GetPrimAtPath("/skel_lbs/tube/helpers/bones"))
+    assert bones.GetTypeAttr().Get() == UsdGeom.Tokens.linear
+    assert list(bones.GetCurveVertexCountsAttr().Get()) == [2] * 4
+    assert UsdGeom.Imageable(bones).ComputePurpose() == UsdGeom.Tokens.guide
+
+
+def test_deformers_after_skinning_fall_back_to_a_point_cache(tmp_path):
+    scene = skinned_scene("lbs", after=[Rotate(lambda t: 0.5 * t, (0, 1, 0))])
+    path = tmp_path / "mixed.usda"
+    result = bake_scene(scene, path, device="cpu", format="skel")
+    assert result.notes and "does not reproduce" in result.notes[0]
+    stage = Usd.Stage.Open(str(path))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/skel_lbs/tube/mesh"))
+    assert mesh.GetPointsAttr().GetNumTimeSamples() == FRAMES
+    assert not stage.GetPrimAtPath("/skel_lbs/tube/skeleton")
+    bones = UsdGeom.BasisCurves(stage.GetPrimAtPath("/skel_lbs/tube/helpers/bones"))
+    assert bones.GetPointsAttr().GetNumTimeSamples() == FRAMES

@@ -1,0 +1,90 @@
+"""Enclosed volume against iterations for uniform, cotan, Taubin and implicit smoothing.
+
+Writes docs/img/smoothing_volume.png and prints the numbers quoted in docs/SURFACE.md.
+
+    .venv/bin/python tools/plot_smoothing.py [--mesh data/cow.off] [--iterations 100]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import warp as wp  # noqa: E402
+
+from warpskin.atomic import atomic_write_path  # noqa: E402
+from warpskin.io import load_mesh  # noqa: E402
+from warpskin.measures import enclosed_volume, surface_area  # noqa: E402
+from warpskin.smoothing import LaplacianSmoother  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: (label, method, λ) of each curve.
+RUNS = [
+    ("uniform λ=0.5", "uniform", 0.5),
+    ("cotan λ=0.5", "cotan", 0.5),
+    ("Taubin λ=0.5, μ=−0.53", "taubin", 0.5),
+    ("implicit λ=0.5", "implicit", 0.5),
+    ("implicit λ=5", "implicit", 5.0),
+]
+
+
+def volume_curve(mesh, method, lam, iterations):
+    """Relative volume and area after 0..iterations steps, and seconds per step."""
+    smoother = LaplacianSmoother(mesh, method=method, device="cpu")
+    a = wp.array(mesh.points.astype(np.float32), dtype=wp.vec3, device="cpu")
+    b = wp.empty_like(a)
+    v0, s0 = enclosed_volume(mesh), surface_area(mesh)
+    volumes, areas = [1.0], [1.0]
+    elapsed = 0.0
+    for _ in range(iterations):
+        start = time.perf_counter()
+        smoother.smooth(a, b, lam=lam, iterations=1)
+        wp.synchronize_device("cpu")
+        elapsed += time.perf_counter() - start
+        a, b = b, a
+        points = a.numpy()
+        volumes.append(enclosed_volume(mesh, points) / v0)
+        areas.append(surface_area(mesh, points) / s0)
+    return np.array(volumes), np.array(areas), elapsed / max(iterations, 1)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--mesh", default=str(ROOT / "data" / "cow.off"))
+    parser.add_argument("--iterations", type=int, default=100)
+    parser.add_argument("--out", default=str(ROOT / "docs" / "img" / "smoothing_volume.png"))
+    args = parser.parse_args()
+    wp.config.quiet = True
+    mesh = load_mesh(args.mesh)
+    n = args.iterations
+
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    print(f"{Path(args.mesh).name}: {mesh.vertex_count} vertices, {n} iterations")
+    print(f"  {'run':<24} {'V@10':>7} {'V@50':>7} {f'V@{n}':>7} {f'A@{n}':>7}  ms/step")
+    for label, method, lam in RUNS:
+        volumes, areas, seconds = volume_curve(mesh, method, lam, n)
+        ax.plot(np.arange(n + 1), volumes, label=label)
+        at = [volumes[min(k, n)] for k in (10, 50, n)]
+        print(f"  {label:<24} {at[0]:7.3f} {at[1]:7.3f} {at[2]:7.3f} {areas[-1]:7.3f}"
+              f"  {1e3 * seconds:7.2f}")
+    ax.set_xlabel("iterations")
+    ax.set_ylabel("enclosed volume / initial volume")
+    ax.set_title(f"Laplacian smoothing of {Path(args.mesh).name} ({mesh.vertex_count} vertices)")
+    ax.set_ylim(0, 1.1)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    with atomic_write_path(args.out) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

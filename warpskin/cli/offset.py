@@ -1,0 +1,41 @@
+"""``warpskin offset IN OUT --distance D``: move every vertex along its normal by D."""
+
+from __future__ import annotations
+
+import argparse
+
+from .smooth import resolve_device
+
+ORDER = 41
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "offset",
+        help="offset a mesh file along its vertex normals",
+        description="Write OUT with every vertex of IN moved to x + D n (n the unit vertex "
+        "normal), keeping vertex order and faces. A negative D moves inwards.",
+    )
+    parser.add_argument("input", metavar="IN", help="mesh file (.off, .obj, .ply, .stl, .glb)")
+    parser.add_argument("output", metavar="OUT", help="output mesh file")
+    parser.add_argument("--distance", type=float, required=True,
+                        help="offset D in the mesh's units (metres)")
+    parser.add_argument("--weighting", choices=("uniform", "area", "angle"), default="area",
+                        help="vertex-normal weighting (default: area)")
+    parser.add_argument("--device", default="cpu", help="Warp device: cpu (default) or cuda:0")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from ..deform.surface import NormalOffset
+    from ..io import load_mesh, save_mesh
+
+    device = resolve_device(args.device)
+    mesh = load_mesh(args.input)
+    moved = NormalOffset(args.distance, weighting=args.weighting).deform(mesh, device=device)
+    save_mesh(mesh.with_points(moved.astype(np.float64)), args.output)
+    print(f"{args.output}: offset {args.distance:g} along {args.weighting}-weighted normals, "
+          f"{mesh.vertex_count} vertices")
+    return 0

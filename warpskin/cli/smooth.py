@@ -1,0 +1,67 @@
+"""``warpskin smooth IN OUT``: Laplacian smoothing of a mesh file, keeping vertex order and faces."""
+
+from __future__ import annotations
+
+import argparse
+
+from ..errors import WarpskinError
+
+ORDER = 40
+
+
+class SurfaceCommandError(WarpskinError, ValueError):
+    """A ``smooth`` / ``offset`` option is invalid (e.g. an unknown Warp device)."""
+
+
+def resolve_device(name: str):
+    """The Warp device called ``name``, or a :class:`SurfaceCommandError` naming it."""
+    import warp as wp
+
+    wp.config.quiet = True  # no init banner on stdout: the command prints one summary line
+    try:
+        return wp.get_device(name)
+    except (RuntimeError, ValueError) as exc:
+        raise SurfaceCommandError(f"unknown Warp device {name!r}: {exc}") from None
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "smooth",
+        help="Laplacian-smooth a mesh file",
+        description="Smooth the vertices of IN and write OUT (format from its extension) with the "
+        "same vertex order and faces. Explicit methods are stable for 0 <= lambda <= 1 (Taubin: "
+        "0 < lambda < -mu); implicit is stable for any lambda >= 0.",
+    )
+    parser.add_argument("input", metavar="IN", help="mesh file (.off, .obj, .ply, .stl, .glb)")
+    parser.add_argument("output", metavar="OUT", help="output mesh file")
+    parser.add_argument("--method", choices=("uniform", "cotan", "taubin", "implicit"),
+                        default="uniform", help="smoothing operator (default: uniform)")
+    parser.add_argument("--lambda", dest="lam", type=float, default=0.5,
+                        help="step size lambda (default: 0.5)")
+    parser.add_argument("--mu", type=float, default=None,
+                        help="Taubin's second step (default: -0.53)")
+    parser.add_argument("--iterations", type=int, default=10,
+                        help="number of steps (default: 10)")
+    parser.add_argument("--weights", choices=("uniform", "cotan"), default=None,
+                        help="edge weights of taubin and implicit (default: uniform)")
+    parser.add_argument("--device", default="cpu", help="Warp device: cpu (default) or cuda:0")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..io import load_mesh, save_mesh
+    from ..measures import enclosed_volume
+    from ..smoothing import smooth_mesh
+
+    device = resolve_device(args.device)
+    if args.iterations < 0:
+        raise SurfaceCommandError(f"--iterations must be >= 0, got {args.iterations}")
+    mesh = load_mesh(args.input)
+    smoothed = smooth_mesh(mesh, method=args.method, lam=args.lam, iterations=args.iterations,
+                           mu=args.mu, weights=args.weights, device=device)
+    save_mesh(smoothed, args.output)
+    before, after = enclosed_volume(mesh), enclosed_volume(smoothed)
+    change = f" (volume {100 * (after / before - 1):+.2f} %)" if before else ""
+    print(f"{args.output}: {args.method} smoothing, lambda {args.lam:g}, "
+          f"{args.iterations} iteration(s), {mesh.vertex_count} vertices{change}")
+    return 0

@@ -1,0 +1,144 @@
+"""The skeletal skinning deformer: animation → forward kinematics → LBS or DQS, per frame.
+
+:meth:`Skinning.bind` computes the automatic weights when none were given, uploads the
+skeleton, the weights and every per-frame buffer; :meth:`Skinning.apply` samples the animation
+on the host into a preallocated (pinned, for CUDA) array, copies it to the device and launches
+FK, (for DQS) the dual quaternion conversion and the skinning kernel — no device allocation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import warp as wp
+
+from ..animation import SkeletonAnimation
+from ..errors import SkeletonError
+from ..kernels import skinning as skinning_kernels
+from ..launch import launch_elements
+from ..mesh import Mesh
+from ..skeleton import DeviceSkeleton, Skeleton
+from ..skinning import DualQuatBuffers, check_method
+from ..timeline import FrameTime
+from ..weights import SkinWeights, compute_skin_weights
+from .base import Deformer, SphereHelper
+
+__all__ = ["Skinning"]
+
+
+class Skinning(Deformer):
+    """Skin the mesh with a skeleton, its animation and skinning weights.
+
+    Args:
+        skeleton: The skeleton (bind pose = rest pose, in mesh coordinates).
+        animation: Joint tracks; the rest pose throughout when None.
+        weights: Skinning weights; computed in :meth:`bind` by
+            :func:`warpskin.weights.compute_skin_weights` when None.
+        method: ``"lbs"`` (linear blend) or ``"dqs"`` (dual quaternion).
+        weight_options: Keyword arguments for ``compute_skin_weights`` (``influences``,
+            ``falloff``, ``power``, ``radius``, ``leaf_length``, ``deforming`` ...).
+        joint_helper_radius: Radius (metres) of the spheres :meth:`helpers` draws at the posed
+            joints; none are drawn when None.
+
+    Attributes:
+        weights: The :class:`SkinWeights` in use (set by :meth:`bind` when computed).
+        device_skeleton: FK buffers on the bound device (``local``, ``world``, ``skin``).
+    """
+
+    name = "skinning"
+
+    def __init__(
+        self,
+        skeleton: Skeleton,
+        animation: SkeletonAnimation | None = None,
+        weights: SkinWeights | None = None,
+        *,
+        method: str = "lbs",
+        weight_options: Mapping[str, Any] | None = None,
+        joint_helper_radius: float | None = None,
+    ):
+        if not isinstance(skeleton, Skeleton):
+            raise SkeletonError("Skinning needs a warpskin.skeleton.Skeleton")
+        if animation is not None and animation.skeleton is not skeleton:
+            raise SkeletonError("the animation belongs to another skeleton")
+        self.skeleton = skeleton
+        self.animation = animation if animation is not None else SkeletonAnimation(skeleton)
+        self.weights = weights
+        self.method = check_method(method)
+        self.weight_options = dict(weight_options or {})
+        self.joint_helper_radius = joint_helper_radius
+        self.device_skeleton: DeviceSkeleton | None = None
+
+    def bind(self, mesh: Mesh, device: wp.context.Device | str | None = None) -> None:
+        super().bind(mesh, device)
+        if self.weights is None:
+            self.weights = compute_skin_weights(
+                mesh, self.skeleton, device=self.device, **self.weight_options
+            )
+        self.weights.check(mesh.vertex_count, self.skeleton.joint_count)
+        self.device_skeleton = self.skeleton.to_device(self.device)
+        self._joint_indices, self._joint_weights = self.weights.to_device(self.device)
+        count = self.skeleton.joint_count
+        self._dual_quats = DualQuatBuffers.allocate(count, self.device)
+        self._local64 = np.empty((count, 4, 4))
+        if self.device.is_cpu:
+            self._staging = self.device_skeleton.local
+        else:
+            self._staging = wp.empty(count, dtype=wp.mat44, device="cpu", pinned=True)
+        self._staging_view = self._staging.numpy()
+
+    def pose(self, time: FrameTime) -> None:
+        """Sample the animation at ``time`` and run FK into :attr:`device_skeleton` (no allocation)."""
+        if self.device_skeleton is None:
+            raise SkeletonError("Skinning.bind must be called before apply")
+        self.animation.sample_local(time, out=self._local64)
+        self._staging_view[...] = self._local64
+        dev = self.device_skeleton
+        if self._staging is not dev.local:
+            wp.copy(dev.local, self._staging)
+        dev.update()
+
+    def apply(self, points_in: wp.array, points_out: wp.array, time: FrameTime) -> None:
+        self.pose(time)
+        skin = self.device_skeleton.skin
+        count = points_in.shape[0]
+        if self.method == "lbs":
+            launch_elements(
+                skinning_kernels.skin_points_lbs_kernel,
+                count,
+                inputs=[points_in, self._joint_indices, self._joint_weights, skin],
+                outputs=[points_out],
+                device=self.device,
+            )
+            return
+        dq = self._dual_quats
+        launch_elements(
+            skinning_kernels.convert_skin_dual_quats_kernel,
+            self.skeleton.joint_count,
+            inputs=[skin],
+            outputs=[dq.real, dq.dual, dq.stretch],
+            device=self.device,
+        )
+        launch_elements(
+            skinning_kernels.skin_points_dqs_kernel,
+            count,
+            inputs=[points_in, self._joint_indices, self._joint_weights, dq.real, dq.dual, dq.stretch],
+            outputs=[points_out],
+            device=self.device,
+        )
+
+    def joint_positions(self, time: FrameTime) -> np.ndarray:
+        """``(J, 3)`` float64 posed joint positions at ``time`` (host FK, for display)."""
+        local = self.animation.sample_local(time)
+        return self.skeleton.world_transforms(local)[:, :3, 3]
+
+    def helpers(self, time: FrameTime) -> list[SphereHelper]:
+        if self.joint_helper_radius is None:
+            return []
+        positions = self.joint_positions(time)
+        return [
+            SphereHelper(name=f"joint_{name}", center=p, radius=float(self.joint_helper_radius))
+            for name, p in zip(self.skeleton.names, positions, strict=True)
+        ]

@@ -1,0 +1,225 @@
+"""Face and vertex normals of a triangle mesh, computed by Warp kernels.
+
+Two levels of API:
+
+* :func:`compute_vertex_normals` / :func:`vertex_normals` take a :class:`~warpskin.mesh.Mesh`
+  (or a :class:`~warpskin.mesh.DeviceMesh`) and optional points, validate, warn about isolated
+  vertices and return a ``wp.array`` (or a numpy array);
+* :func:`launch_vertex_normals` is the per-frame inner call: a ``DeviceMesh``, a points
+  ``wp.array`` and a preallocated output, no validation, no allocation, no host sync.
+
+A vertex normal is the normalized sum of the normals of the faces around the vertex (its
+1-star), each weighted by
+
+* ``"uniform"``: 1 (the plain mean of unit face normals);
+* ``"area"``: the face's area (the un-normalized cross product of two edges);
+* ``"angle"``: the face's interior angle at the vertex (Thürmer & Wüthrich), which does not
+  change when a face is split.
+
+A vertex used by no face (isolated) gets the zero normal, never NaN.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import warp as wp
+
+from .errors import MeshError, MeshWarning
+from .kernels import normals as kn
+from .launch import launch_elements
+from .mesh import DeviceMesh, Mesh
+
+__all__ = [
+    "WEIGHTINGS",
+    "compute_face_normals",
+    "compute_vertex_normals",
+    "launch_vertex_normals",
+    "vertex_normals",
+    "weighting_code",
+]
+
+#: The vertex-normal weightings, by name, and the kernel's code for each.
+WEIGHTINGS = {"uniform": 0, "area": 1, "angle": 2}
+
+
+def weighting_code(weighting: str) -> int:
+    """Kernel code of a weighting name.
+
+    Raises:
+        MeshError: For an unknown name.
+    """
+    try:
+        return WEIGHTINGS[weighting]
+    except (KeyError, TypeError):
+        raise MeshError(
+            f"unknown normal weighting {weighting!r}; expected one of {', '.join(WEIGHTINGS)}"
+        ) from None
+
+
+def launch_vertex_normals(
+    device_mesh: DeviceMesh, points: wp.array, out: wp.array, *, weighting: str = "area"
+) -> wp.array:
+    """Per-frame vertex normals: one kernel launch, no allocation, no validation.
+
+    Args:
+        device_mesh: Static arrays of the mesh on the device of ``points``.
+        points: ``(V,)`` ``wp.vec3`` current positions (metres).
+        out: ``(V,)`` ``wp.vec3`` output buffer, written with unit normals (zero if isolated).
+        weighting: ``"uniform"``, ``"area"`` or ``"angle"``.
+
+    Returns:
+        ``out``.
+    """
+    launch_elements(
+        kn.compute_vertex_normals_kernel,
+        device_mesh.vertex_count,
+        inputs=[
+            points,
+            device_mesh.faces,
+            device_mesh.star_offsets,
+            device_mesh.star_faces,
+            weighting_code(weighting),
+        ],
+        outputs=[out],
+        device=points.device,
+    )
+    return out
+
+
+def _resolve(mesh, points, device) -> tuple[DeviceMesh, wp.array, Mesh | None]:
+    """The device mesh and device points of ``mesh`` with optional replacement ``points``."""
+    host = mesh if isinstance(mesh, Mesh) else None
+    if host is not None:
+        device_mesh = host.to_device(device)
+    elif isinstance(mesh, DeviceMesh):
+        device_mesh = mesh
+        if device is not None and wp.get_device(device) != mesh.device:
+            raise MeshError(f"device mesh lives on {mesh.device}, not on {wp.get_device(device)}")
+    else:
+        raise MeshError(f"expected a Mesh or DeviceMesh, got {type(mesh).__name__}")
+    v = device_mesh.vertex_count
+    if points is None:
+        return device_mesh, device_mesh.points, host
+    if isinstance(points, wp.array):
+        if points.dtype != wp.vec3 or points.shape != (v,):
+            raise MeshError(f"points must be a ({v},) wp.vec3 array, got {points.shape} {points.dtype}")
+        if points.device != device_mesh.device:
+            raise MeshError(f"points live on {points.device}, the mesh on {device_mesh.device}")
+        return device_mesh, points, host
+    array = np.asarray(points, dtype=np.float32)
+    if array.shape != (v, 3):
+        raise MeshError(f"points must have shape ({v}, 3), got {array.shape}")
+    if not np.isfinite(array).all():
+        bad = int(np.argmin(np.isfinite(array).all(axis=1)))
+        raise MeshError(f"vertex {bad} has a non-finite coordinate: {array[bad].tolist()}")
+    return device_mesh, wp.array(array, dtype=wp.vec3, device=device_mesh.device), host
+
+
+def _check_out(out: wp.array | None, count: int, device: wp.context.Device) -> wp.array:
+    if out is None:
+        return wp.empty(count, dtype=wp.vec3, device=device)
+    if out.dtype != wp.vec3 or out.shape != (count,) or out.device != device:
+        raise MeshError(
+            f"out must be a ({count},) wp.vec3 array on {device}, got {out.shape} {out.dtype} "
+            f"on {out.device}"
+        )
+    return out
+
+
+def _isolated_count(mesh: Mesh | None, device_mesh: DeviceMesh) -> int:
+    if mesh is not None:
+        return int(np.count_nonzero(mesh.topology.isolated_vertices))
+    offsets = device_mesh.star_offsets.numpy()
+    return int(np.count_nonzero(np.diff(offsets) == 0))
+
+
+def compute_vertex_normals(
+    mesh: Mesh | DeviceMesh,
+    points: wp.array | np.ndarray | None = None,
+    *,
+    weighting: str = "area",
+    device: wp.context.Device | str | None = None,
+    out: wp.array | None = None,
+) -> wp.array:
+    """Unit vertex normals from the 1-star of each vertex.
+
+    Args:
+        mesh: The mesh (uploaded to ``device`` once and cached) or its device copy.
+        points: ``(V, 3)`` positions (numpy) or ``(V,)`` ``wp.vec3`` array on the mesh's
+            device; the mesh's own points when None.
+        weighting: ``"uniform"``, ``"area"`` (default) or ``"angle"``.
+        device: Warp device for a host :class:`Mesh`; Warp's default when None.
+        out: Optional ``(V,)`` ``wp.vec3`` buffer to write into (reused, not reallocated).
+
+    Returns:
+        ``(V,)`` ``wp.vec3`` unit normals; zero for isolated vertices.
+
+    Warns:
+        MeshWarning: With the number of isolated vertices, when there are any.
+
+    Raises:
+        MeshError: For an unknown weighting or points / out of the wrong shape or device.
+    """
+    code = weighting_code(weighting)
+    device_mesh, device_points, host = _resolve(mesh, points, device)
+    out = _check_out(out, device_mesh.vertex_count, device_mesh.device)
+    isolated = _isolated_count(host, device_mesh)
+    if isolated:
+        warnings.warn(
+            f"{isolated} isolated vertex(es) (in no face) get a zero normal",
+            MeshWarning,
+            stacklevel=2,
+        )
+    launch_elements(
+        kn.compute_vertex_normals_kernel,
+        device_mesh.vertex_count,
+        inputs=[device_points, device_mesh.faces, device_mesh.star_offsets,
+                device_mesh.star_faces, code],
+        outputs=[out],
+        device=device_mesh.device,
+    )
+    return out
+
+
+def vertex_normals(
+    mesh: Mesh,
+    points: np.ndarray | None = None,
+    *,
+    weighting: str = "area",
+    device: wp.context.Device | str | None = None,
+) -> np.ndarray:
+    """Numpy convenience of :func:`compute_vertex_normals`: ``(V, 3)`` float32 unit normals."""
+    normals = compute_vertex_normals(mesh, points, weighting=weighting, device=device)
+    return normals.numpy()
+
+
+def compute_face_normals(
+    mesh: Mesh | DeviceMesh,
+    points: wp.array | np.ndarray | None = None,
+    *,
+    device: wp.context.Device | str | None = None,
+    out: wp.array | None = None,
+) -> wp.array:
+    """Unit normals of the counter-clockwise triangles.
+
+    Args:
+        mesh: The mesh or its device copy.
+        points: Optional replacement positions, as in :func:`compute_vertex_normals`.
+        device: Warp device for a host :class:`Mesh`.
+        out: Optional ``(F,)`` ``wp.vec3`` buffer to reuse.
+
+    Returns:
+        ``(F,)`` ``wp.vec3`` unit face normals; zero for degenerate (zero-area) faces.
+    """
+    device_mesh, device_points, _ = _resolve(mesh, points, device)
+    out = _check_out(out, device_mesh.face_count, device_mesh.device)
+    launch_elements(
+        kn.compute_face_normals_kernel,
+        device_mesh.face_count,
+        inputs=[device_points, device_mesh.faces],
+        outputs=[out],
+        device=device_mesh.device,
+    )
+    return out

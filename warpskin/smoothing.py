@@ -1,0 +1,366 @@
+"""Laplacian smoothing of a mesh's points with Warp kernels.
+
+One explicit step, for vertex ``i`` with 1-ring ``N(i)`` and edge weights ``w_ij``::
+
+    y_i = (1 − λ)·x_i + λ·Σ_j w_ij x_j / Σ_j w_ij
+
+a convex combination of ``x_i`` and the weighted barycentre of its neighbours when
+``λ ∈ [0, 1]``. (The lab's handout writes the step as ``x_i + λ'/|N(i)| Σ_j (x_i − x_j)``; its
+``λ'`` is this ``λ`` negated, so its smoothing range is ``λ' ∈ [−1, 0]``.)
+
+Methods:
+
+* ``"uniform"``: ``w_ij = 1`` (the umbrella operator);
+* ``"cotan"``: ``w_ij = (cot α_ij + cot β_ij) / 2`` from the current points, negative weights
+  clamped to 0 (then normalized by their sum, so the step is still a convex combination);
+* ``"taubin"``: a ``λ`` step then a ``μ`` step (``μ < −λ < 0``), which cancels the shrinkage;
+* ``"implicit"``: backward Euler ``(I − λL)·y = x`` with ``L = D⁻¹W − I``, solved in the
+  symmetric form ``(D + λ(D − W))·y = D·x`` with Warp's sparse matrices and conjugate gradient;
+  stable for every ``λ ≥ 0``.
+
+For the explicit operators a mode of "frequency" ``k ∈ [0, 2]`` (an eigenvector of ``I − D⁻¹W``
+with eigenvalue ``k``) is multiplied per step by ``1 − λk``: ``|1 − λk| ≤ 1`` for all ``k``
+exactly when ``λ ∈ [0, 1]``; beyond it the highest frequencies (``k`` near 2, factor
+``1 − 2λ``) grow. :func:`check_lambda` warns with :class:`~warpskin.errors.StabilityWarning`.
+
+:class:`LaplacianSmoother` is the per-frame API (buffers allocated once); :func:`smooth_points`
+and :func:`smooth_mesh` are one-shot conveniences.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import warp as wp
+
+from .errors import StabilityWarning, WarpskinError
+from .kernels import smoothing as ks
+from .launch import launch_elements
+from .mesh import DeviceMesh, Mesh
+from .params import Param, evaluate
+
+__all__ = [
+    "METHODS",
+    "DEFAULT_MU",
+    "LaplacianSmoother",
+    "SmoothingError",
+    "check_lambda",
+    "explicit_factor",
+    "smooth_mesh",
+    "smooth_points",
+    "taubin_factor",
+]
+
+#: The smoothing methods.
+METHODS = ("uniform", "cotan", "taubin", "implicit")
+#: Taubin's μ for λ = 0.5: pass-band frequency k_pb = 1/λ + 1/μ ≈ 0.113.
+DEFAULT_MU = -0.53
+
+
+class SmoothingError(WarpskinError, ValueError):
+    """A smoothing method or parameter is invalid."""
+
+
+def explicit_factor(lam: float, k: np.ndarray | float) -> np.ndarray | float:
+    """Per-step gain ``1 − λk`` of an explicit step on a mode of frequency ``k ∈ [0, 2]``."""
+    return 1.0 - lam * np.asarray(k)
+
+
+def taubin_factor(lam: float, mu: float, k: np.ndarray | float) -> np.ndarray | float:
+    """Gain ``(1 − λk)(1 − μk)`` of one Taubin iteration on a mode of frequency ``k``."""
+    k = np.asarray(k)
+    return (1.0 - lam * k) * (1.0 - mu * k)
+
+
+def check_lambda(method: str, lam: float, mu: float | None = None, *, stacklevel: int = 2) -> bool:
+    """Check ``λ`` (and ``μ``) against the stable range of ``method``.
+
+    Args:
+        method: One of :data:`METHODS`.
+        lam: The step's λ.
+        mu: Taubin's μ (only for ``"taubin"``).
+        stacklevel: Passed to :func:`warnings.warn`.
+
+    Returns:
+        True when the parameters are in the stable range.
+
+    Warns:
+        StabilityWarning: Naming the range and why, when an explicit method leaves it.
+
+    Raises:
+        SmoothingError: For an unknown method, a non-finite λ, or λ < 0 with ``"implicit"``
+            (the system is then no longer positive definite).
+    """
+    if method not in METHODS:
+        raise SmoothingError(f"unknown smoothing method {method!r}; expected one of {', '.join(METHODS)}")
+    lam = float(lam)
+    if not np.isfinite(lam):
+        raise SmoothingError(f"smoothing λ must be finite, got {lam}")
+    if method == "implicit":
+        if lam < 0:
+            raise SmoothingError(
+                f"implicit smoothing needs λ >= 0 (I − λL is positive definite only then), got {lam}"
+            )
+        return True
+    if method in ("uniform", "cotan"):
+        if 0.0 <= lam <= 1.0:
+            return True
+        warnings.warn(
+            f"λ = {lam:g} is outside [0, 1], the stable range of explicit {method} Laplacian "
+            f"smoothing: each step multiplies a mode of frequency k ∈ [0, 2] by 1 − λk, whose "
+            f"magnitude exceeds 1 for the highest frequencies (1 − 2λ = {1 - 2 * lam:g}), so "
+            f"those modes grow instead of decaying",
+            StabilityWarning,
+            stacklevel=stacklevel,
+        )
+        return False
+    mu = DEFAULT_MU if mu is None else float(mu)
+    if not np.isfinite(mu):
+        raise SmoothingError(f"Taubin μ must be finite, got {mu}")
+    k = np.linspace(0.0, 2.0, 2001)
+    gain = np.abs(taubin_factor(lam, mu, k))
+    problems = []
+    if not (lam > 0 and mu < -lam):
+        problems.append("Taubin smoothing needs λ > 0 and μ < −λ (else it shrinks or sharpens)")
+    else:
+        k_pb = 1.0 / lam + 1.0 / mu
+        stop = gain[k >= k_pb]
+        if stop.size and stop.max() > 1.0:
+            problems.append(
+                f"the gain (1 − λk)(1 − μk) reaches {stop.max():.3g} > 1 above the pass band "
+                f"k_pb = {k_pb:.3g}, so high frequencies grow"
+            )
+    if not problems:
+        return True
+    warnings.warn(
+        f"Taubin λ = {lam:g}, μ = {mu:g} are outside the stable range: " + "; ".join(problems),
+        StabilityWarning,
+        stacklevel=stacklevel,
+    )
+    return False
+
+
+class LaplacianSmoother:
+    """Smoothing bound to one mesh on one device; :meth:`smooth` allocates nothing.
+
+    Args:
+        mesh: The mesh (uploaded and cached) or its device copy.
+        method: ``"uniform"``, ``"cotan"``, ``"taubin"`` or ``"implicit"``.
+        weights: Edge weights of ``"taubin"`` and ``"implicit"``: ``"uniform"`` (default) or
+            ``"cotan"``. Fixed by ``method`` for the other two.
+        clamp_negative: Clamp negative cotangent weights to 0 (default; needed for a convex
+            combination and a positive-definite implicit system).
+        tolerance: Relative residual at which conjugate gradient stops (implicit).
+        max_cg_iterations: Cap on conjugate-gradient iterations per solve (implicit).
+        device: Warp device for a host :class:`Mesh`.
+
+    Raises:
+        SmoothingError: For an unknown method or weights.
+    """
+
+    def __init__(
+        self,
+        mesh: Mesh | DeviceMesh,
+        *,
+        method: str = "uniform",
+        weights: str | None = None,
+        clamp_negative: bool = True,
+        tolerance: float = 1e-6,
+        max_cg_iterations: int = 500,
+        device: wp.context.Device | str | None = None,
+    ):
+        if method not in METHODS:
+            raise SmoothingError(
+                f"unknown smoothing method {method!r}; expected one of {', '.join(METHODS)}"
+            )
+        if method in ("uniform", "cotan"):
+            if weights not in (None, method):
+                raise SmoothingError(f"method {method!r} fixes weights={method!r}, got {weights!r}")
+            weights = method
+        weights = weights or "uniform"
+        if weights not in ("uniform", "cotan"):
+            raise SmoothingError(f"unknown smoothing weights {weights!r}; expected uniform or cotan")
+        self.device_mesh = mesh.to_device(device) if isinstance(mesh, Mesh) else mesh
+        self.device = self.device_mesh.device
+        self.method = method
+        self.weights = weights
+        self.clamp_negative = bool(clamp_negative)
+        dm = self.device_mesh
+        v = dm.vertex_count
+        self._ring_weights = wp.ones(dm.ring_vertices.shape[0], dtype=wp.float32, device=self.device)
+        self._buffers = [wp.empty(v, dtype=wp.vec3, device=self.device) for _ in range(2)]
+        self._solver = None
+        if method == "implicit":
+            self._bind_implicit(tolerance, max_cg_iterations)
+
+    # -- implicit system -----------------------------------------------------------------
+    def _bind_implicit(self, tolerance: float, max_cg_iterations: int) -> None:
+        import warp.sparse as sparse
+        from warp.optim.linear import aslinearoperator, cg
+
+        dm = self.device_mesh
+        v = dm.vertex_count
+        ring_offsets = dm.ring_offsets.numpy()
+        ring_vertices = dm.ring_vertices.numpy()
+        rows = np.concatenate([np.repeat(np.arange(v), np.diff(ring_offsets)), np.arange(v)])
+        cols = np.concatenate([ring_vertices, np.arange(v)])
+        order = np.lexsort((cols, rows))
+        rows, cols = rows[order].astype(np.int32), cols[order].astype(np.int32)
+        values = wp.zeros(rows.shape[0], dtype=wp.mat33, device=self.device)
+        matrix = sparse.bsr_from_triplets(
+            v, v,
+            wp.array(rows, dtype=wp.int32, device=self.device),
+            wp.array(cols, dtype=wp.int32, device=self.device),
+            values,
+            prune_numerical_zeros=False,
+        )
+        expected_offsets = np.zeros(v + 1, dtype=np.int64)
+        np.cumsum(np.bincount(rows, minlength=v), out=expected_offsets[1:])
+        if not (np.array_equal(matrix.offsets.numpy()[: v + 1], expected_offsets)
+                and np.array_equal(matrix.columns.numpy()[: rows.shape[0]], cols)):
+            raise SmoothingError("internal: sparse matrix layout differs from the 1-ring CSR")
+        self._matrix = matrix
+        self._inverse_diagonal = wp.ones(v, dtype=wp.vec3, device=self.device)
+        self._rhs = wp.zeros(v, dtype=wp.vec3, device=self.device)
+        self._solution = wp.zeros(v, dtype=wp.vec3, device=self.device)
+        self._preconditioner = aslinearoperator(self._inverse_diagonal)
+        self._solver = cg(
+            matrix, self._rhs, self._solution, tol=tolerance, maxiter=max_cg_iterations,
+            M=self._preconditioner, use_cuda_graph=False, run=False,
+        )
+        #: (iterations, residual norm, absolute tolerance) of the last conjugate-gradient solve.
+        self.last_solve: tuple[int, float, float] | None = None
+
+    # -- steps -------------------------------------------------------------------------------
+    def _update_weights(self, points: wp.array) -> None:
+        if self.weights != "cotan":
+            return
+        dm = self.device_mesh
+        launch_elements(
+            ks.compute_cotan_weights_kernel,
+            dm.vertex_count,
+            inputs=[points, dm.faces, dm.star_offsets, dm.star_faces, dm.ring_offsets,
+                    dm.ring_vertices, int(self.clamp_negative)],
+            outputs=[self._ring_weights],
+            device=self.device,
+        )
+
+    def _explicit_step(self, source: wp.array, target: wp.array, lam: float) -> None:
+        self._update_weights(source)
+        dm = self.device_mesh
+        launch_elements(
+            ks.smooth_points_kernel,
+            dm.vertex_count,
+            inputs=[source, dm.ring_offsets, dm.ring_vertices, self._ring_weights, float(lam)],
+            outputs=[target],
+            device=self.device,
+        )
+
+    def _implicit_step(self, source: wp.array, target: wp.array, lam: float) -> None:
+        self._update_weights(source)
+        dm = self.device_mesh
+        m = self._matrix
+        launch_elements(
+            ks.fill_implicit_system_kernel,
+            dm.vertex_count,
+            inputs=[source, dm.ring_offsets, self._ring_weights, float(lam), m.offsets, m.columns],
+            outputs=[m.values, self._inverse_diagonal, self._rhs],
+            device=self.device,
+        )
+        wp.copy(target, source)  # initial guess: the current points
+        iterations, residual, atol = self._solver(b=self._rhs, x=target)
+        self.last_solve = (int(iterations), float(residual), float(atol))
+
+    def smooth(
+        self,
+        points_in: wp.array,
+        points_out: wp.array,
+        *,
+        lam: float,
+        iterations: int = 1,
+        mu: float | None = None,
+        warn: bool = True,
+    ) -> wp.array:
+        """Smooth ``points_in`` ``iterations`` times into ``points_out``.
+
+        Args:
+            points_in: ``(V,)`` ``wp.vec3`` positions (not modified).
+            points_out: ``(V,)`` ``wp.vec3`` output, distinct from ``points_in``.
+            lam: The step's λ (see the module docstring for each method's range).
+            iterations: Number of steps (Taubin: λ|μ pairs; implicit: solves), ``>= 0``.
+            mu: Taubin's μ; :data:`DEFAULT_MU` when None.
+            warn: Check λ (and μ) with :func:`check_lambda`.
+
+        Returns:
+            ``points_out``.
+
+        Raises:
+            SmoothingError: For a negative iteration count or an invalid λ.
+        """
+        iterations = int(iterations)
+        if iterations < 0:
+            raise SmoothingError(f"iterations must be >= 0, got {iterations}")
+        mu = DEFAULT_MU if mu is None else float(mu)
+        if warn:
+            check_lambda(self.method, lam, mu, stacklevel=3)
+        elif self.method == "implicit" and lam < 0:
+            check_lambda(self.method, lam)
+        if iterations == 0:
+            wp.copy(points_out, points_in)
+            return points_out
+        if self.method == "taubin":
+            steps = [lam, mu] * iterations
+        else:
+            steps = [lam] * iterations
+        step = self._implicit_step if self.method == "implicit" else self._explicit_step
+        source = points_in
+        for n, value in enumerate(steps):
+            target = points_out if n == len(steps) - 1 else self._buffers[n % 2]
+            step(source, target, value)
+            source = target
+        return points_out
+
+
+def smooth_points(
+    mesh: Mesh,
+    points: np.ndarray | None = None,
+    *,
+    method: str = "uniform",
+    lam: Param = 0.5,
+    iterations: int = 1,
+    mu: float | None = None,
+    weights: str | None = None,
+    t: float = 0.0,
+    device: wp.context.Device | str | None = None,
+) -> np.ndarray:
+    """Smoothed copy of a mesh's points (one-shot convenience of :class:`LaplacianSmoother`).
+
+    Args:
+        mesh: The mesh.
+        points: ``(V, 3)`` starting positions; the mesh's points by default.
+        method: One of :data:`METHODS`.
+        lam: λ: a number, a function of ``t`` or :class:`~warpskin.params.Keyframes`.
+        iterations: Number of steps.
+        mu: Taubin's μ.
+        weights: Weights of taubin / implicit (``"uniform"`` or ``"cotan"``).
+        t: Normalized time at which ``lam`` is evaluated.
+        device: Warp device.
+
+    Returns:
+        ``(V, 3)`` float32 smoothed positions.
+    """
+    smoother = LaplacianSmoother(mesh, method=method, weights=weights, device=device)
+    source = mesh.points if points is None else np.asarray(points)
+    if source.shape != (mesh.vertex_count, 3):
+        raise SmoothingError(f"points must have shape ({mesh.vertex_count}, 3), got {source.shape}")
+    points_in = wp.array(source.astype(np.float32), dtype=wp.vec3, device=smoother.device)
+    points_out = wp.empty_like(points_in)
+    smoother.smooth(points_in, points_out, lam=float(evaluate(lam, t)), iterations=iterations,
+                    mu=mu)
+    return points_out.numpy()
+
+
+def smooth_mesh(mesh: Mesh, **kwargs) -> Mesh:
+    """A new mesh with the points of :func:`smooth_points` (same faces and vertex order)."""
+    return mesh.with_points(smooth_points(mesh, **kwargs).astype(np.float64))

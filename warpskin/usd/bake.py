@@ -1,0 +1,288 @@
+"""Bake a scene to a time-sampled USD file: a point cache, a UsdSkel rig, or both.
+
+The stage is written to a temporary file next to the output (same extension, so the same
+format) and renamed at the end: an interrupted bake never leaves a truncated file nor replaces a
+good one.
+
+Layout of a baked file (``/<scene>`` is the default prim)::
+
+    /<scene>                    Xform
+        /<object>               Xform (point cache) or SkelRoot (rig); the object's placement
+            /mesh               Mesh: topology once; points, normals, extent every frame
+                                (rig: rest points, SkelBindingAPI, skinned by USD)
+            /skeleton           Skeleton (rig): joints, bind and rest transforms
+            /animation          SkelAnimation (rig): translations, rotations, scales per frame
+            /baked              Mesh, invisible (format "both"): warpskin's own points per frame
+            /helpers            Xform, purpose guide: influence spheres, bones as curves
+"""
+
+from __future__ import annotations
+
+import os
+import time as _time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+from ..atomic import atomic_write_path
+from ..errors import OutputError, SceneError
+from ..scene import Evaluator, Model, ObjectState, Scene, SceneObject
+from .helpers import BoneCurvesWriter, SphereHelperWriter, bone_segments
+from .points import PointCacheWriter
+from .stage import check_usd_path, create_stage, set_transform
+
+__all__ = ["FORMATS", "BakeResult", "bake_scene", "baked_points", "choose_format"]
+
+#: The output formats of :func:`bake_scene`.
+FORMATS = ("points", "skel", "both")
+
+
+@dataclass
+class BakeResult:
+    """What a bake wrote and how long it took.
+
+    Attributes:
+        path: The written file.
+        format: ``"points"``, ``"skel"`` or ``"both"``.
+        frames: Frames written.
+        vertices: Vertices over all objects.
+        device: Warp device the frames were evaluated on.
+        evaluate_seconds: Time in :meth:`Evaluator.step` (device work, synchronized).
+        write_seconds: Time copying frames into USD (``Vt`` arrays, time samples).
+        save_seconds: Time serializing the stage to disk.
+        setup_seconds: Binding the scene and a first, untimed step (kernel loading/compiling).
+        total_seconds: Wall time of the whole bake (including binding the scene).
+        file_size: Bytes of the written file.
+        notes: Remarks for the user (e.g. a rig that does not reproduce the scene alone).
+    """
+
+    path: Path
+    format: str
+    frames: int
+    vertices: int
+    device: str
+    evaluate_seconds: float = 0.0
+    write_seconds: float = 0.0
+    save_seconds: float = 0.0
+    setup_seconds: float = 0.0
+    total_seconds: float = 0.0
+    file_size: int = 0
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def ms_per_frame(self) -> float:
+        """Wall milliseconds per frame of the whole bake."""
+        return 1000.0 * self.total_seconds / max(self.frames, 1)
+
+
+def choose_format(scene: Scene, requested: str | None) -> str:
+    """The format to bake ``scene`` in when the user asked for ``requested`` (None: default).
+
+    The default is ``"skel"`` for a skeletal scene whose skinned objects have no deformer after
+    the skinning, ``"points"`` otherwise.
+
+    Raises:
+        SceneError: For an unknown format.
+    """
+    if requested is None:
+        skinned = [obj for obj in scene.objects if obj.skinning is not None]
+        if skinned and all(obj.skin_only for obj in skinned):
+            return "skel"
+        return "points"
+    if requested not in FORMATS:
+        raise SceneError(f"unknown format {requested!r}; expected one of {', '.join(FORMATS)}")
+    return requested
+
+
+class _ObjectWriter:
+    """Everything written for one scene object."""
+
+    def __init__(self, stage, root_path, obj: SceneObject, fmt: str, notes: list[str]):
+        self.object = obj
+        path = root_path.AppendChild(obj.name)
+        rig = fmt in ("skel", "both") and obj.skinning is not None
+        if rig and not obj.skin_only:
+            names = ", ".join(d.name for d in obj.deformers)
+            notes.append(
+                f"{obj.name}: deformers after the skinning ({names}); the UsdSkel rig alone does "
+                "not reproduce them, so its point cache is written instead"
+            )
+            rig = False
+        if fmt == "skel" and obj.skinning is None:
+            notes.append(f"{obj.name}: no skeleton; written as a point cache")
+        self.rig = None
+        self.cache = None
+        self.baked = None
+        if rig:
+            from .skel import SkelRigWriter
+
+            self.rig = SkelRigWriter(stage, path, obj)
+            if fmt == "both":
+                self.baked = PointCacheWriter(stage, path.AppendChild("baked"), obj.mesh,
+                                              invisible=True)
+        else:
+            from pxr import UsdGeom
+
+            xform = UsdGeom.Xform.Define(stage, path)
+            set_transform(xform, obj.transform)
+            self.cache = PointCacheWriter(stage, path.AppendChild("mesh"), obj.mesh,
+                                          display_color=obj.display_color)
+        self.helpers_path = path.AppendChild("helpers")
+        self.spheres: SphereHelperWriter | None = None
+        self.bones: BoneCurvesWriter | None = None
+        self.stage = stage
+
+    def _helpers_root(self):
+        from pxr import UsdGeom
+
+        prim = self.stage.GetPrimAtPath(self.helpers_path)
+        if not prim:
+            xform = UsdGeom.Xform.Define(self.stage, self.helpers_path)
+            xform.CreatePurposeAttr(UsdGeom.Tokens.guide)
+        return self.helpers_path
+
+    def write_frame(self, frame: int, buffers: ObjectState, model_object, time) -> None:
+        needs_points = self.cache is not None or self.baked is not None
+        if needs_points:
+            points = buffers.points.numpy()
+            normals = buffers.normals.numpy()
+            for writer in (self.cache, self.baked):
+                if writer is not None:
+                    writer.write_frame(frame, points, normals)
+        if self.rig is not None:
+            self.rig.write_frame(frame, time)
+        helpers = model_object.stack.helpers(time)
+        if self.object.skinning is not None:
+            helpers = self.object.skinning.helpers(time) + helpers
+        if helpers:
+            if self.spheres is None:
+                self.spheres = SphereHelperWriter(self.stage, self._helpers_root())
+            self.spheres.write_frame(frame, helpers)
+        skinning = self.object.skinning
+        if skinning is not None and self.rig is None:
+            self._write_bones(frame, skinning, time)
+
+    def _write_bones(self, frame: int, skinning, time) -> None:
+        from .skel import rig_parts
+
+        skeleton, animation, _, _ = rig_parts(skinning)
+        world = skeleton.world_transforms(animation.sample_local(time))
+        segments = bone_segments(world, skeleton.parents)
+        if not len(segments):
+            return
+        if self.bones is None:
+            self.bones = BoneCurvesWriter(
+                self.stage, self._helpers_root().AppendChild("bones"), len(segments),
+                width=0.004 * self.object.mesh.diagonal,
+            )
+        self.bones.write_frame(frame, segments)
+
+
+def bake_scene(
+    scene: Scene,
+    path: str | os.PathLike,
+    *,
+    device: wp.context.Device | str | None = None,
+    format: str | None = None,  # noqa: A002 - the CLI's name
+    progress: Callable[[int, int], None] | None = None,
+    model: Model | None = None,
+) -> BakeResult:
+    """Evaluate every frame of ``scene`` and write it to ``path`` (.usda or .usdc).
+
+    Args:
+        scene: The scene (its timeline sets the frames and fps).
+        path: Output file; written atomically.
+        device: Warp device to evaluate on.
+        format: ``"points"``, ``"skel"``, ``"both"`` or None for :func:`choose_format`.
+        progress: Called as ``progress(frames_done, frame_count)`` after each frame.
+        model: An already finalized model of ``scene`` on ``device`` (skips binding).
+
+    Returns:
+        A :class:`BakeResult`.
+
+    Raises:
+        OutputError: If the output cannot be written.
+        SceneError: For an unknown format or an empty scene.
+    """
+    start = _time.perf_counter()
+    path = check_usd_path(path)
+    fmt = choose_format(scene, format)
+    model = model if model is not None else scene.finalize(device)
+    state = model.state()
+    evaluator = Evaluator(model)
+    timeline = scene.timeline
+    evaluator.step(state, timeline.at(0))  # loads (maybe compiles) every kernel, untimed
+    wp.synchronize_device(model.device)
+    result = BakeResult(
+        path=path,
+        format=fmt,
+        frames=timeline.frame_count,
+        vertices=scene.vertex_count,
+        device=str(model.device),
+        setup_seconds=_time.perf_counter() - start,
+    )
+    try:
+        _bake_into(scene, path, fmt, model, state, evaluator, result)
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
+    result.file_size = path.stat().st_size
+    result.total_seconds = _time.perf_counter() - start
+    return result
+
+
+def _bake_into(scene, path, fmt, model, state, evaluator, result) -> None:
+    timeline = scene.timeline
+    with atomic_write_path(path) as tmp:
+        stage, root = create_stage(
+            tmp,
+            default_prim=scene.name,
+            fps=timeline.fps,
+            start=0,
+            end=timeline.frame_count - 1,
+            up_axis=scene.up_axis,
+            meters_per_unit=scene.meters_per_unit,
+        )
+        if scene.description:
+            root.SetDocumentation(scene.description)
+        writers = [_ObjectWriter(stage, root.GetPath(), obj, fmt, result.notes)
+                   for obj in scene.objects]
+        for frame_time in timeline:
+            t0 = _time.perf_counter()
+            evaluator.step(state, frame_time)
+            wp.synchronize_device(model.device)
+            t1 = _time.perf_counter()
+            for writer, buffers, model_object in zip(writers, state.objects, model.objects):
+                writer.write_frame(frame_time.frame, buffers, model_object, frame_time)
+            t2 = _time.perf_counter()
+            result.evaluate_seconds += t1 - t0
+            result.write_seconds += t2 - t1
+            if progress is not None:
+                progress(frame_time.frame + 1, timeline.frame_count)
+        t3 = _time.perf_counter()
+        _save(stage, path)
+        result.save_seconds = _time.perf_counter() - t3
+        del stage
+
+
+def _save(stage, path: Path) -> None:
+    from pxr import Tf
+
+    try:
+        saved = stage.GetRootLayer().Save()
+    except Tf.ErrorException as exc:
+        raise OutputError(f"{path}: USD could not write the file: {exc}") from None
+    if not saved:
+        raise OutputError(f"{path}: USD could not write the file")
+
+
+def baked_points(path: str | os.PathLike, prim_path: str) -> np.ndarray:
+    """``(frames, V, 3)`` points of a baked mesh read back (tests and comparisons)."""
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.Open(str(path))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath(prim_path))
+    frames = range(int(stage.GetStartTimeCode()), int(stage.GetEndTimeCode()) + 1)
+    return np.stack([np.asarray(mesh.GetPointsAttr().Get(f)) for f in frames])

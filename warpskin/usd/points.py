@@ -1,0 +1,63 @@
+"""The USD point cache: a mesh whose points, normals and extent are time-sampled per frame."""
+
+from __future__ import annotations
+
+import numpy as np
+from pxr import Sdf, Usd, UsdGeom
+
+from ..mesh import Mesh
+from .stage import define_mesh, set_transform, vec3f_array
+
+__all__ = ["PointCacheWriter", "points_extent"]
+
+
+def points_extent(points: np.ndarray) -> np.ndarray:
+    """``(2, 3)`` float32 axis-aligned bounds (minimum corner, maximum corner) of ``(V, 3)`` points."""
+    return np.stack([points.min(axis=0), points.max(axis=0)]).astype(np.float32)
+
+
+class PointCacheWriter:
+    """Writes one mesh as a point cache: topology once, points/normals/extent every frame.
+
+    Args:
+        stage: The stage being written.
+        path: Prim path of the mesh.
+        mesh: The rest mesh (topology and rest points, written without time samples).
+        transform: ``(4, 4)`` placement on the prim (column-vector), or None.
+        display_color: Optional ``(V, 3)`` colours (``displayColor`` primvar).
+        invisible: Author ``visibility = invisible`` (a reference copy next to a rig).
+    """
+
+    def __init__(
+        self,
+        stage: Usd.Stage,
+        path: Sdf.Path | str,
+        mesh: Mesh,
+        *,
+        transform: np.ndarray | None = None,
+        display_color: np.ndarray | None = None,
+        invisible: bool = False,
+    ):
+        self.mesh = mesh
+        self.usd_mesh = define_mesh(stage, path, mesh, display_color=display_color)
+        self.usd_mesh.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
+        if transform is not None:
+            set_transform(self.usd_mesh, transform)
+        if invisible:
+            self.usd_mesh.CreateVisibilityAttr(UsdGeom.Tokens.invisible)
+        self._points = self.usd_mesh.GetPointsAttr()
+        self._normals = self.usd_mesh.GetNormalsAttr()
+        self._extent = self.usd_mesh.GetExtentAttr()
+
+    @property
+    def prim(self) -> Usd.Prim:
+        return self.usd_mesh.GetPrim()
+
+    def write_frame(self, frame: float, points: np.ndarray, normals: np.ndarray | None) -> None:
+        """Time-sample ``points`` ``(V, 3)``, ``normals`` ``(V, 3)`` (if given) and the extent."""
+        time = Usd.TimeCode(frame)
+        points = np.asarray(points, dtype=np.float32)
+        self._points.Set(vec3f_array(points), time)
+        if normals is not None:
+            self._normals.Set(vec3f_array(normals), time)
+        self._extent.Set(vec3f_array(points_extent(points)), time)

@@ -1,0 +1,156 @@
+"""The UsdSkel rig of a skinned object: SkelRoot → Skeleton + SkelAnimation + bound Mesh.
+
+What is written (all under the object's ``SkelRoot``, which carries its placement):
+
+* ``skeleton`` (``UsdSkel.Skeleton``): ``joints`` (paths such as ``hip/spine/neck``, parents
+  before children), ``jointNames``, ``bindTransforms`` (world rest ``bind_world``) and
+  ``restTransforms`` (local rest), with ``skel:animationSource`` → ``animation``;
+* ``animation`` (``UsdSkel.Animation``): ``translations``, ``rotations`` and ``scales`` of every
+  joint time-sampled at every frame (a missing ``scales`` makes UsdSkel fall back to the rest
+  pose, so all three are always written);
+* ``mesh`` (``UsdGeom.Mesh`` + ``UsdSkel.BindingAPI``): rest points and normals without time
+  samples, ``primvars:skel:jointIndices`` / ``jointWeights`` (vertex interpolation, elementSize
+  K, weights normalized), ``primvars:skel:geomBindTransform`` (identity: the mesh is in the
+  skeleton's space), ``skel:skinningMethod`` ``classicLinear`` (LBS) or ``dualQuaternion``
+  (DQS), and ``skel:skeleton`` → ``skeleton``.
+
+USD's own skinning of this rig (``UsdSkel.BakeSkinning``, ``UsdSkelSkinningQuery``) reproduces
+warpskin's skinned points; ``tests/test_usd_skel.py`` checks it at every frame.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
+
+from ..errors import SceneError
+from ..scene import SceneObject
+from ..timeline import FrameTime
+from .helpers import BoneCurvesWriter, bone_segments
+from .stage import define_mesh, gf_matrix_array, set_transform, vec3f_array
+
+__all__ = ["SKINNING_METHOD_TOKENS", "SkelRigWriter", "rig_parts"]
+
+#: warpskin skinning method → UsdSkel ``skel:skinningMethod`` token.
+SKINNING_METHOD_TOKENS = {"lbs": "classicLinear", "dqs": "dualQuaternion"}
+
+
+def rig_parts(skinning: Any) -> tuple[Any, Any, Any, str]:
+    """``(skeleton, animation, weights, method)`` of a skinning deformer.
+
+    The deformer (``warpskin.deform.skin.Skinning``) exposes a ``skeleton``
+    (:class:`~warpskin.skeleton.Skeleton`), an ``animation``
+    (:class:`~warpskin.animation.SkeletonAnimation`), ``weights``
+    (:class:`~warpskin.weights.SkinWeights`) and ``method`` (``"lbs"`` or ``"dqs"``).
+
+    Raises:
+        SceneError: If one of them is missing.
+    """
+    parts = []
+    for attribute in ("skeleton", "animation", "weights", "method"):
+        value = getattr(skinning, attribute, None)
+        if value is None:
+            raise SceneError(
+                f"skinning deformer {type(skinning).__name__} has no {attribute!r}; "
+                "cannot export a UsdSkel rig"
+            )
+        parts.append(value)
+    return tuple(parts)  # type: ignore[return-value]
+
+
+class SkelRigWriter:
+    """Writes a skinned :class:`~warpskin.scene.SceneObject` as a UsdSkel rig.
+
+    Args:
+        stage: The stage.
+        path: Path of the object's ``SkelRoot``.
+        obj: The scene object; its ``skinning`` deformer provides skeleton, animation, weights
+            and method.
+        bones: Also draw the bones as guide curves (time-sampled world joint positions).
+    """
+
+    def __init__(self, stage: Usd.Stage, path: Sdf.Path, obj: SceneObject, *, bones: bool = True):
+        skeleton, animation, weights, method = rig_parts(obj.skinning)
+        if method not in SKINNING_METHOD_TOKENS:
+            raise SceneError(f"{obj.name}: unknown skinning method {method!r}")
+        self.skeleton = skeleton
+        self.animation = animation
+        self.method = method
+        root = UsdSkel.Root.Define(stage, path)
+        set_transform(root, obj.transform)
+        joints = Vt.TokenArray(list(skeleton.joint_paths))
+
+        skel = UsdSkel.Skeleton.Define(stage, path.AppendChild("skeleton"))
+        skel.CreateJointsAttr(joints)
+        skel.CreateJointNamesAttr(Vt.TokenArray(list(skeleton.names)))
+        skel.CreateBindTransformsAttr(gf_matrix_array(skeleton.bind_world))
+        skel.CreateRestTransformsAttr(gf_matrix_array(skeleton.rest_local))
+        skel.CreatePurposeAttr(UsdGeom.Tokens.guide)
+
+        anim = UsdSkel.Animation.Define(stage, path.AppendChild("animation"))
+        anim.CreateJointsAttr(joints)
+        self._translations = anim.CreateTranslationsAttr()
+        self._rotations = anim.CreateRotationsAttr()
+        self._scales = anim.CreateScalesAttr()
+        UsdSkel.BindingAPI.Apply(skel.GetPrim()).CreateAnimationSourceRel().SetTargets(
+            [anim.GetPath()]
+        )
+
+        mesh = obj.mesh
+        rest_normals = _rest_normals(mesh)
+        usd_mesh = define_mesh(stage, path.AppendChild("mesh"), mesh, normals=rest_normals,
+                               display_color=obj.display_color)
+        binding = UsdSkel.BindingAPI.Apply(usd_mesh.GetPrim())
+        binding.CreateSkeletonRel().SetTargets([skel.GetPath()])
+        k = weights.influence_count
+        indices = np.ascontiguousarray(weights.joint_indices, dtype=np.int32)
+        values = np.asarray(weights.joint_weights, dtype=np.float64)
+        sums = values.sum(axis=1, keepdims=True)
+        values = np.where(sums > 0, values / np.where(sums > 0, sums, 1.0), values)
+        binding.CreateJointIndicesPrimvar(False, k).Set(Vt.IntArray.FromNumpy(indices.ravel()))
+        binding.CreateJointWeightsPrimvar(False, k).Set(
+            Vt.FloatArray.FromNumpy(np.ascontiguousarray(values.astype(np.float32).ravel()))
+        )
+        binding.CreateGeomBindTransformAttr(Gf.Matrix4d(1.0))
+        binding.CreateSkinningMethodAttr(SKINNING_METHOD_TOKENS[method])
+        self.usd_mesh = usd_mesh
+        self.skel = skel
+        self.anim = anim
+        self._previous_rotations: np.ndarray | None = None
+
+        self.bones = None
+        self._parents = np.asarray(skeleton.parents)
+        bone_count = int(np.count_nonzero(self._parents >= 0))
+        if bones and bone_count:
+            helpers = UsdGeom.Xform.Define(stage, path.AppendChild("helpers"))
+            helpers.CreatePurposeAttr(UsdGeom.Tokens.guide)
+            self.bones = BoneCurvesWriter(stage, helpers.GetPath().AppendChild("bones"), bone_count,
+                                          width=0.004 * mesh.diagonal)
+
+    def write_frame(self, frame: float, time: FrameTime) -> None:
+        """Time-sample every joint's local translation, rotation and scale at ``time``."""
+        translations, rotations, scales = self.animation.sample_trs(time)
+        if self._previous_rotations is not None:  # keep quaternion signs continuous
+            flip = np.einsum("jk,jk->j", rotations, self._previous_rotations) < 0
+            rotations[flip] = -rotations[flip]
+        self._previous_rotations = rotations
+        code = Usd.TimeCode(frame)
+        self._translations.Set(vec3f_array(translations), code)
+        # Gf.Quatf's memory layout is (x, y, z, w) (imaginary first), the same as warpskin's.
+        self._rotations.Set(Vt.QuatfArray.FromNumpy(np.ascontiguousarray(rotations, np.float32)),
+                            code)
+        self._scales.Set(Vt.Vec3hArray.FromNumpy(np.ascontiguousarray(scales, np.float16)), code)
+        if self.bones is not None:
+            local = self.animation.sample_local(time)
+            world = self.skeleton.world_transforms(local)
+            self.bones.write_frame(frame, bone_segments(world, self._parents))
+
+
+def _rest_normals(mesh) -> np.ndarray | None:
+    try:
+        from ..normals import vertex_normals
+    except ImportError:  # pragma: no cover - normals are part of the package
+        return None
+    return vertex_normals(mesh, device="cpu")

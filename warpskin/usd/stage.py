@@ -1,0 +1,168 @@
+"""Stages written by warpskin: metadata, mesh topology, matrices, atomic save.
+
+Every file warpskin writes gets ``upAxis``, ``metersPerUnit``, ``timeCodesPerSecond`` =
+``framesPerSecond`` = fps, start and end time codes and a default prim. warpskin matrices are
+column-vector (``p' = M @ [p, 1]``); ``Gf.Matrix4d`` is row-vector, so :func:`gf_matrix` and
+:func:`gf_matrix_array` transpose, once, here.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+from pxr import Gf, Sdf, Tf, Usd, UsdGeom, Vt
+
+from ..errors import OutputError
+from ..mesh import Mesh
+
+__all__ = [
+    "USD_EXTENSIONS",
+    "check_usd_path",
+    "create_stage",
+    "define_mesh",
+    "gf_matrix",
+    "gf_matrix_array",
+    "set_transform",
+    "vec3f_array",
+]
+
+#: File extensions a stage can be written to.
+USD_EXTENSIONS = (".usda", ".usdc", ".usd")
+
+
+def check_usd_path(path: str | os.PathLike) -> Path:
+    """``path`` as a Path after checking its extension and folder.
+
+    Raises:
+        OutputError: If the extension is not .usda/.usdc/.usd or the folder does not exist.
+    """
+    path = Path(path)
+    if path.suffix.lower() not in USD_EXTENSIONS:
+        raise OutputError(f"{path}: output must end in .usda or .usdc, got {path.suffix!r}")
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise OutputError(f"{path}: output folder {folder} does not exist")
+    if path.is_dir():
+        raise OutputError(f"{path}: is a folder, not a file")
+    if not os.access(folder, os.W_OK):
+        raise OutputError(f"{path}: output folder {folder} is not writable")
+    return path
+
+
+def create_stage(
+    path: str | os.PathLike,
+    *,
+    default_prim: str,
+    fps: float,
+    start: float,
+    end: float,
+    up_axis: str = "Y",
+    meters_per_unit: float = 1.0,
+) -> tuple[Usd.Stage, Usd.Prim]:
+    """A new stage at ``path`` with warpskin's metadata and an Xform default prim.
+
+    Args:
+        path: File to create (the format follows its extension).
+        default_prim: Name of the root Xform made the default prim.
+        fps: Frames (and time codes) per second.
+        start: First time code.
+        end: Last time code.
+        up_axis: ``"Y"`` or ``"Z"``.
+        meters_per_unit: Metres per scene unit.
+
+    Returns:
+        ``(stage, root prim)``.
+    """
+    try:
+        stage = Usd.Stage.CreateNew(str(path))
+    except Tf.ErrorException as exc:
+        raise OutputError(f"{path}: USD cannot create a stage here: {exc}") from None
+    if stage is None:
+        raise OutputError(f"{path}: USD cannot create a stage here")
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y if up_axis == "Y" else UsdGeom.Tokens.z)
+    UsdGeom.SetStageMetersPerUnit(stage, float(meters_per_unit))
+    stage.SetTimeCodesPerSecond(float(fps))
+    stage.SetFramesPerSecond(float(fps))
+    stage.SetStartTimeCode(float(start))
+    stage.SetEndTimeCode(float(end))
+    root = UsdGeom.Xform.Define(stage, Sdf.Path.absoluteRootPath.AppendChild(default_prim))
+    stage.SetDefaultPrim(root.GetPrim())
+    return stage, root.GetPrim()
+
+
+def vec3f_array(values: np.ndarray) -> Vt.Vec3fArray:
+    """``(N, 3)`` numbers as a ``Vt.Vec3fArray`` (one bulk copy, never a Python list)."""
+    return Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(values, dtype=np.float32))
+
+
+def gf_matrix(matrix: np.ndarray) -> Gf.Matrix4d:
+    """A column-vector ``(4, 4)`` matrix as USD's row-vector ``Gf.Matrix4d`` (transposed)."""
+    m = np.asarray(matrix, dtype=np.float64)
+    if m.shape != (4, 4):
+        raise ValueError(f"expected a (4, 4) matrix, got shape {m.shape}")
+    return Gf.Matrix4d(m.T.tolist())
+
+
+def gf_matrix_array(matrices: np.ndarray) -> Vt.Matrix4dArray:
+    """``(N, 4, 4)`` column-vector matrices as a row-vector ``Vt.Matrix4dArray``."""
+    m = np.asarray(matrices, dtype=np.float64)
+    if m.ndim != 3 or m.shape[1:] != (4, 4):
+        raise ValueError(f"expected (N, 4, 4) matrices, got shape {m.shape}")
+    return Vt.Matrix4dArray.FromNumpy(np.ascontiguousarray(np.transpose(m, (0, 2, 1))))
+
+
+def set_transform(xformable: UsdGeom.Xformable, matrix: np.ndarray, time=None) -> None:
+    """Author ``matrix`` (column-vector ``(4, 4)``) as the prim's single ``xformOp:transform``.
+
+    Nothing is written for the identity at the default time.
+    """
+    ops = xformable.GetOrderedXformOps()
+    op = ops[0] if ops else None
+    if op is None:
+        if time is None and np.allclose(matrix, np.eye(4), atol=0.0):
+            return
+        op = xformable.AddTransformOp()
+    value = gf_matrix(matrix)
+    if time is None:
+        op.Set(value)
+    else:
+        op.Set(value, Usd.TimeCode(time))
+
+
+def define_mesh(
+    stage: Usd.Stage,
+    path: Sdf.Path | str,
+    mesh: Mesh,
+    *,
+    normals: np.ndarray | None = None,
+    display_color: np.ndarray | None = None,
+) -> UsdGeom.Mesh:
+    """A ``UsdGeom.Mesh`` with ``mesh``'s topology and rest points, all without time samples.
+
+    Args:
+        stage: The stage.
+        path: Prim path.
+        mesh: Triangles and rest points (file order kept).
+        normals: Optional ``(V, 3)`` rest vertex normals (default value).
+        display_color: Optional ``(V, 3)`` vertex colours, written as the ``displayColor``
+            primvar with vertex interpolation.
+    """
+    usd_mesh = UsdGeom.Mesh.Define(stage, path)
+    faces = np.ascontiguousarray(mesh.faces, dtype=np.int32)
+    usd_mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(faces), 3, np.int32)))
+    usd_mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(faces.ravel()))
+    usd_mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+    usd_mesh.CreateOrientationAttr(UsdGeom.Tokens.rightHanded)
+    usd_mesh.CreateDoubleSidedAttr(False)
+    points = np.asarray(mesh.points, dtype=np.float32)
+    usd_mesh.CreatePointsAttr(vec3f_array(points))
+    usd_mesh.CreateExtentAttr(vec3f_array(np.stack([points.min(axis=0), points.max(axis=0)])))
+    if normals is not None:
+        usd_mesh.CreateNormalsAttr(vec3f_array(normals))
+        usd_mesh.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
+    if display_color is not None:
+        primvar = usd_mesh.CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex)
+        primvar.Set(vec3f_array(display_color))
+    return usd_mesh
