@@ -99,7 +99,7 @@ def render_pixels_kernel(
     rgb_out: wp.array(dtype=wp.vec3),
     face_out: wp.array(dtype=wp.int32),
 ):
-    """Shade one pixel; element ``i`` is column ``i % width`` of image row ``row_order[i // width]``.
+    """Shade one pixel: element ``i`` is column ``i % width`` of row ``row_order[i // width]``.
 
     Args:
         mesh_id: The ``wp.Mesh`` to cast against (world-space points).

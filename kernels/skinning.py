@@ -14,9 +14,7 @@ import warp as wp
 @wp.func
 def linear_part(m: wp.mat44) -> wp.mat33:
     """Upper-left 3×3 block of a 4×4 matrix."""
-    return wp.mat33(
-        m[0, 0], m[0, 1], m[0, 2], m[1, 0], m[1, 1], m[1, 2], m[2, 0], m[2, 1], m[2, 2]
-    )
+    return wp.mat33(m[0, 0], m[0, 1], m[0, 2], m[1, 0], m[1, 1], m[1, 2], m[2, 0], m[2, 1], m[2, 2])
 
 
 @wp.func

@@ -13,13 +13,14 @@ from warpskin.transforms import axis_angle_matrix4, translation_matrix
 PIG_UPRIGHT = axis_angle_matrix4((0.0, 0.0, 1.0), np.pi)
 
 #: Head and snout, in pig.off coordinates (metres): centre and radius of each influence sphere,
-#: and the neck pivot the head turns about.
-HEAD_CENTER = (0.0, 0.05, -0.42)
-HEAD_RADIUS = 0.28
-NECK_PIVOT = (0.0, 0.03, -0.2)
-SNOUT_CENTER = (0.0, 0.18, -0.5)
-SNOUT_RADIUS = 0.09
-SNOUT_PIVOT = (0.0, 0.17, -0.45)
+#: and the pivot each turns about (the recipes of docs/DEFORMERS.md). A positive nod angle about
+#: +x turns the snout down for the standing pig.
+HEAD_CENTER = (0.0, 0.0, -0.42)
+HEAD_RADIUS = 0.30
+NECK_PIVOT = (0.0, 0.06, -0.2)
+SNOUT_CENTER = (0.0, 0.19, -0.48)
+SNOUT_RADIUS = 0.085
+SNOUT_PIVOT = (0.0, 0.18, -0.43)
 
 
 def load_pig() -> Mesh:

@@ -17,7 +17,8 @@ def build_scene(frames: int = 96, fps: float = 24.0, lam_max: float = 0.9, itera
         lam_max: λ at the last frame; the uniform step is stable for λ in [0, 1] (try 1.5:
             the highest frequencies grow, as the eigenvalues 1 − 2λ predict).
         method: ``"uniform"``, ``"cotan"``, ``"taubin"`` or ``"implicit"``.
-        compare_taubin: Add a second pig smoothed by Taubin's λ|μ (no shrinkage) beside it.
+        compare_taubin: Add a second pig smoothed by Taubin's λ|μ (no shrinkage) beside it,
+            with the same λ(t) clipped to Taubin's range (0, 0.5].
     """
     scene = Scene("laplacian_smoothing", timeline=Timeline(frames, fps),
                   description="Laplacian smoothing with λ(t) = λmax·t, N iterations per frame.")
@@ -30,7 +31,8 @@ def build_scene(frames: int = 96, fps: float = 24.0, lam_max: float = 0.9, itera
         scene.add(load_pig(), deformers=[smooth], transform=PIG_UPRIGHT)
         return scene
     scene.add(load_pig(), deformers=[smooth], name=f"pig_{method}", transform=beside(-0.4))
-    # Taubin needs λ > 0 (its μ step would sharpen alone): start from a tiny λ
-    taubin = Smooth(lambda t: max(lam(t), 1e-3), method="taubin", iterations=iterations)
+    # Taubin's λ|μ pair (μ = −0.53) needs 0 < λ < −μ: λ(t) clipped to [0.001, 0.5]
+    taubin = Smooth(lambda t: min(max(lam(t), 1e-3), 0.5), method="taubin",
+                    iterations=iterations)
     scene.add(load_pig(), deformers=[taubin], name="pig_taubin", transform=beside(0.4))
     return scene

@@ -9,7 +9,7 @@ from warpskin.scene import Scene
 from warpskin.timeline import Timeline
 
 
-def build_scene(frames: int = 96, fps: float = 24.0, amplitude: float = 0.8, beta: float = 2.0,
+def build_scene(frames: int = 96, fps: float = 24.0, amplitude: float = 0.7, beta: float = 4.0,
                 blend: str = "both") -> Scene:
     """f(x) = 1 − (‖x − c‖/r)^β inside the head sphere.
 

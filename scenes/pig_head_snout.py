@@ -26,10 +26,10 @@ def build_scene(frames: int = 96, fps: float = 24.0, falloff: str = "smooth") ->
     scene = Scene("pig_head_snout", timeline=Timeline(frames, fps),
                   description="Head nods while the snout, a child influence, turns side to side.")
     head = InfluenceSphere(HEAD_CENTER, HEAD_RADIUS, nod(0.5), (1.0, 0.0, 0.0), NECK_PIVOT,
-                           falloff=falloff, name="head")
+                           falloff=falloff, beta=4.0, name="head")
     snout = InfluenceSphere(SNOUT_CENTER, SNOUT_RADIUS,
                             lambda t: 0.6 * np.sin(6.0 * np.pi * t), (0.0, 1.0, 0.0), SNOUT_PIVOT,
-                            falloff=falloff, name="snout")
+                            falloff=falloff, beta=4.0, name="snout")
     scene.add(pig, deformers=[InfluenceHierarchy([head, snout], [-1, 0], name="head_snout")],
               transform=PIG_UPRIGHT)
     return scene

@@ -65,7 +65,9 @@ def test_missing_components_keep_rest_and_keys_interpolate(skel):
     expected_linear = Rotation.from_rotvec([0, 0, 0.2]).as_matrix() * 2.0  # rest rotation, scale
     np.testing.assert_allclose(arm[:3, :3], expected_linear, atol=1e-12)
     hand = local[skel.index("hand")]
-    np.testing.assert_allclose(hand[:3, :3], Rotation.from_rotvec([0, 0, 0.5]).as_matrix(), atol=1e-12)
+    np.testing.assert_allclose(
+        hand[:3, :3], Rotation.from_rotvec([0, 0, 0.5]).as_matrix(), atol=1e-12
+    )
     np.testing.assert_allclose(hand[:3, 3], [0.3, 0, 0])
 
 
@@ -94,7 +96,9 @@ def test_relative_rotation_composes_after_rest(skel):
         skel, {"arm": JointTrack(rotation=quat_z(0.3), relative_rotation=True)}
     )
     arm = anim.sample_local(0.0)[skel.index("arm")]
-    np.testing.assert_allclose(arm[:3, :3], Rotation.from_rotvec([0, 0, 0.5]).as_matrix() * 2, atol=1e-12)
+    np.testing.assert_allclose(
+        arm[:3, :3], Rotation.from_rotvec([0, 0, 0.5]).as_matrix() * 2, atol=1e-12
+    )
 
 
 def test_time_units_seconds_and_normalized(skel):
@@ -103,8 +107,12 @@ def test_time_units_seconds_and_normalized(skel):
     track = {"hand": JointTrack(rotation=axis_angle_rotation((0, 0, 1), lambda x: x))}
     by_t = SkeletonAnimation(skel, track).sample_local(time)[2]
     by_s = SkeletonAnimation(skel, track, time_unit="seconds").sample_local(time)[2]
-    np.testing.assert_allclose(by_t[:3, :3], Rotation.from_rotvec([0, 0, 0.5]).as_matrix(), atol=1e-12)
-    np.testing.assert_allclose(by_s[:3, :3], Rotation.from_rotvec([0, 0, 1.0]).as_matrix(), atol=1e-12)
+    np.testing.assert_allclose(
+        by_t[:3, :3], Rotation.from_rotvec([0, 0, 0.5]).as_matrix(), atol=1e-12
+    )
+    np.testing.assert_allclose(
+        by_s[:3, :3], Rotation.from_rotvec([0, 0, 1.0]).as_matrix(), atol=1e-12
+    )
 
 
 def test_sample_trs_recomposes_to_sample_local(skel, rng):

@@ -225,9 +225,9 @@ def test_supersampling_averages_a_finer_render():
     smooth = preview.render_frames([points], faces, size=(64, 48), camera=camera, supersample=2)[0]
     fine = preview.render_frames([points], faces, size=(128, 96), camera=camera)[0]
     averaged = fine.astype(float).reshape(48, 2, 64, 2, 3).mean(axis=(1, 3))
-    assert np.abs(smooth - averaged).max() <= 1.0
-    edge = (averaged % 1 != 0).any(axis=2)  # pixels whose four rays disagree
-    assert edge.sum() > 100
+    assert np.abs(smooth - averaged).max() <= 1.0  # 4 rays per pixel, averaged
+    single = preview.render_frames([points], faces, size=(64, 48), camera=camera)[0]
+    assert np.abs(single - averaged).max() > 20  # one ray per pixel differs on the silhouette
     with pytest.raises(WarpskinError, match="supersample"):
         preview.render_frames([points], faces, supersample=0)
 
@@ -259,7 +259,8 @@ def project(camera, size, p):
 def test_frame_camera_sees_every_corner_from_front_right_above(up_axis, size):
     bounds = np.array([[-2.0, 0.0, -0.5], [1.0, 3.0, 0.25]])
     camera = preview.frame_camera(bounds, up_axis, aspect=size[0] / size[1])
-    corners = np.array([[x, y, z] for x in bounds[:, 0] for y in bounds[:, 1] for z in bounds[:, 2]])
+    corners = np.array([[x, y, z] for x in bounds[:, 0] for y in bounds[:, 1]
+                        for z in bounds[:, 2]])
     u, v, depth = (np.array(x) for x in zip(*(project(camera, size, c) for c in corners)))
     assert (depth > 0).all()
     assert (u >= 0).all() and (u <= size[0]).all() and (v >= 0).all() and (v <= size[1]).all()
@@ -361,7 +362,8 @@ def write_usd(path, *, frames=3, start=1, up=UsdGeom.Tokens.y, color=(0.85, 0.1,
 
     ball = define("ball", points)
     if color is not None:
-        ball.CreateDisplayColorPrimvar(UsdGeom.Tokens.constant).Set(Vt.Vec3fArray([Gf.Vec3f(*color)]))
+        primvar = ball.CreateDisplayColorPrimvar(UsdGeom.Tokens.constant)
+        primvar.Set(Vt.Vec3fArray([Gf.Vec3f(*color)]))
     if extra_hidden:
         define("hidden", points + [100, 0, 0]).MakeInvisible()
         define("guide", points - [0, 100, 0]).CreatePurposeAttr(UsdGeom.Tokens.guide)
@@ -400,6 +402,10 @@ def test_preview_usd_gif_and_frames(tmp_path):
     out = preview.preview_usd(path, tmp_path / "every.gif", every=2, size=(32, 32))
     with Image.open(out) as gif:
         assert gif.n_frames == 3
+    out = preview.preview_usd(path, tmp_path / "all.gif", size=(32, 32))
+    with Image.open(out) as gif:
+        assert gif.n_frames == 5  # a GIF shows every frame by default
+        assert gif.info["duration"] == 40  # 1/24 s in whole centiseconds
 
 
 def test_preview_usd_bad_input(tmp_path):

@@ -159,3 +159,48 @@ def test_prim_name():
     assert prim_name("pig head") == "pig_head"
     assert prim_name("3torus") == "_3torus"
     assert prim_name("a/b.c") == "a_b_c"
+
+
+def lbs_reference(points: np.ndarray, weights, skin: np.ndarray) -> np.ndarray:
+    """Σ_k w_k M_k [p, 1] in float64, over the (V, K) influences."""
+    homogeneous = np.column_stack([points, np.ones(len(points))])
+    out = np.zeros((len(points), 3))
+    for k in range(weights.influence_count):
+        m = skin[weights.joint_indices[:, k]]  # (V, 4, 4)
+        out += weights.joint_weights[:, k, None] * np.einsum("vij,vj->vi", m, homogeneous)[:, :3]
+    return out
+
+
+def test_skinning_runs_before_the_stack(device, sphere):
+    from warpskin.animation import JointTrack, SkeletonAnimation, axis_angle_rotation
+    from warpskin.deform.skin import Skinning
+    from warpskin.skeleton import Skeleton
+
+    skeleton = Skeleton.from_positions(["root", "tip"], [None, "root"], [(0, -0.5, 0), (0, 0.0, 0)])
+    animation = SkeletonAnimation(skeleton, {
+        "tip": JointTrack(rotation=axis_angle_rotation((1, 0, 0), lambda t: 0.8 * t))})
+    skinning = Skinning(skeleton, animation, weight_options={"leaf_length": 0.5})
+    scene = Scene("skinned", timeline=Timeline(3))
+    scene.add(sphere, skinning=skinning, deformers=[Spin()])
+    model = scene.finalize(device)
+    state = model.state()
+    assert state.objects[0].skinned is not None
+    evaluator = Evaluator(model)
+    for time in scene.timeline:
+        evaluator.step(state, time)
+        skin = skeleton.skinning_matrices(animation.sample_local(time))
+        skinned = lbs_reference(sphere.points, skinning.weights, skin)
+        np.testing.assert_allclose(state.objects[0].skinned.numpy(), skinned, atol=1e-5)
+        np.testing.assert_allclose(state.objects[0].points.numpy(),
+                                   rotate_reference(skinned, time.t), atol=1e-5)
+
+    only_skin = Scene("skin_only", timeline=Timeline(3))
+    only_skin.add(sphere.copy(), skinning=Skinning(skeleton, animation,
+                                                   weights=skinning.weights))
+    model = only_skin.finalize(device)
+    state = model.state()
+    assert state.objects[0].skinned is None and only_skin.objects[0].skin_only
+    Evaluator(model).step(state, only_skin.timeline.at(2))
+    skin = skeleton.skinning_matrices(animation.sample_local(only_skin.timeline.at(2)))
+    np.testing.assert_allclose(state.objects[0].points.numpy(),
+                               lbs_reference(sphere.points, skinning.weights, skin), atol=1e-5)

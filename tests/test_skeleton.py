@@ -113,7 +113,9 @@ def test_device_fk_on_random_trees_matches_numpy(device, rng):
         pose_input = random_trs(rng, count)
         local = pose_input[skel.source_index]
         world_ref = reference_world(names, parents, pose_input)[skel.source_index]
-        skin_ref = world_ref @ np.linalg.inv(reference_world(names, parents, rest)[skel.source_index])
+        skin_ref = world_ref @ np.linalg.inv(
+            reference_world(names, parents, rest)[skel.source_index]
+        )
         world, skin = compute_joint_world(
             wp.array(skel.parents, dtype=wp.int32, device=device),
             wp.array(local.astype(np.float32), dtype=wp.mat44, device=device),
@@ -154,7 +156,9 @@ def test_hierarchy_errors_name_the_problem(names, parents, message):
 
 
 def test_several_roots_allowed_when_asked():
-    skel = Skeleton(["a", "b"], [None, None], np.repeat(np.eye(4)[None], 2, axis=0), single_root=False)
+    skel = Skeleton(
+        ["a", "b"], [None, None], np.repeat(np.eye(4)[None], 2, axis=0), single_root=False
+    )
     assert skel.roots == [0, 1]
 
 

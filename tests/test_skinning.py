@@ -56,22 +56,37 @@ def dual_quat_reference(m):
     return q, dual, stretch
 
 
+def dqs_blend_reference(v, idx, w, parts):
+    """Vertex v's normalized blended (real, dual) and linearly blended stretch."""
+    pivot = parts[idx[v, int(np.argmax(w[v]))]][0]
+    real, dual, stretch = np.zeros(4), np.zeros(4), np.zeros((3, 3))
+    for k in range(idx.shape[1]):
+        q, d, s = parts[idx[v, k]]
+        sign = -1.0 if q @ pivot < 0 else 1.0
+        real += sign * w[v, k] * q
+        dual += sign * w[v, k] * d
+        stretch += w[v, k] * s
+    norm = np.linalg.norm(real)
+    return real / norm, dual / norm, stretch
+
+
 def dqs_reference(points, idx, w, mats):
     parts = [dual_quat_reference(m) for m in mats]
     out = np.empty_like(points)
     for v, p in enumerate(points):
-        pivot = parts[idx[v, int(np.argmax(w[v]))]][0]
-        real, dual, stretch = np.zeros(4), np.zeros(4), np.zeros((3, 3))
-        for k in range(idx.shape[1]):
-            q, d, s = parts[idx[v, k]]
-            sign = -1.0 if q @ pivot < 0 else 1.0
-            real += sign * w[v, k] * q
-            dual += sign * w[v, k] * d
-            stretch += w[v, k] * s
-        norm = np.linalg.norm(real)
-        real, dual = real / norm, dual / norm
+        real, dual, stretch = dqs_blend_reference(v, idx, w, parts)
         t = 2.0 * qmul(dual, real * [-1, -1, -1, 1])[:3]
         out[v] = Rotation.from_quat(real).apply(stretch @ p) + t
+    return out
+
+
+def dqs_normals_reference(normals, idx, w, mats):
+    parts = [dual_quat_reference(m) for m in mats]
+    out = np.empty_like(normals)
+    for v, n in enumerate(normals):
+        real, _, stretch = dqs_blend_reference(v, idx, w, parts)
+        m = np.linalg.inv(stretch).T @ n
+        out[v] = Rotation.from_quat(real).apply(m / np.linalg.norm(m))
     return out
 
 
@@ -81,8 +96,13 @@ def usd_skin_points(method, points, idx, w, mats):
     xforms = Vt.Matrix4dArray([Gf.Matrix4d(m.T.tolist()) for m in mats])
     token = UsdSkel.Tokens.classicLinear if method == "lbs" else UsdSkel.Tokens.dualQuaternion
     ok = UsdSkel.SkinPoints(
-        token, Gf.Matrix4d(1), xforms, Vt.IntArray(idx.ravel().tolist()),
-        Vt.FloatArray(w.ravel().tolist()), idx.shape[1], pts,
+        token,
+        Gf.Matrix4d(1),
+        xforms,
+        Vt.IntArray(idx.ravel().tolist()),
+        Vt.FloatArray(w.ravel().tolist()),
+        idx.shape[1],
+        pts,
     )
     assert ok
     return np.array(pts, dtype=np.float64)
@@ -165,7 +185,9 @@ def test_normals_match_reference_and_are_unit(device, rng, method):
     np.testing.assert_allclose(np.linalg.norm(out, axis=1), 1.0, atol=1e-6)
     if method == "lbs":
         np.testing.assert_allclose(out, lbs_normals_reference(normals, idx, w, mats), atol=1e-5)
-    else:  # single-joint vertices: the exact inverse transpose of the joint's 3x3
+    else:
+        np.testing.assert_allclose(out, dqs_normals_reference(normals, idx, w, mats), atol=1e-5)
+        # single-joint vertices: the exact inverse transpose of the joint's 3x3
         one = np.zeros_like(w)
         one[:, 0] = 1
         out1 = skin_normals(*upload(device, normals, idx, one, mats), method="dqs").numpy()
@@ -244,6 +266,19 @@ def test_candy_wrapper_dqs_keeps_the_cross_section_where_lbs_collapses(device):
     np.testing.assert_allclose(dqs[end], mesh.points[end] * [1, -1, -1], atol=1e-5)
 
 
+@pytest.mark.parametrize("degrees", [30.0, 90.0, 150.0])
+def test_candy_wrapper_lbs_middle_ring_shrinks_as_cos_squared(device, degrees):
+    """At the 50/50 ring, LBS maps p to (p + R p) / 2: radius r cos(θ/2), area × cos²(θ/2)."""
+    mesh, skel, anim = make_candy_wrapper(sides=24, rings=21)
+    weights = compute_skin_weights(mesh, skel, device=device, **candy_wrapper_weight_options())
+    middle = slice(10 * 24, 11 * 24)  # the ring at x = 0.5
+    np.testing.assert_allclose(weights.joint_weights[middle, :2], 0.5, atol=1e-6)
+    theta = np.radians(degrees)
+    lbs = skin_mesh(mesh, skel, weights, anim.sample_local(theta / np.pi), device=device)
+    area = ring_areas(lbs.astype(float), 21, 24)[10] / ring_areas(mesh.points, 21, 24)[10]
+    assert abs(area - np.cos(theta / 2) ** 2) < 1e-5
+
+
 # -- the deformer -------------------------------------------------------------------------------
 
 
@@ -255,7 +290,11 @@ def test_skinning_deformer_matches_one_shot_and_allocates_nothing(device, pig, m
     points_in = pig.to_device(device).points
     points_out = wp.empty_like(points_in)
     timeline = Timeline(frame_count=9)
-    buffers = [deformer.device_skeleton.local, deformer.device_skeleton.world, deformer.device_skeleton.skin]
+    buffers = [
+        deformer.device_skeleton.local,
+        deformer.device_skeleton.world,
+        deformer.device_skeleton.skin,
+    ]
     ptrs = [b.ptr for b in buffers]
     for time in timeline:
         deformer.apply(points_in, points_out, time)
@@ -279,7 +318,10 @@ def test_pig_rig_has_five_levels_and_weights_everywhere(pig):
     dominant = {skel.names[j] for j in np.unique(weights.joint_indices[:, 0])}
     assert {"body", "spine", "head", "snout", "ear_l", "ear_r", "leg_fl", "leg_rr"} <= dominant
     snout_tip = pig.points[:, 2] < -0.47
-    assert set(weights.joint_indices[snout_tip, 0]) <= {skel.index("snout"), skel.index("snout_tip")}
+    assert set(weights.joint_indices[snout_tip, 0]) <= {
+        skel.index("snout"),
+        skel.index("snout_tip"),
+    }
 
 
 def test_skinning_errors(pig):

@@ -158,3 +158,20 @@ def test_deformers_after_skinning_fall_back_to_a_point_cache(tmp_path):
     assert not stage.GetPrimAtPath("/skel_lbs/tube/skeleton")
     bones = UsdGeom.BasisCurves(stage.GetPrimAtPath("/skel_lbs/tube/helpers/bones"))
     assert bones.GetPointsAttr().GetNumTimeSamples() == FRAMES
+
+
+@pytest.mark.parametrize("fmt", ["points", "skel"])
+def test_bone_curves_follow_the_posed_joints(tmp_path, fmt):
+    scene = skinned_scene("lbs")
+    path = tmp_path / f"bones_{fmt}.usda"
+    bake_scene(scene, path, device="cpu", format=fmt)
+    skinning = scene.objects[0].skinning
+    skeleton, animation = skinning.skeleton, skinning.animation
+    stage = Usd.Stage.Open(str(path))
+    bones = UsdGeom.BasisCurves(stage.GetPrimAtPath("/skel_lbs/tube/helpers/bones"))
+    children = [j for j in range(skeleton.joint_count) if skeleton.parents[j] >= 0]
+    for time in scene.timeline:
+        world = skeleton.world_transforms(animation.sample_local(time))
+        expected = np.stack([[world[skeleton.parents[j], :3, 3], world[j, :3, 3]] for j in children])
+        got = np.asarray(bones.GetPointsAttr().Get(time.frame)).reshape(-1, 2, 3)
+        np.testing.assert_allclose(got, expected, atol=1e-5)

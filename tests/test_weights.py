@@ -109,7 +109,7 @@ def test_inverse_power_weights_match_dense_reference(device, rng, tree, k):
     assert w.joint_indices.shape == (mesh.vertex_count, k)
     assert_same_influences(w, idx_ref, w_ref, raw_weights(dist, eps=eps))
     if k > tree.joint_count:  # padding: weight 0, index of the first influence
-        assert (w.joint_weights[:, tree.joint_count:] == 0).all()
+        assert (w.joint_weights[:, tree.joint_count :] == 0).all()
         np.testing.assert_array_equal(w.joint_indices[:, -1], w.joint_indices[:, 0])
 
 
@@ -159,9 +159,9 @@ def test_leaf_length_extends_the_leaf_bone(device, tree):
     b = tree.index("b")
     seg = slice(offsets[b], offsets[b + 1])
     np.testing.assert_allclose(np.linalg.norm(ends[seg] - starts[seg], axis=1), [0.25])
-    point = tree.bind_positions[b] + 0.2 * (tree.bind_positions[b] - tree.bind_positions[1]) / np.linalg.norm(
+    point = tree.bind_positions[b] + 0.2 * (
         tree.bind_positions[b] - tree.bind_positions[1]
-    )
+    ) / np.linalg.norm(tree.bind_positions[b] - tree.bind_positions[1])
     mesh = Mesh(np.array([point, point + 0.01, point - 0.01]), [[0, 1, 2]])
     w = compute_skin_weights(mesh, tree, leaf_length=0.25, influences=1, device=device, warn=False)
     assert w.joint_indices[0, 0] == b
@@ -180,7 +180,9 @@ def test_deforming_subset_and_idle_bone_warning(device, tree):
     mesh = cylinder_mesh(length=0.5, radius=0.05, sides=8, rings=5)
     with pytest.warns(WeightsWarning, match="influence no vertex"):
         compute_skin_weights(mesh, tree, influences=1, device=device)
-    w = compute_skin_weights(mesh, tree, deforming=["root", "a"], influences=4, device=device, warn=False)
+    w = compute_skin_weights(
+        mesh, tree, deforming=["root", "a"], influences=4, device=device, warn=False
+    )
     assert set(np.unique(w.joint_indices[w.joint_weights > 0])) <= {0, 1}
 
 
@@ -232,3 +234,5 @@ def test_skin_weights_container_checks():
     with pytest.raises(SkeletonError, match="3 rows for a mesh of 4"):
         w.check(4, 6)
     np.testing.assert_array_equal(w.dense(6)[2], [0, 0, 0, 0, 0, 1])
+    with pytest.raises(SkeletonError, match="vertex 1 has no positive skin weight"):
+        SkinWeights(np.zeros((2, 2), np.int32), [[1, 0], [0, 0]]).check(2, 1)

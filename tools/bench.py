@@ -48,6 +48,7 @@ ALL_OPS = ("adjacency", "normals", "laplacian", "lbs", "dqs", "frame", "usd")
 DEFAULT_SIZES = "10k,160k,650k,2.6M,dragon"
 DOCS = ROOT / "docs" / "BENCHMARKS_TABLES.md"
 USD_FRAMES = 100
+USD_MAX_VERTICES = 200_000  # 100 frames of points + normals: 24 B per vertex per frame on disk
 HOST_ONLY_OPS = ("adjacency", "usd")  # numpy / pxr on the host whatever the device
 
 
@@ -82,21 +83,34 @@ def _sync_of(device: str) -> Callable[[], None] | None:
     return lambda: wp.synchronize_device(device)
 
 
-def time_case(case: Case, repeat: int, budget_s: float) -> tuple[float, int]:
-    """Median seconds of ``case.run`` (setup untimed), and the number of timed runs."""
-    times: list[float] = []
-    spent = 0.0
-    while len(times) < repeat and not (spent > budget_s and len(times) >= 3):
-        if case.setup is not None:
-            case.setup()
-        start = time.perf_counter()
-        case.run()
-        if case.sync is not None:
-            case.sync()
-        elapsed = time.perf_counter() - start
-        times.append(elapsed)
-        spent += elapsed
-    return statistics.median(times), len(times)
+def _time_once(case: Case) -> float:
+    if case.setup is not None:
+        case.setup()
+    start = time.perf_counter()
+    case.run()
+    if case.sync is not None:
+        case.sync()
+    return time.perf_counter() - start
+
+
+def time_cases(cases: list[Case], repeat: int, budget_s: float) -> list[tuple[float, int]]:
+    """Median seconds of each case's ``run`` (setup untimed) and its number of timed runs.
+
+    The cases are timed round-robin (one run of each in turn), so that a change in the load of
+    a shared machine hits every implementation alike. A case stops after ``repeat`` runs, or
+    after 3 once its runs add up to more than ``budget_s`` seconds.
+    """
+    times: list[list[float]] = [[] for _ in cases]
+
+    def active(k: int) -> bool:
+        n = len(times[k])
+        return n < repeat and not (sum(times[k]) > budget_s and n >= 3)
+
+    while any(active(k) for k in range(len(cases))):
+        for k, case in enumerate(cases):
+            if active(k):
+                times[k].append(_time_once(case))
+    return [(statistics.median(t), len(t)) for t in times]
 
 
 def check_case(case: Case, reference, kind: str, scale: float, rows: np.ndarray | None) -> tuple[float, bool]:
@@ -118,6 +132,8 @@ def check_case(case: Case, reference, kind: str, scale: float, rows: np.ndarray 
     out = case.result()
     if kind == "frame":
         points, normals = (np.asarray(a, np.float64).reshape(-1, 3) for a in out)
+        if rows is not None:
+            points, normals = points[rows], normals[rows]
         perr = float(np.abs(points - reference[0]).max()) / scale
         nerr = float(np.abs(normals - reference[1]).max())
         return max(perr, nerr), perr <= 1e-5 and nerr <= 1e-3
@@ -356,10 +372,9 @@ def _warpskin_frame_cases(ops: WarpskinOps, skin: bp.SkinData) -> list[Case]:
 
 
 def _cases_for(op: str, mesh: bp.MeshData, device: str, threads: int, workdir: Path,
-               skipped: list[str]) -> list[tuple[str, Callable[[], list[Case]]]]:
+               ws: WarpskinOps) -> list[tuple[str, Callable[[], list[Case]]]]:
     """``(label, factory)`` pairs; each factory returns cases or raises :class:`Unavailable`."""
     cpu = device == "cpu"
-    ws = WarpskinOps(mesh, device, threads)
     out: list[tuple[str, Callable[[], list[Case]]]] = []
 
     def add(label, factory):
@@ -417,11 +432,17 @@ def _reference(op: str, mesh: bp.MeshData, variant: str, cache: dict):
     if op == "adjacency":
         value = (mesh.ring, "exact")
     elif op == "normals":
-        value = (bp.reference_normals(mesh.points64, mesh.faces, variant if variant != "default"
-                                      else "area"), "unit")
+        # isolated vertices and vertices whose face normals cancel have no defined normal
+        rows = np.flatnonzero(bp.normal_conditioning(mesh.points64, mesh.faces) > 1e-3)
+        ref = bp.reference_normals(mesh.points64, mesh.faces,
+                                   variant if variant != "default" else "area")
+        value = (ref[rows], "unit")
     elif op == "laplacian":
+        # peers differ on isolated vertices (some pull them toward the origin): not compared
+        rows = np.flatnonzero(np.diff(mesh.ring[0]) > 0)
         weighting = "uniform" if variant == "default" else variant
-        value = (bp.reference_laplacian(mesh.points64, *mesh.ring, weighting=weighting), "points")
+        ref = bp.reference_laplacian(mesh.points64, *mesh.ring, weighting=weighting)
+        value = (ref[rows], "points")
     elif op.startswith(("lbs", "dqs")):
         method, joints = op.split(":")
         skin = bp.make_skin(mesh.vertex_count, int(joints))
@@ -441,11 +462,21 @@ def _reference(op: str, mesh: bp.MeshData, variant: str, cache: dict):
     elif op == "frame":
         skin = bp.make_skin(mesh.vertex_count, 64)
         skeleton, animation = bp.make_frame_rig(mesh, skin.joint_count)
-        value = (bp.reference_frame(mesh, skin, skeleton, animation, 37, 100), "frame")
+        points, normals = bp.reference_frame(mesh, skin, skeleton, animation, 37, 100)
+        rows = np.flatnonzero(bp.normal_conditioning(points, mesh.faces) > 1e-3)
+        value = ((points[rows], normals[rows]), "frame")
     else:
         value = (None, "none")
     cache[key] = (*value, rows)
     return cache[key]
+
+
+def _excluded(op: str, mesh: bp.MeshData, variant: str, cache: dict) -> int:
+    """Number of vertices the check of ``op`` leaves out (not a subset sample)."""
+    if op.startswith(("lbs", "dqs")):
+        return 0
+    rows = cache.get((op, variant), (None, None, None))[2]
+    return 0 if rows is None else mesh.vertex_count - len(rows)
 
 
 def floor_bytes(op: str, mesh: bp.MeshData) -> float | None:
@@ -501,7 +532,7 @@ def run_bench(args) -> tuple[list[Row], dict]:
     rows: list[Row] = []
     notes: dict[str, None] = {}
     skipped: list[str] = []
-    with tempfile.TemporaryDirectory(prefix="warpskin-bench-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="warpskin-bench-", dir=args.usd_dir) as tmp:
         workdir = Path(tmp)
         for size in sizes:
             try:
@@ -510,19 +541,25 @@ def run_bench(args) -> tuple[list[Row], dict]:
                 skipped.append(f"{size}: {exc}")
                 continue
             refs: dict = {}
+            ws = WarpskinOps(mesh, device, threads)  # warpskin's mesh, uploaded once per size
             for op in ops:
                 base = op.split(":")[0]
                 if mesh.faces is None and base not in ("lbs", "dqs"):
                     continue
                 if size == "10M" and base != "lbs":
                     continue
+                if base == "usd" and mesh.vertex_count > USD_MAX_VERTICES:
+                    skipped.append(f"usd {size}: {USD_FRAMES} frames would write "
+                                   f"{24 * USD_FRAMES * mesh.vertex_count / 1e9:.1f} GB; the USD "
+                                   f"write runs up to {USD_MAX_VERTICES:,} vertices")
+                    continue
                 if cuda and base in HOST_ONLY_OPS:
                     skipped.append(f"{op} {size}: host-only op (numpy / pxr), run it with "
                                    "--device cpu")
                     continue
                 label_op = op.replace(":", " J=")
-                group: list[Row] = []
-                for label, factory in _cases_for(op, mesh, device, threads, workdir, skipped):
+                ready: list[tuple[Case, float | None, bool]] = []
+                for label, factory in _cases_for(op, mesh, device, threads, workdir, ws):
                     try:
                         with warnings.catch_warnings():
                             warnings.simplefilter("ignore")
@@ -533,47 +570,53 @@ def run_bench(args) -> tuple[list[Row], dict]:
                     except ImportError as exc:
                         skipped.append(f"{label_op} {size} {label}: not importable ({exc})")
                         continue
-                    for case in cases:
-                        row = _measure(case, op, base, mesh, size, refs, args)
-                        group.append(row)
-                        if case.note:
-                            notes[case.note] = None
-                        if case.output_path is not None and case.output_path.exists():
-                            mb = case.output_path.stat().st_size / 1e6
-                            notes[f"{label_op} {size}: {case.impl} wrote {mb:.0f} MB "
-                                  f"({mb / row.median_s:.0f} MB/s)"] = None
-                        print(format_row(row, bandwidth), flush=True)
-                    del cases
-                    gc.collect()
+                    for case in cases:  # the check run is also the warm-up
+                        ready.append((case, *_check(case, op, mesh, refs)))
+                        excluded = _excluded(op, mesh, case.variant, refs)
+                        if excluded:
+                            notes[f"{label_op} {size}: the check skips {excluded} vertices "
+                                  "(isolated, or whose face normals cancel)"] = None
+                repeat = min(args.repeat, 3) if base == "usd" else args.repeat
+                timings = time_cases([c for c, _, _ in ready], repeat, args.budget)
+                group: list[Row] = []
+                for (case, error, passed), (median, count) in zip(ready, timings, strict=True):
+                    row = _row(case, op, base, mesh, size, error, passed, median, count)
+                    group.append(row)
+                    if case.note:
+                        notes[case.note] = None
+                    if case.output_path is not None and case.output_path.exists():
+                        mb = case.output_path.stat().st_size / 1e6
+                        notes[f"{label_op} {size}: {case.impl} wrote {mb:.0f} MB "
+                              f"({mb / row.median_s:.0f} MB/s)"] = None
+                    print(format_row(row, bandwidth), flush=True)
+                del ready
+                gc.collect()
                 _ratios(group)
                 rows += group
-            del mesh, refs
+            del mesh, refs, ws
             gc.collect()
     info["notes"] = list(notes)
     info["skipped"] = skipped
     return rows, info
 
 
-def _measure(case: Case, op: str, base: str, mesh: bp.MeshData, size: str, refs: dict,
-             args) -> Row:
+def _check(case: Case, op: str, mesh: bp.MeshData, refs: dict) -> tuple[float | None, bool]:
+    """Run ``case`` once (the warm-up) and check it against the float64 reference."""
     reference, kind, rows = _reference(op, mesh, case.variant, refs)
-    if case.variant == "untimed-check":
-        kind = "none"
-    if kind == "none":
-        case.run()
-        if case.sync:
-            case.sync()
-        error, passed = None, True
-    else:
-        error, passed = check_case(case, reference, kind, mesh.diagonal if mesh.faces is not None
-                                   else 2.0, rows)
-    repeat = min(args.repeat, 3) if base == "usd" else args.repeat
-    median, count = time_case(case, repeat, args.budget)
+    if case.variant == "untimed-check" or kind == "none":
+        _time_once(case)
+        return None, True
+    scale = mesh.diagonal if mesh.faces is not None else 2.0
+    return check_case(case, reference, kind, scale, rows)
+
+
+def _row(case: Case, op: str, base: str, mesh: bp.MeshData, size: str, error, passed: bool,
+         median: float, count: int) -> Row:
     plain = case.variant in ("default", "untimed-check")
     label = case.impl if plain else f"{case.impl} [{case.variant}]"
+    floor = None if case.variant == "untimed-check" else floor_bytes(base, mesh)
     return Row(op.replace(":", " J="), size, mesh.vertex_count, label, case.threads, median,
-               count, error, passed, None if case.variant == "untimed-check" else
-               floor_bytes(base, mesh), case.is_warpskin)
+               count, error, passed, floor, case.is_warpskin)
 
 
 def _ratios(group: list[Row]) -> None:
@@ -679,6 +722,52 @@ def format_row(row: Row, bandwidth_gbs: float) -> str:
             f"| {mvps:.1f} | {ratio} | {floor} | {check} |")
 
 
+#: Issue 8's targets: (op, mesh, peer, warpskin must be at least this many times faster).
+TARGETS = (
+    ("normals", "650k", "Open3D compute_vertex_normals", 2.0),
+    ("laplacian", "2.6M", "PyTorch sparse CSR (cpu)", 1.3),
+    ("lbs J=16", "2.6M", "OpenUSD SkinPointsLBS", 2.0),
+    ("lbs J=64", "2.6M", "OpenUSD SkinPointsLBS", 2.0),
+    ("dqs J=64", "2.6M", "OpenUSD SkinPoints DQS", 1.5),
+    ("adjacency", "2.6M", "scipy.sparse coo→csr", 2.0),
+)
+USD_TARGET_S = 5.0  # "100 frames of 160k vertices to .usdc in a few seconds"
+GPU_LBS_TARGET = 0.6  # LBS at 10M vertices: fraction of the device copy bandwidth
+
+
+def targets_text(rows: list[Row], info: dict) -> str:
+    """One line per issue-8 target whose rows this run has: met or missed, and by how much."""
+    def find(op, mesh, impl):
+        for r in rows:
+            if r.op == op and r.mesh == mesh and r.impl == impl:
+                return r
+        return None
+
+    lines = []
+    for op, mesh, peer, need in TARGETS:
+        ours = next((r for r in rows if r.op == op and r.mesh == mesh and r.is_warpskin
+                     and r.impl not in ("warpskin 1t", "warpskin pose only")), None)
+        theirs = find(op, mesh, peer)
+        if ours is None or theirs is None:
+            continue
+        ratio = theirs.median_s / ours.median_s
+        verdict = "met" if ratio >= need and ours.passed else "MISSED"
+        lines.append(f"- {op} at {mesh}: warpskin {ours.median_s * 1e3:.1f} ms vs {peer} "
+                     f"{theirs.median_s * 1e3:.1f} ms = {ratio:.2f}× (target ≥ {need}×): {verdict}")
+    usd = find("usd", "160k", "warpskin PointCacheWriter")
+    if usd is not None:
+        verdict = "met" if usd.median_s <= USD_TARGET_S else "MISSED"
+        lines.append(f"- usd: {USD_FRAMES} frames of 160k vertices written in {usd.median_s:.1f} s "
+                     f"(target ≤ {USD_TARGET_S:.0f} s): {verdict}")
+    for r in rows:
+        if r.mesh == "10M" and r.op.startswith("lbs") and r.is_warpskin and r.floor_bytes:
+            frac = r.floor_bytes / r.median_s / 1e9 / info["bandwidth_gbs"]
+            verdict = "met" if frac >= GPU_LBS_TARGET else "MISSED"
+            lines.append(f"- {r.op} at 10M ({r.impl}): {100 * frac:.0f}% of the copy bandwidth "
+                         f"(target ≥ {100 * GPU_LBS_TARGET:.0f}%): {verdict}")
+    return "\n".join(lines)
+
+
 def table_text(rows: list[Row], info: dict) -> str:
     lines = [HEADER, RULE]
     lines += [format_row(r, info["bandwidth_gbs"]) for r in rows]
@@ -702,6 +791,9 @@ def docs_section(rows: list[Row], info: dict) -> str:
         table_text(rows, info),
         "",
     ]
+    targets = targets_text(rows, info)
+    if targets:
+        parts += ["Targets (issue 8):", "", targets, ""]
     if info.get("notes"):
         parts += ["Notes:", "", *[f"- {n}" for n in info["notes"]], ""]
     if info.get("skipped"):
@@ -742,6 +834,9 @@ def parse_args(argv: list[str] | None = None):
                         help="CPU threads for warpskin launches and torch")
     parser.add_argument("--write-docs", action="store_true", help=f"write {DOCS.relative_to(ROOT)}")
     parser.add_argument("--docs", type=Path, default=DOCS, help="file --write-docs writes")
+    parser.add_argument("--usd-dir", default=None,
+                        help="folder for the .usdc files of the usd op (default: the system's "
+                        "temporary folder; /dev/shm takes the disk out of the timing)")
     parser.add_argument("--membw-mib", type=int, default=256,
                         help="buffer size (MiB) of the CPU bandwidth measurement")
     args = parser.parse_args(argv)
@@ -762,6 +857,9 @@ def main(argv: list[str] | None = None) -> int:
     rows, info = run_bench(args)
     print()
     print(table_text(rows, info))
+    targets = targets_text(rows, info)
+    if targets:
+        print("\ntargets:\n" + targets)
     for note in info["notes"]:
         print(f"note: {note}")
     for skip in info["skipped"]:

@@ -281,6 +281,24 @@ def reference_normals(points: np.ndarray, faces: np.ndarray, weighting: str = "a
     return normals / np.where(length > 0, length, 1.0)
 
 
+def normal_conditioning(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """``(V,)`` ``|Σ c_f| / Σ |c_f|`` over the faces around each vertex (``c_f``: cross products).
+
+    1 on a flat fan, near 0 where the area-weighted face normals cancel (the vertex normal's
+    direction is then ill-conditioned), 0 for isolated vertices.
+    """
+    p = np.asarray(points, np.float64)
+    corners = p[faces]
+    cross = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    total = np.zeros_like(p)
+    size = np.zeros(p.shape[0])
+    length = np.linalg.norm(cross, axis=1)
+    for c in range(3):
+        np.add.at(total, faces[:, c], cross)
+        np.add.at(size, faces[:, c], length)
+    return np.linalg.norm(total, axis=1) / np.where(size > 0, size, 1.0)
+
+
 def reference_laplacian(
     points: np.ndarray, offsets: np.ndarray, neighbours: np.ndarray, lam: float = LAMBDA,
     weighting: str = "uniform",

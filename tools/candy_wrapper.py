@@ -37,7 +37,9 @@ def ring_areas(points: np.ndarray) -> np.ndarray:
 def study(degrees: np.ndarray, device: str) -> dict:
     mesh, skel, anim = make_candy_wrapper(sides=SIDES, rings=RINGS)
     weightings = {
-        "compact": compute_skin_weights(mesh, skel, device=device, **candy_wrapper_weight_options()),
+        "compact": compute_skin_weights(
+            mesh, skel, device=device, **candy_wrapper_weight_options()
+        ),
         "inverse-square": compute_skin_weights(mesh, skel, leaf_length=0.5, device=device),
     }
     rest_volume = signed_volume(mesh.points, mesh.faces)
@@ -48,22 +50,32 @@ def study(degrees: np.ndarray, device: str) -> dict:
             vol, sec, prof = [], [], None
             for deg in degrees:
                 local = anim.sample_local(np.radians(deg) / np.pi)  # twist = pi · t
-                p = skin_mesh(mesh, skel, weights, local, method=method, device=device).astype(float)
+                p = skin_mesh(mesh, skel, weights, local, method=method, device=device).astype(
+                    float
+                )
                 areas = ring_areas(p) / rest_areas
                 vol.append(signed_volume(p, mesh.faces) / rest_volume)
                 sec.append(areas.min())
                 prof = areas
-            results[(wname, method)] = {"volume": np.array(vol), "section": np.array(sec), "profile": prof}
+            results[(wname, method)] = {
+                "volume": np.array(vol),
+                "section": np.array(sec),
+                "profile": prof,
+            }
     return results
 
 
 def table(results: dict, every: int) -> str:
     degrees = results["degrees"]
-    head = "| twist | " + " | ".join(
-        f"{m.upper()} {w} vol | {m.upper()} {w} min sect"
-        for w in ("compact", "inverse-square")
-        for m in ("lbs", "dqs")
-    ) + " |"
+    head = (
+        "| twist | "
+        + " | ".join(
+            f"{m.upper()} {w} vol | {m.upper()} {w} min sect"
+            for w in ("compact", "inverse-square")
+            for m in ("lbs", "dqs")
+        )
+        + " |"
+    )
     lines = [head, "|" + "---|" * (1 + 8)]
     for k in range(0, len(degrees), every):
         cells = []
@@ -90,15 +102,21 @@ def plot(results: dict, path: str) -> None:
         axes[1].plot(results["degrees"], r["section"], style[m], color=colour[w], label=label)
         axes[2].plot(results["x"], r["profile"], style[m], color=colour[w], label=label)
     axes[0].set(xlabel="twist (degrees)", ylabel="volume / rest volume", title="Enclosed volume")
-    axes[1].set(xlabel="twist (degrees)", ylabel="min cross-section / rest",
-                title="Smallest cross-section")
-    axes[2].set(xlabel="x along the cylinder (m)", ylabel="cross-section / rest",
-                title=f"Cross-sections at {results['degrees'][-1]:.0f}° twist")
+    axes[1].set(
+        xlabel="twist (degrees)", ylabel="min cross-section / rest", title="Smallest cross-section"
+    )
+    axes[2].set(
+        xlabel="x along the cylinder (m)",
+        ylabel="cross-section / rest",
+        title=f"Cross-sections at {results['degrees'][-1]:.0f}° twist",
+    )
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.set_ylim(-0.05, 1.1)
     axes[1].legend(fontsize=8, loc="lower left")
-    fig.suptitle("Candy wrapper: a two-bone cylinder (length 1 m, radius 0.1 m) twisted about its axis")
+    fig.suptitle(
+        "Candy wrapper: a two-bone cylinder (length 1 m, radius 0.1 m) twisted about its axis"
+    )
     fig.tight_layout()
     with atomic_write_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")

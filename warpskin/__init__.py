@@ -1,19 +1,39 @@
 """warpskin: deform and animate triangle meshes with NVIDIA Warp; export time-sampled USD."""
 
-from .errors import MeshError, MeshWarning, SceneError, SkeletonError, WarpskinError
+from .errors import (
+    DeformerError,
+    MeshError,
+    MeshWarning,
+    SceneError,
+    SkeletonError,
+    TransformError,
+    WarpskinError,
+)
 from .mesh import DeviceMesh, Mesh
+from .params import Keyframes
+from .skeleton import Skeleton
+from .timeline import FrameTime, Timeline
 from .topology import Topology, build_topology
+from .weights import SkinWeights, compute_skin_weights
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "DeformerError",
     "DeviceMesh",
+    "FrameTime",
+    "Keyframes",
     "Mesh",
     "MeshError",
     "MeshWarning",
     "SceneError",
+    "Skeleton",
     "SkeletonError",
+    "SkinWeights",
+    "Timeline",
     "Topology",
+    "TransformError",
     "WarpskinError",
     "build_topology",
+    "compute_skin_weights",
 ]

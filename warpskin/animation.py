@@ -24,7 +24,7 @@ import numpy as np
 
 from . import transforms
 from .errors import SkeletonError
-from .params import Keyframes, Param, evaluate
+from .params import Param, evaluate
 from .skeleton import Skeleton
 from .timeline import FrameTime, Timeline
 
@@ -65,7 +65,9 @@ class RotationKeys:
         if np.any(np.diff(times) <= 0):
             raise SkeletonError(f"rotation key times must increase, got {times.tolist()}")
         norms = np.linalg.norm(rotations, axis=1)
-        if not (np.isfinite(times).all() and np.isfinite(rotations).all() and (norms > 1e-12).all()):
+        if not (
+            np.isfinite(times).all() and np.isfinite(rotations).all() and (norms > 1e-12).all()
+        ):
             raise SkeletonError("rotation keys must be finite, non-zero quaternions")
         object.__setattr__(self, "times", times)
         object.__setattr__(self, "rotations", rotations / norms[:, None])
@@ -128,7 +130,9 @@ class JointTrack:
             raise SkeletonError("a JointTrack gives either matrix or components, not both")
 
 
-def _trs_from_value(name: str, value: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray] | np.ndarray:
+def _trs_from_value(
+    name: str, value: Any
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | np.ndarray:
     if isinstance(value, tuple) and len(value) == 3:
         t, r, s = value
         return (
@@ -201,7 +205,10 @@ class SkeletonAnimation:
                 f"got {t.shape} and {r.shape}"
             )
         norm = np.linalg.norm(r)
-        if not (np.isfinite(t).all() and np.isfinite(s).all() and np.isfinite(r).all()) or norm < 1e-12:
+        if (
+            not (np.isfinite(t).all() and np.isfinite(s).all() and np.isfinite(r).all())
+            or norm < 1e-12
+        ):
             raise SkeletonError(f"joint {name!r}: non-finite or zero transform at time {time}")
         r = r / norm
         if track.relative_rotation:
@@ -273,8 +280,3 @@ class SkeletonAnimation:
             out["translations"][f], out["rotations"][f], out["scales"][f] = t, r, s
             self.sample_local(time, out=out["local"][f])
         return out
-
-
-def keyframes(times: Sequence[float], values: Sequence[Any]) -> Keyframes:
-    """Linear translation or scale keys (a shortcut for :class:`warpskin.params.Keyframes`)."""
-    return Keyframes(times, values)

@@ -34,6 +34,14 @@ class SkeletonError(WarpskinError, ValueError):
     """A skeleton, its joints or its animation are invalid."""
 
 
+class DeformerError(WarpskinError, ValueError):
+    """A deformer was given an invalid parameter (zero axis, negative radius, ...)."""
+
+
+class TransformError(WarpskinError, ValueError):
+    """A rotation or transform was given invalid input (zero axis, non-finite values, ...)."""
+
+
 class SceneError(WarpskinError):
     """A scene file cannot be loaded or evaluated."""
 

@@ -228,7 +228,8 @@ def _checked_size(size) -> tuple[int, int]:
 def _corner_index(index, faces: np.ndarray, count: int, what: str) -> np.ndarray:
     index = faces if index is None else np.asarray(index)
     if index.shape != faces.shape:
-        raise PreviewError(f"{what} corner indices must have shape {faces.shape}, got {index.shape}")
+        raise PreviewError(f"{what} corner indices must have shape {faces.shape}, "
+                           f"got {index.shape}")
     if index.size and (index.min() < 0 or index.max() >= count):
         raise PreviewError(f"{what} corner index out of range [0, {count})")
     return np.ascontiguousarray(index, dtype=np.int32).ravel()
@@ -286,7 +287,8 @@ class MeshRenderer:
         self.camera = camera
         self.faces = np.ascontiguousarray(faces, dtype=np.int32)
         self.vertex_count = int(vertex_count)
-        self._normal_index_host = _corner_index(normal_corner_index, self.faces, 1 << 31, "normal")
+        normal_index = _corner_index(normal_corner_index, self.faces, 1 << 31, "normal")
+        self._normals_needed = int(normal_index.max()) + 1
         if colors is None:
             colors = DEFAULT_COLOR
         colors = np.asarray(colors, dtype=np.float64)
@@ -299,7 +301,7 @@ class MeshRenderer:
         d = self.device
         self._colors = wp.array(colors[:, :3].astype(np.float32), dtype=wp.vec3, device=d)
         self._color_index = wp.array(color_index, dtype=wp.int32, device=d)
-        self._normal_index = wp.array(self._normal_index_host, dtype=wp.int32, device=d)
+        self._normal_index = wp.array(normal_index, dtype=wp.int32, device=d)
         self._indices = wp.array(self.faces.ravel(), dtype=wp.int32, device=d)
         self._points = wp.zeros(self.vertex_count, dtype=wp.vec3, device=d)
         self._normals: wp.array | None = None
@@ -333,7 +335,7 @@ class MeshRenderer:
         if normals is None:
             normals = compute_vertex_normals(points, self.faces)
         normals = np.asarray(normals, dtype=np.float32)
-        needed = int(self._normal_index_host.max()) + 1
+        needed = self._normals_needed
         if normals.ndim != 2 or normals.shape[1] != 3 or normals.shape[0] < needed:
             raise PreviewError(f"normals must have shape (>= {needed}, 3), got {normals.shape}")
         if self._normals is None or self._normals.shape[0] != normals.shape[0]:
@@ -499,7 +501,7 @@ def _write_png(image: np.ndarray, path: str | os.PathLike) -> None:
     from PIL import Image
 
     with atomic_write_path(path) as tmp:
-        Image.fromarray(image).save(tmp, format="PNG", optimize=True)
+        Image.fromarray(image).save(tmp, format="PNG")
 
 
 # -- USD files ------------------------------------------------------------------------------
@@ -578,13 +580,14 @@ def preview_usd(
     All visible mesh prims of purpose ``default``/``render`` are drawn with their world
     transforms, authored normals (computed from the points when absent) and ``displayColor``
     (read at the first frame); UsdSkel-skinned meshes are posed by OpenUSD's skinning (point
-    caches and UsdSkel rigs both preview as they play). The camera frames the union of all prims' world bounds over the
-    whole time range, so nothing leaves the picture.
+    caches and UsdSkel rigs both preview as they play). The camera frames the union of all
+    prims' world bounds over the whole time range, so nothing leaves the picture.
 
     Args:
         path: A ``.usd``, ``.usda`` or ``.usdc`` file (e.g. a baked point cache).
         out_path: ``.png`` (contact sheet, frame number under each tile) or ``.gif``.
-        frames: Time codes to render; default 9 evenly spaced (PNG) or up to 100 (GIF).
+        frames: Time codes to render; default 9 evenly spaced (PNG), or every frame (GIF;
+            every n-th for more than 100 frames).
         every: Render every ``every``-th time code instead.
         size: Tile (PNG) or frame (GIF) ``(width, height)`` in pixels.
         supersample: Rays per pixel along each axis (2: 4 rays, smooth edges).
@@ -615,9 +618,10 @@ def preview_usd(
     if not prims:
         raise usd.UsdReadError(f"{path}: no visible mesh prim to preview")
     start, end, fps = usd.stage_time_range(stage, prims)
-    default_count = DEFAULT_GIF_FRAMES if kind == ".gif" else DEFAULT_SHEET_FRAMES
-    times = select_frames(start, end, frames=frames, every=every, default_count=default_count,
-                          source=str(path))
+    if kind == ".gif" and frames is None and every is None:  # evenly timed: every n-th frame
+        every = max(1, math.ceil((math.floor(end) - math.ceil(start) + 1) / DEFAULT_GIF_FRAMES))
+    times = select_frames(start, end, frames=frames, every=every,
+                          default_count=DEFAULT_SHEET_FRAMES, source=str(path))
 
     skinning = usd.SkinnedMeshes(stage)
     sources: list[_PrimSource] = []
@@ -634,20 +638,18 @@ def preview_usd(
         count = topology.point_count if mode == "computed" else int(index.max()) + 1
         sources.append(_PrimSource(prim, topology, mode, index, count, skinned))
 
-    faces, normal_index, colors, color_index = _merge_static(sources, times[0], usd)
-    bounds = _animation_bounds(stage, sources, skinning, start, end, times, usd)
+    faces, normal_index, colors, color_index = _merge_static(sources, times[0])
+    bounds = _animation_bounds(sources, skinning, start, end, times, str(path))
     camera = frame_camera(bounds, usd.stage_up_axis(stage), aspect=size[0] / size[1])
     vertex_count = sum(s.topology.point_count for s in sources)
     renderer = MeshRenderer(faces, vertex_count, camera=camera, size=size, colors=colors,
                             color_corner_index=color_index, normal_corner_index=normal_index,
                             supersample=supersample, device=device)
-    from pxr import UsdGeom
-
-    cache = UsdGeom.XformCache()
+    cache = usd.make_xform_cache()
     images = []
     for t in times:
         cache.SetTime(t)
-        points, normals = _frame_geometry(sources, skinning, cache, t, usd)
+        points, normals = _frame_geometry(sources, skinning, cache, t)
         images.append(renderer.render(points, normals))
 
     labels = [f"frame {_frame_text(t)}" for t in times]
@@ -660,8 +662,10 @@ def preview_usd(
     return out_path
 
 
-def _merge_static(sources, time, usd):
+def _merge_static(sources, time):
     """Faces, normal/colour corner indices and colours of all prims, as one mesh."""
+    from .usd import read as usd
+
     faces, normal_index, color_values, color_index = [], [], [], []
     point_offset = normal_offset = color_offset = 0
     any_color = False
@@ -691,38 +695,33 @@ def _merge_static(sources, time, usd):
             np.concatenate(color_index) if any_color else None)
 
 
-def _animation_bounds(stage, sources, skinning, start, end, times, usd) -> np.ndarray:
-    """Union of the prims' world bounds over every whole time code in range and ``times``.
+def _animation_bounds(sources, skinning, start, end, times, source) -> np.ndarray:
+    """Union of the prims' world bounds over every whole time code in range and ``times``."""
+    from .usd import read as usd
 
-    Uses authored extents where present (``UsdGeom.BBoxCache``); skinned prims are skinned.
-    """
-    from pxr import Usd, UsdGeom
-
-    purposes = [UsdGeom.Tokens.default_, UsdGeom.Tokens.render, UsdGeom.Tokens.proxy,
-                UsdGeom.Tokens.guide]
     codes = set(np.arange(math.ceil(start), math.floor(end) + 1).tolist()) | set(times)
+    rigid = [s.prim for s in sources if not s.skinned]
+    skinned = [s.prim for s in sources if s.skinned]
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
-    xforms = UsdGeom.XformCache()
+    xforms = usd.make_xform_cache()
     for t in sorted(codes):
-        cache = UsdGeom.BBoxCache(Usd.TimeCode(t), purposes, useExtentsHint=True)
+        boxes = [usd.read_world_bounds(rigid, t)] if rigid else []
         xforms.SetTime(t)
-        for s in sources:
-            if s.skinned:
-                points = skinning.world_points(s.prim, xforms, t)
-                lo, hi = np.minimum(lo, points.min(axis=0)), np.maximum(hi, points.max(axis=0))
-                continue
-            box = cache.ComputeWorldBound(s.prim).ComputeAlignedRange()
-            if box.IsEmpty():
-                continue
-            lo = np.minimum(lo, np.asarray(box.GetMin(), float))
-            hi = np.maximum(hi, np.asarray(box.GetMax(), float))
+        for prim in skinned:
+            points = skinning.world_points(prim, xforms, t)
+            boxes.append(np.stack([points.min(axis=0), points.max(axis=0)]))
+        for box in boxes:
+            if box is not None:
+                lo, hi = np.minimum(lo, box[0]), np.maximum(hi, box[1])
     if not np.isfinite(lo).all():
-        raise usd.UsdReadError(f"{stage.GetRootLayer().identifier}: meshes have empty bounds")
+        raise usd.UsdReadError(f"{source}: meshes have empty bounds")
     return np.stack([lo, hi])
 
 
-def _frame_geometry(sources, skinning, cache, t, usd):
+def _frame_geometry(sources, skinning, cache, t):
     """World points and normals of all prims at time ``t``, concatenated."""
+    from .usd import read as usd
+
     points, normals = [], []
     for s in sources:
         if s.skinned:
@@ -745,7 +744,8 @@ def _frame_geometry(sources, skinning, cache, t, usd):
                     f"{s.topology.path}: normals missing or too few at frame {_frame_text(t)}"
                 )
             linear = matrix[:3, :3]
-            normal_matrix = np.linalg.inv(linear).T if abs(np.linalg.det(linear)) > 1e-300 else linear
+            invertible = abs(np.linalg.det(linear)) > 1e-300
+            normal_matrix = np.linalg.inv(linear).T if invertible else linear
             normals.append(data.values[:needed] @ normal_matrix.T)
         else:
             normals.append(compute_vertex_normals(world, s.topology.corner_vertices))

@@ -21,7 +21,7 @@ walking up its parent chain) or on the host in float64 (:meth:`Skeleton.world_tr
 from __future__ import annotations
 
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -38,6 +38,7 @@ __all__ = [
     "Skeleton",
     "SkeletonBuilder",
     "compute_joint_world",
+    "decompose_local",
 ]
 
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
@@ -131,7 +132,7 @@ def _parent_first_order(parents: np.ndarray, names: Sequence[str]) -> np.ndarray
             chain.append(j)
             j = int(parents[j])
         if j >= 0 and state[j] == 1:
-            cycle = chain[chain.index(j):]
+            cycle = chain[chain.index(j) :]
             path = " -> ".join(names[c] for c in cycle) + f" -> {names[j]}"
             raise SkeletonError(f"joint hierarchy has a cycle: {path}")
         for c in reversed(chain):
@@ -478,8 +479,3 @@ def compute_joint_world(
         device=device,
     )
     return world_out, skin_out
-
-
-def joint_lookup(skeleton: Skeleton, mapping: Mapping[str, Any]) -> dict[int, Any]:
-    """``{name: value}`` → ``{stored index: value}``, with an error naming an unknown joint."""
-    return {skeleton.index(name): value for name, value in mapping.items()}

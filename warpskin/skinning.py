@@ -62,7 +62,9 @@ class DualQuatBuffers:
     stretch: wp.array
 
     @classmethod
-    def allocate(cls, joint_count: int, device: wp.context.Device | str | None = None) -> DualQuatBuffers:
+    def allocate(
+        cls, joint_count: int, device: wp.context.Device | str | None = None
+    ) -> DualQuatBuffers:
         """Zeroed buffers for ``joint_count`` joints."""
         return cls(
             real=wp.zeros(joint_count, dtype=wp.quat, device=device),
@@ -152,7 +154,11 @@ def skin_points(
         skinning_kernels.skin_points_dqs_kernel,
         points.shape[0],
         inputs=[
-            points, joint_indices, joint_weights, dual_quats.real, dual_quats.dual,
+            points,
+            joint_indices,
+            joint_weights,
+            dual_quats.real,
+            dual_quats.dual,
             dual_quats.stretch,
         ],
         outputs=[out],
@@ -196,7 +202,11 @@ def skin_normals(
         skinning_kernels.skin_normals_dqs_kernel,
         normals.shape[0],
         inputs=[
-            normals, joint_indices, joint_weights, dual_quats.real, dual_quats.dual,
+            normals,
+            joint_indices,
+            joint_weights,
+            dual_quats.real,
+            dual_quats.dual,
             dual_quats.stretch,
         ],
         outputs=[out],

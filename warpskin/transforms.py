@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .errors import TransformError
+
 __all__ = [
     "axis_angle_matrix",
     "axis_angle_matrix4",
@@ -31,10 +33,10 @@ __all__ = [
 def _unit_axis(axis) -> np.ndarray:
     axis = np.asarray(axis, dtype=np.float64)
     if axis.shape != (3,) or not np.isfinite(axis).all():
-        raise ValueError(f"rotation axis must be 3 finite numbers, got {axis!r}")
+        raise TransformError(f"rotation axis must be 3 finite numbers, got {axis!r}")
     norm = np.linalg.norm(axis)
     if norm < 1e-12:
-        raise ValueError("rotation axis must not be the zero vector")
+        raise TransformError("rotation axis must not be the zero vector")
     return axis / norm
 
 
@@ -51,7 +53,7 @@ def axis_angle_matrix(axis, angle: float) -> np.ndarray:
         ``(3, 3)`` float64 rotation matrix.
 
     Raises:
-        ValueError: If the axis is zero or not finite.
+        TransformError: If the axis is zero or not finite.
     """
     x, y, z = _unit_axis(axis)
     k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])

@@ -94,11 +94,17 @@ class SkinWeights:
         return int(self.joint_indices.shape[1])
 
     def check(self, vertex_count: int, joint_count: int) -> None:
-        """Raise :class:`SkeletonError` unless the weights fit ``vertex_count`` × ``joint_count``."""
+        """Raise :class:`SkeletonError` unless the weights fit ``vertex_count`` × ``joint_count``.
+
+        Every row needs a positive weight, every index must name a joint.
+        """
         if self.vertex_count != vertex_count:
             raise SkeletonError(
                 f"skin weights have {self.vertex_count} rows for a mesh of {vertex_count} vertices"
             )
+        empty = ~(self.joint_weights > 0).any(axis=1)
+        if empty.any():
+            raise SkeletonError(f"vertex {int(np.argmax(empty))} has no positive skin weight")
         bad = (self.joint_indices < 0) | (self.joint_indices >= joint_count)
         if bad.any():
             v, k = np.argwhere(bad)[0]
@@ -267,7 +273,9 @@ def compute_skin_weights(
             wp.array(offsets, dtype=wp.int32, device=device),
             wp.array(starts.astype(np.float32), dtype=wp.vec3, device=device),
             wp.array(ends.astype(np.float32), dtype=wp.vec3, device=device),
-            wp.array(np.minimum(radii, _NO_RADIUS).astype(np.float32), dtype=wp.float32, device=device),
+            wp.array(
+                np.minimum(radii, _NO_RADIUS).astype(np.float32), dtype=wp.float32, device=device
+            ),
             _FALLOFFS[falloff],
             float(power),
             float(1e-6 * max(mesh.diagonal, 1e-12)),

@@ -46,6 +46,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     warnings.showwarning = _show_warning
+    import warp as wp
+
+    # stdout carries only the command's own output: no Warp banner or module-load lines.
+    wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
     try:
         return int(args.func(args) or EXIT_OK)
     except WarpskinError as exc:

@@ -65,7 +65,7 @@ def resolve_device(name: str):
     """
     import warp as wp
 
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING  # no start-up banner or module-load lines
     try:
         return wp.get_device(name)
     except (ValueError, RuntimeError):
@@ -135,10 +135,11 @@ def run(args: argparse.Namespace) -> int:
     frames = result.frames
     print(f"wrote {result.path} ({result.format}, {frames} frames at {scene.timeline.fps:g} fps, "
           f"{result.vertices} vertices, {_size(result.file_size)})")
-    print(f"  {result.ms_per_frame:.2f} ms/frame on {result.device}: evaluate "
-          f"{1000 * result.evaluate_seconds / frames:.2f}, write {1000 * result.write_seconds / frames:.2f} "
-          f"ms/frame; setup {result.setup_seconds:.2f} s, save {result.save_seconds:.2f} s, "
-          f"total {result.total_seconds:.2f} s")
+    evaluate = (f"evaluate {1000 * result.evaluate_seconds / frames:.2f}" if result.evaluated
+                else "evaluate skipped (rig only: USD skins it at playback)")
+    print(f"  {result.ms_per_frame:.2f} ms/frame on {result.device}: {evaluate}, write "
+          f"{1000 * result.write_seconds / frames:.2f} ms/frame; setup {result.setup_seconds:.2f} s, "
+          f"save {result.save_seconds:.2f} s, total {result.total_seconds:.2f} s")
     for note in result.notes:
         print(f"  note: {note}")
     if args.preview:

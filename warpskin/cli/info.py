@@ -16,7 +16,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def mesh_summary(mesh) -> dict:
-    """The ``info`` keys for a mesh: counts, topology and bounds."""
+    """The ``info`` keys for a mesh: counts, topology and bounds.
+
+    ``components`` counts the pieces of the vertex graph of face edges (an unreferenced vertex
+    is a piece of its own); ``manifold`` means no edge has more than two faces; the Euler
+    characteristic is ``V - E + F`` over the triangulated faces.
+    """
     topo = mesh.topology
     return {
         "vertices": mesh.vertex_count,
@@ -31,8 +36,12 @@ def mesh_summary(mesh) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
+    import warp as wp
+
     from ..io import load_mesh
 
+    # stdout carries only the summary: no Warp banner (warp 1.19 has log_level, not quiet)
+    wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
     mesh = load_mesh(args.mesh)
     summary = mesh_summary(mesh)
     if args.json:
@@ -47,7 +56,5 @@ def run(args: argparse.Namespace) -> int:
             )
         elif isinstance(value, bool):
             value = "yes" if value else "no"
-        elif isinstance(value, dict):
-            value = "  ".join(f"{k} {v:.6g}" for k, v in value.items())
         print(f"  {key.replace('_', ' '):<{width}}  {value}")
     return 0

@@ -59,7 +59,9 @@ def run(args: argparse.Namespace) -> int:
     frames = parse_frames(args.frames) if args.frames is not None else None
     import warp as wp
 
-    wp.config.quiet = True  # no init banner on stdout: the command prints only the output path
+    # No init banner on stdout (the command prints only the output path). Warp 1.19 reads
+    # ``log_level``; ``quiet`` is the older switch.
+    wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
     try:
         device = wp.get_device(args.device)
     except (RuntimeError, ValueError) as exc:

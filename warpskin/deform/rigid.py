@@ -19,7 +19,7 @@ import numpy as np
 import warp as wp
 
 from .. import transforms
-from ..errors import WarpskinError
+from ..errors import DeformerError
 from ..kernels import rigid as rigid_kernels
 from ..launch import launch_elements
 from ..mesh import Mesh
@@ -35,10 +35,6 @@ __all__ = [
     "PositionRotation",
     "rotation_matrix_at",
 ]
-
-
-class DeformerError(WarpskinError, ValueError):
-    """A deformer parameter is invalid (zero axis, negative radius, bad shape ...)."""
 
 
 # -- parameter evaluation (host) -------------------------------------------------------------

@@ -4,6 +4,8 @@
 skeleton, the weights and every per-frame buffer; :meth:`Skinning.apply` samples the animation
 on the host into a preallocated (pinned, for CUDA) array, copies it to the device and launches
 FK, (for DQS) the dual quaternion conversion and the skinning kernel — no device allocation.
+On CUDA an event recorded after the copy keeps the next frame from overwriting the pinned
+array before the copy has read it.
 """
 
 from __future__ import annotations
@@ -83,10 +85,12 @@ class Skinning(Deformer):
         count = self.skeleton.joint_count
         self._dual_quats = DualQuatBuffers.allocate(count, self.device)
         self._local64 = np.empty((count, 4, 4))
+        self._copy_done: wp.Event | None = None
         if self.device.is_cpu:
             self._staging = self.device_skeleton.local
         else:
             self._staging = wp.empty(count, dtype=wp.mat44, device="cpu", pinned=True)
+            self._copy_done = wp.Event(self.device)
         self._staging_view = self._staging.numpy()
 
     def pose(self, time: FrameTime) -> None:
@@ -94,10 +98,15 @@ class Skinning(Deformer):
         if self.device_skeleton is None:
             raise SkeletonError("Skinning.bind must be called before apply")
         self.animation.sample_local(time, out=self._local64)
-        self._staging_view[...] = self._local64
         dev = self.device_skeleton
+        tracked = self._copy_done is not None and not self.device.is_capturing
+        if tracked:  # the previous frame's copy must have read the pinned buffer
+            wp.synchronize_event(self._copy_done)
+        self._staging_view[...] = self._local64
         if self._staging is not dev.local:
             wp.copy(dev.local, self._staging)
+            if tracked:
+                wp.record_event(self._copy_done)
         dev.update()
 
     def apply(self, points_in: wp.array, points_out: wp.array, time: FrameTime) -> None:
@@ -124,7 +133,14 @@ class Skinning(Deformer):
         launch_elements(
             skinning_kernels.skin_points_dqs_kernel,
             count,
-            inputs=[points_in, self._joint_indices, self._joint_weights, dq.real, dq.dual, dq.stretch],
+            inputs=[
+                points_in,
+                self._joint_indices,
+                self._joint_weights,
+                dq.real,
+                dq.dual,
+                dq.stretch,
+            ],
             outputs=[points_out],
             device=self.device,
         )

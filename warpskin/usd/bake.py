@@ -57,6 +57,8 @@ class BakeResult:
         total_seconds: Wall time of the whole bake (including binding the scene).
         file_size: Bytes of the written file.
         notes: Remarks for the user (e.g. a rig that does not reproduce the scene alone).
+        evaluated: False when only UsdSkel rigs were written: they need no evaluated points
+            (USD skins them at playback), so frames were not evaluated on the device.
     """
 
     path: Path
@@ -71,6 +73,7 @@ class BakeResult:
     total_seconds: float = 0.0
     file_size: int = 0
     notes: list[str] = field(default_factory=list)
+    evaluated: bool = True
 
     @property
     def ms_per_frame(self) -> float:
@@ -144,7 +147,8 @@ class _ObjectWriter:
             xform.CreatePurposeAttr(UsdGeom.Tokens.guide)
         return self.helpers_path
 
-    def write_frame(self, frame: int, buffers: ObjectState, model_object, time) -> None:
+    def write_frame(self, frame: int, buffers: ObjectState, model_object, time,
+                    evaluated: bool = True) -> None:
         needs_points = self.cache is not None or self.baked is not None
         if needs_points:
             points = buffers.points.numpy()
@@ -163,13 +167,17 @@ class _ObjectWriter:
             self.spheres.write_frame(frame, helpers)
         skinning = self.object.skinning
         if skinning is not None and self.rig is None:
-            self._write_bones(frame, skinning, time)
+            self._write_bones(frame, skinning, time, evaluated)
 
-    def _write_bones(self, frame: int, skinning, time) -> None:
+    def _write_bones(self, frame: int, skinning, time, evaluated: bool) -> None:
         from .skel import rig_parts
 
         skeleton, animation, _, _ = rig_parts(skinning)
-        world = skeleton.world_transforms(animation.sample_local(time))
+        device_skeleton = getattr(skinning, "device_skeleton", None)
+        if evaluated and device_skeleton is not None:  # the frame's FK result, already computed
+            world = device_skeleton.world.numpy().astype(np.float64)
+        else:
+            world = skeleton.world_transforms(animation.sample_local(time))
         segments = bone_segments(world, skeleton.parents)
         if not len(segments):
             return
@@ -225,7 +233,7 @@ def bake_scene(
         setup_seconds=_time.perf_counter() - start,
     )
     try:
-        _bake_into(scene, path, fmt, model, state, evaluator, result)
+        _bake_into(scene, path, fmt, model, state, evaluator, result, progress)
     except OSError as exc:
         raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
     result.file_size = path.stat().st_size
@@ -233,7 +241,7 @@ def bake_scene(
     return result
 
 
-def _bake_into(scene, path, fmt, model, state, evaluator, result) -> None:
+def _bake_into(scene, path, fmt, model, state, evaluator, result, progress) -> None:
     timeline = scene.timeline
     with atomic_write_path(path) as tmp:
         stage, root = create_stage(
@@ -249,13 +257,17 @@ def _bake_into(scene, path, fmt, model, state, evaluator, result) -> None:
             root.SetDocumentation(scene.description)
         writers = [_ObjectWriter(stage, root.GetPath(), obj, fmt, result.notes)
                    for obj in scene.objects]
+        # A rig alone needs no evaluated points: USD skins it at playback.
+        evaluate = any(w.cache is not None or w.baked is not None for w in writers)
+        result.evaluated = evaluate
         for frame_time in timeline:
             t0 = _time.perf_counter()
-            evaluator.step(state, frame_time)
-            wp.synchronize_device(model.device)
+            if evaluate:
+                evaluator.step(state, frame_time)
+                wp.synchronize_device(model.device)
             t1 = _time.perf_counter()
             for writer, buffers, model_object in zip(writers, state.objects, model.objects):
-                writer.write_frame(frame_time.frame, buffers, model_object, frame_time)
+                writer.write_frame(frame_time.frame, buffers, model_object, frame_time, evaluate)
             t2 = _time.perf_counter()
             result.evaluate_seconds += t1 - t0
             result.write_seconds += t2 - t1

@@ -1,6 +1,7 @@
-"""Helper prims (guide purpose): influence spheres and skeleton bones, so viewers see what drives
-the mesh. Both are time-sampled every frame and live in the mesh's coordinates under the object's
-placement.
+"""Helper prims (guide purpose): influence spheres and skeleton bones.
+
+They show viewers what drives the mesh. Both are time-sampled every frame and live in the
+mesh's coordinates under the object's placement.
 """
 
 from __future__ import annotations
