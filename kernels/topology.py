@@ -133,6 +133,19 @@ def sort_vertex_faces_kernel(
     sort_range(star_faces_out, star_offsets[v], star_offsets[v + 1])
 
 
+@wp.func
+def sorted_run_is_set(values: wp.array(dtype=wp.int32), start: int, count: int) -> bool:
+    """Whether sorted ``values[start : start + count]`` has no repeat and equals what follows."""
+    same = bool(True)  # noqa: UP018 (a dynamic Warp variable)
+    for s in range(start, start + count):
+        if values[s] != values[s + count]:
+            same = False
+        if s > start:
+            if values[s] == values[s - 1]:
+                same = False
+    return same
+
+
 @wp.kernel
 def count_vertex_neighbors_kernel(
     element_offset: int,
@@ -145,42 +158,79 @@ def count_vertex_neighbors_kernel(
 ):
     """One thread per vertex: sorted other corners of its faces, and how many are distinct.
 
-    The candidates of vertex ``v`` fill ``candidates_out[2 * star_offsets[v] : 2 *
-    star_offsets[v + 1]]``, ``-1`` standing for a missing corner of a degenerate face;
-    ``ring_counts_out[v]`` is the number of distinct neighbours and ``upper_counts_out[v]`` the
-    number of those greater than ``v``.
+    The ``2d`` candidates of vertex ``v`` (``d`` faces) fill ``candidates_out[2 *
+    star_offsets[v] : 2 * star_offsets[v + 1]]``, sorted, ``-1`` standing for a missing corner
+    of a degenerate face; ``ring_counts_out[v]`` is the number of distinct neighbours and
+    ``upper_counts_out[v]`` the number of those greater than ``v``.
+
+    Fast path (a vertex inside an oriented manifold): the corners after ``v`` in its faces
+    (first half of the row) and those before it (second half) are each sorted; when they are
+    the same set, that set is the 1-ring and the row becomes each value twice. Otherwise the
+    whole row is sorted.
     """
     v = element_offset + wp.tid()
-    start = 2 * star_offsets[v]
-    end = 2 * star_offsets[v + 1]
-    slot = int(start)
-    for s in range(star_offsets[v], star_offsets[v + 1]):
-        f = star_faces[s]
-        first = int(-1)  # noqa: UP018 (a dynamic Warp variable)
-        second = int(-1)  # noqa: UP018 (a dynamic Warp variable)
-        for k in range(3):
-            u = faces[3 * f + k]
-            if u != v:
-                if first < 0:
-                    first = u
-                elif u != first:
-                    second = u
-        candidates_out[slot] = first
-        candidates_out[slot + 1] = second
-        slot = slot + 2
-    sort_range(candidates_out, start, end)
-    distinct = int(0)  # noqa: UP018 (a dynamic Warp variable)
-    upper = int(0)  # noqa: UP018 (a dynamic Warp variable)
-    previous = int(-1)  # noqa: UP018 (a dynamic Warp variable)
-    for s in range(start, end):
-        u = candidates_out[s]
-        if u >= 0 and u != previous:
-            distinct = distinct + 1
+    lo = star_offsets[v]
+    d = star_offsets[v + 1] - lo
+    start = 2 * lo
+    general = bool(False)  # noqa: UP018 (a dynamic Warp variable)
+    for i in range(d):
+        f = star_faces[lo + i]
+        a = faces[3 * f]
+        b = faces[3 * f + 1]
+        c = faces[3 * f + 2]
+        after = a
+        before = b
+        if a == v:
+            after = b
+            before = c
+        elif b == v:
+            after = c
+            before = a
+        if after == v or before == v or after == before:  # degenerate face
+            general = True
+            after = -1
+            before = -1
+            for k in range(3):
+                u = faces[3 * f + k]
+                if u != v:
+                    if after < 0:
+                        after = u
+                    elif u != after:
+                        before = u
+        candidates_out[start + i] = after
+        candidates_out[start + d + i] = before
+    fast = bool(False)  # noqa: UP018 (a dynamic Warp variable)
+    if not general:
+        sort_range(candidates_out, start, start + d)
+        sort_range(candidates_out, start + d, start + 2 * d)
+        fast = sorted_run_is_set(candidates_out, start, d)
+    if fast:
+        upper = int(0)  # noqa: UP018 (a dynamic Warp variable)
+        i = int(d - 1)
+        while i >= 0:  # each neighbour twice, in place from the end
+            u = candidates_out[start + i]
             if u > v:
                 upper = upper + 1
-        previous = u
-    ring_counts_out[v] = distinct
-    upper_counts_out[v] = upper
+            candidates_out[start + 2 * i] = u
+            candidates_out[start + 2 * i + 1] = u
+            i = i - 1
+        ring_counts_out[v] = d
+        upper_counts_out[v] = upper
+    else:
+        end = start + 2 * d
+        sort_range(candidates_out, start, end)
+        distinct = int(0)  # noqa: UP018 (a dynamic Warp variable)
+        upper = int(0)  # noqa: UP018 (a dynamic Warp variable)
+        previous = int(-1)  # noqa: UP018 (a dynamic Warp variable)
+        for s in range(start, end):
+            u = candidates_out[s]
+            if u >= 0 and u != previous:
+                distinct = distinct + 1
+                if u > v:
+                    upper = upper + 1
+            previous = u
+        ring_counts_out[v] = distinct
+        upper_counts_out[v] = upper
 
 
 @wp.kernel

@@ -131,11 +131,12 @@ def restore_threads():
     import warpskin.launch as launch
 
     before = launch.cpu_thread_count()
-    torch_threads = sys.modules["torch"].get_num_threads() if "torch" in sys.modules else None
+    torch = sys.modules.get("torch")
+    torch_threads = None if torch is None else torch.get_num_threads()
     yield
     launch.set_cpu_thread_count(before)
     if torch_threads is not None:
-        sys.modules["torch"].set_num_threads(torch_threads)
+        torch.set_num_threads(torch_threads)
 
 
 def test_bench_runs_every_op_on_10k_and_writes_the_docs_table(tmp_path, restore_threads):

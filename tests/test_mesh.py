@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 from conftest import PROJECT_DATA
 
-from warpskin import Mesh, MeshError
+from warpskin import Mesh, MeshError, MeshWarning
 from warpskin.io import load_mesh
 from warpskin.mesh import MeshIndexError
 
@@ -183,6 +185,10 @@ def test_bounds_diagonal_and_check():
     assert np.isclose(mesh.diagonal, np.sqrt(5))
     assert mesh.check() == {"degenerate_faces": 0, "unreferenced_vertices": 0}
     flat = Mesh(np.vstack([SQUARE, [[0.5, 0, 0]]]), [[0, 1, 2], [0, 4, 1]])  # collinear face
-    with pytest.warns(Warning, match=r"1 degenerate face"):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         counts = flat.check()
     assert counts == {"degenerate_faces": 1, "unreferenced_vertices": 1}
+    assert sorted(str(w.message) for w in caught if w.category is MeshWarning) == [
+        "1 degenerate face(s) (repeated vertex or zero area)",
+        "1 unreferenced vertex(es) (used by no face)"]

@@ -204,3 +204,12 @@ def test_skinning_runs_before_the_stack(device, sphere):
     skin = skeleton.skinning_matrices(animation.sample_local(only_skin.timeline.at(2)))
     np.testing.assert_allclose(state.objects[0].points.numpy(),
                                lbs_reference(sphere.points, skinning.weights, skin), atol=1e-5)
+
+
+def test_a_deformer_belongs_to_one_object(sphere):
+    spin = Spin()
+    scene = Scene("shared")
+    scene.add(sphere, deformers=[spin], name="a")
+    scene.add(sphere.copy(), deformers=[spin], name="b")
+    with pytest.raises(SceneError, match="used by objects 'a' and 'b'"):
+        scene.finalize("cpu")

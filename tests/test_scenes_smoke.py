@@ -87,3 +87,42 @@ def test_scene_step_allocates_nothing_under_cpu_capture(name, monkeypatch):
     with single_threaded(), wp.ScopedCapture(device="cpu"):
         evaluator.step(state, scene.timeline.at(FRAMES - 1))
     assert allocations == []
+
+
+CROSS_DEVICE = [
+    ("pig_head_snout", {}),
+    ("laplacian_smoothing", {}),
+    ("skeleton_auto_weights", {"method": "dqs"}),
+    ("chain_skinning", {"vertices": 40000}),  # large enough for split CPU launches
+]
+
+
+def baked(name: str, options: dict, path, device: str) -> tuple[Scene, np.ndarray]:
+    from warpskin.usd import baked_points
+
+    scene = load_scene(name, **options)
+    scene.timeline = Timeline(FRAMES, scene.timeline.fps)
+    bake_scene(scene, path, device=device, format="points")
+    obj = scene.objects[0]
+    return scene, baked_points(path, f"/{scene.name}/{obj.name}/mesh")
+
+
+@pytest.mark.parametrize(("name", "options"), CROSS_DEVICE)
+def test_bakes_agree_across_devices_and_thread_counts(tmp_path, name, options):
+    """CPU bakes are bit-identical whatever the thread split; CUDA matches CPU to 1e-5 of the size."""
+    import warp as wp
+
+    from warpskin.launch import cpu_thread_count, set_cpu_thread_count
+
+    scene, reference = baked(name, options, tmp_path / "cpu.usdc", "cpu")
+    threads = cpu_thread_count()
+    set_cpu_thread_count(1)
+    try:
+        _, single = baked(name, options, tmp_path / "cpu1.usdc", "cpu")
+    finally:
+        set_cpu_thread_count(threads)
+    np.testing.assert_array_equal(single, reference)
+    size = scene.objects[0].mesh.diagonal
+    for device in wp.get_cuda_devices():
+        _, other = baked(name, options, tmp_path / f"{device.alias}.usdc", device.alias)
+        assert np.abs(other - reference).max() <= 1e-5 * size, f"{device.alias} differs from cpu"

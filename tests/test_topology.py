@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import warp as wp
 from conftest import PROJECT_DATA, shared_mesh
+from warpskin.kernels import topology as kt
 
 from warpskin import MeshError, MeshWarning, build_topology
 from warpskin.io import load_mesh
-from warpskin.kernels import topology as kt
 from warpskin.launch import launch_elements
 from warpskin.topology import (
     MeshIndexError,

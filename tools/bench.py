@@ -49,7 +49,9 @@ DEFAULT_SIZES = "10k,160k,650k,2.6M,dragon"
 DOCS = ROOT / "docs" / "BENCHMARKS_TABLES.md"
 USD_FRAMES = 100
 USD_MAX_VERTICES = 200_000  # 100 frames of points + normals: 24 B per vertex per frame on disk
-HOST_ONLY_OPS = ("adjacency", "usd")  # numpy / pxr on the host whatever the device
+HOST_ONLY_OPS = ("usd",)  # pxr on the host whatever the device
+POINT_TOL = 1e-5  # largest point error accepted, relative to the bounding-box diagonal
+UNIT_TOL = 1e-3  # largest absolute error accepted on a unit normal
 
 
 # --------------------------------------------------------------------------------------------
@@ -113,13 +115,20 @@ def time_cases(cases: list[Case], repeat: int, budget_s: float) -> list[tuple[fl
     return [(statistics.median(t), len(t)) for t in times]
 
 
-def check_case(case: Case, reference, kind: str, scale: float, rows: np.ndarray | None) -> tuple[float, bool]:
+def check_case(
+    case: Case, reference, kind: str, scale: float, rows: np.ndarray | None
+) -> tuple[float, bool]:
     """Run ``case`` once and compare its output with ``reference``.
 
     Args:
-        kind: ``"exact"`` (integer CSR arrays must be equal), ``"unit"`` (unit vectors, absolute
-            error) or ``"points"`` (error relative to the mesh size ``scale``).
-        rows: Vertex subset the reference was computed on (None: all).
+        case: The implementation.
+        reference: The float64 reference (a ``(offsets, values)`` pair for ``"exact"``, a
+            ``(points, normals)`` pair for ``"frame"``, else an ``(N, 3)`` array).
+        kind: ``"exact"`` (integer CSR arrays must be equal), ``"unit"`` (unit vectors,
+            absolute error ≤ :data:`UNIT_TOL`), ``"points"`` (error relative to the mesh size
+            ``scale`` ≤ :data:`POINT_TOL`) or ``"frame"`` (points and normals).
+        scale: The mesh's bounding-box diagonal (metres).
+        rows: Vertices the reference holds (None: all), e.g. a sample of a large mesh.
 
     Returns:
         ``(error, passed)``.
@@ -136,7 +145,7 @@ def check_case(case: Case, reference, kind: str, scale: float, rows: np.ndarray 
             points, normals = points[rows], normals[rows]
         perr = float(np.abs(points - reference[0]).max()) / scale
         nerr = float(np.abs(normals - reference[1]).max())
-        return max(perr, nerr), perr <= 1e-5 and nerr <= 1e-3
+        return max(perr, nerr), perr <= POINT_TOL and nerr <= UNIT_TOL
     if kind == "exact":
         offsets, values = (np.asarray(a) for a in out)
         same = np.array_equal(offsets, reference[0]) and np.array_equal(values, reference[1])
@@ -149,8 +158,8 @@ def check_case(case: Case, reference, kind: str, scale: float, rows: np.ndarray 
     err = float(np.abs(out - reference).max())
     if kind == "points":
         err /= scale
-        return err, err <= 1e-5
-    return err, err <= 1e-3
+        return err, err <= POINT_TOL
+    return err, err <= UNIT_TOL
 
 
 # --------------------------------------------------------------------------------------------
@@ -219,16 +228,20 @@ class WarpskinOps:
     def adjacency(self) -> list[Case]:
         from warpskin.topology import build_topology
 
-        faces, v = self.data.faces, self.data.vertex_count
+        faces, v, device = self.data.faces, self.data.vertex_count, self.device
         box: dict = {}
 
         def run():
-            box["t"] = build_topology(faces, v)
+            box["t"] = build_topology(faces, v, device=device)
 
-        return [Case("warpskin build_topology", "1", run,
+        label = "warpskin build_topology" + ("" if self.cpu else f" ({device})")
+        threads = f"{self.threads} (atomics 1)" if self.cpu else "GPU"
+        return [Case(label, threads, run,
                      lambda: (box["t"].ring_offsets, box["t"].ring_vertices), is_warpskin=True,
-                     note="warpskin build_topology builds the 1-star, edges and 1-ring together "
-                     "(numpy, host)")]
+                     note="adjacency: warpskin build_topology builds the 1-star, edges and 1-ring "
+                     "together (Warp kernels; the two counting kernels use integer atomics and "
+                     "run on one CPU thread) and returns host arrays; faces host → device and "
+                     "CSR device → host copies included")]
 
     def normals(self) -> list[Case]:
         from warpskin.normals import launch_vertex_normals
@@ -258,9 +271,9 @@ class WarpskinOps:
         from warpskin.usd import PointCacheWriter, create_stage
 
         mesh = self.mesh
-        normals = bp.reference_normals(self.data.points64, self.data.faces).astype(np.float32)
-        p = np.empty_like(self.data.points)
-        n = np.empty_like(normals)
+        frames_of = bp.RotatingFrames(
+            self.data.points,
+            bp.reference_normals(self.data.points64, self.data.faces).astype(np.float32))
 
         def run():
             if path.exists():
@@ -269,8 +282,7 @@ class WarpskinOps:
                                     end=frames - 1)
             writer = PointCacheWriter(stage, "/bench/mesh", mesh)
             for f in range(frames):
-                bp.frame_points(self.data, normals, f, p, n)
-                writer.write_frame(f, p, n)
+                writer.write_frame(f, *frames_of.make(f))
             stage.GetRootLayer().Save()
 
         def result():
@@ -324,7 +336,7 @@ def _warpskin_frame_cases(ops: WarpskinOps, skin: bp.SkinData) -> list[Case]:
     from warpskin.weights import SkinWeights
 
     wp, device = ops.wp, ops.device
-    skeleton, animation = bp.make_frame_rig(ops.data, skin.joint_count)
+    skeleton, animation = bp.make_frame_rig(skin.joint_count)
     weights = SkinWeights(skin.indices, skin.weights)
     deformer = Skinning(skeleton, animation, weights, method="lbs")
     deformer.bind(ops.mesh, device)
@@ -382,8 +394,9 @@ def _cases_for(op: str, mesh: bp.MeshData, device: str, threads: int, workdir: P
 
     if op == "adjacency":
         add("warpskin", ws.adjacency)
-        add("scipy", lambda: [bp.adjacency_scipy(mesh)])
-        add("trimesh", lambda: [bp.adjacency_trimesh(mesh)])
+        add("scipy", lambda: [bp.adjacency_scipy(mesh)])  # host, also beside a CUDA build
+        if cpu:
+            add("trimesh", lambda: [bp.adjacency_trimesh(mesh)])
     elif op == "normals":
         add("warpskin", ws.normals)
         if cpu:
@@ -461,7 +474,7 @@ def _reference(op: str, mesh: bp.MeshData, variant: str, cache: dict):
         value = (None, "none")
     elif op == "frame":
         skin = bp.make_skin(mesh.vertex_count, 64)
-        skeleton, animation = bp.make_frame_rig(mesh, skin.joint_count)
+        skeleton, animation = bp.make_frame_rig(skin.joint_count)
         points, normals = bp.reference_frame(mesh, skin, skeleton, animation, 37, 100)
         rows = np.flatnonzero(bp.normal_conditioning(points, mesh.faces) > 1e-3)
         value = ((points[rows], normals[rows]), "frame")
@@ -554,8 +567,7 @@ def run_bench(args) -> tuple[list[Row], dict]:
                                    f"write runs up to {USD_MAX_VERTICES:,} vertices")
                     continue
                 if cuda and base in HOST_ONLY_OPS:
-                    skipped.append(f"{op} {size}: host-only op (numpy / pxr), run it with "
-                                   "--device cpu")
+                    skipped.append(f"{op} {size}: host-only op (pxr), run it with --device cpu")
                     continue
                 label_op = op.replace(":", " J=")
                 ready: list[tuple[Case, float | None, bool]] = []
@@ -786,7 +798,10 @@ def docs_section(rows: list[Row], info: dict) -> str:
         "peer's time divided by this row's (> 1: faster than every peer); `% BW floor` is the "
         "op's minimum bytes (read + write) over its time, as a fraction of the measured copy "
         "bandwidth; `check` is the largest error against a float64 reference (relative to the "
-        "mesh's bounding-box diagonal for points, absolute for unit normals).",
+        f"mesh's bounding-box diagonal for points, passing at ≤ {POINT_TOL:g}; absolute for unit "
+        f"normals, passing at ≤ {UNIT_TOL:g}). `[variant]` marks a peer computing another "
+        "variant of the op, checked against a reference of that variant; its ratio column "
+        "still counts it as a peer.",
         "",
         table_text(rows, info),
         "",

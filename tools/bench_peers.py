@@ -203,8 +203,8 @@ def make_skin(vertex_count: int, joint_count: int, seed: int = 8) -> SkinData:
     return SkinData(joint_count, indices, weights, matrices)
 
 
-def make_frame_rig(mesh: MeshData, joint_count: int):
-    """A ``joint_count``-joint binary-tree skeleton over the mesh and a procedural animation.
+def make_frame_rig(joint_count: int):
+    """A ``joint_count``-joint binary-tree skeleton and a procedural animation of every joint.
 
     Joint ``j``'s parent is ``(j − 1) // 2``; every joint turns about its own fixed axis by
     ``0.4 sin(2π t + j)`` radians. Returns ``(Skeleton, SkeletonAnimation)`` (warpskin types).
@@ -741,28 +741,45 @@ def dqs_numpy(mesh: MeshData, skin: SkinData) -> Case:
 # --------------------------------------------------------------------------------------------
 
 
-def frame_points(mesh: MeshData, normals: np.ndarray, frame: int, points_out: np.ndarray,
-                 normals_out: np.ndarray) -> None:
-    """Frame ``frame`` of the USD-write test: the mesh turned by 0.01 rad per frame about y."""
-    a = 0.01 * frame
-    r = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]], np.float32)
-    np.matmul(mesh.points, r.T, out=points_out)
-    np.matmul(normals, r.T, out=normals_out)
+class RotatingFrames:
+    """Frames of the USD-write test: the mesh turned about y by 0.01 rad per frame.
+
+    Each frame costs a few vectorized column operations (no ``(V, 3) @ (3, 3)`` matmul, which
+    numpy runs slowly for this shape), so writing dominates; every frame's values differ (USD's
+    crate format would store repeated values once).
+
+    Args:
+        points: ``(V, 3)`` float32 rest positions.
+        normals: ``(V, 3)`` float32 rest normals.
+    """
+
+    def __init__(self, points: np.ndarray, normals: np.ndarray):
+        self._columns = [np.ascontiguousarray(a[:, k]) for a in (points, normals) for k in range(3)]
+        self.points = np.empty_like(points)
+        self.normals = np.empty_like(normals)
+
+    def make(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(points, normals)`` of ``frame`` (buffers reused from frame to frame)."""
+        c, s = np.float32(np.cos(0.01 * frame)), np.float32(np.sin(0.01 * frame))
+        for out, (x, y, z) in ((self.points, self._columns[:3]), (self.normals, self._columns[3:])):
+            out[:, 0] = c * x + s * z
+            out[:, 1] = y
+            out[:, 2] = c * z - s * x
+        return self.points, self.normals
 
 
 def usd_write_pxr(mesh: MeshData, path: Path, frames: int = 100, fps: float = 24.0) -> Case:
     """A plain pxr loop: a ``UsdGeom.Mesh`` with time-sampled points, normals and extent.
 
-    Each frame is made by :func:`frame_points` and handed over with ``Vt.Vec3fArray.FromNumpy``
+    Each frame is made by :class:`RotatingFrames` and handed over with ``Vt.Vec3fArray.FromNumpy``
     (no Python loop over vertices); the stage is saved once at the end.
     """
     try:
-        from pxr import Gf, Usd, UsdGeom, Vt
+        from pxr import Usd, UsdGeom, Vt
     except ImportError as exc:  # pragma: no cover
         raise Unavailable(f"pxr not importable ({exc})") from exc
-    normals = reference_normals(mesh.points64, mesh.faces).astype(np.float32)
-    p = np.empty_like(mesh.points)
-    n = np.empty_like(normals)
+    frames_of = RotatingFrames(mesh.points, reference_normals(mesh.points64, mesh.faces)
+                               .astype(np.float32))
     counts = Vt.IntArray.FromNumpy(np.full(mesh.face_count, 3, np.int32))
     indices = Vt.IntArray.FromNumpy(np.ascontiguousarray(mesh.faces.ravel()))
 
@@ -783,11 +800,11 @@ def usd_write_pxr(mesh: MeshData, path: Path, frames: int = 100, fps: float = 24
         normals_attr = geom.CreateNormalsAttr()
         extent_attr = geom.CreateExtentAttr()
         for f in range(frames):
-            frame_points(mesh, normals, f, p, n)
-            points_attr.Set(Vt.Vec3fArray.FromNumpy(p), f)
+            p, n = frames_of.make(f)
+            values = Vt.Vec3fArray.FromNumpy(p)
+            points_attr.Set(values, f)
             normals_attr.Set(Vt.Vec3fArray.FromNumpy(n), f)
-            lo, hi = p.min(0), p.max(0)
-            extent_attr.Set(Vt.Vec3fArray([Gf.Vec3f(*map(float, lo)), Gf.Vec3f(*map(float, hi))]), f)
+            extent_attr.Set(UsdGeom.PointBased.ComputeExtent(values), f)
         stage.GetRootLayer().Save()
 
     def result():

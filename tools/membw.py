@@ -81,19 +81,19 @@ def cuda_copy_bandwidth(device: str = "cuda:0", *, mib: int = 1024, repeat: int 
     import warp as wp
 
     n = mib * (1 << 20) // 4
-    src = wp.ones(n, dtype=wp.float32, device=device)
-    dst = wp.empty(n, dtype=wp.float32, device=device)
-    wp.copy(dst, src)
-    wp.synchronize_device(device)
     times = []
-    for _ in range(max(1, repeat)):
-        start = wp.Event(device, enable_timing=True)
-        stop = wp.Event(device, enable_timing=True)
-        wp.record_event(start)
+    with wp.ScopedDevice(device):  # events are recorded on the current device's stream
+        src = wp.ones(n, dtype=wp.float32)
+        dst = wp.empty(n, dtype=wp.float32)
         wp.copy(dst, src)
-        wp.record_event(stop)
-        wp.synchronize_event(stop)
-        times.append(wp.get_event_elapsed_time(start, stop) / 1e3)
+        wp.synchronize_device()
+        start = wp.Event(enable_timing=True)
+        stop = wp.Event(enable_timing=True)
+        for _ in range(max(1, repeat)):
+            wp.record_event(start)
+            wp.copy(dst, src)
+            wp.record_event(stop)
+            times.append(wp.get_event_elapsed_time(start, stop) / 1e3)  # synchronizes
     return 2.0 * n * 4 / statistics.median(times) / 1e9
 
 

@@ -195,6 +195,17 @@ class Scene:
         """
         if not self.objects:
             raise SceneError(f"scene {self.name!r} has no object")
+        owners: dict[int, str] = {}
+        for obj in self.objects:
+            for deformer in [obj.skinning, *obj.deformers]:
+                if deformer is None:
+                    continue
+                other = owners.setdefault(id(deformer), obj.name)
+                if other != obj.name:
+                    raise SceneError(
+                        f"scene {self.name!r}: one {type(deformer).__name__} deformer is used by "
+                        f"objects {other!r} and {obj.name!r}; give each object its own"
+                    )
         device = wp.get_device(device)
         objects = []
         for obj in self.objects:

@@ -101,7 +101,20 @@ def find_scene(scene: str | os.PathLike) -> Path:
     raise SceneError(f"no scene named {text!r}; bundled scenes: {names}")
 
 
+_modules: dict[tuple[str, int], Any] = {}
+
+
 def _load_module(path: Path) -> Any:
+    """Import a scene file once per (path, modification time)."""
+    key = (str(path.resolve()), path.stat().st_mtime_ns)
+    if key in _modules:
+        return _modules[key]
+    module = _import_file(path)
+    _modules[key] = module
+    return module
+
+
+def _import_file(path: Path) -> Any:
     module_name = f"warpskin_scene_{path.stem}_{abs(hash(str(path.resolve()))):x}"
     spec = importlib.util.spec_from_file_location(module_name, path)
     if spec is None or spec.loader is None:

@@ -376,11 +376,13 @@ class _Arrays:
 
 def _offsets(counts: np.ndarray) -> np.ndarray:
     """``(N + 1,)`` int32 exclusive prefix sum of ``counts``; raises if it overflows int32."""
-    offsets = np.zeros(counts.shape[0] + 1, dtype=np.int64)
-    np.cumsum(counts, out=offsets[1:])
-    if offsets[-1] > 2**31 - 1:
-        raise MeshError(f"adjacency too large for int32 offsets ({int(offsets[-1])} entries)")
-    return offsets.astype(np.int32)
+    total = int(counts.sum(dtype=np.int64))
+    if total > 2**31 - 1:
+        raise MeshError(f"adjacency too large for int32 offsets ({total} entries)")
+    offsets = np.empty(counts.shape[0] + 1, dtype=np.int32)
+    offsets[0] = 0
+    np.cumsum(counts, dtype=np.int32, out=offsets[1:])
+    return offsets
 
 
 # -- the lab's queries -----------------------------------------------------------------------
@@ -526,7 +528,8 @@ def remove_vertices_from_topology(
     The faces that use a deleted vertex go too. Rows of deleted vertices are cut out of both
     CSR structures, deleted faces are filtered out of the stars and kept faces renumbered; an
     edge loses one face count per deleted face using it and disappears (from the edges and the
-    1-ring) when no face is left. All vectorized, O(V + F + nnz log E). The result equals
+    1-ring) when no face is left. All vectorized, O(V + F + nnz), plus a binary search per
+    edge of a deleted face. The result equals
     :func:`build_topology` on the output of :func:`remove_vertices`.
 
     Args:
@@ -572,11 +575,15 @@ def remove_vertices_from_topology(
     keep_edge = edge_face_counts > 0
     edges = vertex_map[topology.edges[keep_edge]]
 
-    # 1-ring: an entry survives when its edge does.
+    # 1-ring: drop entries at deleted vertices, and both entries of each edge between kept
+    # vertices that lost its last face (few: only edges of deleted faces can).
     ring_rows = np.repeat(np.arange(v, dtype=np.int64), np.diff(topology.ring_offsets))
-    ring_cols = topology.ring_vertices.astype(np.int64)
-    ring_keys = np.minimum(ring_rows, ring_cols) * v + np.maximum(ring_rows, ring_cols)
-    entry = keep_edge[np.searchsorted(edge_keys, ring_keys)]
+    entry = keep_vertex[ring_rows] & keep_vertex[topology.ring_vertices]
+    dead = topology.edges[~keep_edge & keep_vertex[topology.edges].all(axis=1)].astype(np.int64)
+    if dead.size:
+        ring_keys = ring_rows * v + topology.ring_vertices  # increasing: rows, then columns
+        entry[np.searchsorted(ring_keys, dead[:, 0] * v + dead[:, 1])] = False
+        entry[np.searchsorted(ring_keys, dead[:, 1] * v + dead[:, 0])] = False
     ring_counts = np.bincount(ring_rows[entry], minlength=v)[keep_vertex]
     ring_vertices = vertex_map[topology.ring_vertices[entry]]
 

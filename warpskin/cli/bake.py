@@ -65,7 +65,6 @@ def resolve_device(name: str):
     """
     import warp as wp
 
-    wp.config.log_level = wp.LOG_WARNING  # no start-up banner or module-load lines
     try:
         return wp.get_device(name)
     except (ValueError, RuntimeError):

@@ -36,12 +36,8 @@ def mesh_summary(mesh) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    import warp as wp
-
     from ..io import load_mesh
 
-    # stdout carries only the summary: no Warp banner (warp 1.19 has log_level, not quiet)
-    wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
     mesh = load_mesh(args.mesh)
     summary = mesh_summary(mesh)
     if args.json:

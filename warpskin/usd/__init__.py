@@ -7,15 +7,18 @@ Main entry point: :func:`bake_scene`. Writers for custom pipelines: :class:`Poin
 from .bake import FORMATS, BakeResult, bake_scene, baked_points, choose_format
 from .helpers import BoneCurvesWriter, SphereHelperWriter, bone_segments
 from .points import PointCacheWriter, points_extent
+from .skel import SKINNING_METHOD_TOKENS, SkelRigWriter, rig_parts
 from .stage import USD_EXTENSIONS, check_usd_path, create_stage, gf_matrix, gf_matrix_array
 from .validate import ValidationIssue, validate_file, validate_stage
 
 __all__ = [
     "FORMATS",
+    "SKINNING_METHOD_TOKENS",
     "USD_EXTENSIONS",
     "BakeResult",
     "BoneCurvesWriter",
     "PointCacheWriter",
+    "SkelRigWriter",
     "SphereHelperWriter",
     "ValidationIssue",
     "bake_scene",
@@ -27,6 +30,7 @@ __all__ = [
     "gf_matrix",
     "gf_matrix_array",
     "points_extent",
+    "rig_parts",
     "validate_file",
     "validate_stage",
 ]

@@ -103,7 +103,8 @@ def choose_format(scene: Scene, requested: str | None) -> str:
 class _ObjectWriter:
     """Everything written for one scene object."""
 
-    def __init__(self, stage, root_path, obj: SceneObject, fmt: str, notes: list[str]):
+    def __init__(self, stage, root_path, obj: SceneObject, fmt: str, notes: list[str],
+                 explicit: bool = True):
         self.object = obj
         path = root_path.AppendChild(obj.name)
         rig = fmt in ("skel", "both") and obj.skinning is not None
@@ -114,7 +115,7 @@ class _ObjectWriter:
                 "not reproduce them, so its point cache is written instead"
             )
             rig = False
-        if fmt == "skel" and obj.skinning is None:
+        if fmt == "skel" and obj.skinning is None and explicit:
             notes.append(f"{obj.name}: no skeleton; written as a point cache")
         self.rig = None
         self.cache = None
@@ -137,6 +138,19 @@ class _ObjectWriter:
         self.spheres: SphereHelperWriter | None = None
         self.bones: BoneCurvesWriter | None = None
         self.stage = stage
+        self._staging: dict[int, wp.array] = {}
+
+    def _host(self, array: wp.array, slot: int) -> np.ndarray:
+        """A host view of a device array: zero-copy on the CPU, else a reused pinned buffer."""
+        if array.device.is_cpu:
+            return array.numpy()
+        staging = self._staging.get(slot)
+        if staging is None or staging.shape != array.shape:
+            staging = wp.empty(array.shape, dtype=array.dtype, device="cpu", pinned=True)
+            self._staging[slot] = staging
+        wp.copy(staging, array)
+        wp.synchronize_device(array.device)
+        return staging.numpy()
 
     def _helpers_root(self):
         from pxr import UsdGeom
@@ -151,8 +165,8 @@ class _ObjectWriter:
                     evaluated: bool = True) -> None:
         needs_points = self.cache is not None or self.baked is not None
         if needs_points:
-            points = buffers.points.numpy()
-            normals = buffers.normals.numpy()
+            points = self._host(buffers.points, 0)
+            normals = self._host(buffers.normals, 1)
             for writer in (self.cache, self.baked):
                 if writer is not None:
                     writer.write_frame(frame, points, normals)
@@ -233,7 +247,7 @@ def bake_scene(
         setup_seconds=_time.perf_counter() - start,
     )
     try:
-        _bake_into(scene, path, fmt, model, state, evaluator, result, progress)
+        _bake_into(scene, path, fmt, model, state, evaluator, result, progress, format is not None)
     except OSError as exc:
         raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
     result.file_size = path.stat().st_size
@@ -241,7 +255,7 @@ def bake_scene(
     return result
 
 
-def _bake_into(scene, path, fmt, model, state, evaluator, result, progress) -> None:
+def _bake_into(scene, path, fmt, model, state, evaluator, result, progress, explicit) -> None:
     timeline = scene.timeline
     with atomic_write_path(path) as tmp:
         stage, root = create_stage(
@@ -255,7 +269,7 @@ def _bake_into(scene, path, fmt, model, state, evaluator, result, progress) -> N
         )
         if scene.description:
             root.SetDocumentation(scene.description)
-        writers = [_ObjectWriter(stage, root.GetPath(), obj, fmt, result.notes)
+        writers = [_ObjectWriter(stage, root.GetPath(), obj, fmt, result.notes, explicit)
                    for obj in scene.objects]
         # A rig alone needs no evaluated points: USD skins it at playback.
         evaluate = any(w.cache is not None or w.baked is not None for w in writers)
