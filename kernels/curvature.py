@@ -62,8 +62,8 @@ def compute_vertex_curvature_kernel(
     """
     i = element_offset + wp.tid()
     p = points[i]
-    angle_sum = float(0.0)
-    area = float(0.0)
+    angle_sum = wp.float32(0.0)
+    area = wp.float32(0.0)
     laplace = wp.vec3(0.0)
     normal = wp.vec3(0.0)
     for k in range(star_offsets[i], star_offsets[i + 1]):
@@ -85,14 +85,14 @@ def compute_vertex_curvature_kernel(
         laplace += cotangent(pb, p, pa) * (p - pa) + cotangent(pa, pb, p) * (p - pb)
         normal += wp.cross(pa - p, pb - p)
     count = star_offsets[i + 1] - star_offsets[i]
-    defect = float(0.0)
+    defect = wp.float32(0.0)
     if count > 0:
         if vertex_is_boundary[i] != 0:
             defect = wp.pi - angle_sum
         else:
             defect = 2.0 * wp.pi - angle_sum
-    gaussian = float(0.0)
-    mean = float(0.0)
+    gaussian = wp.float32(0.0)
+    mean = wp.float32(0.0)
     if area > 0.0:
         gaussian = defect / area
         length = wp.length(normal)

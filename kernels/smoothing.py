@@ -31,7 +31,7 @@ def compute_cotan_weights_kernel(
     p = points[i]
     for r in range(ring_offsets[i], ring_offsets[i + 1]):
         j = ring_vertices[r]
-        w = float(0.0)
+        w = wp.float32(0.0)
         for k in range(star_offsets[i], star_offsets[i + 1]):
             f = star_faces[k]
             a = faces[f, 0]
@@ -62,7 +62,7 @@ def smooth_points_kernel(
     i = element_offset + wp.tid()
     x = points[i]
     total = wp.vec3(0.0)
-    weight = float(0.0)
+    weight = wp.float32(0.0)
     for r in range(ring_offsets[i], ring_offsets[i + 1]):
         w = ring_weights[r]
         total += w * points[ring_vertices[r]]
@@ -93,7 +93,7 @@ def fill_implicit_system_kernel(
     weight becomes ``y_i = x_i``.
     """
     i = element_offset + wp.tid()
-    d = float(0.0)
+    d = wp.float32(0.0)
     for r in range(ring_offsets[i], ring_offsets[i + 1]):
         d += ring_weights[r]
     r = ring_offsets[i]

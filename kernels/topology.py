@@ -6,15 +6,16 @@ The build runs in five launches (the host does the two prefix sums in between):
 2. :func:`scatter_vertex_faces_kernel` drops each face into its corners' rows (integer atomics,
    so the order inside a row depends on scheduling);
 3. :func:`sort_vertex_faces_kernel` sorts every row, which makes the 1-star independent of that
-   order (needed only where the scatter ran on many threads: one thread scatters faces in
-   increasing order);
+   order (needed only on a GPU: on the CPU rows are filled in increasing face order);
 4. :func:`count_vertex_neighbors_kernel` lists, for each vertex, the other corners of its faces,
    sorts them and counts the distinct ones;
 5. :func:`write_vertex_neighbors_kernel` writes the 1-ring, the edges and their face counts.
 
-Kernels 1 and 2 use integer atomics: on the CPU device they must run on one thread (Warp's CPU
-atomics are not thread-safe), which the host wrapper ensures. Every other kernel writes only its
-own vertex's rows, and the result is the same on every device and every run.
+Kernels 1 and 2 use integer atomics: on the CPU device each launch must run on one thread
+(Warp's CPU atomics are not thread-safe). The host wrapper gives each CPU thread its own range
+of faces and its own counters, so rows come out in increasing face order there. Every other
+kernel writes only its own vertex's rows, and the result is the same on every device and every
+run.
 
 Faces are passed flat, ``faces[3 * f + k]`` is corner ``k`` of face ``f``. A face with a repeated
 corner is counted once per distinct corner, and two equal corners give one neighbour.
@@ -23,6 +24,9 @@ corner is counted once per distinct corner, and two equal corners give one neigh
 import warp as wp
 
 wp.set_module_options({"enable_backward": False})
+
+#: Six int32 values: the neighbours of a vertex of the usual valence, sorted in registers.
+vec6i = wp.types.vector(length=6, dtype=wp.int32)
 
 #: Rows up to this length are insertion-sorted; longer ones are heap-sorted.
 INSERTION_SORT_MAX = wp.constant(32)
@@ -96,10 +100,11 @@ def sort_range(values: wp.array(dtype=wp.int32), start: int, end: int):
 def count_vertex_faces_kernel(
     element_offset: int,
     faces: wp.array(dtype=wp.int32),
+    face_base: int,
     counts_out: wp.array(dtype=wp.int32),
 ):
-    """One thread per face: add 1 to the face count of each distinct corner (atomics)."""
-    f = element_offset + wp.tid()
+    """One thread per face ``face_base + i``: add 1 to the count of each distinct corner."""
+    f = face_base + element_offset + wp.tid()
     for k in range(3):
         if is_new_corner(faces, f, k):
             wp.atomic_add(counts_out, faces[3 * f + k], 1)
@@ -109,17 +114,19 @@ def count_vertex_faces_kernel(
 def scatter_vertex_faces_kernel(
     element_offset: int,
     faces: wp.array(dtype=wp.int32),
-    star_offsets: wp.array(dtype=wp.int32),
+    face_base: int,
     cursor_out: wp.array(dtype=wp.int32),
     star_faces_out: wp.array(dtype=wp.int32),
 ):
-    """One thread per face: append the face to the 1-star row of each distinct corner."""
-    f = element_offset + wp.tid()
+    """One thread per face ``face_base + i``: append it to the rows of its distinct corners.
+
+    ``cursor_out[v]`` starts where the face's rows receive faces and moves past each one.
+    """
+    f = face_base + element_offset + wp.tid()
     for k in range(3):
         if is_new_corner(faces, f, k):
             v = faces[3 * f + k]
-            slot = wp.atomic_add(cursor_out, v, 1)
-            star_faces_out[star_offsets[v] + slot] = f
+            star_faces_out[wp.atomic_add(cursor_out, v, 1)] = f
 
 
 @wp.kernel
@@ -131,6 +138,86 @@ def sort_vertex_faces_kernel(
     """One thread per vertex: sort the vertex's 1-star row in place."""
     v = element_offset + wp.tid()
     sort_range(star_faces_out, star_offsets[v], star_offsets[v + 1])
+
+
+@wp.func
+def corners_around(faces: wp.array(dtype=wp.int32), f: int, v: int) -> wp.vec3i:
+    """``(after, before, degenerate)``: the corners following and preceding ``v`` in face ``f``.
+
+    For a degenerate face (a repeated corner) ``degenerate`` is 1 and ``after``, ``before`` are
+    its distinct corners other than ``v`` (−1 where there is none).
+    """
+    a = faces[3 * f]
+    b = faces[3 * f + 1]
+    c = faces[3 * f + 2]
+    after = a
+    before = b
+    if a == v:
+        after = b
+        before = c
+    elif b == v:
+        after = c
+        before = a
+    if after != v and before != v and after != before:
+        return wp.vec3i(after, before, 0)
+    after = -1
+    before = -1
+    for k in range(3):
+        u = faces[3 * f + k]
+        if u != v:
+            if after < 0:
+                after = u
+            elif u != after:
+                before = u
+    return wp.vec3i(after, before, 1)
+
+
+@wp.func
+def sort6(x: vec6i) -> vec6i:
+    """The six values sorted increasingly (a 12-comparator sorting network, branch-free)."""
+    a0 = x[0]
+    a1 = x[1]
+    a2 = x[2]
+    a3 = x[3]
+    a4 = x[4]
+    a5 = x[5]
+    t = wp.min(a1, a2)
+    a2 = wp.max(a1, a2)
+    a1 = t
+    t = wp.min(a4, a5)
+    a5 = wp.max(a4, a5)
+    a4 = t
+    t = wp.min(a0, a2)
+    a2 = wp.max(a0, a2)
+    a0 = t
+    t = wp.min(a3, a5)
+    a5 = wp.max(a3, a5)
+    a3 = t
+    t = wp.min(a0, a1)
+    a1 = wp.max(a0, a1)
+    a0 = t
+    t = wp.min(a3, a4)
+    a4 = wp.max(a3, a4)
+    a3 = t
+    t = wp.min(a1, a4)
+    a4 = wp.max(a1, a4)
+    a1 = t
+    t = wp.min(a0, a3)
+    a3 = wp.max(a0, a3)
+    a0 = t
+    t = wp.min(a2, a5)
+    a5 = wp.max(a2, a5)
+    a2 = t
+    t = wp.min(a1, a3)
+    a3 = wp.max(a1, a3)
+    a1 = t
+    t = wp.min(a2, a4)
+    a4 = wp.max(a2, a4)
+    a2 = t
+    t = wp.min(a2, a3)
+    a3 = wp.max(a2, a3)
+    a2 = t
+    return vec6i(a0, a1, a2, a3, a4, a5)
 
 
 @wp.func
@@ -172,33 +259,42 @@ def count_vertex_neighbors_kernel(
     lo = star_offsets[v]
     d = star_offsets[v + 1] - lo
     start = 2 * lo
+    if d == 6:  # the usual valence: sort in registers
+        after = vec6i()
+        before = vec6i()
+        degenerate = int(0)  # noqa: UP018 (a dynamic Warp variable)
+        for i in range(6):
+            around = corners_around(faces, star_faces[lo + i], v)
+            after[i] = around[0]
+            before[i] = around[1]
+            degenerate = degenerate + around[2]
+        if degenerate == 0:
+            after = sort6(after)
+            before = sort6(before)
+            same = bool(True)  # noqa: UP018 (a dynamic Warp variable)
+            upper = int(0)  # noqa: UP018 (a dynamic Warp variable)
+            for i in range(6):
+                if after[i] != before[i]:
+                    same = False
+                if i > 0:
+                    if after[i] == after[i - 1]:
+                        same = False
+                if after[i] > v:
+                    upper = upper + 1
+            for i in range(6):
+                candidates_out[start + 2 * i] = after[i]
+                candidates_out[start + 2 * i + 1] = before[i]
+            if same:  # each neighbour twice, already in order
+                ring_counts_out[v] = 6
+                upper_counts_out[v] = upper
+                return
     general = bool(False)  # noqa: UP018 (a dynamic Warp variable)
     for i in range(d):
-        f = star_faces[lo + i]
-        a = faces[3 * f]
-        b = faces[3 * f + 1]
-        c = faces[3 * f + 2]
-        after = a
-        before = b
-        if a == v:
-            after = b
-            before = c
-        elif b == v:
-            after = c
-            before = a
-        if after == v or before == v or after == before:  # degenerate face
+        around = corners_around(faces, star_faces[lo + i], v)
+        candidates_out[start + i] = around[0]
+        candidates_out[start + d + i] = around[1]
+        if around[2] != 0:
             general = True
-            after = -1
-            before = -1
-            for k in range(3):
-                u = faces[3 * f + k]
-                if u != v:
-                    if after < 0:
-                        after = u
-                    elif u != after:
-                        before = u
-        candidates_out[start + i] = after
-        candidates_out[start + d + i] = before
     fast = bool(False)  # noqa: UP018 (a dynamic Warp variable)
     if not general:
         sort_range(candidates_out, start, start + d)

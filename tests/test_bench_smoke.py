@@ -143,6 +143,8 @@ def test_bench_runs_every_op_on_10k_and_writes_the_docs_table(tmp_path, restore_
     args = bench.parse_args(["--sizes", "10k", "--repeat", "1", "--membw-mib", "16"])
     rows, info = bench.run_bench(args)
     assert rows
+    broken = [s for s in info["skipped"] if " raised " in s]
+    assert not broken, f"implementations raised: {broken}"
     failed = [(r.op, r.impl, r.error) for r in rows if not r.passed]
     assert not failed, f"implementations failed their float64 check: {failed}"
     ops = {r.op for r in rows}

@@ -68,7 +68,8 @@ def test_info_unreferenced_vertex_is_its_own_component(tmp_path, capsys):
     summary = json.loads(captured.out)
     assert summary["components"] == 3
     assert summary["euler_characteristic"] == 7 - 6 + 2
-    assert captured.err == f"warpskin: warning: {path}: 1 unreferenced vertex(es) (used by no face)\n"
+    warning = f"{path}: 1 unreferenced vertex(es) (used by no face)"
+    assert captured.err == f"warpskin: warning: {warning}\n"
 
 
 def test_info_text(capsys):

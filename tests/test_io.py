@@ -139,7 +139,8 @@ def shoelace(xy):
 
 def triangle_areas(xy, triangles):
     a, b, c = (xy[np.asarray(triangles)[:, k]] for k in range(3))
-    return 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
+    ab, ac = b - a, c - a
+    return 0.5 * (ab[:, 0] * ac[:, 1] - ab[:, 1] * ac[:, 0])
 
 
 # A counter-clockwise "comb": non-convex, and a fan from corner 0 would leave the polygon.
@@ -157,7 +158,8 @@ def test_ear_clipping_nonconvex_polygon():
     areas = triangle_areas(COMB, triangles)
     assert np.all(areas > 0)  # winding kept, none flipped
     assert np.isclose(areas.sum(), shoelace(COMB))  # area preserved
-    edges = {tuple(sorted(e)) for t in triangles for e in ((t[0], t[1]), (t[1], t[2]), (t[2], t[0]))}
+    edges = {tuple(sorted(e)) for t in triangles
+             for e in ((t[0], t[1]), (t[1], t[2]), (t[2], t[0]))}
     assert all(tuple(sorted((k, (k + 1) % len(COMB)))) in edges for k in corners)
 
 
@@ -177,7 +179,8 @@ def test_ear_clipping_in_3d_keeps_the_normal(rng):
 def test_polygon_triangles_in_off_file(tmp_path):
     rows = "\n".join(f"{x} {y} 0" for x, y in COMB)
     path = tmp_path / "comb.off"
-    path.write_text(f"OFF\n{len(COMB)} 1 0\n{rows}\n{len(COMB)} " + " ".join(map(str, range(len(COMB)))) + "\n")
+    corners = " ".join(map(str, range(len(COMB))))
+    path.write_text(f"OFF\n{len(COMB)} 1 0\n{rows}\n{len(COMB)} {corners}\n")
     mesh = load_mesh(path)
     assert mesh.face_count == len(COMB) - 2
     assert np.all(triangle_areas(COMB, mesh.faces) > 0)
@@ -185,7 +188,8 @@ def test_polygon_triangles_in_off_file(tmp_path):
 
 # -- OFF variants -------------------------------------------------------------------------------
 def test_off_variants():
-    text = "# a comment\nOFF 4 2 0 # counts on the header line\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n3 0 1 2\n3 0 2 3 255 0 0\n"
+    text = ("# a comment\nOFF 4 2 0 # counts on the header line\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n"
+            "3 0 1 2\n3 0 2 3 255 0 0\n")
     mesh = parse_off(text)
     assert (mesh.vertex_count, mesh.face_count) == (4, 2)
     noff = "NOFF\n3 1\n0 0 0 0 0 1\n1 0 0 0 0 1\n0 1 0 0 0 1\n3 0 1 2\n"
@@ -231,10 +235,14 @@ BAD_OFF = [
     ("float count", "OFF\n3.0 1 0\n", r"counts must be integers", 2),
     ("too many counts", "OFF\n3 1 0 7\n", r"expected counts", 2),
     ("two-corner face", "OFF\n3 1 0\n" + TRI + "2 0 1\n", r"face 0: a face needs at least 3", 6),
-    ("short face", "OFF\n3 1 0\n" + TRI + "4 0 1 2\n", r"face 0: expected 4 vertex indices, found 3", 6),
-    ("float index", "OFF\n3 1 0\n" + TRI + "3 0 1.5 2\n", r"face 0: vertex indices must be integers", 6),
-    ("junk after face", "OFF\n3 1 0\n" + TRI + "3 0 1 2 1 2 3 4 5\n", r"at most a 4-value colour", 6),
-    ("COFF without colour", "COFF\n3 1 0\n" + TRI + "3 0 1 2\n", r"vertex 0: expected 6 or 7 values", 3),
+    ("short face", "OFF\n3 1 0\n" + TRI + "4 0 1 2\n",
+     r"face 0: expected 4 vertex indices, found 3", 6),
+    ("float index", "OFF\n3 1 0\n" + TRI + "3 0 1.5 2\n",
+     r"face 0: vertex indices must be integers", 6),
+    ("junk after face", "OFF\n3 1 0\n" + TRI + "3 0 1 2 1 2 3 4 5\n",
+     r"at most a 4-value colour", 6),
+    ("COFF without colour", "COFF\n3 1 0\n" + TRI + "3 0 1 2\n",
+     r"vertex 0: expected 6 or 7 values", 3),
     ("COFF colour above 255", "COFF\n3 1 0\n0 0 0 9 9 300\n1 0 0 9 9 9\n0 1 0 9 9 9\n3 0 1 2\n",
      r"vertex 0: colour value above 255", 3),
     ("COFF negative colour", "COFF\n3 1 0\n0 0 0 -1 0 0\n1 0 0 0 0 0\n0 1 0 0 0 0\n3 0 1 2\n",
@@ -342,7 +350,8 @@ def test_warnings_for_degenerate_and_unreferenced(tmp_path):
     messages = sorted(str(w.message) for w in caught if issubclass(w.category, MeshWarning))
     assert messages == [f"{path}: 2 degenerate face(s) (repeated vertex or zero area)",
                         f"{path}: 2 unreferenced vertex(es) (used by no face)"]
-    assert mesh.check() == {"degenerate_faces": 2, "unreferenced_vertices": 2}
+    with pytest.warns(MeshWarning):
+        assert mesh.check() == {"degenerate_faces": 2, "unreferenced_vertices": 2}
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         load_mesh(path, check=False)

@@ -140,3 +140,17 @@ def test_bad_input_raises(bumpy):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         vertex_normals(bumpy, device="cpu")  # a clean mesh warns nothing
+
+
+def test_split_cpu_launch_is_bit_identical():
+    from warpskin.launch import SPLIT_THRESHOLD, single_threaded
+
+    sphere = trimesh.creation.icosphere(6, radius=1.0)  # 40962 vertices: above the split size
+    mesh = Mesh(sphere.vertices, sphere.faces)
+    assert mesh.vertex_count > SPLIT_THRESHOLD
+    first = vertex_normals(mesh, weighting="angle", device="cpu")
+    split = vertex_normals(mesh, weighting="angle", device="cpu")
+    with single_threaded():
+        single = vertex_normals(mesh, weighting="angle", device="cpu")
+    np.testing.assert_array_equal(split, single)
+    np.testing.assert_array_equal(first, single)

@@ -120,6 +120,37 @@ def test_random_meshes_match_reference(device, seed):
     assert_matches(build_topology(faces, v + 3, device=device), Reference(faces, v + 3))
 
 
+def test_star_scatter_split_over_threads_matches_one_thread(monkeypatch, rng):
+    # the CPU scatter gives each thread its own range of faces: rows stay in face order
+    import warpskin.topology as topology_module
+
+    faces = random_faces(rng, 60, 500)
+    single = build_topology(faces, 60)
+    monkeypatch.setattr(topology_module, "MIN_FACES_PER_THREAD", 16)
+    monkeypatch.setattr(topology_module, "cpu_thread_count", lambda: 5)
+    split = build_topology(faces, 60)
+    for name in ("star_offsets", "star_faces", "ring_offsets", "ring_vertices", "edges",
+                 "edge_face_counts"):
+        assert np.array_equal(getattr(split, name), getattr(single, name)), name
+    assert_matches(split, Reference(faces, 60))
+
+
+@pytest.mark.parametrize("variant", ["disc", "flipped", "degenerate", "repeated", "open"])
+def test_valence_six_vertex(device, variant):
+    # vertex 0 with six faces takes a register fast path when its fan is an oriented disc
+    faces = [[0, 1 + k, 1 + (k + 1) % 6] for k in range(6)]
+    if variant == "flipped":
+        faces[2] = faces[2][::-1]
+    elif variant == "degenerate":
+        faces[3] = [0, 4, 4]
+    elif variant == "repeated":
+        faces[5] = faces[1]
+    elif variant == "open":
+        faces[4] = [0, 5, 8]
+    faces = np.array(faces)
+    assert_matches(build_topology(faces, 9, device=device), Reference(faces, 9))
+
+
 def test_fan_with_high_valence_vertex(device, rng):
     # a disc of 70 triangles around vertex 0, faces shuffled: long rows take the heapsort path
     n = 70

@@ -583,7 +583,13 @@ def run_bench(args) -> tuple[list[Row], dict]:
                         skipped.append(f"{label_op} {size} {label}: not importable ({exc})")
                         continue
                     for case in cases:  # the check run is also the warm-up
-                        ready.append((case, *_check(case, op, mesh, refs)))
+                        try:
+                            checked = _check(case, op, mesh, refs)
+                        except Exception as exc:  # noqa: BLE001 - a broken peer skips its row
+                            skipped.append(f"{label_op} {size} {case.impl}: raised "
+                                           f"{type(exc).__name__}: {exc}")
+                            continue
+                        ready.append((case, *checked))
                         excluded = _excluded(op, mesh, case.variant, refs)
                         if excluded:
                             notes[f"{label_op} {size}: the check skips {excluded} vertices "

@@ -584,8 +584,12 @@ def laplacian_trimesh(mesh: MeshData) -> Case:
         smoothing.filter_laplacian(box["mesh"], lamb=LAMBDA, iterations=1,
                                    volume_constraint=False, laplacian_operator=operator)
 
+    isolated = int(np.count_nonzero(np.diff(mesh.ring[0]) == 0))
+    note = (f"trimesh filter_laplacian on {mesh.name} ({isolated} isolated vertices): rows of its "
+            "laplacian_calculation operator need not sum to 1 there (dragon vertex 267: 7 "
+            "weights of 1/8), hence a failed check") if isolated else ""
     return Case("trimesh filter_laplacian", "1", run,
-                lambda: np.asarray(box["mesh"].vertices), setup=setup)
+                lambda: np.asarray(box["mesh"].vertices), setup=setup, note=note)
 
 
 # --------------------------------------------------------------------------------------------
@@ -814,7 +818,7 @@ def usd_write_pxr(mesh: MeshData, path: Path, frames: int = 100, fps: float = 24
 
     return Case("pxr loop (Vt FromNumpy)", "1", run, result, output_path=path,
                 note=f"USD write: {frames} frames of points + normals + extent to .usdc,"
-                " frames made by a per-frame rotation (included)")
+                " each frame made by RotatingFrames (included: about 1.2 ms per frame at 160k)")
 
 
 # --------------------------------------------------------------------------------------------

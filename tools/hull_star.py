@@ -36,7 +36,10 @@ template <class T> struct Counting {
     using value_type = T;
     Counting() = default;
     template <class U> Counting(const Counting<U>&) {}
-    T* allocate(size_t n) { g_bytes += n * sizeof(T); return static_cast<T*>(std::malloc(n * sizeof(T))); }
+    T* allocate(size_t n) {
+        g_bytes += n * sizeof(T);
+        return static_cast<T*>(std::malloc(n * sizeof(T)));
+    }
     void deallocate(T* p, size_t n) { g_bytes -= n * sizeof(T); std::free(p); }
     template <class U> bool operator==(const Counting<U>&) const { return true; }
     template <class U> bool operator!=(const Counting<U>&) const { return false; }
@@ -45,7 +48,8 @@ using Set = std::set<int, std::less<int>, Counting<int>>;
 using Star = std::vector<Set, Counting<Set>>;
 
 static double now() {
-    return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+    auto since = std::chrono::steady_clock::now().time_since_epoch();
+    return std::chrono::duration<double>(since).count();
 }
 
 int main(int argc, char** argv) {
@@ -83,15 +87,20 @@ int main(int argc, char** argv) {
                 he_next[h] = int(3 * j + (k + 1) % 3);
                 if (vertex_he[from] < 0) vertex_he[from] = int(h);
                 auto it = open.find((long long)to * V + from);
-                if (it != open.end()) { he_twin[h] = it->second; he_twin[it->second] = int(h); open.erase(it); }
-                else open[(long long)from * V + to] = int(h);
+                if (it != open.end()) {
+                    he_twin[h] = it->second;
+                    he_twin[it->second] = int(h);
+                    open.erase(it);
+                } else {
+                    open[(long long)from * V + to] = int(h);
+                }
             }
         }
     }
     double t3 = now();
     size_t he_bytes = g_bytes;
-    std::printf("{\"set_build_s\": %.6f, \"set_bytes\": %zu, \"halfedge_build_s\": %.6f, \"halfedge_bytes\": %zu}\n",
-                t1 - t0, star_bytes, t3 - t2, he_bytes);
+    std::printf("{\"set_build_s\": %.6f, \"set_bytes\": %zu, ", t1 - t0, star_bytes);
+    std::printf("\"halfedge_build_s\": %.6f, \"halfedge_bytes\": %zu}\n", t3 - t2, he_bytes);
     return 0;
 }
 """

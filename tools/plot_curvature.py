@@ -59,6 +59,68 @@ def torus_series(lams, weighting):
     return np.array(rows)
 
 
+def cube_analysis() -> None:
+    """Offsets of a cube: coarse (8 vertices) and subdivided, by normal weighting."""
+    from warpskin.io import load_mesh
+
+    coarse = load_mesh(ROOT / "data" / "cube_quad.off", check=False)
+    side = np.ptp(coarse.points[:, 0])
+    box = trimesh.creation.box((side, side, side)).subdivide().subdivide()
+    fine = Mesh(box.vertices, box.faces)
+    lam = 0.1 * side
+    print(f"cube of side a = {side:g}, offset λ = {lam:g}")
+    for name, mesh in (("8-vertex cube", coarse), ("subdivided cube", fine)):
+        c0 = compute_curvature(mesh, device="cpu")
+        centre = mesh.points.mean(axis=0)
+        rel = np.abs(mesh.points - centre)
+        corner = np.all(np.isclose(rel, side / 2), axis=1)
+        on_edge = (np.isclose(rel, side / 2).sum(axis=1) == 2)
+        on_face = (np.isclose(rel, side / 2).sum(axis=1) == 1)
+        for weighting in ("area", "angle"):
+            points, c = offset_curvature(mesh, lam, weighting)
+            moved = points - mesh.points
+            # how far each kind of vertex moved along the face normal(s) it lies on
+            face_move = np.abs(moved[on_face]).max(axis=1) if on_face.any() else np.zeros(0)
+            extent = np.ptp(points, axis=0)
+            print(f"  {name:<16} {weighting:<5} new extents {np.round(extent, 4).tolist()} "
+                  f"(a + 2λ = {side + 2 * lam:g}, a + 2λ/√3 = {side + 2 * lam / np.sqrt(3):.4f})")
+            if on_face.any():
+                edge_move = np.abs(moved[on_edge]).max(axis=1)
+                print(f"      face vertices move {face_move.min():.4f}..{face_move.max():.4f}, "
+                      f"edge vertices {edge_move.min():.4f}..{edge_move.max():.4f} per axis "
+                      f"(λ/√2 = {lam / np.sqrt(2):.4f}), corners "
+                      f"{np.abs(moved[corner]).min():.4f} (λ/√3 = {lam / np.sqrt(3):.4f})")
+            print(f"      angle defect at corners {c0.angle_defect[corner].mean():.4f} -> "
+                  f"{c.angle_defect[corner].mean():.4f} (π/2 = {np.pi / 2:.4f}); at edges "
+                  f"{np.abs(c.angle_defect[on_edge]).max() if on_edge.any() else 0:.2e}; "
+                  f"total {c.total_gaussian / np.pi:.4f} π")
+
+
+def linearity_analysis() -> None:
+    """y = x + λ n(x) is linear in λ, not in x."""
+    sphere = trimesh.creation.icosphere(2, radius=1.0)
+    rng = np.random.default_rng(1)
+    mesh = Mesh(sphere.vertices * (1 + 0.05 * rng.standard_normal((len(sphere.vertices), 1))),
+                sphere.faces)
+    x = mesh.points
+    lam = 0.2
+
+    def y(points, distance=lam):
+        return NormalOffset(distance).deform(mesh, points=points, device="cpu").astype(np.float64)
+
+    other = x + 0.1 * rng.standard_normal(x.shape)
+    print("linearity of y = x + λ n(x)")
+    print(f"  |y(2x) − 2y(x)|max = {np.abs(y(2 * x) - 2 * y(x)).max():.4f} (= λ = {lam})")
+    print(f"  |y(x+x') − y(x) − y(x')|max = {np.abs(y(x + other) - y(x) - y(other)).max():.4f}")
+    print(f"  |y(x+c) − y(x) − c|max = {np.abs(y(x + [3.0, -1, 2]) - y(x) - [3.0, -1, 2]).max():.1e}")
+    mid = 0.5 * (y(x, 0.1) + y(x, 0.3))
+    print(f"  |y_λ=0.2 − (y_λ=0.1 + y_λ=0.3)/2|max = {np.abs(y(x, 0.2) - mid).max():.1e}")
+    radius = np.linalg.norm(x, axis=1)
+    for distance in (0.1, -0.1):
+        r = np.linalg.norm(y(x, distance), axis=1)
+        print(f"  noise (std of radius) {radius.std():.4f} -> {r.std():.4f} after offset {distance:+}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default=str(ROOT / "docs" / "img" / "curvature_vs_lambda.png"))
@@ -80,6 +142,9 @@ def main() -> None:
     print("   lambda  K outer  analytic   K inner   analytic   total/2pi")
     for lam, ko, eo, ki, ei, total in torus[::2]:
         print(f"  {lam:7.2f} {ko:8.4f} {eo:9.4f} {ki:9.4f} {ei:10.4f} {total / (2 * np.pi):10.2e}")
+
+    cube_analysis()
+    linearity_analysis()
 
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
     fine = np.linspace(sphere_lams[0], sphere_lams[-1], 200)

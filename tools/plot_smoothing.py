@@ -25,13 +25,13 @@ from warpskin.smoothing import LaplacianSmoother  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: (label, method, λ) of each curve.
+#: (label, method, λ, line style) of each curve.
 RUNS = [
-    ("uniform λ=0.5", "uniform", 0.5),
-    ("cotan λ=0.5", "cotan", 0.5),
-    ("Taubin λ=0.5, μ=−0.53", "taubin", 0.5),
-    ("implicit λ=0.5", "implicit", 0.5),
-    ("implicit λ=5", "implicit", 5.0),
+    ("uniform λ=0.5", "uniform", 0.5, "-"),
+    ("cotan λ=0.5", "cotan", 0.5, "-"),
+    ("Taubin λ=0.5, μ=−0.53", "taubin", 0.5, "-"),
+    ("implicit λ=0.5", "implicit", 0.5, "--"),
+    ("implicit λ=5", "implicit", 5.0, "-"),
 ]
 
 
@@ -55,6 +55,36 @@ def volume_curve(mesh, method, lam, iterations):
     return np.array(volumes), np.array(areas), elapsed / max(iterations, 1)
 
 
+def eigen_analysis(mesh, name) -> None:
+    """Highest frequency k_max of I − D⁻¹A, the stable limit 2/k_max, and measured growth."""
+    import scipy.linalg
+    import scipy.sparse
+
+    from warpskin.smoothing import smooth_points
+
+    topo = mesh.topology
+    e = topo.edges
+    v = mesh.vertex_count
+    a = scipy.sparse.coo_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]],
+                                                       np.r_[e[:, 1], e[:, 0]])), shape=(v, v))
+    a = a.toarray()
+    mu_w, vectors = scipy.linalg.eigh(a, np.diag(a.sum(axis=1)))
+    k_max = 1 - mu_w[0]
+    mode = vectors[:, 0] / np.abs(vectors[:, 0]).max()
+    print(f"{name}: k_max = {k_max:.4f} (2 on a bipartite mesh), explicit uniform smoothing "
+          f"stable for λ <= 2/k_max = {2 / k_max:.4f}")
+    points = np.outer(mode, [1.0, 0.0, 0.0])
+    print("   λ     predicted 1−λk_max   measured ratio")
+    import warnings
+
+    for lam in (0.5, 1.0, 1.2, 1.4, 1.8):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            out = smooth_points(mesh, points, lam=lam, iterations=1, device="cpu")
+        ratio = float(np.sum(out * points) / np.sum(points * points))
+        print(f"  {lam:4.1f}   {1 - lam * k_max:12.5f}   {ratio:14.5f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--mesh", default=str(ROOT / "data" / "cow.off"))
@@ -64,13 +94,20 @@ def main() -> None:
     wp.config.quiet = True
     mesh = load_mesh(args.mesh)
     n = args.iterations
+    import trimesh
+
+    from warpskin.mesh import Mesh
+
+    ico = trimesh.creation.icosphere(1)
+    eigen_analysis(Mesh(ico.vertices, ico.faces), "icosphere(1), 42 vertices")
+    eigen_analysis(load_mesh(ROOT / "data" / "pig.off", check=False), "pig.off, 468 vertices")
 
     fig, ax = plt.subplots(figsize=(7.5, 4.5))
     print(f"{Path(args.mesh).name}: {mesh.vertex_count} vertices, {n} iterations")
     print(f"  {'run':<24} {'V@10':>7} {'V@50':>7} {f'V@{n}':>7} {f'A@{n}':>7}  ms/step")
-    for label, method, lam in RUNS:
+    for label, method, lam, style in RUNS:
         volumes, areas, seconds = volume_curve(mesh, method, lam, n)
-        ax.plot(np.arange(n + 1), volumes, label=label)
+        ax.plot(np.arange(n + 1), volumes, style, label=label, lw=2.2 if style == "-" else 1.6)
         at = [volumes[min(k, n)] for k in (10, 50, n)]
         print(f"  {label:<24} {at[0]:7.3f} {at[1]:7.3f} {at[2]:7.3f} {areas[-1]:7.3f}"
               f"  {1e3 * seconds:7.2f}")

@@ -29,7 +29,7 @@ import warp as wp
 from .kernels import curvature as kc
 from .launch import launch_elements
 from .mesh import Mesh
-from .normals import _resolve
+from .normals import resolve_device_points
 
 __all__ = ["Curvature", "compute_curvature", "curvature_statistics"]
 
@@ -86,7 +86,7 @@ def compute_curvature(
     Raises:
         MeshError: If ``points`` has the wrong shape or device.
     """
-    device_mesh, device_points, _ = _resolve(mesh, points, device)
+    device_mesh, device_points, _ = resolve_device_points(mesh, points, device)
     dev = device_mesh.device
     v = device_mesh.vertex_count
     outputs = [wp.empty(v, dtype=wp.float32, device=dev) for _ in range(4)]

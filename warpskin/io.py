@@ -412,7 +412,9 @@ def _write_off(mesh: Mesh, path: Path) -> None:
     with open(path, "w", encoding="utf-8") as out:
         out.write(f"{header}\n{mesh.vertex_count} {mesh.face_count} 0\n")
         if colors is not None:
-            rgba = colors if colors.shape[1] == 4 else np.hstack([colors, np.ones((len(colors), 1))])
+            if colors.shape[1] == 3:
+                colors = np.hstack([colors, np.ones((len(colors), 1))])
+            rgba = colors
             np.savetxt(out, np.hstack([mesh.points, rgba]), fmt="%.17g")
         else:
             np.savetxt(out, mesh.points, fmt="%.17g")

@@ -33,6 +33,7 @@ from .mesh import DeviceMesh, Mesh
 
 __all__ = [
     "WEIGHTINGS",
+    "resolve_device_points",
     "compute_face_normals",
     "compute_vertex_normals",
     "launch_vertex_normals",
@@ -88,8 +89,25 @@ def launch_vertex_normals(
     return out
 
 
-def _resolve(mesh, points, device) -> tuple[DeviceMesh, wp.array, Mesh | None]:
-    """The device mesh and device points of ``mesh`` with optional replacement ``points``."""
+def resolve_device_points(
+    mesh: Mesh | DeviceMesh,
+    points: wp.array | np.ndarray | None,
+    device: wp.context.Device | str | None = None,
+) -> tuple[DeviceMesh, wp.array, Mesh | None]:
+    """Validate ``points`` for ``mesh`` and put both on one device.
+
+    Args:
+        mesh: A host mesh (uploaded to ``device`` and cached) or a device mesh.
+        points: None (the mesh's rest points), ``(V, 3)`` numpy positions (uploaded), or a
+            ``(V,)`` ``wp.vec3`` array on the mesh's device (used as is).
+        device: Warp device for a host mesh; must match a device mesh's device.
+
+    Returns:
+        ``(device_mesh, device_points, host_mesh)``, ``host_mesh`` None for a device mesh.
+
+    Raises:
+        MeshError: For a wrong type, shape, device or a non-finite coordinate.
+    """
     host = mesh if isinstance(mesh, Mesh) else None
     if host is not None:
         device_mesh = host.to_device(device)
@@ -163,7 +181,7 @@ def compute_vertex_normals(
         MeshError: For an unknown weighting or points / out of the wrong shape or device.
     """
     code = weighting_code(weighting)
-    device_mesh, device_points, host = _resolve(mesh, points, device)
+    device_mesh, device_points, host = resolve_device_points(mesh, points, device)
     out = _check_out(out, device_mesh.vertex_count, device_mesh.device)
     isolated = _isolated_count(host, device_mesh)
     if isolated:
@@ -213,7 +231,7 @@ def compute_face_normals(
     Returns:
         ``(F,)`` ``wp.vec3`` unit face normals; zero for degenerate (zero-area) faces.
     """
-    device_mesh, device_points, _ = _resolve(mesh, points, device)
+    device_mesh, device_points, _ = resolve_device_points(mesh, points, device)
     out = _check_out(out, device_mesh.face_count, device_mesh.device)
     launch_elements(
         kn.compute_face_normals_kernel,

@@ -8,7 +8,7 @@ a convex combination of ``x_i`` and the weighted barycentre of its neighbours wh
 ``λ ∈ [0, 1]``. (The lab's handout writes the step as ``x_i + λ'/|N(i)| Σ_j (x_i − x_j)``; its
 ``λ'`` is this ``λ`` negated, so its smoothing range is ``λ' ∈ [−1, 0]``.)
 
-Methods:
+The methods:
 
 * ``"uniform"``: ``w_ij = 1`` (the umbrella operator);
 * ``"cotan"``: ``w_ij = (cot α_ij + cot β_ij) / 2`` from the current points, negative weights
@@ -191,6 +191,8 @@ class LaplacianSmoother:
         self._ring_weights = wp.ones(dm.ring_vertices.shape[0], dtype=wp.float32, device=self.device)
         self._buffers = [wp.empty(v, dtype=wp.vec3, device=self.device) for _ in range(2)]
         self._solver = None
+        #: (iterations, residual norm, absolute tolerance) of the last conjugate-gradient solve.
+        self.last_solve: tuple[int, float, float] | None = None
         if method == "implicit":
             self._bind_implicit(tolerance, max_cg_iterations)
 
@@ -229,8 +231,6 @@ class LaplacianSmoother:
             matrix, self._rhs, self._solution, tol=tolerance, maxiter=max_cg_iterations,
             M=self._preconditioner, use_cuda_graph=False, run=False,
         )
-        #: (iterations, residual norm, absolute tolerance) of the last conjugate-gradient solve.
-        self.last_solve: tuple[int, float, float] | None = None
 
     # -- steps -------------------------------------------------------------------------------
     def _update_weights(self, points: wp.array) -> None:
@@ -349,6 +349,10 @@ def smooth_points(
 
     Returns:
         ``(V, 3)`` float32 smoothed positions.
+
+    Raises:
+        SmoothingError: For an unknown method or weights, a bad λ or iteration count, or
+            points of the wrong shape.
     """
     smoother = LaplacianSmoother(mesh, method=method, weights=weights, device=device)
     source = mesh.points if points is None else np.asarray(points)

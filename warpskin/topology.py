@@ -15,6 +15,7 @@ each query is discussed in ``docs/ADJACENCY.md``.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -22,7 +23,7 @@ import numpy as np
 import warp as wp
 
 from .errors import MeshError
-from .launch import launch_elements, single_threaded
+from .launch import cpu_thread_count, launch_elements, single_threaded
 
 __all__ = [
     "MeshIndexError",
@@ -37,6 +38,9 @@ __all__ = [
     "remove_vertices",
     "remove_vertices_from_topology",
 ]
+
+#: Fewest faces worth one CPU thread of the 1-star scatter.
+MIN_FACES_PER_THREAD = 65536
 
 #: Largest face count whose candidate array (6 F entries) still fits int32 offsets.
 MAX_FACES = (2**31 - 1) // 6
@@ -291,19 +295,10 @@ def build_topology(
     arrays = _Arrays(device)
 
     flat = arrays.upload(faces.ravel())
-    counts = arrays.zeros(v)
-    with single_threaded():  # integer atomics: one CPU thread
-        launch_elements(kt.count_vertex_faces_kernel, f, inputs=[flat], outputs=[counts],
-                        device=device)
-    star_offsets = _offsets(arrays.host(counts))
+    star_offsets, star_faces = _build_star(kt, flat, f, v, device, arrays)
     star_offsets_wp = arrays.upload(star_offsets)
     star_size = int(star_offsets[-1])
-    cursor = arrays.zeros(v)
-    star_faces = arrays.empty(star_size)
-    with single_threaded():
-        launch_elements(kt.scatter_vertex_faces_kernel, f, inputs=[flat, star_offsets_wp],
-                        outputs=[cursor, star_faces], device=device)
-    if not device.is_cpu:  # one CPU thread scattered faces in increasing order: rows sorted
+    if not device.is_cpu:  # GPU threads scatter in any order: sort the rows
         launch_elements(kt.sort_vertex_faces_kernel, v, inputs=[star_offsets_wp],
                         outputs=[star_faces], device=device)
     candidates = arrays.empty(2 * star_size)
@@ -372,6 +367,56 @@ class _Arrays:
         if self.device.is_cpu:
             return self._numpy[id(array)]
         return array.numpy()
+
+
+def _build_star(kt, flat: wp.array, face_count: int, vertex_count: int, device, arrays):
+    """The 1-star CSR: ``(V + 1,)`` host offsets and the device array of face indices.
+
+    Counting and scattering use integer atomics. On the CPU the faces are cut into one range
+    per thread, each counted and scattered by one thread into its own part of every row, so
+    each row lists its faces in increasing order, as one thread would.
+    """
+    chunks = 1
+    if device.is_cpu:
+        chunks = max(1, min(cpu_thread_count(), face_count // MIN_FACES_PER_THREAD))
+    bounds = [face_count * c // chunks for c in range(chunks + 1)]
+    counts = [arrays.zeros(vertex_count) for _ in range(chunks)]
+    wp.load_module(kt, device=device)  # before threads launch its kernels
+
+    def in_parallel(task):
+        threads = [threading.Thread(target=task, args=(c,)) for c in range(1, chunks)]
+        for thread in threads:
+            thread.start()
+        task(0)
+        for thread in threads:
+            thread.join()
+
+    def count(c):
+        with single_threaded():
+            launch_elements(kt.count_vertex_faces_kernel, bounds[c + 1] - bounds[c],
+                            inputs=[flat, bounds[c]], outputs=[counts[c]], device=device)
+
+    in_parallel(count)
+    per_chunk = [arrays.host(c) for c in counts]
+    total = per_chunk[0]
+    for more in per_chunk[1:]:  # at most 3F in all: no int32 overflow (MAX_FACES)
+        total = total + more
+    star_offsets = _offsets(total)
+    cursors = []
+    start = star_offsets[:-1].copy()
+    for c in range(chunks):  # chunk c writes after the faces of earlier chunks in each row
+        cursors.append(arrays.upload(start))
+        start = start + per_chunk[c]
+    star_faces = arrays.empty(int(star_offsets[-1]))
+
+    def scatter(c):
+        with single_threaded():
+            launch_elements(kt.scatter_vertex_faces_kernel, bounds[c + 1] - bounds[c],
+                            inputs=[flat, bounds[c]], outputs=[cursors[c], star_faces],
+                            device=device)
+
+    in_parallel(scatter)
+    return star_offsets, star_faces
 
 
 def _offsets(counts: np.ndarray) -> np.ndarray:
@@ -455,7 +500,7 @@ def insert_into_csr(
 def add_face_to_star(
     star_offsets: np.ndarray, star_faces: np.ndarray, vertex: int, face: int
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Record that ``face`` is incident to ``vertex`` in a 1-star CSR (the lab's "add an adjacency").
+    """Record that ``face`` is incident to ``vertex`` in a 1-star CSR ("add an adjacency").
 
     O(V + nnz): see :func:`insert_into_csr`. The star keeps its increasing order.
 

@@ -12,6 +12,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("info", help="print counts and topology of a mesh file")
     parser.add_argument("mesh", help="mesh file (.off, .obj, .ply, .stl, .glb)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--curvature", action="store_true",
+                        help="add Gaussian and mean curvature statistics and the total angle defect")
     parser.set_defaults(func=run)
 
 
@@ -40,6 +42,14 @@ def run(args: argparse.Namespace) -> int:
 
     mesh = load_mesh(args.mesh)
     summary = mesh_summary(mesh)
+    if getattr(args, "curvature", False):
+        from ..curvature import compute_curvature, curvature_statistics
+
+        stats = curvature_statistics(compute_curvature(mesh, device="cpu"))
+        if not args.json:
+            stats = {key: "  ".join(f"{k} {v:.6g}" for k, v in value.items())
+                     if isinstance(value, dict) else value for key, value in stats.items()}
+        summary.update(stats)
     if args.json:
         print(json.dumps(summary))
         return 0
