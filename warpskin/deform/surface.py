@@ -15,7 +15,7 @@ from collections.abc import Sequence
 import numpy as np
 import warp as wp
 
-from ..errors import WarpskinError
+from ..errors import DeformerError
 from ..kernels import normals as kn
 from ..launch import launch_elements
 from ..mesh import Mesh
@@ -30,10 +30,6 @@ __all__ = ["DeformerError", "NormalOffset", "Smooth", "WAVEFORMS", "Wave"]
 #: Wave shapes, each of period 2π in the phase and values in [−1, 1], in phase with ``sin``.
 WAVEFORMS = {"sin": 0, "cos": 1, "square": 2, "triangle": 3, "sawtooth": 4}
 _NORMAL_SOURCES = ("current", "rest")
-
-
-class DeformerError(WarpskinError, ValueError):
-    """A deformer's parameters are invalid."""
 
 
 def _check_normals_source(normals: str) -> str:
