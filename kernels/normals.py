@@ -81,6 +81,89 @@ def compute_face_normals_kernel(
 
 
 @wp.kernel
+def compute_face_area_normals_kernel(
+    element_offset: int,
+    points: wp.array(dtype=wp.vec3),
+    faces: wp.array2d(dtype=wp.int32),
+    normals_out: wp.array(dtype=wp.vec3),
+):
+    """One thread per face: the un-normalized cross product ``(b − a) × (c − a)``.
+
+    Its length is twice the face's area (square metres), so summing it over a vertex's star
+    is area weighting without a square root per face.
+    """
+    f = element_offset + wp.tid()
+    pa = points[faces[f, 0]]
+    normals_out[f] = wp.cross(points[faces[f, 1]] - pa, points[faces[f, 2]] - pa)
+
+
+@wp.kernel
+def compute_face_angle_normals_kernel(
+    element_offset: int,
+    points: wp.array(dtype=wp.vec3),
+    faces: wp.array2d(dtype=wp.int32),
+    normals_out: wp.array(dtype=wp.vec3),
+    angles_out: wp.array(dtype=wp.vec3),
+):
+    """One thread per face: unit normal (zero if degenerate) and the three corner angles.
+
+    ``angles_out[f][c]`` is the interior angle (radians) at corner ``faces[f, c]``.
+    """
+    f = element_offset + wp.tid()
+    pa = points[faces[f, 0]]
+    pb = points[faces[f, 1]]
+    pc = points[faces[f, 2]]
+    normals_out[f] = safe_normalize(wp.cross(pb - pa, pc - pa))
+    angles_out[f] = wp.vec3(
+        corner_angle(pa, pb, pc), corner_angle(pb, pc, pa), corner_angle(pc, pa, pb)
+    )
+
+
+@wp.kernel
+def sum_vertex_normals_kernel(
+    element_offset: int,
+    face_normals: wp.array(dtype=wp.vec3),
+    star_offsets: wp.array(dtype=wp.int32),
+    star_faces: wp.array(dtype=wp.int32),
+    normals_out: wp.array(dtype=wp.vec3),
+):
+    """One thread per vertex: normalized sum of its 1-star's ``face_normals`` (0 if none).
+
+    The faces are summed in CSR order, so the result does not depend on the thread split.
+    """
+    i = element_offset + wp.tid()
+    total = wp.vec3(0.0)
+    for k in range(star_offsets[i], star_offsets[i + 1]):
+        total += face_normals[star_faces[k]]
+    normals_out[i] = safe_normalize(total)
+
+
+@wp.kernel
+def sum_vertex_angle_normals_kernel(
+    element_offset: int,
+    faces: wp.array2d(dtype=wp.int32),
+    face_normals: wp.array(dtype=wp.vec3),
+    face_angles: wp.array(dtype=wp.vec3),
+    star_offsets: wp.array(dtype=wp.int32),
+    star_faces: wp.array(dtype=wp.int32),
+    normals_out: wp.array(dtype=wp.vec3),
+):
+    """One thread per vertex: normalized sum of unit face normals times the corner angle."""
+    i = element_offset + wp.tid()
+    total = wp.vec3(0.0)
+    for k in range(star_offsets[i], star_offsets[i + 1]):
+        f = star_faces[k]
+        angles = face_angles[f]
+        angle = angles[2]
+        if faces[f, 0] == i:
+            angle = angles[0]
+        elif faces[f, 1] == i:
+            angle = angles[1]
+        total += angle * face_normals[f]
+    normals_out[i] = safe_normalize(total)
+
+
+@wp.kernel
 def compute_vertex_normals_kernel(
     element_offset: int,
     points: wp.array(dtype=wp.vec3),
@@ -90,7 +173,11 @@ def compute_vertex_normals_kernel(
     weighting: int,
     normals_out: wp.array(dtype=wp.vec3),
 ):
-    """One thread per vertex: weighted sum of its 1-star face normals, normalized (0 if none)."""
+    """One thread per vertex, no scratch: weighted sum of its 1-star face normals, normalized.
+
+    Recomputes each face at each of its three corners; the two-pass kernels above compute it
+    once. Same result as the two passes (same arithmetic, same summation order).
+    """
     i = element_offset + wp.tid()
     total = wp.vec3(0.0)
     for k in range(star_offsets[i], star_offsets[i + 1]):

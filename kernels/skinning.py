@@ -1,11 +1,17 @@
 """Linear blend skinning (LBS) and dual quaternion skinning (DQS, Kavan et al. 2007).
 
-Influences use the UsdSkel layout: ``(V, K)`` joint indices and weights per vertex. Skinning
-matrices are ``world · inverse_bind`` (column vectors). DQS follows UsdSkel's
-``dualQuaternion`` method: each matrix is split into a rigid part ``R, t`` (polar
-decomposition) and a stretch ``S = Rᵀ L`` (``L`` its 3×3 block); the stretches are blended
-linearly and applied first, then the normalized blend of the rigid dual quaternions, each
-flipped into the hemisphere of the most-weighted influence.
+Influences use the UsdSkel layout: ``(V, K)`` joint indices and weights per vertex, either as
+2-D arrays (any ``K``) or, for ``K = 4``, as ``(V,)`` ``wp.vec4i`` / ``wp.vec4`` rows (the
+``*4_kernel`` variants: one 16-byte load each and a fully unrolled blend). Skinning matrices
+are ``world · inverse_bind`` (column vectors).
+
+LBS blends the matrices first, ``M = Σ_k w_k M_k``, and transforms the point once.
+
+DQS follows UsdSkel's ``dualQuaternion`` method: each matrix is split into a rigid part
+``R, t`` (polar decomposition) and a stretch ``S = Rᵀ L`` (``L`` its 3×3 block); the stretches
+are blended linearly and applied first, then the normalized blend of the rigid dual
+quaternions, each flipped into the hemisphere of the most-weighted influence. When every
+skinning matrix is rigid (``S = I``) the ``*_rigid_*`` kernels skip the stretch.
 """
 
 import warp as wp
@@ -36,6 +42,16 @@ def transform_normal(m: wp.mat33, n: wp.vec3) -> wp.vec3:
 
 
 @wp.func
+def affine_point(m: wp.mat44, p: wp.vec3) -> wp.vec3:
+    """``L p + t`` from the top three rows of an affine 4×4 (the last row is not read)."""
+    return wp.vec3(
+        m[0, 0] * p[0] + m[0, 1] * p[1] + m[0, 2] * p[2] + m[0, 3],
+        m[1, 0] * p[0] + m[1, 1] * p[1] + m[1, 2] * p[2] + m[1, 3],
+        m[2, 0] * p[0] + m[2, 1] * p[1] + m[2, 2] * p[2] + m[2, 3],
+    )
+
+
+@wp.func
 def pivot_influence(
     i: int, joint_indices: wp.array2d(dtype=wp.int32), joint_weights: wp.array2d(dtype=wp.float32)
 ) -> int:
@@ -49,6 +65,41 @@ def pivot_influence(
     return best
 
 
+@wp.func
+def pivot_influence4(idx: wp.vec4i, w: wp.vec4) -> int:
+    """Joint of the largest of four weights (the first one on ties)."""
+    best = idx[0]
+    best_w = w[0]
+    if w[1] > best_w:
+        best_w = w[1]
+        best = idx[1]
+    if w[2] > best_w:
+        best_w = w[2]
+        best = idx[2]
+    if w[3] > best_w:
+        best = idx[3]
+    return best
+
+
+@wp.func
+def dual_quat_point(real: wp.quat, dual: wp.quat, p: wp.vec3) -> wp.vec3:
+    """Apply the blended dual quaternion ``(real, dual)`` (not yet normalized) to ``p``.
+
+    With ``r = real / |real|`` and ``d = dual / |real|``: ``r p r* + 2 (r_w d_v − d_w r_v +
+    r_v × d_v)``.
+    """
+    inv = 1.0 / wp.length(real)
+    r = real * inv
+    d = dual * inv
+    rv = wp.vec3(r[0], r[1], r[2])
+    dv = wp.vec3(d[0], d[1], d[2])
+    t = 2.0 * (r[3] * dv - d[3] * rv + wp.cross(rv, dv))
+    return wp.quat_rotate(r, p) + t
+
+
+# -- LBS ------------------------------------------------------------------------------------------
+
+
 @wp.kernel
 def skin_points_lbs_kernel(
     element_offset: int,
@@ -58,7 +109,7 @@ def skin_points_lbs_kernel(
     joint_skin: wp.array(dtype=wp.mat44),
     points_out: wp.array(dtype=wp.vec3),
 ):
-    """One thread per vertex: ``p' = Σ_k w_k M_k p`` (weights of 0 are skipped).
+    """One thread per vertex: ``p' = (Σ_k w_k M_k) p``, any ``K``.
 
     Args:
         element_offset: First vertex of this launch.
@@ -69,13 +120,41 @@ def skin_points_lbs_kernel(
         points_out: ``(V,)`` skinned positions.
     """
     i = element_offset + wp.tid()
-    p = points[i]
-    out = wp.vec3(0.0)
+    blend = wp.mat44(0.0)
     for k in range(joint_weights.shape[1]):
-        w = joint_weights[i, k]
-        if w != 0.0:
-            out += w * wp.transform_point(joint_skin[joint_indices[i, k]], p)
-    points_out[i] = out
+        blend += joint_weights[i, k] * joint_skin[joint_indices[i, k]]
+    points_out[i] = affine_point(blend, points[i])
+
+
+@wp.kernel
+def skin_points_lbs4_kernel(
+    element_offset: int,
+    points: wp.array(dtype=wp.vec3),
+    joint_indices: wp.array(dtype=wp.vec4i),
+    joint_weights: wp.array(dtype=wp.vec4),
+    joint_skin: wp.array(dtype=wp.mat44),
+    points_out: wp.array(dtype=wp.vec3),
+):
+    """One thread per vertex: ``p' = (Σ_k w_k M_k) p`` with exactly four influences.
+
+    Args:
+        element_offset: First vertex of this launch.
+        points: ``(V,)`` bind-pose positions (metres).
+        joint_indices: ``(V,)`` the four joints of each vertex.
+        joint_weights: ``(V,)`` their weights (rows sum to 1).
+        joint_skin: ``(J,)`` skinning matrices ``world · inverse_bind``.
+        points_out: ``(V,)`` skinned positions.
+    """
+    i = element_offset + wp.tid()
+    idx = joint_indices[i]
+    w = joint_weights[i]
+    blend = (
+        w[0] * joint_skin[idx[0]]
+        + w[1] * joint_skin[idx[1]]
+        + w[2] * joint_skin[idx[2]]
+        + w[3] * joint_skin[idx[3]]
+    )
+    points_out[i] = affine_point(blend, points[i])
 
 
 @wp.kernel
@@ -100,10 +179,42 @@ def skin_normals_lbs_kernel(
     i = element_offset + wp.tid()
     blend = wp.mat33(0.0)
     for k in range(joint_weights.shape[1]):
-        w = joint_weights[i, k]
-        if w != 0.0:
-            blend += w * linear_part(joint_skin[joint_indices[i, k]])
+        blend += joint_weights[i, k] * linear_part(joint_skin[joint_indices[i, k]])
     normals_out[i] = transform_normal(blend, normals[i])
+
+
+@wp.kernel
+def skin_normals_lbs4_kernel(
+    element_offset: int,
+    normals: wp.array(dtype=wp.vec3),
+    joint_indices: wp.array(dtype=wp.vec4i),
+    joint_weights: wp.array(dtype=wp.vec4),
+    joint_skin: wp.array(dtype=wp.mat44),
+    normals_out: wp.array(dtype=wp.vec3),
+):
+    """One thread per vertex, four influences: ``n' = normalize((Σ_k w_k L_k)⁻ᵀ n)``.
+
+    Args:
+        element_offset: First vertex of this launch.
+        normals: ``(V,)`` bind-pose unit normals.
+        joint_indices: ``(V,)`` the four joints of each vertex.
+        joint_weights: ``(V,)`` their weights.
+        joint_skin: ``(J,)`` skinning matrices.
+        normals_out: ``(V,)`` skinned unit normals.
+    """
+    i = element_offset + wp.tid()
+    idx = joint_indices[i]
+    w = joint_weights[i]
+    blend = (
+        w[0] * linear_part(joint_skin[idx[0]])
+        + w[1] * linear_part(joint_skin[idx[1]])
+        + w[2] * linear_part(joint_skin[idx[2]])
+        + w[3] * linear_part(joint_skin[idx[3]])
+    )
+    normals_out[i] = transform_normal(blend, normals[i])
+
+
+# -- DQS: per-joint conversion ------------------------------------------------------------------
 
 
 @wp.kernel
@@ -149,6 +260,9 @@ def convert_skin_dual_quats_kernel(
     joint_stretch_out[j] = wp.transpose(r) @ lin
 
 
+# -- DQS: blends ----------------------------------------------------------------------------------
+
+
 @wp.func
 def blend_dual_quat(
     i: int,
@@ -180,6 +294,60 @@ def blend_dual_quat(
             dual += w * joint_dual[j]
     norm = wp.length(real)
     return real / norm, dual / norm, stretch
+
+
+@wp.func
+def blend_rigid_dual_quat(
+    i: int,
+    joint_indices: wp.array2d(dtype=wp.int32),
+    joint_weights: wp.array2d(dtype=wp.float32),
+    joint_real: wp.array(dtype=wp.quat),
+    joint_dual: wp.array(dtype=wp.quat),
+):
+    """Weighted, hemisphere-aligned sum ``(Σ ±w_k q_k, Σ ±w_k d_k)`` of vertex ``i`` (not normalized)."""
+    pivot = joint_real[pivot_influence(i, joint_indices, joint_weights)]
+    real = wp.quat(0.0, 0.0, 0.0, 0.0)
+    dual = wp.quat(0.0, 0.0, 0.0, 0.0)
+    for k in range(joint_weights.shape[1]):
+        j = joint_indices[i, k]
+        q = joint_real[j]
+        w = wp.where(wp.dot(q, pivot) < 0.0, -joint_weights[i, k], joint_weights[i, k])
+        real += w * q
+        dual += w * joint_dual[j]
+    return real, dual
+
+
+@wp.func
+def blend_rigid_dual_quat4(
+    idx: wp.vec4i,
+    w: wp.vec4,
+    joint_real: wp.array(dtype=wp.quat),
+    joint_dual: wp.array(dtype=wp.quat),
+):
+    """Four-influence :func:`blend_rigid_dual_quat`."""
+    pivot = joint_real[pivot_influence4(idx, w)]
+    real = wp.quat(0.0, 0.0, 0.0, 0.0)
+    dual = wp.quat(0.0, 0.0, 0.0, 0.0)
+    for k in range(4):
+        q = joint_real[idx[k]]
+        wk = wp.where(wp.dot(q, pivot) < 0.0, -w[k], w[k])
+        real += wk * q
+        dual += wk * joint_dual[idx[k]]
+    return real, dual
+
+
+@wp.func
+def blend_stretch4(idx: wp.vec4i, w: wp.vec4, joint_stretch: wp.array(dtype=wp.mat33)) -> wp.mat33:
+    """``Σ_k w_k S_k`` over four influences."""
+    return (
+        w[0] * joint_stretch[idx[0]]
+        + w[1] * joint_stretch[idx[1]]
+        + w[2] * joint_stretch[idx[2]]
+        + w[3] * joint_stretch[idx[3]]
+    )
+
+
+# -- DQS: points ----------------------------------------------------------------------------------
 
 
 @wp.kernel
@@ -214,6 +382,92 @@ def skin_points_dqs_kernel(
 
 
 @wp.kernel
+def skin_points_dqs4_kernel(
+    element_offset: int,
+    points: wp.array(dtype=wp.vec3),
+    joint_indices: wp.array(dtype=wp.vec4i),
+    joint_weights: wp.array(dtype=wp.vec4),
+    joint_real: wp.array(dtype=wp.quat),
+    joint_dual: wp.array(dtype=wp.quat),
+    joint_stretch: wp.array(dtype=wp.mat33),
+    points_out: wp.array(dtype=wp.vec3),
+):
+    """Four-influence :func:`skin_points_dqs_kernel` (stretch blended, then the dual quaternion).
+
+    Args:
+        element_offset: First vertex of this launch.
+        points: ``(V,)`` bind-pose positions (metres).
+        joint_indices: ``(V,)`` the four joints of each vertex.
+        joint_weights: ``(V,)`` their weights (rows sum to 1).
+        joint_real: ``(J,)`` rotation quaternions.
+        joint_dual: ``(J,)`` dual parts.
+        joint_stretch: ``(J,)`` stretch matrices.
+        points_out: ``(V,)`` skinned positions.
+    """
+    i = element_offset + wp.tid()
+    idx = joint_indices[i]
+    w = joint_weights[i]
+    real, dual = blend_rigid_dual_quat4(idx, w, joint_real, joint_dual)
+    stretch = blend_stretch4(idx, w, joint_stretch)
+    points_out[i] = dual_quat_point(real, dual, stretch @ points[i])
+
+
+@wp.kernel
+def skin_points_dqs_rigid_kernel(
+    element_offset: int,
+    points: wp.array(dtype=wp.vec3),
+    joint_indices: wp.array2d(dtype=wp.int32),
+    joint_weights: wp.array2d(dtype=wp.float32),
+    joint_real: wp.array(dtype=wp.quat),
+    joint_dual: wp.array(dtype=wp.quat),
+    points_out: wp.array(dtype=wp.vec3),
+):
+    """One thread per vertex, rigid joints (every stretch ``S = I``): ``p' = R̂ p + t̂``.
+
+    Args:
+        element_offset: First vertex of this launch.
+        points: ``(V,)`` bind-pose positions (metres).
+        joint_indices: ``(V, K)`` joint of each influence.
+        joint_weights: ``(V, K)`` weight of each influence (rows sum to 1).
+        joint_real: ``(J,)`` rotation quaternions.
+        joint_dual: ``(J,)`` dual parts.
+        points_out: ``(V,)`` skinned positions.
+    """
+    i = element_offset + wp.tid()
+    real, dual = blend_rigid_dual_quat(i, joint_indices, joint_weights, joint_real, joint_dual)
+    points_out[i] = dual_quat_point(real, dual, points[i])
+
+
+@wp.kernel
+def skin_points_dqs_rigid4_kernel(
+    element_offset: int,
+    points: wp.array(dtype=wp.vec3),
+    joint_indices: wp.array(dtype=wp.vec4i),
+    joint_weights: wp.array(dtype=wp.vec4),
+    joint_real: wp.array(dtype=wp.quat),
+    joint_dual: wp.array(dtype=wp.quat),
+    points_out: wp.array(dtype=wp.vec3),
+):
+    """Four influences, rigid joints: ``p' = R̂ p + t̂`` from the blended dual quaternion.
+
+    Args:
+        element_offset: First vertex of this launch.
+        points: ``(V,)`` bind-pose positions (metres).
+        joint_indices: ``(V,)`` the four joints of each vertex.
+        joint_weights: ``(V,)`` their weights (rows sum to 1).
+        joint_real: ``(J,)`` rotation quaternions.
+        joint_dual: ``(J,)`` dual parts.
+        points_out: ``(V,)`` skinned positions.
+    """
+    i = element_offset + wp.tid()
+    real, dual = blend_rigid_dual_quat4(joint_indices[i], joint_weights[i], joint_real, joint_dual)
+    points_out[i] = dual_quat_point(real, dual, points[i])
+
+
+# -- DQS: normals ---------------------------------------------------------------------------------
+
+
+@wp.kernel
 def skin_normals_dqs_kernel(
     element_offset: int,
     normals: wp.array(dtype=wp.vec3),
@@ -241,3 +495,34 @@ def skin_normals_dqs_kernel(
         i, joint_indices, joint_weights, joint_real, joint_dual, joint_stretch
     )
     normals_out[i] = wp.quat_rotate(real, transform_normal(stretch, normals[i]))
+
+
+@wp.kernel
+def skin_normals_dqs4_kernel(
+    element_offset: int,
+    normals: wp.array(dtype=wp.vec3),
+    joint_indices: wp.array(dtype=wp.vec4i),
+    joint_weights: wp.array(dtype=wp.vec4),
+    joint_real: wp.array(dtype=wp.quat),
+    joint_dual: wp.array(dtype=wp.quat),
+    joint_stretch: wp.array(dtype=wp.mat33),
+    normals_out: wp.array(dtype=wp.vec3),
+):
+    """Four-influence :func:`skin_normals_dqs_kernel`.
+
+    Args:
+        element_offset: First vertex of this launch.
+        normals: ``(V,)`` bind-pose unit normals.
+        joint_indices: ``(V,)`` the four joints of each vertex.
+        joint_weights: ``(V,)`` their weights.
+        joint_real: ``(J,)`` rotation quaternions.
+        joint_dual: ``(J,)`` dual parts.
+        joint_stretch: ``(J,)`` stretch matrices.
+        normals_out: ``(V,)`` skinned unit normals.
+    """
+    i = element_offset + wp.tid()
+    idx = joint_indices[i]
+    w = joint_weights[i]
+    real, dual = blend_rigid_dual_quat4(idx, w, joint_real, joint_dual)
+    stretch = blend_stretch4(idx, w, joint_stretch)
+    normals_out[i] = wp.quat_rotate(wp.normalize(real), transform_normal(stretch, normals[i]))

@@ -69,7 +69,7 @@ def test_offset_moves_sphere_outwards(tmp_path, sphere_off):
         (["smooth", "{src}", "out.xyz"], "cannot write"),
         (["smooth", "{src}", "out.off", "--method", "implicit", "--lambda", "-1"], "λ >= 0"),
         (["smooth", "{src}", "out.off", "--iterations", "-2"], "iterations"),
-        (["smooth", "{src}", "out.off", "--device", "cuda:7"], "unknown Warp device"),
+        (["smooth", "{src}", "out.off", "--device", "cuda:7"], "no Warp device"),
         (["offset", "{src}", "{tmp}/no/such/dir/out.off", "--distance", "1"], "does not exist"),
     ],
 )

@@ -524,7 +524,7 @@ def expand_ops(ops: list[str]) -> list[str]:
 def run_bench(args) -> tuple[list[Row], dict]:
     import warp as wp
 
-    wp.config.quiet = True
+    wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
     wp.init()
     device = args.device
     cuda = device.startswith("cuda")

@@ -192,7 +192,7 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "img")
     parser.add_argument("--device", default="cpu")
     args = parser.parse_args(argv)
-    wp.config.quiet = True
+    wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
     wp.init()
     args.out.mkdir(parents=True, exist_ok=True)
 

@@ -126,7 +126,7 @@ def main() -> None:
     parser.add_argument("--out", default=str(ROOT / "docs" / "img" / "curvature_vs_lambda.png"))
     parser.add_argument("--weighting", default="angle", choices=("uniform", "area", "angle"))
     args = parser.parse_args()
-    wp.config.quiet = True
+    wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
 
     sphere_lams = np.linspace(-0.7, 2.0, 28)
     sphere = sphere_series(sphere_lams, args.weighting)

@@ -91,7 +91,7 @@ def main() -> None:
     parser.add_argument("--iterations", type=int, default=100)
     parser.add_argument("--out", default=str(ROOT / "docs" / "img" / "smoothing_volume.png"))
     args = parser.parse_args()
-    wp.config.quiet = True
+    wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
     mesh = load_mesh(args.mesh)
     n = args.iterations
     import trimesh

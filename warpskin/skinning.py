@@ -10,7 +10,14 @@ Both read bind-pose points, ``(V, K)`` influences (:class:`warpskin.weights.Skin
   translation ``t_j``) as a unit dual quaternion, and a stretch ``S_j = R_jᵀ L_j`` (identity for
   rigid matrices). Per vertex: ``p_s = Σ w_k S_k p`` (scale and shear blended linearly, as
   UsdSkel does), the dual quaternions are summed with weights, each flipped to the hemisphere of
-  the most-weighted influence, normalized, and applied to ``p_s``.
+  the most-weighted influence, normalized, and applied to ``p_s``. When every skinning matrix
+  is rigid (orthonormal 3×3 block with ``det = +1``, within :data:`RIGID_TOLERANCE`) the
+  stretch is the identity and a pure dual quaternion kernel runs instead (``rigid=None``
+  detects this on the host per call).
+
+Four influences per vertex (the common case) run specialised kernels that read each vertex's
+indices and weights as one ``wp.vec4i`` / ``wp.vec4`` (zero-copy views of the ``(V, 4)``
+arrays); any other ``K`` runs the general kernels.
 """
 
 from __future__ import annotations
@@ -29,15 +36,81 @@ from .weights import SkinWeights
 
 __all__ = [
     "METHODS",
+    "RIGID_TOLERANCE",
     "DualQuatBuffers",
     "check_method",
     "convert_skin_dual_quats",
+    "influence_views",
+    "launch_skin",
+    "matrices_are_rigid",
+    "skin_matrices_are_rigid",
     "skin_mesh",
     "skin_normals",
     "skin_points",
 ]
 
 METHODS = ("lbs", "dqs")
+
+#: Largest ``|LᵀL − I|`` entry (and ``|det L − 1|``) for which a skinning matrix counts as rigid.
+#: Skipping a stretch ``S ≈ I + E/2`` then moves a point by at most ~``RIGID_TOLERANCE · |p|``.
+RIGID_TOLERANCE = 1e-5
+
+
+def matrices_are_rigid(matrices: np.ndarray, tol: float = RIGID_TOLERANCE) -> bool:
+    """Whether every ``(J, 4, 4)`` (or ``(J, 3, 3)``) matrix has a rotation as its 3×3 block.
+
+    Args:
+        matrices: ``(J, 4, 4)`` or ``(J, 3, 3)`` host matrices (float32 or float64).
+        tol: Largest accepted entry of ``|LᵀL − I|`` and ``|det L − 1|``.
+
+    Returns:
+        True when all blocks are orthonormal with determinant ``+1`` (no scale, shear or
+        mirror); True for ``J = 0``.
+    """
+    lin = np.asarray(matrices)[:, :3, :3]
+    if lin.shape[0] == 0:
+        return True
+    gram = np.einsum("jki,jkl->jil", lin, lin)
+    gram[:, 0, 0] -= 1.0
+    gram[:, 1, 1] -= 1.0
+    gram[:, 2, 2] -= 1.0
+    if not np.abs(gram).max() <= tol:  # also False for NaN
+        return False
+    c0, c1, c2 = lin[:, :, 0], lin[:, :, 1], lin[:, :, 2]
+    det = np.einsum("ji,ji->j", c0, np.cross(c1, c2))
+    return bool(np.abs(det - 1.0).max() <= tol)
+
+
+def skin_matrices_are_rigid(joint_skin: wp.array, tol: float = RIGID_TOLERANCE) -> bool:
+    """:func:`matrices_are_rigid` of device skinning matrices.
+
+    On the CPU this reads the array in place; on CUDA it copies the ``J`` matrices to the host
+    (and so waits for the work that writes them).
+    """
+    return matrices_are_rigid(joint_skin.numpy(), tol)
+
+
+def influence_views(joint_indices: wp.array, joint_weights: wp.array) -> tuple[wp.array, wp.array]:
+    """The influences as the skinning kernels read them.
+
+    Args:
+        joint_indices: ``(V, K)`` int32 joint indices.
+        joint_weights: ``(V, K)`` float32 weights.
+
+    Returns:
+        For contiguous ``K = 4`` arrays, zero-copy ``(V,)`` ``wp.vec4i`` / ``wp.vec4`` views
+        (the specialised kernels' layout); otherwise the two arrays unchanged.
+    """
+    if (
+        joint_indices.ndim == 2
+        and joint_indices.shape[1] == 4
+        and joint_indices.dtype == wp.int32
+        and joint_weights.dtype == wp.float32
+        and joint_indices.is_contiguous
+        and joint_weights.is_contiguous
+    ):
+        return joint_indices.view(wp.vec4i), joint_weights.view(wp.vec4)
+    return joint_indices, joint_weights
 
 
 def check_method(method: str) -> str:
@@ -109,6 +182,106 @@ def _check_influences(values: wp.array, joint_indices: wp.array, joint_weights: 
         raise SkeletonError(f"{joint_indices.shape[0]} influence rows for {v} vertices")
 
 
+def _is_packed(joint_indices: wp.array) -> bool:
+    return joint_indices.ndim == 1 and joint_indices.dtype == wp.vec4i
+
+
+def launch_skin(
+    values: wp.array,
+    joint_indices: wp.array,
+    joint_weights: wp.array,
+    joint_skin: wp.array,
+    out: wp.array,
+    *,
+    method: str,
+    normals: bool = False,
+    dual_quats: DualQuatBuffers | None = None,
+    rigid: bool = False,
+) -> None:
+    """Launch the skinning kernel that fits the inputs; no checks, no allocation (per frame).
+
+    Args:
+        values: ``(V,)`` ``wp.vec3`` bind-pose points (or unit normals when ``normals``).
+        joint_indices: ``(V, K)`` int32 or, from :func:`influence_views`, ``(V,)`` ``wp.vec4i``.
+        joint_weights: ``(V, K)`` float32 or ``(V,)`` ``wp.vec4`` (same layout as the indices).
+        joint_skin: ``(J,)`` ``wp.mat44`` skinning matrices.
+        out: ``(V,)`` ``wp.vec3`` output, not aliasing ``values``.
+        method: ``"lbs"`` or ``"dqs"``.
+        normals: Skin normals (inverse transpose, renormalized) instead of points.
+        dual_quats: For DQS: buffers filled by :func:`convert_skin_dual_quats` from
+            ``joint_skin``.
+        rigid: For DQS points: every skinning matrix is rigid, so the stretch is skipped.
+    """
+    packed = _is_packed(joint_indices)
+    k = skinning_kernels
+    if method == "lbs":
+        if normals:
+            kernel = k.skin_normals_lbs4_kernel if packed else k.skin_normals_lbs_kernel
+        else:
+            kernel = k.skin_points_lbs4_kernel if packed else k.skin_points_lbs_kernel
+        inputs = [values, joint_indices, joint_weights, joint_skin]
+    elif normals:
+        kernel = k.skin_normals_dqs4_kernel if packed else k.skin_normals_dqs_kernel
+        inputs = [
+            values,
+            joint_indices,
+            joint_weights,
+            dual_quats.real,
+            dual_quats.dual,
+            dual_quats.stretch,
+        ]
+    elif rigid:
+        kernel = k.skin_points_dqs_rigid4_kernel if packed else k.skin_points_dqs_rigid_kernel
+        inputs = [values, joint_indices, joint_weights, dual_quats.real, dual_quats.dual]
+    else:
+        kernel = k.skin_points_dqs4_kernel if packed else k.skin_points_dqs_kernel
+        inputs = [
+            values,
+            joint_indices,
+            joint_weights,
+            dual_quats.real,
+            dual_quats.dual,
+            dual_quats.stretch,
+        ]
+    launch_elements(kernel, values.shape[0], inputs=inputs, outputs=[out], device=values.device)
+
+
+def _skin(
+    values: wp.array,
+    joint_indices: wp.array,
+    joint_weights: wp.array,
+    joint_skin: wp.array,
+    *,
+    method: str,
+    normals: bool,
+    dual_quats: DualQuatBuffers | None,
+    rigid: bool | None,
+    out: wp.array | None,
+) -> wp.array:
+    check_method(method)
+    _check_influences(values, joint_indices, joint_weights)
+    if out is None:
+        out = wp.empty_like(values)
+    if method == "dqs":
+        if dual_quats is None:
+            dual_quats = convert_skin_dual_quats(joint_skin)
+        if rigid is None and not normals:
+            rigid = skin_matrices_are_rigid(joint_skin)
+    indices, weights = influence_views(joint_indices, joint_weights)
+    launch_skin(
+        values,
+        indices,
+        weights,
+        joint_skin,
+        out,
+        method=method,
+        normals=normals,
+        dual_quats=dual_quats,
+        rigid=bool(rigid),
+    )
+    return out
+
+
 def skin_points(
     points: wp.array,
     joint_indices: wp.array,
@@ -117,6 +290,7 @@ def skin_points(
     *,
     method: str = "lbs",
     dual_quats: DualQuatBuffers | None = None,
+    rigid: bool | None = None,
     out: wp.array | None = None,
 ) -> wp.array:
     """Skin bind-pose points with LBS or DQS (one thread per vertex).
@@ -129,42 +303,26 @@ def skin_points(
         method: ``"lbs"`` or ``"dqs"``.
         dual_quats: For DQS, buffers already filled by :func:`convert_skin_dual_quats` from
             ``joint_skin``; computed here (allocating) when None.
+        rigid: For DQS: whether every skinning matrix is rigid (the stretch is then skipped);
+            None checks ``joint_skin`` on the host (:func:`skin_matrices_are_rigid`; on CUDA
+            that copies the ``J`` matrices). Passing True for scaled joints drops their
+            stretch.
         out: Optional ``(V,)`` ``wp.vec3`` output (must not alias ``points``).
 
     Returns:
         ``(V,)`` skinned positions (``out`` when given).
     """
-    check_method(method)
-    _check_influences(points, joint_indices, joint_weights)
-    device = points.device
-    if out is None:
-        out = wp.empty_like(points)
-    if method == "lbs":
-        launch_elements(
-            skinning_kernels.skin_points_lbs_kernel,
-            points.shape[0],
-            inputs=[points, joint_indices, joint_weights, joint_skin],
-            outputs=[out],
-            device=device,
-        )
-        return out
-    if dual_quats is None:
-        dual_quats = convert_skin_dual_quats(joint_skin)
-    launch_elements(
-        skinning_kernels.skin_points_dqs_kernel,
-        points.shape[0],
-        inputs=[
-            points,
-            joint_indices,
-            joint_weights,
-            dual_quats.real,
-            dual_quats.dual,
-            dual_quats.stretch,
-        ],
-        outputs=[out],
-        device=device,
+    return _skin(
+        points,
+        joint_indices,
+        joint_weights,
+        joint_skin,
+        method=method,
+        normals=False,
+        dual_quats=dual_quats,
+        rigid=rigid,
+        out=out,
     )
-    return out
 
 
 def skin_normals(
@@ -182,37 +340,17 @@ def skin_normals(
     Arguments as :func:`skin_points`, with ``normals`` ``(V,)`` ``wp.vec3`` unit vectors.
     For DQS the blended rotation is applied to ``normalize((Σ w_k S_k)⁻ᵀ n)``.
     """
-    check_method(method)
-    _check_influences(normals, joint_indices, joint_weights)
-    device = normals.device
-    if out is None:
-        out = wp.empty_like(normals)
-    if method == "lbs":
-        launch_elements(
-            skinning_kernels.skin_normals_lbs_kernel,
-            normals.shape[0],
-            inputs=[normals, joint_indices, joint_weights, joint_skin],
-            outputs=[out],
-            device=device,
-        )
-        return out
-    if dual_quats is None:
-        dual_quats = convert_skin_dual_quats(joint_skin)
-    launch_elements(
-        skinning_kernels.skin_normals_dqs_kernel,
-        normals.shape[0],
-        inputs=[
-            normals,
-            joint_indices,
-            joint_weights,
-            dual_quats.real,
-            dual_quats.dual,
-            dual_quats.stretch,
-        ],
-        outputs=[out],
-        device=device,
+    return _skin(
+        normals,
+        joint_indices,
+        joint_weights,
+        joint_skin,
+        method=method,
+        normals=True,
+        dual_quats=dual_quats,
+        rigid=None,
+        out=out,
     )
-    return out
 
 
 def skin_mesh(

@@ -8,12 +8,9 @@ import sys
 import time
 
 from ..errors import WarpskinError
+from ._common import DeviceError, resolve_device  # noqa: F401 - DeviceError re-exported
 
 ORDER = 1
-
-
-class DeviceError(WarpskinError, ValueError):
-    """The requested Warp device does not exist on this machine."""
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -55,21 +52,6 @@ def parse_options(pairs: list[str]) -> dict:
         except (ValueError, SyntaxError):
             options[key] = value
     return options
-
-
-def resolve_device(name: str):
-    """The Warp device called ``name``.
-
-    Raises:
-        DeviceError: If there is no such device here.
-    """
-    import warp as wp
-
-    try:
-        return wp.get_device(name)
-    except (ValueError, RuntimeError):
-        available = ", ".join(str(d) for d in wp.get_devices())
-        raise DeviceError(f"no Warp device {name!r} on this machine; available: {available}") from None
 
 
 class ProgressBar:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from .smooth import resolve_device
+from ._common import resolve_device
 
 ORDER = 41
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import re
 
-from ..errors import WarpskinError
+from ._common import resolve_device
 
 ORDER = 40
 
@@ -57,15 +57,7 @@ def run(args: argparse.Namespace) -> int:
 
     size = parse_size(args.size) if args.size else DEFAULT_PREVIEW_SIZE
     frames = parse_frames(args.frames) if args.frames is not None else None
-    import warp as wp
-
-    # No init banner on stdout (the command prints only the output path). Warp 1.19 reads
-    # ``log_level``; ``quiet`` is the older switch.
-    wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
-    try:
-        device = wp.get_device(args.device)
-    except (RuntimeError, ValueError) as exc:
-        raise WarpskinError(f"unknown Warp device {args.device!r}: {exc}") from None
+    device = resolve_device(args.device)
     out = preview_usd(args.usd, args.output, frames=frames, every=args.every, size=size,
                       device=device)
     print(out)

@@ -5,23 +5,13 @@ from __future__ import annotations
 import argparse
 
 from ..errors import WarpskinError
+from ._common import resolve_device
 
 ORDER = 40
 
 
 class SurfaceCommandError(WarpskinError, ValueError):
-    """A ``smooth`` / ``offset`` option is invalid (e.g. an unknown Warp device)."""
-
-
-def resolve_device(name: str):
-    """The Warp device called ``name``, or a :class:`SurfaceCommandError` naming it."""
-    import warp as wp
-
-    wp.config.quiet = True  # no init banner on stdout: the command prints one summary line
-    try:
-        return wp.get_device(name)
-    except (RuntimeError, ValueError) as exc:
-        raise SurfaceCommandError(f"unknown Warp device {name!r}: {exc}") from None
+    """A ``smooth`` / ``offset`` option is invalid."""
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
