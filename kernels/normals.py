@@ -1,7 +1,9 @@
 """Face and vertex normals, and displacements of points along normals or a direction.
 
-Vertex normals are gathered over the vertex → face 1-star (CSR), so every thread writes only
-its own vertex and no floating-point atomics are used: results are identical run after run.
+Vertex normals take two passes: one thread per face writes its (weighted) normal into an
+``(F,)`` scratch array, then one thread per vertex gathers its 1-star's entries (CSR), in CSR
+order. Every thread writes only its own element and no floating-point atomics are used:
+results are identical run after run, and whatever the split of a launch over threads.
 """
 
 import warp as wp
@@ -34,35 +36,6 @@ def corner_angle(p: wp.vec3, a: wp.vec3, b: wp.vec3) -> float:
     u = a - p
     v = b - p
     return wp.atan2(wp.length(wp.cross(u, v)), wp.dot(u, v))
-
-
-@wp.func
-def face_corner_normal(
-    points: wp.array(dtype=wp.vec3),
-    faces: wp.array2d(dtype=wp.int32),
-    face: int,
-    vertex: int,
-    weighting: int,
-) -> wp.vec3:
-    """Contribution of ``face`` to the normal of its corner ``vertex`` under ``weighting``."""
-    a = faces[face, 0]
-    b = faces[face, 1]
-    c = faces[face, 2]
-    pa = points[a]
-    pb = points[b]
-    pc = points[c]
-    cross = wp.cross(pb - pa, pc - pa)  # length = twice the face area
-    if weighting == WEIGHTING_AREA:
-        return cross
-    unit = safe_normalize(cross)
-    if weighting == WEIGHTING_UNIFORM:
-        return unit
-    # angle weighting: the interior angle of the face at this vertex
-    if vertex == a:
-        return corner_angle(pa, pb, pc) * unit
-    if vertex == b:
-        return corner_angle(pb, pc, pa) * unit
-    return corner_angle(pc, pa, pb) * unit
 
 
 @wp.kernel
@@ -160,28 +133,6 @@ def sum_vertex_angle_normals_kernel(
         elif faces[f, 1] == i:
             angle = angles[1]
         total += angle * face_normals[f]
-    normals_out[i] = safe_normalize(total)
-
-
-@wp.kernel
-def compute_vertex_normals_kernel(
-    element_offset: int,
-    points: wp.array(dtype=wp.vec3),
-    faces: wp.array2d(dtype=wp.int32),
-    star_offsets: wp.array(dtype=wp.int32),
-    star_faces: wp.array(dtype=wp.int32),
-    weighting: int,
-    normals_out: wp.array(dtype=wp.vec3),
-):
-    """One thread per vertex, no scratch: weighted sum of its 1-star face normals, normalized.
-
-    Recomputes each face at each of its three corners; the two-pass kernels above compute it
-    once. Same result as the two passes (same arithmetic, same summation order).
-    """
-    i = element_offset + wp.tid()
-    total = wp.vec3(0.0)
-    for k in range(star_offsets[i], star_offsets[i + 1]):
-        total += face_corner_normal(points, faces, star_faces[k], i, weighting)
     normals_out[i] = safe_normalize(total)
 
 

@@ -12,6 +12,13 @@ A :class:`SkeletonAnimation` gathers the tracks of a skeleton and samples them p
 as ``(J, 4, 4)`` local matrices (for forward kinematics; written into a preallocated buffer) or
 as translations / quaternions / scales (what a UsdSkel ``SkelAnimation`` stores). Tracks see
 time as the normalized ``t ∈ [0, 1]`` (default) or in seconds (``time_unit="seconds"``).
+
+Sampling is vectorized over joints: the tracks are compiled once into per-channel arrays
+(constants, padded keyframe tables, axis-angle axes); a frame then interpolates every keyed
+joint at once (linear keys and slerp in numpy), builds all quaternions of axis-angle tracks at
+once and composes all matrices at once. Only Python-function components are called joint by
+joint. Changing :attr:`SkeletonAnimation.tracks` after construction is picked up at the next
+sample.
 """
 
 from __future__ import annotations
@@ -29,6 +36,7 @@ from .skeleton import Skeleton
 from .timeline import FrameTime, Timeline
 
 __all__ = [
+    "AxisAngleRotation",
     "JointTrack",
     "RotationKeys",
     "SkeletonAnimation",
@@ -83,19 +91,40 @@ class RotationKeys:
         return transforms.quat_slerp(rots[k], rots[k + 1], u)
 
 
-def axis_angle_rotation(axis: Any, angle: Param) -> Callable[[float], np.ndarray]:
+@dataclass(frozen=True)
+class AxisAngleRotation:
+    """A rotation component: ``angle(time)`` radians about a fixed axis (see
+    :func:`axis_angle_rotation`).
+
+    Attributes:
+        axis: ``(3,)`` unit rotation axis in the parent's frame.
+        angle: Radians: a number, :class:`~warpskin.params.Keyframes` or a function of time.
+    """
+
+    axis: np.ndarray
+    angle: Param
+
+    def __post_init__(self) -> None:
+        axis = np.asarray(self.axis, dtype=np.float64)
+        transforms.quat_from_axis_angle(axis, 0.0)  # raises TransformError for a bad axis
+        object.__setattr__(self, "axis", axis / np.linalg.norm(axis))
+
+    def __call__(self, time: float) -> np.ndarray:
+        return transforms.quat_from_axis_angle(self.axis, float(evaluate(self.angle, time)))
+
+
+def axis_angle_rotation(axis: Any, angle: Param) -> AxisAngleRotation:
     """A rotation component: quaternion of ``angle(time)`` radians about a fixed ``axis``.
 
     Args:
-        axis: ``(3,)`` rotation axis in the parent's frame.
+        axis: ``(3,)`` rotation axis in the parent's frame (normalized here).
         angle: Radians: a number, :class:`~warpskin.params.Keyframes` or a function of time.
+
+    Returns:
+        An :class:`AxisAngleRotation`, callable as ``f(time) -> (4,)`` quaternion; sampled for
+        all joints at once by :class:`SkeletonAnimation`.
     """
-    axis = np.asarray(axis, dtype=np.float64)
-
-    def rotation(time: float) -> np.ndarray:
-        return transforms.quat_from_axis_angle(axis, float(evaluate(angle, time)))
-
-    return rotation
+    return AxisAngleRotation(axis, angle)
 
 
 @dataclass(frozen=True)

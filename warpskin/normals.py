@@ -6,7 +6,9 @@ Two levels of API:
   (or a :class:`~warpskin.mesh.DeviceMesh`) and optional points, validate, warn about isolated
   vertices and return a ``wp.array`` (or a numpy array);
 * :func:`launch_vertex_normals` is the per-frame inner call: a ``DeviceMesh``, a points
-  ``wp.array`` and a preallocated output, no validation, no allocation, no host sync.
+  ``wp.array`` and a preallocated output, no validation, no host sync, and no allocation
+  after the first call on a mesh (its ``(F,)`` face scratch is cached per device mesh, see
+  :func:`normals_scratch`).
 
 A vertex normal is the normalized sum of the normals of the faces around the vertex (its
 1-star), each weighted by
@@ -21,7 +23,9 @@ A vertex used by no face (isolated) gets the zero normal, never NaN.
 
 from __future__ import annotations
 
+import threading
 import warnings
+import weakref
 
 import numpy as np
 import warp as wp
@@ -33,10 +37,12 @@ from .mesh import DeviceMesh, Mesh
 
 __all__ = [
     "WEIGHTINGS",
+    "NormalsScratch",
     "resolve_device_points",
     "compute_face_normals",
     "compute_vertex_normals",
     "launch_vertex_normals",
+    "normals_scratch",
     "vertex_normals",
     "weighting_code",
 ]
@@ -59,33 +65,103 @@ def weighting_code(weighting: str) -> int:
         ) from None
 
 
+class NormalsScratch:
+    """Per-face work arrays of the two-pass vertex normals (allocated once, reused per frame).
+
+    Attributes:
+        face_normals: ``(F,)`` ``wp.vec3`` face normals of the last call (un-normalized for
+            ``"area"``, unit for ``"uniform"`` and ``"angle"``).
+        face_angles: ``(F,)`` ``wp.vec3`` corner angles (radians), allocated on the first
+            ``"angle"`` call; None before.
+    """
+
+    def __init__(self, device_mesh: DeviceMesh):
+        self.device = device_mesh.device
+        self.face_count = device_mesh.face_count
+        self.face_normals = wp.empty(self.face_count, dtype=wp.vec3, device=self.device)
+        self.face_angles: wp.array | None = None
+
+    def angles(self) -> wp.array:
+        """The ``(F,)`` corner-angle array, allocated on first use."""
+        if self.face_angles is None:
+            self.face_angles = wp.empty(self.face_count, dtype=wp.vec3, device=self.device)
+        return self.face_angles
+
+
+_scratch: weakref.WeakKeyDictionary[DeviceMesh, NormalsScratch] = weakref.WeakKeyDictionary()
+_scratch_lock = threading.Lock()
+
+
+def normals_scratch(device_mesh: DeviceMesh, *, weighting: str = "area") -> NormalsScratch:
+    """The cached :class:`NormalsScratch` of ``device_mesh`` (created on the first call).
+
+    The cache holds the mesh weakly: the scratch is freed with its device mesh. Call this
+    once before a ``wp.ScopedCapture`` so that the captured frame allocates nothing. Two
+    Python threads computing normals of the same device mesh at once would share it: give
+    each its own with ``NormalsScratch(device_mesh)`` and the ``scratch=`` argument.
+
+    Args:
+        device_mesh: The mesh on its device.
+        weighting: The weighting to prepare for (``"angle"`` also allocates the angles).
+    """
+    code = weighting_code(weighting)
+    scratch = _scratch.get(device_mesh)
+    if scratch is None:
+        with _scratch_lock:
+            scratch = _scratch.get(device_mesh)
+            if scratch is None:
+                scratch = _scratch[device_mesh] = NormalsScratch(device_mesh)
+    if code == WEIGHTINGS["angle"]:
+        scratch.angles()
+    return scratch
+
+
 def launch_vertex_normals(
-    device_mesh: DeviceMesh, points: wp.array, out: wp.array, *, weighting: str = "area"
+    device_mesh: DeviceMesh,
+    points: wp.array,
+    out: wp.array,
+    *,
+    weighting: str = "area",
+    scratch: NormalsScratch | None = None,
 ) -> wp.array:
-    """Per-frame vertex normals: one kernel launch, no allocation, no validation.
+    """Per-frame vertex normals: two kernel launches, no validation, no allocation.
+
+    A face pass writes each face's weighted normal once into the scratch (instead of once per
+    corner), then a vertex pass sums each vertex's 1-star in CSR order and normalizes. Both
+    are split over the CPU threads of :mod:`warpskin.launch`; the result is bit-identical
+    whatever the split.
 
     Args:
         device_mesh: Static arrays of the mesh on the device of ``points``.
         points: ``(V,)`` ``wp.vec3`` current positions (metres).
         out: ``(V,)`` ``wp.vec3`` output buffer, written with unit normals (zero if isolated).
         weighting: ``"uniform"``, ``"area"`` or ``"angle"``.
+        scratch: Work arrays for this mesh; the mesh's cached :func:`normals_scratch` when None
+            (allocated on the first call only).
 
     Returns:
         ``out``.
     """
-    launch_elements(
-        kn.compute_vertex_normals_kernel,
-        device_mesh.vertex_count,
-        inputs=[
-            points,
-            device_mesh.faces,
-            device_mesh.star_offsets,
-            device_mesh.star_faces,
-            weighting_code(weighting),
-        ],
-        outputs=[out],
-        device=points.device,
-    )
+    code = weighting_code(weighting)
+    if scratch is None:
+        scratch = normals_scratch(device_mesh, weighting=weighting)
+    device = points.device
+    faces = device_mesh.faces
+    face_normals = scratch.face_normals
+    star = [device_mesh.star_offsets, device_mesh.star_faces]
+    if code == WEIGHTINGS["angle"]:
+        angles = scratch.angles()
+        launch_elements(kn.compute_face_angle_normals_kernel, device_mesh.face_count,
+                        inputs=[points, faces], outputs=[face_normals, angles], device=device)
+        launch_elements(kn.sum_vertex_angle_normals_kernel, device_mesh.vertex_count,
+                        inputs=[faces, face_normals, angles, *star], outputs=[out], device=device)
+        return out
+    face_kernel = (kn.compute_face_area_normals_kernel if code == WEIGHTINGS["area"]
+                   else kn.compute_face_normals_kernel)
+    launch_elements(face_kernel, device_mesh.face_count, inputs=[points, faces],
+                    outputs=[face_normals], device=device)
+    launch_elements(kn.sum_vertex_normals_kernel, device_mesh.vertex_count,
+                    inputs=[face_normals, *star], outputs=[out], device=device)
     return out
 
 
@@ -180,7 +256,7 @@ def compute_vertex_normals(
     Raises:
         MeshError: For an unknown weighting or points / out of the wrong shape or device.
     """
-    code = weighting_code(weighting)
+    weighting_code(weighting)
     device_mesh, device_points, host = resolve_device_points(mesh, points, device)
     out = _check_out(out, device_mesh.vertex_count, device_mesh.device)
     isolated = _isolated_count(host, device_mesh)
@@ -190,15 +266,7 @@ def compute_vertex_normals(
             MeshWarning,
             stacklevel=2,
         )
-    launch_elements(
-        kn.compute_vertex_normals_kernel,
-        device_mesh.vertex_count,
-        inputs=[device_points, device_mesh.faces, device_mesh.star_offsets,
-                device_mesh.star_faces, code],
-        outputs=[out],
-        device=device_mesh.device,
-    )
-    return out
+    return launch_vertex_normals(device_mesh, device_points, out, weighting=weighting)
 
 
 def vertex_normals(
