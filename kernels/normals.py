@@ -106,8 +106,11 @@ def sum_vertex_normals_kernel(
     """
     i = element_offset + wp.tid()
     total = wp.vec3(0.0)
-    for k in range(star_offsets[i], star_offsets[i + 1]):
+    k = star_offsets[i]
+    stop = star_offsets[i + 1]
+    while k < stop:  # a while loop compiles to a tighter CPU loop than range()
         total += face_normals[star_faces[k]]
+        k += 1
     normals_out[i] = safe_normalize(total)
 
 
@@ -124,7 +127,9 @@ def sum_vertex_angle_normals_kernel(
     """One thread per vertex: normalized sum of unit face normals times the corner angle."""
     i = element_offset + wp.tid()
     total = wp.vec3(0.0)
-    for k in range(star_offsets[i], star_offsets[i + 1]):
+    k = star_offsets[i]
+    stop = star_offsets[i + 1]
+    while k < stop:
         f = star_faces[k]
         angles = face_angles[f]
         angle = angles[2]
@@ -133,6 +138,7 @@ def sum_vertex_angle_normals_kernel(
         elif faces[f, 1] == i:
             angle = angles[1]
         total += angle * face_normals[f]
+        k += 1
     normals_out[i] = safe_normalize(total)
 
 

@@ -217,47 +217,65 @@ def skin_normals_lbs4_kernel(
 # -- DQS: per-joint conversion ------------------------------------------------------------------
 
 
+@wp.func
+def rigid_error(lin: wp.mat33) -> float:
+    """Largest entry of ``|LᵀL − I|``: 0 for a rotation or a mirror."""
+    g = wp.transpose(lin) @ lin - wp.identity(n=3, dtype=float)
+    return wp.max(wp.vec3(wp.max(wp.abs(g[0])), wp.max(wp.abs(g[1])), wp.max(wp.abs(g[2]))))
+
+
 @wp.kernel
 def convert_skin_dual_quats_kernel(
     element_offset: int,
     joint_skin: wp.array(dtype=wp.mat44),
+    rigid_tolerance: float,
     joint_real_out: wp.array(dtype=wp.quat),
     joint_dual_out: wp.array(dtype=wp.quat),
     joint_stretch_out: wp.array(dtype=wp.mat33),
+    joint_rigid_out: wp.array(dtype=wp.int32),
 ):
     """One thread per joint: split a skinning matrix into a unit dual quaternion and a stretch.
 
     ``L = R S`` with ``R`` the closest rotation (polar decomposition by SVD, ``det R = +1``) and
-    ``S = Rᵀ L`` (the identity for a rigid matrix); the dual quaternion ``(q, ½ t q)`` encodes
-    ``p ↦ R p + t``.
+    ``S = Rᵀ L``; the dual quaternion ``(q, ½ t q)`` encodes ``p ↦ R p + t``. A rigid block
+    (``max |LᵀL − I| ≤ rigid_tolerance`` and ``det L > 0``) skips the SVD: ``R = L``,
+    ``S = I`` exactly, and the joint is flagged rigid.
 
     Args:
         element_offset: First joint of this launch.
         joint_skin: ``(J,)`` skinning matrices.
+        rigid_tolerance: Largest ``|LᵀL − I|`` entry of a rigid block.
         joint_real_out: ``(J,)`` rotation quaternions ``q`` (x, y, z, w).
         joint_dual_out: ``(J,)`` dual parts ``½ (t, 0) ⊗ q``.
         joint_stretch_out: ``(J,)`` stretch ``S`` applied before the rigid part.
+        joint_rigid_out: ``(J,)`` 1 where the block is rigid (``S = I``), else 0.
     """
     j = element_offset + wp.tid()
     m = joint_skin[j]
     lin = linear_part(m)
-    u = wp.mat33()
-    sigma = wp.vec3()
-    v = wp.mat33()
-    wp.svd3(lin, u, sigma, v)
-    r = u @ wp.transpose(v)
-    if wp.determinant(r) < 0.0:
-        u = wp.matrix_from_cols(
-            wp.vec3(u[0, 0], u[1, 0], u[2, 0]),
-            wp.vec3(u[0, 1], u[1, 1], u[2, 1]),
-            -wp.vec3(u[0, 2], u[1, 2], u[2, 2]),
-        )
+    if rigid_error(lin) <= rigid_tolerance and wp.determinant(lin) > 0.0:
+        q = wp.normalize(wp.quat_from_matrix(lin))
+        joint_stretch_out[j] = wp.identity(n=3, dtype=float)
+        joint_rigid_out[j] = 1
+    else:
+        u = wp.mat33()
+        sigma = wp.vec3()
+        v = wp.mat33()
+        wp.svd3(lin, u, sigma, v)
         r = u @ wp.transpose(v)
-    q = wp.normalize(wp.quat_from_matrix(r))
+        if wp.determinant(r) < 0.0:
+            u = wp.matrix_from_cols(
+                wp.vec3(u[0, 0], u[1, 0], u[2, 0]),
+                wp.vec3(u[0, 1], u[1, 1], u[2, 1]),
+                -wp.vec3(u[0, 2], u[1, 2], u[2, 2]),
+            )
+            r = u @ wp.transpose(v)
+        q = wp.normalize(wp.quat_from_matrix(r))
+        joint_stretch_out[j] = wp.transpose(r) @ lin
+        joint_rigid_out[j] = 0
     t = wp.quat(m[0, 3], m[1, 3], m[2, 3], 0.0)
     joint_real_out[j] = q
     joint_dual_out[j] = 0.5 * (t * q)
-    joint_stretch_out[j] = wp.transpose(r) @ lin
 
 
 # -- DQS: blends ----------------------------------------------------------------------------------

@@ -63,12 +63,45 @@ def smooth_points_kernel(
     x = points[i]
     total = wp.vec3(0.0)
     weight = wp.float32(0.0)
-    for r in range(ring_offsets[i], ring_offsets[i + 1]):
+    r = ring_offsets[i]
+    stop = ring_offsets[i + 1]
+    while r < stop:  # a while loop compiles to a tighter CPU loop than range()
         w = ring_weights[r]
         total += w * points[ring_vertices[r]]
         weight += w
+        r += 1
     if weight > 0.0:
         points_out[i] = (1.0 - lam) * x + (lam / weight) * total
+    else:
+        points_out[i] = x
+
+
+@wp.kernel
+def smooth_points_uniform_kernel(
+    element_offset: int,
+    points: wp.array(dtype=wp.vec3),
+    ring_offsets: wp.array(dtype=wp.int32),
+    ring_vertices: wp.array(dtype=wp.int32),
+    lam: float,
+    points_out: wp.array(dtype=wp.vec3),
+):
+    """One thread per vertex: ``y_i = (1 − λ)·x_i + λ·mean_j x_j`` over the 1-ring.
+
+    :func:`smooth_points_kernel` with every weight 1, without reading the weights; the same
+    arithmetic (``1·x`` and sums of ones are exact), so the same bits. An isolated vertex
+    keeps its position.
+    """
+    i = element_offset + wp.tid()
+    x = points[i]
+    total = wp.vec3(0.0)
+    start = ring_offsets[i]
+    stop = ring_offsets[i + 1]
+    r = start
+    while r < stop:
+        total += points[ring_vertices[r]]
+        r += 1
+    if stop > start:
+        points_out[i] = (1.0 - lam) * x + (lam / float(stop - start)) * total
     else:
         points_out[i] = x
 

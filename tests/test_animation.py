@@ -6,8 +6,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from warpskin.animation import JointTrack, RotationKeys, SkeletonAnimation, axis_angle_rotation
-from warpskin.errors import SkeletonError
+from warpskin.animation import (
+    AxisAngleRotation,
+    JointTrack,
+    RotationKeys,
+    SkeletonAnimation,
+    axis_angle_rotation,
+)
+from warpskin.errors import SkeletonError, TransformError
 from warpskin.params import Keyframes
 from warpskin.skeleton import Skeleton
 from warpskin.timeline import Timeline
@@ -167,3 +173,156 @@ def test_animation_errors(skel):
         bad.sample_local(0.0)
     with pytest.raises(SkeletonError, match="out must have shape"):
         SkeletonAnimation(skel).sample_local(0.0, out=np.zeros((2, 4, 4)))
+
+
+# -- vectorized sampling against a joint-by-joint float64 reference ----------------------------
+
+
+def lerp_reference(times, values, t):
+    """np.interp per component: held before the first and after the last key."""
+    values = np.asarray(values, dtype=float).reshape(len(times), -1)
+    return np.array([np.interp(t, times, values[:, d]) for d in range(values.shape[1])])
+
+
+def slerp_reference(times, quats, t):
+    """Shortest-arc slerp between the two keys around t (scipy), held outside the keys."""
+    quats = np.asarray(quats, dtype=float)
+    if t <= times[0]:
+        return quats[0] / np.linalg.norm(quats[0])
+    if t >= times[-1]:
+        return quats[-1] / np.linalg.norm(quats[-1])
+    k = np.searchsorted(times, t, side="right") - 1
+    a, b = quats[k] / np.linalg.norm(quats[k]), quats[k + 1] / np.linalg.norm(quats[k + 1])
+    if a @ b < 0:
+        b = -b
+    u = (t - times[k]) / (times[k + 1] - times[k])
+    rel = Rotation.from_quat(b) * Rotation.from_quat(a).inv()
+    return (Rotation.from_rotvec(u * rel.as_rotvec()) * Rotation.from_quat(a)).as_quat()
+
+
+def trs_reference(t, q, s):
+    m = np.eye(4)
+    m[:3, :3] = Rotation.from_quat(q).as_matrix() * np.broadcast_to(s, (3,))
+    m[:3, 3] = t
+    return m
+
+
+@pytest.fixture
+def chain():
+    """Twelve joints in a chain, each with a scaled, rotated rest transform."""
+    rng = np.random.default_rng(7)
+    builder = Skeleton.builder()
+    for j in range(12):
+        builder.joint(
+            f"j{j}",
+            None if j == 0 else f"j{j - 1}",
+            translation=rng.uniform(-1, 1, 3),
+            rotation=Rotation.random(random_state=j).as_quat(),
+            scale=rng.uniform(0.5, 2.0, 3),
+        )
+    return builder.build()
+
+
+def test_every_track_kind_sampled_at_once_matches_joint_by_joint_reference(chain):
+    rest_t, rest_r, rest_s = chain.rest_trs()
+    qa, qb, qc = (Rotation.random(random_state=s).as_quat() for s in (1, 2, 3))
+    t3 = [0.1, 0.4, 0.9]
+    tracks = {
+        "j1": JointTrack(translation=Keyframes([0.2, 0.6], [[0, 0, 0], [1, 2, 3]])),
+        "j2": JointTrack(translation=Keyframes(t3, [[0, 0, 0], [1, 0, 0], [1, 1, -1]]),
+                         scale=Keyframes([0.0, 1.0], [1.0, 3.0])),
+        "j3": JointTrack(rotation=RotationKeys(t3, [qa, qb, -qc])),
+        "j4": JointTrack(rotation=RotationKeys([0.5], [qb])),
+        "j5": JointTrack(rotation=axis_angle_rotation((1, 2, 0), Keyframes([0, 1], [0.0, 2.0]))),
+        "j6": JointTrack(rotation=axis_angle_rotation((0, 0, 3), 0.7), scale=2.0),
+        "j7": JointTrack(rotation=axis_angle_rotation((0, 1, 1), lambda t: 5 * t),
+                         relative_rotation=True),
+        "j8": JointTrack(rotation=lambda t: (np.sin(t), 0.0, 0.0, 2.0),
+                         translation=lambda t: np.array([t, -t, 0.5]),
+                         scale=lambda t: (1.0, 1.0 + t, 2.0)),
+        "j9": JointTrack(rotation=qa * 3.0, relative_rotation=True,
+                         scale=Keyframes([0, 1], [[1, 2, 3], [3, 2, 1]])),
+        "j10": JointTrack(matrix=lambda t: ((t, 0, 0), qc, (1, 2, 1))),
+    }
+    anim = SkeletonAnimation(chain, tracks)
+
+    def reference(t):
+        out = chain.rest_local.copy()
+        unit = lambda q: np.asarray(q, float) / np.linalg.norm(q)  # noqa: E731
+
+        def axis_quat(axis, angle):
+            return Rotation.from_rotvec(unit(axis) * angle).as_quat()
+
+        def relative(j, q):
+            return (Rotation.from_quat(rest_r[j]) * Rotation.from_quat(q)).as_quat()
+
+        out[1] = trs_reference(lerp_reference([0.2, 0.6], [[0, 0, 0], [1, 2, 3]], t),
+                               rest_r[1], rest_s[1])
+        out[2] = trs_reference(lerp_reference(t3, [[0, 0, 0], [1, 0, 0], [1, 1, -1]], t),
+                               rest_r[2], np.interp(t, [0, 1], [1, 3]))
+        out[3] = trs_reference(rest_t[3], slerp_reference(t3, [qa, qb, -qc], t), rest_s[3])
+        out[4] = trs_reference(rest_t[4], unit(qb), rest_s[4])
+        out[5] = trs_reference(rest_t[5], axis_quat((1, 2, 0), np.interp(t, [0, 1], [0, 2])),
+                               rest_s[5])
+        out[6] = trs_reference(rest_t[6], axis_quat((0, 0, 3), 0.7), 2.0)
+        out[7] = trs_reference(rest_t[7], relative(7, axis_quat((0, 1, 1), 5 * t)), rest_s[7])
+        out[8] = trs_reference([t, -t, 0.5], unit((np.sin(t), 0, 0, 2)), (1, 1 + t, 2))
+        out[9] = trs_reference(rest_t[9], relative(9, unit(qa)),
+                               lerp_reference([0, 1], [[1, 2, 3], [3, 2, 1]], t))
+        out[10] = trs_reference((t, 0, 0), qc, (1, 2, 1))
+        return out
+
+    for t in (-0.5, 0.0, 0.1, 0.25, 0.4, 0.5, 0.6, 0.77, 0.9, 1.0, 1.5):
+        local = anim.sample_local(t)
+        np.testing.assert_allclose(local, reference(t), atol=1e-12, err_msg=f"t = {t}")
+        np.testing.assert_array_equal(local[[0, 11]], chain.rest_local[[0, 11]])
+        tr, rot, sc = anim.sample_trs(t)
+        np.testing.assert_allclose(np.linalg.norm(rot, axis=1), 1.0, atol=1e-12)
+        for j in range(chain.joint_count):
+            np.testing.assert_allclose(trs_reference(tr[j], rot[j], sc[j]), local[j], atol=1e-12)
+
+
+def test_rotation_keys_of_different_lengths_sampled_together(chain):
+    keys = {
+        "j0": RotationKeys([0.0], [quat_z(1.0)]),
+        "j1": RotationKeys([0.0, 1.0], [quat_z(0.0), quat_z(2.0)]),
+        "j2": RotationKeys([0.0, 0.5, 1.0], [quat_z(0.0), quat_z(1.0), quat_z(0.0)]),
+        "j3": RotationKeys([0.2, 0.3, 0.4, 0.8], [quat_z(0), quat_z(1), quat_z(2), quat_z(3)]),
+    }
+    anim = SkeletonAnimation(chain, {n: JointTrack(rotation=k) for n, k in keys.items()})
+    for t in (-1.0, 0.0, 0.25, 0.35, 0.5, 0.75, 0.8, 2.0):
+        _, rot, _ = anim.sample_trs(t)
+        for j, k in enumerate(keys.values()):
+            assert same_rotation(rot[j], k(t), tol=1e-12), (t, j)
+
+
+def test_tracks_changed_after_construction_are_used(skel):
+    anim = SkeletonAnimation(skel)
+    np.testing.assert_array_equal(anim.sample_local(0.5), skel.rest_local)
+    anim.tracks[skel.index("hand")] = JointTrack(translation=(0.0, 0.0, 4.0))
+    np.testing.assert_allclose(anim.sample_local(0.5)[2, :3, 3], [0, 0, 4])
+
+
+def test_axis_angle_rotation_is_a_callable_with_a_unit_axis():
+    rot = axis_angle_rotation((0, 0, 2), lambda t: 2 * t)
+    assert isinstance(rot, AxisAngleRotation)
+    np.testing.assert_allclose(rot.axis, [0, 0, 1])
+    assert same_rotation(rot(0.5), quat_z(1.0))
+    with pytest.raises(TransformError, match="zero vector"):
+        axis_angle_rotation((0, 0, 0), 1.0)
+
+
+def test_vectorized_sampling_errors_name_the_joint(skel):
+    bad = SkeletonAnimation(skel, {"hand": JointTrack(rotation=lambda t: (0, 0, 0, 0))})
+    with pytest.raises(SkeletonError, match="joint 'hand': non-finite or zero transform"):
+        bad.sample_local(0.3)
+    nan = SkeletonAnimation(skel, {"arm": JointTrack(translation=lambda t: (np.nan, 0, 0))})
+    with pytest.raises(SkeletonError, match="joint 'arm': non-finite or zero transform"):
+        nan.sample_local(0.3)
+    shape = SkeletonAnimation(skel, {"arm": JointTrack(translation=lambda t: (1.0, 2.0))})
+    with pytest.raises(SkeletonError, match=r"joint 'arm': translation must have shape \(3,\)"):
+        shape.sample_local(0.3)
+    with pytest.raises(SkeletonError, match="joint 'arm': translation keyframes need 3 values"):
+        SkeletonAnimation(skel, {"arm": JointTrack(translation=Keyframes([0, 1], [0, 1]))})
+    with pytest.raises(SkeletonError, match="joint 'root': rotation is not finite"):
+        SkeletonAnimation(skel, {"root": JointTrack(rotation=(np.inf, 0, 0, 1))})

@@ -31,7 +31,7 @@ import numpy as np
 
 from . import transforms
 from .errors import SkeletonError
-from .params import Param, evaluate
+from .params import Keyframes, Param, evaluate
 from .skeleton import Skeleton
 from .timeline import FrameTime, Timeline
 
@@ -93,8 +93,9 @@ class RotationKeys:
 
 @dataclass(frozen=True)
 class AxisAngleRotation:
-    """A rotation component: ``angle(time)`` radians about a fixed axis (see
-    :func:`axis_angle_rotation`).
+    """A rotation component: ``angle(time)`` radians about a fixed axis.
+
+    Made by :func:`axis_angle_rotation`; :class:`SkeletonAnimation` samples all of them at once.
 
     Attributes:
         axis: ``(3,)`` unit rotation axis in the parent's frame.
@@ -178,6 +179,252 @@ def _trs_from_value(
     return m
 
 
+# -- vectorized sampling ------------------------------------------------------------------------
+
+
+def _key_table(rows: list[tuple[np.ndarray, np.ndarray]], width: int) -> tuple:
+    """Keys of several joints padded to one table.
+
+    Args:
+        rows: ``(times (K,), values (K, width))`` per joint.
+        width: Value width ``D``.
+
+    Returns:
+        ``(times, values)``: ``(n, Kmax + 1)`` times padded with ``+inf`` and
+        ``(n, Kmax + 1, D)`` values padded with each joint's last value, so that the key
+        after any real one exists.
+    """
+    columns = max(len(t) for t, _ in rows) + 1
+    times = np.full((len(rows), columns), np.inf)
+    values = np.empty((len(rows), columns, width))
+    for r, (t, v) in enumerate(rows):
+        times[r, : len(t)] = t
+        values[r, : len(t)] = v
+        values[r, len(t) :] = v[-1]
+    return times, values
+
+
+def _key_interval(times: np.ndarray, time: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows, first key index and fraction ``u ∈ [0, 1]`` of ``time`` in padded key tables.
+
+    Before the first key ``u = 0`` at key 0; after the last key ``u = 0`` at the last key
+    (the padding time is ``+inf``): values are held outside the key range.
+    """
+    rows = np.arange(times.shape[0])
+    lo = np.maximum(np.count_nonzero(times <= time, axis=1) - 1, 0)
+    t0 = times[rows, lo]
+    u = np.clip((time - t0) / (times[rows, lo + 1] - t0), 0.0, 1.0)
+    return rows, lo, u
+
+
+def _slerp_rows(a: np.ndarray, b: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Row-wise :func:`warpskin.transforms.quat_slerp` of unit ``(n, 4)`` quaternions."""
+    dot = np.einsum("ij,ij->i", a, b)
+    b = np.where((dot < 0.0)[:, None], -b, b)
+    dot = np.abs(dot)
+    near = dot > 0.9995  # nearly parallel: normalized lerp
+    theta = np.arccos(np.minimum(dot, 1.0))
+    sin_theta = np.where(near, 1.0, np.sin(theta))
+    wa = np.where(near, 1.0 - u, np.sin((1.0 - u) * theta) / sin_theta)
+    wb = np.where(near, u, np.sin(u * theta) / sin_theta)
+    q = wa[:, None] * a + wb[:, None] * b
+    norm = np.where(near, np.linalg.norm(q, axis=1), 1.0)
+    return q / norm[:, None]
+
+
+def _quat_multiply_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise Hamilton products ``a ⊗ b`` of ``(n, 4)`` quaternions ``(x, y, z, w)``."""
+    av, aw, bv, bw = a[:, :3], a[:, 3:], b[:, :3], b[:, 3:]
+    out = np.empty_like(a)
+    out[:, :3] = aw * bv + bw * av + np.cross(av, bv)
+    out[:, 3] = aw[:, 0] * bw[:, 0] - np.einsum("ij,ij->i", av, bv)
+    return out
+
+
+def _trs_matrices(t: np.ndarray, q: np.ndarray, s: np.ndarray, out: np.ndarray) -> None:
+    """``T · R · S`` of ``n`` joints (unit quaternions ``q``) into ``out`` ``(n, 4, 4)``."""
+    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    out[:, 0, 0] = (1 - 2 * (y * y + z * z)) * s[:, 0]
+    out[:, 0, 1] = 2 * (x * y - z * w) * s[:, 1]
+    out[:, 0, 2] = 2 * (x * z + y * w) * s[:, 2]
+    out[:, 1, 0] = 2 * (x * y + z * w) * s[:, 0]
+    out[:, 1, 1] = (1 - 2 * (x * x + z * z)) * s[:, 1]
+    out[:, 1, 2] = 2 * (y * z - x * w) * s[:, 2]
+    out[:, 2, 0] = 2 * (x * z - y * w) * s[:, 0]
+    out[:, 2, 1] = 2 * (y * z + x * w) * s[:, 1]
+    out[:, 2, 2] = (1 - 2 * (x * x + y * y)) * s[:, 2]
+    out[:, :3, 3] = t
+    out[:, 3, :3] = 0.0
+    out[:, 3, 3] = 1.0
+
+
+class _Channel:
+    """One component of many joints (``(n, D)`` values), sampled for all of them at once.
+
+    Rows hold a constant unless given linear keys, slerp keys or a function of time.
+    """
+
+    def __init__(self, values: np.ndarray, names: Sequence[str], what: str):
+        self.values = np.array(values, dtype=np.float64)
+        self.width = self.values.shape[1]
+        self.names = names
+        self.what = what
+        self._lerp: list[tuple[int, np.ndarray, np.ndarray]] = []
+        self._slerp: list[tuple[int, np.ndarray, np.ndarray]] = []
+        self.calls: list[tuple[int, Callable[[float], Any]]] = []
+
+    def coerce(self, row: int, value: Any) -> np.ndarray:
+        """``value`` as a ``(D,)`` float64 row (a scale or an angle may be one number)."""
+        v = np.asarray(value, dtype=np.float64)
+        if (self.what == "scale" or self.width == 1) and v.size == 1:
+            return np.full(self.width, float(v.reshape(())))
+        if v.shape != (self.width,):
+            raise SkeletonError(
+                f"joint {self.names[row]!r}: {self.what} must have shape ({self.width},), "
+                f"got {v.shape}"
+            )
+        return v
+
+    def add(self, row: int, param: Any) -> None:
+        """Animate ``row`` by ``param`` (constant, Keyframes, RotationKeys or function)."""
+        if isinstance(param, RotationKeys):
+            self._slerp.append((row, param.times, param.rotations))
+        elif isinstance(param, Keyframes):
+            values = param.values.reshape(len(param.times), -1)
+            if self.what == "scale" and values.shape[1] == 1:
+                values = np.repeat(values, self.width, axis=1)
+            if values.shape[1] != self.width:
+                raise SkeletonError(
+                    f"joint {self.names[row]!r}: {self.what} keyframes need {self.width} "
+                    f"values per key, got {values.shape[1]}"
+                )
+            self._lerp.append((row, param.times, values))
+        elif callable(param):
+            self.calls.append((row, param))
+        else:
+            v = self.coerce(row, param)
+            if not np.isfinite(v).all():
+                raise SkeletonError(f"joint {self.names[row]!r}: {self.what} is not finite")
+            self.values[row] = v
+
+    def finish(self) -> None:
+        """Pack the keys into tables (call once, after the last :meth:`add`)."""
+        self._tables = []
+        for keys, slerp in ((self._lerp, False), (self._slerp, True)):
+            if keys:
+                rows = np.array([k[0] for k in keys])
+                times, values = _key_table([(k[1], k[2]) for k in keys], self.width)
+                self._tables.append((rows, times, values, slerp))
+
+    def sample(self, time: float) -> np.ndarray:
+        """Evaluate every animated row at ``time`` into :attr:`values` (returned)."""
+        for rows, times, values, slerp in self._tables:
+            r, lo, u = _key_interval(times, time)
+            a, b = values[r, lo], values[r, lo + 1]
+            self.values[rows] = _slerp_rows(a, b, u) if slerp else a + u[:, None] * (b - a)
+        scalar_ok = self.width == 1 or self.what == "scale"
+        for row, fn in self.calls:
+            v = fn(time)
+            if scalar_ok and isinstance(v, (float, int, np.floating, np.integer)):
+                self.values[row] = v  # the common case, without the checks' cost
+            elif isinstance(v, np.ndarray) and v.shape == (self.width,):
+                self.values[row] = v
+            else:
+                self.values[row] = self.coerce(row, v)
+        return self.values
+
+
+class _TrackSampler:
+    """The tracks of a skeleton compiled into per-channel arrays (see the module docstring)."""
+
+    def __init__(self, skeleton: Skeleton, tracks: Mapping[int, JointTrack], rest: tuple):
+        names = skeleton.names
+        self.matrix_rows = sorted(j for j, tr in tracks.items() if tr.matrix is not None)
+        self.rows = np.array(sorted(j for j, tr in tracks.items() if tr.matrix is None), int)
+        self.rest_rows = np.array([j for j in range(skeleton.joint_count) if j not in tracks])
+        self.names = names
+        rest_t, rest_r, rest_s = rest
+        self.translation = _Channel(rest_t, names, "translation")
+        self.rotation = _Channel(rest_r, names, "rotation")
+        self.scale = _Channel(rest_s, names, "scale")
+        axes: list[tuple[int, np.ndarray, Any]] = []
+        relative: list[int] = []
+        for j in self.rows:
+            track = tracks[j]
+            if track.translation is not None:
+                self.translation.add(j, track.translation)
+            if track.scale is not None:
+                self.scale.add(j, track.scale)
+            if isinstance(track.rotation, AxisAngleRotation):
+                axes.append((j, track.rotation.axis, track.rotation.angle))
+            elif track.rotation is not None:
+                self.rotation.add(j, track.rotation)
+            if track.relative_rotation:
+                relative.append(j)
+        for channel in (self.translation, self.rotation, self.scale):
+            channel.finish()
+        self.axis_rows = np.array([a[0] for a in axes], int)
+        self.axes = np.array([a[1] for a in axes]).reshape(-1, 3)
+        self.angle = _Channel(np.zeros((len(axes), 1)), [names[a[0]] for a in axes], "angle")
+        for k, (_, _, angle) in enumerate(axes):
+            self.angle.add(k, angle)
+        self.angle.finish()
+        self.relative_rows = np.array(relative, int)
+        self.rest_rotation = np.asarray(rest_r)[self.relative_rows]
+        self.matrix_tracks = {j: tracks[j].matrix for j in self.matrix_rows}
+        self._matrices = np.empty((len(self.rows), 4, 4))
+        self._rotation = np.empty_like(self.rotation.values)
+
+    def _check(self, time: float) -> None:
+        t = self.translation.values[self.rows]
+        r = self.rotation.values[self.rows]
+        s = self.scale.values[self.rows]
+        norm = np.linalg.norm(r, axis=1)
+        ok = np.isfinite(t).all(1) & np.isfinite(r).all(1) & np.isfinite(s).all(1)
+        ok &= norm >= 1e-12
+        if not ok.all():
+            j = self.rows[int(np.argmin(ok))]
+            raise SkeletonError(
+                f"joint {self.names[j]!r}: non-finite or zero transform at time {time}"
+            )
+
+    def sample(self, time: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(J, 3)`` translations, ``(J, 4)`` unit quaternions, ``(J, 3)`` scales at ``time``.
+
+        Rows of matrix tracks keep their rest values (see :meth:`matrices`). The arrays are
+        reused by the next call.
+        """
+        t = self.translation.sample(time)
+        s = self.scale.sample(time)
+        r = self._rotation
+        r[...] = self.rotation.sample(time)  # constant rows are kept unchanged in the channel
+        if len(self.axis_rows):
+            half = 0.5 * self.angle.sample(time)[:, 0]
+            r[self.axis_rows, :3] = self.axes * np.sin(half)[:, None]
+            r[self.axis_rows, 3] = np.cos(half)
+        if len(self.rows):
+            self._check(time)
+            r[self.rows] /= np.linalg.norm(r[self.rows], axis=1)[:, None]
+        if len(self.relative_rows):
+            r[self.relative_rows] = _quat_multiply_rows(self.rest_rotation, r[self.relative_rows])
+        return t, r, s
+
+    def matrices(self, time: float) -> dict[int, tuple | np.ndarray]:
+        """Values of the matrix tracks: ``{joint: (4, 4) or (t, r, s)}``."""
+        return {j: _trs_from_value(self.names[j], fn(time)) for j, fn in self.matrix_tracks.items()}
+
+    def sample_local(self, time: float, out: np.ndarray, rest_local: np.ndarray) -> None:
+        """Local matrices of every joint at ``time`` into ``out`` ``(J, 4, 4)``."""
+        if len(self.rows):
+            t, r, s = self.sample(time)
+            _trs_matrices(t[self.rows], r[self.rows], s[self.rows], self._matrices)
+            out[self.rows] = self._matrices
+        if len(self.rest_rows):
+            out[self.rest_rows] = rest_local[self.rest_rows]
+        for j, v in self.matrices(time).items():
+            out[j] = v if isinstance(v, np.ndarray) else transforms.trs_matrix(*v)
+
+
 class SkeletonAnimation:
     """Tracks for some joints of a skeleton; the other joints stay at rest.
 
@@ -208,6 +455,7 @@ class SkeletonAnimation:
                 raise SkeletonError(f"track of joint {name!r} must be a JointTrack")
             self.tracks[skeleton.index(name)] = track
         self._rest_t, self._rest_r, self._rest_s = skeleton.rest_trs()
+        self._sampler()  # compile now: bad constants and keys are reported here
 
     def time_value(self, time: FrameTime | float) -> float:
         """The scalar the tracks see: ``time.t`` or ``time.seconds`` (a float is used as is)."""
@@ -215,37 +463,17 @@ class SkeletonAnimation:
             return float(time.t if self.time_unit == "t" else time.seconds)
         return float(time)
 
-    def _joint_value(self, j: int, time: float) -> tuple | np.ndarray:
-        track = self.tracks.get(j)
-        name = self.skeleton.names[j]
-        if track is None:
-            return self._rest_t[j], self._rest_r[j], self._rest_s[j]
-        if track.matrix is not None:
-            return _trs_from_value(name, track.matrix(time))
-        t = self._rest_t[j] if track.translation is None else evaluate(track.translation, time)
-        r = self._rest_r[j] if track.rotation is None else evaluate(track.rotation, time)
-        s = self._rest_s[j] if track.scale is None else evaluate(track.scale, time)
-        t = np.asarray(t, dtype=np.float64)
-        r = np.asarray(r, dtype=np.float64)
-        s = np.broadcast_to(np.asarray(s, dtype=np.float64), (3,))
-        if t.shape != (3,) or r.shape != (4,):
-            raise SkeletonError(
-                f"joint {name!r}: translation must be (3,) and rotation (4,), "
-                f"got {t.shape} and {r.shape}"
-            )
-        norm = np.linalg.norm(r)
-        if (
-            not (np.isfinite(t).all() and np.isfinite(s).all() and np.isfinite(r).all())
-            or norm < 1e-12
-        ):
-            raise SkeletonError(f"joint {name!r}: non-finite or zero transform at time {time}")
-        r = r / norm
-        if track.relative_rotation:
-            r = transforms.quat_multiply(self._rest_r[j], r)
-        return t, r, s
+    def _sampler(self) -> _TrackSampler:
+        """The compiled tracks, rebuilt when :attr:`tracks` has changed."""
+        key = tuple((j, id(track)) for j, track in self.tracks.items())
+        if getattr(self, "_sampler_key", None) != key:
+            rest = (self._rest_t, self._rest_r, self._rest_s)
+            self._compiled = _TrackSampler(self.skeleton, self.tracks, rest)
+            self._sampler_key = key
+        return self._compiled
 
     def sample_local(self, time: FrameTime | float, *, out: np.ndarray | None = None) -> np.ndarray:
-        """Local transforms of all joints at ``time``.
+        """Local transforms of all joints at ``time`` (all joints at once, see the module doc).
 
         Args:
             time: A :class:`~warpskin.timeline.FrameTime` or the tracks' time value.
@@ -259,28 +487,34 @@ class SkeletonAnimation:
             out = np.empty((count, 4, 4))
         elif out.shape != (count, 4, 4):
             raise SkeletonError(f"out must have shape ({count}, 4, 4), got {out.shape}")
-        value = self.time_value(time)
-        for j in range(count):
-            if j not in self.tracks:
-                out[j] = self.skeleton.rest_local[j]
-                continue
-            v = self._joint_value(j, value)
-            out[j] = v if isinstance(v, np.ndarray) else transforms.trs_matrix(*v)
+        self._sampler().sample_local(self.time_value(time), out, self.skeleton.rest_local)
         return out
 
     def sample_trs(self, time: FrameTime | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Local transforms at ``time`` as UsdSkel needs them.
 
         Returns:
-            ``(translations (J, 3), rotations (J, 4) quaternions (x, y, z, w), scales (J, 3))``
-            float64. A procedural ``(4, 4)`` is decomposed without shear.
+            ``(translations (J, 3), rotations (J, 4) unit quaternions (x, y, z, w),
+            scales (J, 3))`` float64 (new arrays). A procedural ``(4, 4)`` is decomposed
+            without shear.
         """
-        count = self.skeleton.joint_count
+        sampler = self._sampler()
         value = self.time_value(time)
-        t, r, s = np.empty((count, 3)), np.empty((count, 4)), np.empty((count, 3))
-        for j in range(count):
-            v = self._joint_value(j, value)
-            t[j], r[j], s[j] = transforms.decompose_trs(v) if isinstance(v, np.ndarray) else v
+        t, r, s = (a.copy() for a in sampler.sample(value))
+        for j, v in sampler.matrices(value).items():
+            if isinstance(v, np.ndarray):
+                t[j], r[j], s[j] = transforms.decompose_trs(v)
+            else:
+                t[j] = sampler.translation.coerce(j, v[0])
+                r[j] = sampler.rotation.coerce(j, v[1])
+                s[j] = sampler.scale.coerce(j, v[2])
+                norm = np.linalg.norm(r[j])
+                if not (np.isfinite(t[j]).all() and np.isfinite(s[j]).all() and norm >= 1e-12):
+                    name = self.skeleton.names[j]
+                    raise SkeletonError(
+                        f"joint {name!r}: non-finite or zero transform at time {value}"
+                    )
+                r[j] /= norm
         return t, r, s
 
     def sample_timeline(self, timeline: Timeline) -> dict[str, np.ndarray]:

@@ -38,7 +38,12 @@ class atomic_write_path:  # noqa: N801 - used like open()
 
     def __exit__(self, exc_type, exc, tb) -> None:
         if exc_type is None:
-            os.chmod(self.tmp, 0o644)  # mkstemp creates 0600 files
+            # mkstemp creates 0600 files: give the output the permissions open() would.
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(self.tmp, 0o666 & ~umask)
+            with open(self.tmp, "rb") as written:  # on disk before it replaces the old file
+                os.fsync(written.fileno())
             os.replace(self.tmp, self.path)
         else:
             self.tmp.unlink(missing_ok=True)

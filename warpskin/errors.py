@@ -42,6 +42,10 @@ class TransformError(WarpskinError, ValueError):
     """A rotation or transform was given invalid input (zero axis, non-finite values, ...)."""
 
 
+class ParamError(WarpskinError, ValueError):
+    """Keyframes or a timeline were given invalid values."""
+
+
 class SceneError(WarpskinError):
     """A scene file cannot be loaded or evaluated."""
 

@@ -12,10 +12,12 @@ from typing import Any
 
 import numpy as np
 
+from .errors import ParamError
+
 __all__ = ["Keyframes", "Param", "evaluate"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Keyframes:
     """Piecewise-linear keyframes, held constant before the first and after the last key.
 
@@ -25,7 +27,7 @@ class Keyframes:
         values: ``(K,)`` scalars or ``(K, D)`` vectors.
 
     Raises:
-        ValueError: If times are not strictly increasing, or counts differ.
+        ParamError: If times are not strictly increasing, or counts differ.
     """
 
     times: Sequence[float]
@@ -35,13 +37,13 @@ class Keyframes:
         times = np.asarray(self.times, dtype=np.float64)
         values = np.asarray(self.values, dtype=np.float64)
         if times.ndim != 1 or times.size == 0:
-            raise ValueError("keyframes need at least one key time")
+            raise ParamError("keyframes need at least one key time")
         if values.shape[0] != times.shape[0]:
-            raise ValueError(f"{times.shape[0]} key times but {values.shape[0]} key values")
+            raise ParamError(f"{times.shape[0]} key times but {values.shape[0]} key values")
         if np.any(np.diff(times) <= 0):
-            raise ValueError(f"key times must be strictly increasing, got {times.tolist()}")
+            raise ParamError(f"key times must be strictly increasing, got {times.tolist()}")
         if not (np.isfinite(times).all() and np.isfinite(values).all()):
-            raise ValueError("key times and values must be finite")
+            raise ParamError("key times and values must be finite")
         object.__setattr__(self, "times", times)
         object.__setattr__(self, "values", values)
 

@@ -43,7 +43,6 @@ __all__ = [
     "influence_views",
     "launch_skin",
     "matrices_are_rigid",
-    "skin_matrices_are_rigid",
     "skin_mesh",
     "skin_normals",
     "skin_points",
@@ -79,15 +78,6 @@ def matrices_are_rigid(matrices: np.ndarray, tol: float = RIGID_TOLERANCE) -> bo
     c0, c1, c2 = lin[:, :, 0], lin[:, :, 1], lin[:, :, 2]
     det = np.einsum("ji,ji->j", c0, np.cross(c1, c2))
     return bool(np.abs(det - 1.0).max() <= tol)
-
-
-def skin_matrices_are_rigid(joint_skin: wp.array, tol: float = RIGID_TOLERANCE) -> bool:
-    """:func:`matrices_are_rigid` of device skinning matrices.
-
-    On the CPU this reads the array in place; on CUDA it copies the ``J`` matrices to the host
-    (and so waits for the work that writes them).
-    """
-    return matrices_are_rigid(joint_skin.numpy(), tol)
 
 
 def influence_views(joint_indices: wp.array, joint_weights: wp.array) -> tuple[wp.array, wp.array]:
@@ -127,12 +117,19 @@ class DualQuatBuffers:
     Attributes:
         real: ``(J,)`` ``wp.quat`` rotation ``q`` (x, y, z, w).
         dual: ``(J,)`` ``wp.quat`` dual part ``½ (t, 0) ⊗ q``.
-        stretch: ``(J,)`` ``wp.mat33`` stretch ``S = Rᵀ L``.
+        stretch: ``(J,)`` ``wp.mat33`` stretch ``S = Rᵀ L`` (exactly ``I`` for rigid joints).
+        rigid: ``(J,)`` int32, 1 where the joint's skinning matrix is rigid (within
+            :data:`RIGID_TOLERANCE`).
     """
 
     real: wp.array
     dual: wp.array
     stretch: wp.array
+    rigid: wp.array
+
+    def all_rigid(self) -> bool:
+        """Whether every joint is rigid (reads :attr:`rigid` on the host; on CUDA a copy)."""
+        return bool(self.rigid.numpy().all())
 
     @classmethod
     def allocate(
@@ -143,6 +140,7 @@ class DualQuatBuffers:
             real=wp.zeros(joint_count, dtype=wp.quat, device=device),
             dual=wp.zeros(joint_count, dtype=wp.quat, device=device),
             stretch=wp.zeros(joint_count, dtype=wp.mat33, device=device),
+            rigid=wp.zeros(joint_count, dtype=wp.int32, device=device),
         )
 
 
@@ -150,6 +148,9 @@ def convert_skin_dual_quats(
     joint_skin: wp.array, *, out: DualQuatBuffers | None = None
 ) -> DualQuatBuffers:
     """Split skinning matrices into unit dual quaternions and stretches (one thread per joint).
+
+    Rigid matrices (:data:`RIGID_TOLERANCE`) skip the polar decomposition and are flagged in
+    :attr:`DualQuatBuffers.rigid`.
 
     Args:
         joint_skin: ``(J,)`` ``wp.mat44`` skinning matrices.
@@ -164,8 +165,8 @@ def convert_skin_dual_quats(
     launch_elements(
         skinning_kernels.convert_skin_dual_quats_kernel,
         count,
-        inputs=[joint_skin],
-        outputs=[out.real, out.dual, out.stretch],
+        inputs=[joint_skin, RIGID_TOLERANCE],
+        outputs=[out.real, out.dual, out.stretch, out.rigid],
         device=joint_skin.device,
     )
     return out
@@ -266,7 +267,7 @@ def _skin(
         if dual_quats is None:
             dual_quats = convert_skin_dual_quats(joint_skin)
         if rigid is None and not normals:
-            rigid = skin_matrices_are_rigid(joint_skin)
+            rigid = dual_quats.all_rigid()
     indices, weights = influence_views(joint_indices, joint_weights)
     launch_skin(
         values,
@@ -303,10 +304,10 @@ def skin_points(
         method: ``"lbs"`` or ``"dqs"``.
         dual_quats: For DQS, buffers already filled by :func:`convert_skin_dual_quats` from
             ``joint_skin``; computed here (allocating) when None.
-        rigid: For DQS: whether every skinning matrix is rigid (the stretch is then skipped);
-            None checks ``joint_skin`` on the host (:func:`skin_matrices_are_rigid`; on CUDA
-            that copies the ``J`` matrices). Passing True for scaled joints drops their
-            stretch.
+        rigid: For DQS: whether every skinning matrix is rigid (the stretch blend is then
+            skipped); None reads the flags of ``dual_quats`` on the host
+            (:meth:`DualQuatBuffers.all_rigid`; on CUDA a copy of ``J`` ints). Passing True
+            for scaled joints drops their stretch.
         out: Optional ``(V,)`` ``wp.vec3`` output (must not alias ``points``).
 
     Returns:

@@ -188,7 +188,10 @@ class LaplacianSmoother:
         self.clamp_negative = bool(clamp_negative)
         dm = self.device_mesh
         v = dm.vertex_count
-        self._ring_weights = wp.ones(dm.ring_vertices.shape[0], dtype=wp.float32, device=self.device)
+        # uniform explicit steps do not read weights; cotan and implicit need them
+        needs_weights = weights == "cotan" or method == "implicit"
+        self._ring_weights = wp.ones(dm.ring_vertices.shape[0] if needs_weights else 0,
+                                     dtype=wp.float32, device=self.device)
         self._buffers = [wp.empty(v, dtype=wp.vec3, device=self.device) for _ in range(2)]
         self._solver = None
         #: (iterations, residual norm, absolute tolerance) of the last conjugate-gradient solve.
@@ -247,8 +250,17 @@ class LaplacianSmoother:
         )
 
     def _explicit_step(self, source: wp.array, target: wp.array, lam: float) -> None:
-        self._update_weights(source)
         dm = self.device_mesh
+        if self.weights == "uniform":  # every weight is 1: a kernel that does not read them
+            launch_elements(
+                ks.smooth_points_uniform_kernel,
+                dm.vertex_count,
+                inputs=[source, dm.ring_offsets, dm.ring_vertices, float(lam)],
+                outputs=[target],
+                device=self.device,
+            )
+            return
+        self._update_weights(source)
         launch_elements(
             ks.smooth_points_kernel,
             dm.vertex_count,

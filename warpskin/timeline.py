@@ -5,6 +5,8 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import dataclass
 
+from .errors import ParamError
+
 __all__ = ["FrameTime", "Timeline"]
 
 
@@ -28,7 +30,7 @@ class Timeline:
     """``frame_count`` frames at ``fps`` frames per second.
 
     Raises:
-        ValueError: If ``frame_count < 1`` or ``fps <= 0``.
+        ParamError: If ``frame_count < 1`` or ``fps <= 0``.
     """
 
     frame_count: int = 48
@@ -36,9 +38,9 @@ class Timeline:
 
     def __post_init__(self) -> None:
         if int(self.frame_count) < 1:
-            raise ValueError(f"frame count must be >= 1, got {self.frame_count}")
+            raise ParamError(f"frame count must be >= 1, got {self.frame_count}")
         if not float(self.fps) > 0:
-            raise ValueError(f"fps must be > 0, got {self.fps}")
+            raise ParamError(f"fps must be > 0, got {self.fps}")
 
     @property
     def duration(self) -> float:
@@ -51,7 +53,11 @@ class Timeline:
         return FrameTime(frame=frame, seconds=frame / self.fps, t=frame / last)
 
     def at_t(self, t: float) -> FrameTime:
-        """A :class:`FrameTime` at normalized time ``t`` (the frame may be fractional)."""
+        """A :class:`FrameTime` at normalized time ``t``.
+
+        ``seconds`` and ``t`` are exact (between frames when ``t`` falls between them);
+        ``frame`` is the nearest whole frame, for labels and time codes.
+        """
         frame = t * max(self.frame_count - 1, 1)
         return FrameTime(frame=int(round(frame)), seconds=frame / self.fps, t=float(t))
 

@@ -6,6 +6,13 @@ on the host into a preallocated (pinned, for CUDA) array, copies it to the devic
 FK, (for DQS) the dual quaternion conversion and the skinning kernel — no device allocation.
 On CUDA an event recorded after the copy keeps the next frame from overwriting the pinned
 array before the copy has read it.
+
+Four influences per vertex run the ``wp.vec4i`` / ``wp.vec4`` kernels
+(:func:`warpskin.skinning.influence_views`). DQS checks per frame whether every skinning matrix
+is rigid and then runs the pure dual quaternion kernel (no stretch blend): on the CPU from the
+per-joint flags the conversion kernel writes (read in place), on CUDA from the host-side local
+and inverse bind transforms (all rigid ⇒ every product rigid), so no device → host copy is
+needed.
 """
 
 from __future__ import annotations
@@ -22,7 +29,14 @@ from ..kernels import skinning as skinning_kernels
 from ..launch import launch_elements
 from ..mesh import Mesh
 from ..skeleton import DeviceSkeleton, Skeleton
-from ..skinning import DualQuatBuffers, check_method
+from ..skinning import (
+    RIGID_TOLERANCE,
+    DualQuatBuffers,
+    check_method,
+    influence_views,
+    launch_skin,
+    matrices_are_rigid,
+)
 from ..timeline import FrameTime
 from ..weights import SkinWeights, compute_skin_weights
 from .base import Deformer, SphereHelper
@@ -84,6 +98,13 @@ class Skinning(Deformer):
         self._joint_indices, self._joint_weights = self.weights.to_device(self.device)
         count = self.skeleton.joint_count
         self._dual_quats = DualQuatBuffers.allocate(count, self.device)
+        self._indices_view, self._weights_view = influence_views(
+            self._joint_indices, self._joint_weights
+        )
+        self._bind_rigid = matrices_are_rigid(self.skeleton.inverse_bind)
+        self._rigid_view = self._dual_quats.rigid.numpy() if self.device.is_cpu else None
+        #: Whether the last :meth:`apply` with DQS ran the rigid (no stretch) kernel.
+        self.last_rigid: bool | None = None
         self._local64 = np.empty((count, 4, 4))
         self._copy_done: wp.Event | None = None
         if self.device.is_cpu:
@@ -109,40 +130,36 @@ class Skinning(Deformer):
                 wp.record_event(self._copy_done)
         dev.update()
 
+    def _skin_is_rigid(self) -> bool:
+        """Whether every current skinning matrix is rigid (host check, no device copy)."""
+        if self._rigid_view is not None:  # CPU: the conversion has run, read its flags in place
+            return bool(self._rigid_view.all())
+        return self._bind_rigid and matrices_are_rigid(self._local64)
+
     def apply(self, points_in: wp.array, points_out: wp.array, time: FrameTime) -> None:
         self.pose(time)
         skin = self.device_skeleton.skin
-        count = points_in.shape[0]
-        if self.method == "lbs":
+        dq = None
+        rigid = False
+        if self.method == "dqs":
+            dq = self._dual_quats
             launch_elements(
-                skinning_kernels.skin_points_lbs_kernel,
-                count,
-                inputs=[points_in, self._joint_indices, self._joint_weights, skin],
-                outputs=[points_out],
+                skinning_kernels.convert_skin_dual_quats_kernel,
+                self.skeleton.joint_count,
+                inputs=[skin, RIGID_TOLERANCE],
+                outputs=[dq.real, dq.dual, dq.stretch, dq.rigid],
                 device=self.device,
             )
-            return
-        dq = self._dual_quats
-        launch_elements(
-            skinning_kernels.convert_skin_dual_quats_kernel,
-            self.skeleton.joint_count,
-            inputs=[skin],
-            outputs=[dq.real, dq.dual, dq.stretch],
-            device=self.device,
-        )
-        launch_elements(
-            skinning_kernels.skin_points_dqs_kernel,
-            count,
-            inputs=[
-                points_in,
-                self._joint_indices,
-                self._joint_weights,
-                dq.real,
-                dq.dual,
-                dq.stretch,
-            ],
-            outputs=[points_out],
-            device=self.device,
+            rigid = self.last_rigid = self._skin_is_rigid()
+        launch_skin(
+            points_in,
+            self._indices_view,
+            self._weights_view,
+            skin,
+            points_out,
+            method=self.method,
+            dual_quats=dq,
+            rigid=rigid,
         )
 
     def joint_positions(self, time: FrameTime) -> np.ndarray:
