@@ -1,9 +1,11 @@
 """Face and vertex normals, and displacements of points along normals or a direction.
 
-Vertex normals take two passes: one thread per face writes its (weighted) normal into an
-``(F,)`` scratch array, then one thread per vertex gathers its 1-star's entries (CSR), in CSR
-order. Every thread writes only its own element and no floating-point atomics are used:
-results are identical run after run, and whatever the split of a launch over threads.
+Vertex normals gather over each vertex's 1-star, stored once per mesh as *fans*
+(:func:`build_vertex_fans_kernel`): the corners around the vertex in counter-clockwise order,
+so each neighbour's position is read once and each face's normal is the cross product of two
+edges at the vertex. Every thread writes only its own vertex and no floating-point atomics
+are used: results are identical run after run, and whatever the split of a launch over
+threads.
 """
 
 import warp as wp
@@ -53,92 +55,138 @@ def compute_face_normals_kernel(
     normals_out[f] = safe_normalize(wp.cross(pb - pa, pc - pa))
 
 
+@wp.func
+def star_corner_pair(faces: wp.array2d(dtype=wp.int32), face: int, vertex: int) -> wp.vec2i:
+    """The two other corners ``(j, k)`` of ``face`` after ``vertex``, counter-clockwise."""
+    a = faces[face, 0]
+    b = faces[face, 1]
+    c = faces[face, 2]
+    if a == vertex:
+        return wp.vec2i(b, c)
+    if b == vertex:
+        return wp.vec2i(c, a)
+    return wp.vec2i(a, b)
+
+
 @wp.kernel
-def compute_face_area_normals_kernel(
+def build_vertex_fans_kernel(
     element_offset: int,
-    points: wp.array(dtype=wp.vec3),
     faces: wp.array2d(dtype=wp.int32),
-    normals_out: wp.array(dtype=wp.vec3),
-):
-    """One thread per face: the un-normalized cross product ``(b − a) × (c − a)``.
-
-    Its length is twice the face's area (square metres), so summing it over a vertex's star
-    is area weighting without a square root per face.
-    """
-    f = element_offset + wp.tid()
-    pa = points[faces[f, 0]]
-    normals_out[f] = wp.cross(points[faces[f, 1]] - pa, points[faces[f, 2]] - pa)
-
-
-@wp.kernel
-def compute_face_angle_normals_kernel(
-    element_offset: int,
-    points: wp.array(dtype=wp.vec3),
-    faces: wp.array2d(dtype=wp.int32),
-    normals_out: wp.array(dtype=wp.vec3),
-    angles_out: wp.array(dtype=wp.vec3),
-):
-    """One thread per face: unit normal (zero if degenerate) and the three corner angles.
-
-    ``angles_out[f][c]`` is the interior angle (radians) at corner ``faces[f, c]``.
-    """
-    f = element_offset + wp.tid()
-    pa = points[faces[f, 0]]
-    pb = points[faces[f, 1]]
-    pc = points[faces[f, 2]]
-    normals_out[f] = safe_normalize(wp.cross(pb - pa, pc - pa))
-    angles_out[f] = wp.vec3(
-        corner_angle(pa, pb, pc), corner_angle(pb, pc, pa), corner_angle(pc, pa, pb)
-    )
-
-
-@wp.kernel
-def sum_vertex_normals_kernel(
-    element_offset: int,
-    face_normals: wp.array(dtype=wp.vec3),
     star_offsets: wp.array(dtype=wp.int32),
     star_faces: wp.array(dtype=wp.int32),
-    normals_out: wp.array(dtype=wp.vec3),
+    fan_offsets: wp.array(dtype=wp.int32),
+    write: int,
+    used_out: wp.array(dtype=wp.int32),
+    fan_lengths_out: wp.array(dtype=wp.int32),
+    fan_corners_out: wp.array(dtype=wp.int32),
 ):
-    """One thread per vertex: normalized sum of its 1-star's ``face_normals`` (0 if none).
+    """One thread per vertex i: its 1-star as fans, each face ``(i, j, k)`` once.
 
-    The faces are summed in CSR order, so the result does not depend on the thread split.
+    The encoding is a sequence of corners: ``−(j + 1)`` starts a fan at corner ``j``, a
+    non-negative ``k`` closes the face ``(i, previous corner, k)`` and becomes the previous
+    corner. Faces are chained so that each one starts where the last ended (one start per
+    fan of a manifold vertex: a closed fan of ``n`` faces takes ``n + 1`` entries); any
+    order would be correct, chaining only saves entries.
+
+    Run twice: with ``write`` 0 it writes only ``fan_lengths_out[i]``; with ``write`` 1 it
+    writes the corners at ``fan_offsets[i]`` (the exclusive scan of the lengths).
+    ``used_out`` is scratch over the star entries (each thread touches only its own).
     """
     i = element_offset + wp.tid()
-    total = wp.vec3(0.0)
-    k = star_offsets[i]
+    start = star_offsets[i]
     stop = star_offsets[i + 1]
-    while k < stop:  # a while loop compiles to a tighter CPU loop than range()
-        total += face_normals[star_faces[k]]
-        k += 1
-    normals_out[i] = safe_normalize(total)
+    for e in range(start, stop):
+        used_out[e] = 0
+    base = wp.int32(0)
+    if write != 0:
+        base = fan_offsets[i]
+    length = wp.int32(0)
+    last = wp.int32(-1)
+    for _placed in range(start, stop):
+        chosen = wp.int32(-1)
+        if last >= 0:  # continue the fan: an unused face that starts at the last corner
+            for e in range(start, stop):
+                if used_out[e] == 0:
+                    if star_corner_pair(faces, star_faces[e], i)[0] == last:
+                        chosen = e
+                        break
+        if chosen < 0:
+            # start a fan, preferably at a face no unused face leads into (an open fan's end)
+            for e in range(start, stop):
+                if used_out[e] == 0:
+                    if chosen < 0:
+                        chosen = e
+                    j = star_corner_pair(faces, star_faces[e], i)[0]
+                    led_into = wp.int32(0)
+                    for e2 in range(start, stop):
+                        if used_out[e2] == 0 and e2 != e:
+                            if star_corner_pair(faces, star_faces[e2], i)[1] == j:
+                                led_into = 1
+                                break
+                    if led_into == 0:
+                        chosen = e
+                        break
+            if write != 0:
+                first = star_corner_pair(faces, star_faces[chosen], i)[0]
+                fan_corners_out[base + length] = -(first + 1)
+            length += 1
+        k = star_corner_pair(faces, star_faces[chosen], i)[1]
+        if write != 0:
+            fan_corners_out[base + length] = k
+        length += 1
+        used_out[chosen] = 1
+        last = k
+    fan_lengths_out[i] = length
+
+
+@wp.func
+def fan_face_normal(u: wp.vec3, v: wp.vec3, weighting: int) -> wp.vec3:
+    """Weighted normal of the face spanned by edges ``u``, ``v`` at a vertex (in that order).
+
+    ``"area"``: ``u × v`` (twice the area); ``"uniform"``: its unit vector; ``"angle"``: the
+    unit vector times the angle between ``u`` and ``v`` (radians). Zero if degenerate.
+    """
+    cross = wp.cross(u, v)
+    if weighting == WEIGHTING_AREA:
+        return cross
+    length = wp.length(cross)
+    if length > 0.0:
+        if weighting == WEIGHTING_UNIFORM:
+            return cross / length
+        return (wp.atan2(length, wp.dot(u, v)) / length) * cross
+    return wp.vec3(0.0)
 
 
 @wp.kernel
-def sum_vertex_angle_normals_kernel(
+def compute_vertex_normals_kernel(
     element_offset: int,
-    faces: wp.array2d(dtype=wp.int32),
-    face_normals: wp.array(dtype=wp.vec3),
-    face_angles: wp.array(dtype=wp.vec3),
-    star_offsets: wp.array(dtype=wp.int32),
-    star_faces: wp.array(dtype=wp.int32),
+    points: wp.array(dtype=wp.vec3),
+    fan_offsets: wp.array(dtype=wp.int32),
+    fan_corners: wp.array(dtype=wp.int32),
+    weighting: int,
     normals_out: wp.array(dtype=wp.vec3),
 ):
-    """One thread per vertex: normalized sum of unit face normals times the corner angle."""
+    """One thread per vertex: normalized weighted sum of its 1-star face normals (0 if none).
+
+    Walks the vertex's fans (:func:`build_vertex_fans_kernel`): each corner point is read
+    once, each face's normal is ``(p_j − p_i) × (p_k − p_i)`` for its corners after ``i``.
+    The faces are summed in fan order, so the result does not depend on the thread split.
+    """
     i = element_offset + wp.tid()
+    p = points[i]
     total = wp.vec3(0.0)
-    k = star_offsets[i]
-    stop = star_offsets[i + 1]
-    while k < stop:
-        f = star_faces[k]
-        angles = face_angles[f]
-        angle = angles[2]
-        if faces[f, 0] == i:
-            angle = angles[0]
-        elif faces[f, 1] == i:
-            angle = angles[1]
-        total += angle * face_normals[f]
-        k += 1
+    previous = wp.vec3(0.0)
+    m = fan_offsets[i]
+    stop = fan_offsets[i + 1]
+    while m < stop:  # a while loop compiles to a tighter CPU loop than range()
+        corner = fan_corners[m]
+        if corner < 0:
+            previous = points[-corner - 1] - p
+        else:
+            edge = points[corner] - p
+            total += fan_face_normal(previous, edge, weighting)
+            previous = edge
+        m += 1
     normals_out[i] = safe_normalize(total)
 
 

@@ -16,6 +16,10 @@ skinning matrix is rigid (``S = I``) the ``*_rigid_*`` kernels skip the stretch.
 
 import warp as wp
 
+#: A joint's unit dual quaternion packed as ``(q_x, q_y, q_z, q_w, d_x, d_y, d_z, d_w)``: the
+#: four-influence DQS kernels blend all eight numbers of a joint in one vector operation.
+dual_quat8 = wp.types.vector(length=8, dtype=wp.float32)
+
 
 @wp.func
 def linear_part(m: wp.mat44) -> wp.mat33:
@@ -233,6 +237,7 @@ def convert_skin_dual_quats_kernel(
     joint_dual_out: wp.array(dtype=wp.quat),
     joint_stretch_out: wp.array(dtype=wp.mat33),
     joint_rigid_out: wp.array(dtype=wp.int32),
+    joint_packed_out: wp.array(dtype=dual_quat8),
 ):
     """One thread per joint: split a skinning matrix into a unit dual quaternion and a stretch.
 
@@ -249,6 +254,7 @@ def convert_skin_dual_quats_kernel(
         joint_dual_out: ``(J,)`` dual parts ``½ (t, 0) ⊗ q``.
         joint_stretch_out: ``(J,)`` stretch ``S`` applied before the rigid part.
         joint_rigid_out: ``(J,)`` 1 where the block is rigid (``S = I``), else 0.
+        joint_packed_out: ``(J,)`` ``(q, d)`` packed as :data:`dual_quat8`.
     """
     j = element_offset + wp.tid()
     m = joint_skin[j]
@@ -274,8 +280,10 @@ def convert_skin_dual_quats_kernel(
         joint_stretch_out[j] = wp.transpose(r) @ lin
         joint_rigid_out[j] = 0
     t = wp.quat(m[0, 3], m[1, 3], m[2, 3], 0.0)
+    d = 0.5 * (t * q)
     joint_real_out[j] = q
-    joint_dual_out[j] = 0.5 * (t * q)
+    joint_dual_out[j] = d
+    joint_packed_out[j] = dual_quat8(q[0], q[1], q[2], q[3], d[0], d[1], d[2], d[3])
 
 
 # -- DQS: blends ----------------------------------------------------------------------------------
@@ -336,22 +344,44 @@ def blend_rigid_dual_quat(
 
 
 @wp.func
-def blend_rigid_dual_quat4(
-    idx: wp.vec4i,
-    w: wp.vec4,
-    joint_real: wp.array(dtype=wp.quat),
-    joint_dual: wp.array(dtype=wp.quat),
-):
-    """Four-influence :func:`blend_rigid_dual_quat`."""
-    pivot = joint_real[pivot_influence4(idx, w)]
-    real = wp.quat(0.0, 0.0, 0.0, 0.0)
-    dual = wp.quat(0.0, 0.0, 0.0, 0.0)
+def blend_dual_quat8(idx: wp.vec4i, w: wp.vec4, joint_dq: wp.array(dtype=dual_quat8), aligned: int):
+    """``Σ ±w_k (q_k, d_k)`` over four influences, not normalized.
+
+    Each joint is flipped into the hemisphere of the most-weighted one (``q_k · q_pivot < 0``);
+    ``aligned != 0`` promises that no pair of joints has a negative dot product, so no flip can
+    happen and the pivot search is skipped (same result).
+    """
+    if aligned != 0:
+        return (
+            w[0] * joint_dq[idx[0]]
+            + w[1] * joint_dq[idx[1]]
+            + w[2] * joint_dq[idx[2]]
+            + w[3] * joint_dq[idx[3]]
+        )
+    pivot = joint_dq[pivot_influence4(idx, w)]
+    blend = dual_quat8(0.0)
     for k in range(4):
-        q = joint_real[idx[k]]
-        wk = wp.where(wp.dot(q, pivot) < 0.0, -w[k], w[k])
-        real += wk * q
-        dual += wk * joint_dual[idx[k]]
-    return real, dual
+        d = joint_dq[idx[k]]
+        side = d[0] * pivot[0] + d[1] * pivot[1] + d[2] * pivot[2] + d[3] * pivot[3]
+        blend += wp.where(side < 0.0, -w[k], w[k]) * d
+    return blend
+
+
+@wp.func
+def dual_quat8_point(b: dual_quat8, p: wp.vec3) -> wp.vec3:
+    """Apply the blended dual quaternion ``b = (q, d)`` (any non-zero norm) to ``p``.
+
+    With ``n² = |q|²``: ``p' = ((q_w² − q_v·q_v) p + 2 (q_v·p) q_v + 2 q_w (q_v × p)
+    + 2 (q_w d_v − d_w q_v + q_v × d_v)) / n²``, i.e. the unit dual quaternion ``(q, d) / n``
+    without a square root.
+    """
+    qv = wp.vec3(b[0], b[1], b[2])
+    qw = b[3]
+    dv = wp.vec3(b[4], b[5], b[6])
+    vv = wp.dot(qv, qv)
+    rotated = (qw * qw - vv) * p + (2.0 * wp.dot(qv, p)) * qv + (2.0 * qw) * wp.cross(qv, p)
+    shift = 2.0 * (qw * dv - b[7] * qv + wp.cross(qv, dv))
+    return (rotated + shift) / (vv + qw * qw)
 
 
 @wp.func
@@ -405,9 +435,9 @@ def skin_points_dqs4_kernel(
     points: wp.array(dtype=wp.vec3),
     joint_indices: wp.array(dtype=wp.vec4i),
     joint_weights: wp.array(dtype=wp.vec4),
-    joint_real: wp.array(dtype=wp.quat),
-    joint_dual: wp.array(dtype=wp.quat),
+    joint_dq: wp.array(dtype=dual_quat8),
     joint_stretch: wp.array(dtype=wp.mat33),
+    aligned: int,
     points_out: wp.array(dtype=wp.vec3),
 ):
     """Four-influence :func:`skin_points_dqs_kernel` (stretch blended, then the dual quaternion).
@@ -417,17 +447,16 @@ def skin_points_dqs4_kernel(
         points: ``(V,)`` bind-pose positions (metres).
         joint_indices: ``(V,)`` the four joints of each vertex.
         joint_weights: ``(V,)`` their weights (rows sum to 1).
-        joint_real: ``(J,)`` rotation quaternions.
-        joint_dual: ``(J,)`` dual parts.
+        joint_dq: ``(J,)`` packed dual quaternions from :func:`convert_skin_dual_quats_kernel`.
         joint_stretch: ``(J,)`` stretch matrices.
+        aligned: 1 if no two joints' rotation quaternions have a negative dot product.
         points_out: ``(V,)`` skinned positions.
     """
     i = element_offset + wp.tid()
     idx = joint_indices[i]
     w = joint_weights[i]
-    real, dual = blend_rigid_dual_quat4(idx, w, joint_real, joint_dual)
-    stretch = blend_stretch4(idx, w, joint_stretch)
-    points_out[i] = dual_quat_point(real, dual, stretch @ points[i])
+    stretched = blend_stretch4(idx, w, joint_stretch) @ points[i]
+    points_out[i] = dual_quat8_point(blend_dual_quat8(idx, w, joint_dq, aligned), stretched)
 
 
 @wp.kernel
@@ -462,8 +491,8 @@ def skin_points_dqs_rigid4_kernel(
     points: wp.array(dtype=wp.vec3),
     joint_indices: wp.array(dtype=wp.vec4i),
     joint_weights: wp.array(dtype=wp.vec4),
-    joint_real: wp.array(dtype=wp.quat),
-    joint_dual: wp.array(dtype=wp.quat),
+    joint_dq: wp.array(dtype=dual_quat8),
+    aligned: int,
     points_out: wp.array(dtype=wp.vec3),
 ):
     """Four influences, rigid joints: ``p' = R̂ p + t̂`` from the blended dual quaternion.
@@ -473,13 +502,13 @@ def skin_points_dqs_rigid4_kernel(
         points: ``(V,)`` bind-pose positions (metres).
         joint_indices: ``(V,)`` the four joints of each vertex.
         joint_weights: ``(V,)`` their weights (rows sum to 1).
-        joint_real: ``(J,)`` rotation quaternions.
-        joint_dual: ``(J,)`` dual parts.
+        joint_dq: ``(J,)`` packed dual quaternions.
+        aligned: 1 if no two joints' rotation quaternions have a negative dot product.
         points_out: ``(V,)`` skinned positions.
     """
     i = element_offset + wp.tid()
-    real, dual = blend_rigid_dual_quat4(joint_indices[i], joint_weights[i], joint_real, joint_dual)
-    points_out[i] = dual_quat_point(real, dual, points[i])
+    blend = blend_dual_quat8(joint_indices[i], joint_weights[i], joint_dq, aligned)
+    points_out[i] = dual_quat8_point(blend, points[i])
 
 
 # -- DQS: normals ---------------------------------------------------------------------------------
@@ -521,8 +550,7 @@ def skin_normals_dqs4_kernel(
     normals: wp.array(dtype=wp.vec3),
     joint_indices: wp.array(dtype=wp.vec4i),
     joint_weights: wp.array(dtype=wp.vec4),
-    joint_real: wp.array(dtype=wp.quat),
-    joint_dual: wp.array(dtype=wp.quat),
+    joint_dq: wp.array(dtype=dual_quat8),
     joint_stretch: wp.array(dtype=wp.mat33),
     normals_out: wp.array(dtype=wp.vec3),
 ):
@@ -533,14 +561,15 @@ def skin_normals_dqs4_kernel(
         normals: ``(V,)`` bind-pose unit normals.
         joint_indices: ``(V,)`` the four joints of each vertex.
         joint_weights: ``(V,)`` their weights.
-        joint_real: ``(J,)`` rotation quaternions.
-        joint_dual: ``(J,)`` dual parts.
+        joint_dq: ``(J,)`` packed dual quaternions.
         joint_stretch: ``(J,)`` stretch matrices.
         normals_out: ``(V,)`` skinned unit normals.
     """
     i = element_offset + wp.tid()
     idx = joint_indices[i]
     w = joint_weights[i]
-    real, dual = blend_rigid_dual_quat4(idx, w, joint_real, joint_dual)
-    stretch = blend_stretch4(idx, w, joint_stretch)
-    normals_out[i] = wp.quat_rotate(wp.normalize(real), transform_normal(stretch, normals[i]))
+    b = blend_dual_quat8(idx, w, joint_dq, 0)
+    real = wp.normalize(wp.quat(b[0], b[1], b[2], b[3]))
+    normals_out[i] = wp.quat_rotate(
+        real, transform_normal(blend_stretch4(idx, w, joint_stretch), normals[i])
+    )

@@ -120,3 +120,21 @@ def test_timeline_frames_and_normalized_time():
         Timeline(frame_count=0)
     with pytest.raises(ParamError, match="fps"):
         Timeline(fps=0)
+
+
+def test_align_quat_signs_flips_only_rows_in_the_other_hemisphere():
+    reference = np.array([[0, 0, 0, 1.0], [0, 0, 0, 1.0], [1.0, 0, 0, 0]])
+    quats = np.array([[0, 0, 0.6, -0.8], [0, 0, 0.6, 0.8], [-1.0, 0, 0, 0]])
+    got = T.align_quat_signs(quats, reference)
+    np.testing.assert_array_equal(got, [[0, 0, -0.6, 0.8], [0, 0, 0.6, 0.8], [1.0, 0, 0, 0]])
+    assert np.einsum("jk,jk->j", got, reference).min() >= 0
+
+
+def test_quat_sign_continuous_keeps_neighbouring_frames_in_one_hemisphere():
+    angles = np.linspace(0, 3 * np.pi, 40)
+    quats = np.array([T.quat_from_axis_angle((0, 1, 0), a) for a in angles])
+    quats[::3] *= -1  # random-looking sign flips, same rotations
+    got = T.quat_sign_continuous(quats)
+    assert (np.einsum("fk,fk->f", got[1:], got[:-1]) > 0).all()
+    for q, original in zip(got, quats):
+        np.testing.assert_allclose(T.matrix_from_quat(q), T.matrix_from_quat(original), atol=1e-12)

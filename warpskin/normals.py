@@ -6,9 +6,9 @@ Two levels of API:
   (or a :class:`~warpskin.mesh.DeviceMesh`) and optional points, validate, warn about isolated
   vertices and return a ``wp.array`` (or a numpy array);
 * :func:`launch_vertex_normals` is the per-frame inner call: a ``DeviceMesh``, a points
-  ``wp.array`` and a preallocated output, no validation, no host sync, and no allocation
-  after the first call on a mesh (its ``(F,)`` face scratch is cached per device mesh, see
-  :func:`normals_scratch`).
+  ``wp.array`` and a preallocated output, one kernel launch, no validation, no host sync and
+  no allocation after the first call on a mesh (which builds the mesh's :class:`VertexFans`,
+  cached per device mesh, see :func:`vertex_fans`).
 
 A vertex normal is the normalized sum of the normals of the faces around the vertex (its
 1-star), each weighted by
@@ -26,6 +26,7 @@ from __future__ import annotations
 import threading
 import warnings
 import weakref
+from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
@@ -37,12 +38,14 @@ from .mesh import DeviceMesh, Mesh
 
 __all__ = [
     "WEIGHTINGS",
-    "NormalsScratch",
+    "NormalsError",
+    "VertexFans",
+    "build_vertex_fans",
     "resolve_device_points",
     "compute_face_normals",
     "compute_vertex_normals",
     "launch_vertex_normals",
-    "normals_scratch",
+    "vertex_fans",
     "vertex_normals",
     "weighting_code",
 ]
@@ -65,55 +68,73 @@ def weighting_code(weighting: str) -> int:
         ) from None
 
 
-class NormalsScratch:
-    """Per-face work arrays of the two-pass vertex normals (allocated once, reused per frame).
+class NormalsError(MeshError):
+    """A mesh's 1-star is too large for the fan encoding of the vertex normals."""
+
+
+@dataclass(frozen=True, eq=False)
+class VertexFans:
+    """Each vertex's 1-star as counter-clockwise fans of corners (built once per mesh).
+
+    For vertex ``i``, ``corners[offsets[i]:offsets[i + 1]]`` lists the corners around it:
+    ``−(j + 1)`` starts a fan at vertex ``j``, a non-negative ``k`` adds the face
+    ``(i, previous corner, k)``. Every face of the star appears once; a closed manifold fan
+    of ``n`` faces takes ``n + 1`` entries. See :func:`~warpskin.kernels.normals.
+    build_vertex_fans_kernel`.
 
     Attributes:
-        face_normals: ``(F,)`` ``wp.vec3`` face normals of the last call (un-normalized for
-            ``"area"``, unit for ``"uniform"`` and ``"angle"``).
-        face_angles: ``(F,)`` ``wp.vec3`` corner angles (radians), allocated on the first
-            ``"angle"`` call; None before.
+        offsets: ``(V + 1,)`` int32 CSR offsets.
+        corners: ``(C,)`` int32 encoded corners.
     """
 
-    def __init__(self, device_mesh: DeviceMesh):
-        self.device = device_mesh.device
-        self.face_count = device_mesh.face_count
-        self.face_normals = wp.empty(self.face_count, dtype=wp.vec3, device=self.device)
-        self.face_angles: wp.array | None = None
-
-    def angles(self) -> wp.array:
-        """The ``(F,)`` corner-angle array, allocated on first use."""
-        if self.face_angles is None:
-            self.face_angles = wp.empty(self.face_count, dtype=wp.vec3, device=self.device)
-        return self.face_angles
+    offsets: wp.array
+    corners: wp.array
 
 
-_scratch: weakref.WeakKeyDictionary[DeviceMesh, NormalsScratch] = weakref.WeakKeyDictionary()
-_scratch_lock = threading.Lock()
+_fans: weakref.WeakKeyDictionary[DeviceMesh, VertexFans] = weakref.WeakKeyDictionary()
+_fans_lock = threading.Lock()
 
 
-def normals_scratch(device_mesh: DeviceMesh, *, weighting: str = "area") -> NormalsScratch:
-    """The cached :class:`NormalsScratch` of ``device_mesh`` (created on the first call).
+def build_vertex_fans(device_mesh: DeviceMesh) -> VertexFans:
+    """Build the :class:`VertexFans` of a device mesh (two kernel passes and a host scan).
 
-    The cache holds the mesh weakly: the scratch is freed with its device mesh. Call this
-    once before a ``wp.ScopedCapture`` so that the captured frame allocates nothing. Two
-    Python threads computing normals of the same device mesh at once would share it: give
-    each its own with ``NormalsScratch(device_mesh)`` and the ``scratch=`` argument.
-
-    Args:
-        device_mesh: The mesh on its device.
-        weighting: The weighting to prepare for (``"angle"`` also allocates the angles).
+    Raises:
+        NormalsError: If the encoding would need more than 2³¹ − 1 entries.
     """
-    code = weighting_code(weighting)
-    scratch = _scratch.get(device_mesh)
-    if scratch is None:
-        with _scratch_lock:
-            scratch = _scratch.get(device_mesh)
-            if scratch is None:
-                scratch = _scratch[device_mesh] = NormalsScratch(device_mesh)
-    if code == WEIGHTINGS["angle"]:
-        scratch.angles()
-    return scratch
+    dm = device_mesh
+    device = dm.device
+    v = dm.vertex_count
+    lengths = wp.empty(v, dtype=wp.int32, device=device)
+    used = wp.empty(dm.star_faces.shape[0], dtype=wp.int32, device=device)
+    unused = wp.empty(0, dtype=wp.int32, device=device)
+    star = [dm.faces, dm.star_offsets, dm.star_faces]
+    launch_elements(kn.build_vertex_fans_kernel, v, inputs=[*star, dm.star_offsets, 0],
+                    outputs=[used, lengths, unused], device=device)
+    offsets = np.zeros(v + 1, dtype=np.int64)
+    np.cumsum(lengths.numpy(), out=offsets[1:])
+    if offsets[-1] > np.iinfo(np.int32).max:
+        raise NormalsError(f"the vertex fans need {offsets[-1]} entries, more than int32 holds")
+    offsets_wp = wp.array(offsets.astype(np.int32), dtype=wp.int32, device=device)
+    corners = wp.empty(int(offsets[-1]), dtype=wp.int32, device=device)
+    launch_elements(kn.build_vertex_fans_kernel, v, inputs=[*star, offsets_wp, 1],
+                    outputs=[used, lengths, corners], device=device)
+    return VertexFans(offsets=offsets_wp, corners=corners)
+
+
+def vertex_fans(device_mesh: DeviceMesh) -> VertexFans:
+    """The cached :class:`VertexFans` of ``device_mesh``, built on the first call.
+
+    The cache holds the device mesh weakly (the fans are freed with it). The first call
+    allocates and synchronizes with the device: make it (or one normals call) before a
+    ``wp.ScopedCapture``, so that the captured frame allocates nothing.
+    """
+    fans = _fans.get(device_mesh)
+    if fans is None:
+        with _fans_lock:
+            fans = _fans.get(device_mesh)
+            if fans is None:
+                fans = _fans[device_mesh] = build_vertex_fans(device_mesh)
+    return fans
 
 
 def launch_vertex_normals(
@@ -122,46 +143,36 @@ def launch_vertex_normals(
     out: wp.array,
     *,
     weighting: str = "area",
-    scratch: NormalsScratch | None = None,
+    fans: VertexFans | None = None,
 ) -> wp.array:
-    """Per-frame vertex normals: two kernel launches, no validation, no allocation.
+    """Per-frame vertex normals: one kernel launch, no validation, no allocation.
 
-    A face pass writes each face's weighted normal once into the scratch (instead of once per
-    corner), then a vertex pass sums each vertex's 1-star in CSR order and normalizes. Both
-    are split over the CPU threads of :mod:`warpskin.launch`; the result is bit-identical
-    whatever the split.
+    Each vertex walks its fans (:class:`VertexFans`): every neighbour's position is read once
+    and every face normal is the cross product of two edges at the vertex, so no per-face
+    scratch is needed. The launch is split over the CPU threads of :mod:`warpskin.launch`;
+    the result is bit-identical whatever the split.
 
     Args:
         device_mesh: Static arrays of the mesh on the device of ``points``.
         points: ``(V,)`` ``wp.vec3`` current positions (metres).
         out: ``(V,)`` ``wp.vec3`` output buffer, written with unit normals (zero if isolated).
         weighting: ``"uniform"``, ``"area"`` or ``"angle"``.
-        scratch: Work arrays for this mesh; the mesh's cached :func:`normals_scratch` when None
-            (allocated on the first call only).
+        fans: The mesh's fans; its cached :func:`vertex_fans` when None (built, and
+            allocated, on the first call for a device mesh only).
 
     Returns:
         ``out``.
     """
     code = weighting_code(weighting)
-    if scratch is None:
-        scratch = normals_scratch(device_mesh, weighting=weighting)
-    device = points.device
-    faces = device_mesh.faces
-    face_normals = scratch.face_normals
-    star = [device_mesh.star_offsets, device_mesh.star_faces]
-    if code == WEIGHTINGS["angle"]:
-        angles = scratch.angles()
-        launch_elements(kn.compute_face_angle_normals_kernel, device_mesh.face_count,
-                        inputs=[points, faces], outputs=[face_normals, angles], device=device)
-        launch_elements(kn.sum_vertex_angle_normals_kernel, device_mesh.vertex_count,
-                        inputs=[faces, face_normals, angles, *star], outputs=[out], device=device)
-        return out
-    face_kernel = (kn.compute_face_area_normals_kernel if code == WEIGHTINGS["area"]
-                   else kn.compute_face_normals_kernel)
-    launch_elements(face_kernel, device_mesh.face_count, inputs=[points, faces],
-                    outputs=[face_normals], device=device)
-    launch_elements(kn.sum_vertex_normals_kernel, device_mesh.vertex_count,
-                    inputs=[face_normals, *star], outputs=[out], device=device)
+    if fans is None:
+        fans = vertex_fans(device_mesh)
+    launch_elements(
+        kn.compute_vertex_normals_kernel,
+        device_mesh.vertex_count,
+        inputs=[points, fans.offsets, fans.corners, code],
+        outputs=[out],
+        device=points.device,
+    )
     return out
 
 

@@ -36,6 +36,7 @@ from .weights import SkinWeights
 
 __all__ = [
     "METHODS",
+    "ALIGNED_MARGIN",
     "RIGID_TOLERANCE",
     "DualQuatBuffers",
     "check_method",
@@ -43,6 +44,7 @@ __all__ = [
     "influence_views",
     "launch_skin",
     "matrices_are_rigid",
+    "quats_aligned",
     "skin_mesh",
     "skin_normals",
     "skin_points",
@@ -78,6 +80,21 @@ def matrices_are_rigid(matrices: np.ndarray, tol: float = RIGID_TOLERANCE) -> bo
     c0, c1, c2 = lin[:, :, 0], lin[:, :, 1], lin[:, :, 2]
     det = np.einsum("ji,ji->j", c0, np.cross(c1, c2))
     return bool(np.abs(det - 1.0).max() <= tol)
+
+
+#: Smallest pairwise quaternion dot product for which :func:`quats_aligned` is True.
+ALIGNED_MARGIN = 1e-5
+
+
+def quats_aligned(quats: np.ndarray, margin: float = ALIGNED_MARGIN) -> bool:
+    """Whether every pair of ``(J, 4)`` quaternions has a dot product above ``margin``.
+
+    Args:
+        quats: ``(J, 4)`` host quaternions (unit length).
+        margin: Required smallest dot product (guards against rounding near 0).
+    """
+    q = np.asarray(quats, dtype=np.float32)
+    return q.shape[0] == 0 or bool((q @ q.T).min() > margin)
 
 
 def influence_views(joint_indices: wp.array, joint_weights: wp.array) -> tuple[wp.array, wp.array]:
@@ -120,16 +137,28 @@ class DualQuatBuffers:
         stretch: ``(J,)`` ``wp.mat33`` stretch ``S = Rᵀ L`` (exactly ``I`` for rigid joints).
         rigid: ``(J,)`` int32, 1 where the joint's skinning matrix is rigid (within
             :data:`RIGID_TOLERANCE`).
+        packed: ``(J,)`` :data:`warpskin.kernels.skinning.dual_quat8` ``(q, d)`` per joint,
+            read by the four-influence kernels.
     """
 
     real: wp.array
     dual: wp.array
     stretch: wp.array
     rigid: wp.array
+    packed: wp.array
 
     def all_rigid(self) -> bool:
         """Whether every joint is rigid (reads :attr:`rigid` on the host; on CUDA a copy)."""
         return bool(self.rigid.numpy().all())
+
+    def aligned(self) -> bool:
+        """Whether no two joints' quaternions have a negative dot product (host; CUDA copies).
+
+        Then no influence is ever flipped into its pivot's hemisphere, and the kernels may skip
+        the pivot search. A margin of :data:`ALIGNED_MARGIN` keeps float rounding from
+        deciding.
+        """
+        return quats_aligned(self.real.numpy())
 
     @classmethod
     def allocate(
@@ -141,6 +170,7 @@ class DualQuatBuffers:
             dual=wp.zeros(joint_count, dtype=wp.quat, device=device),
             stretch=wp.zeros(joint_count, dtype=wp.mat33, device=device),
             rigid=wp.zeros(joint_count, dtype=wp.int32, device=device),
+            packed=wp.zeros(joint_count, dtype=skinning_kernels.dual_quat8, device=device),
         )
 
 
@@ -166,7 +196,7 @@ def convert_skin_dual_quats(
         skinning_kernels.convert_skin_dual_quats_kernel,
         count,
         inputs=[joint_skin, RIGID_TOLERANCE],
-        outputs=[out.real, out.dual, out.stretch, out.rigid],
+        outputs=[out.real, out.dual, out.stretch, out.rigid, out.packed],
         device=joint_skin.device,
     )
     return out
@@ -198,6 +228,7 @@ def launch_skin(
     normals: bool = False,
     dual_quats: DualQuatBuffers | None = None,
     rigid: bool = False,
+    aligned: bool = False,
 ) -> None:
     """Launch the skinning kernel that fits the inputs; no checks, no allocation (per frame).
 
@@ -212,38 +243,34 @@ def launch_skin(
         dual_quats: For DQS: buffers filled by :func:`convert_skin_dual_quats` from
             ``joint_skin``.
         rigid: For DQS points: every skinning matrix is rigid, so the stretch is skipped.
+        aligned: For four-influence DQS points: :meth:`DualQuatBuffers.aligned` holds, so the
+            pivot search is skipped.
     """
     packed = _is_packed(joint_indices)
     k = skinning_kernels
+    dq = dual_quats
     if method == "lbs":
         if normals:
             kernel = k.skin_normals_lbs4_kernel if packed else k.skin_normals_lbs_kernel
         else:
             kernel = k.skin_points_lbs4_kernel if packed else k.skin_points_lbs_kernel
         inputs = [values, joint_indices, joint_weights, joint_skin]
-    elif normals:
-        kernel = k.skin_normals_dqs4_kernel if packed else k.skin_normals_dqs_kernel
-        inputs = [
-            values,
-            joint_indices,
-            joint_weights,
-            dual_quats.real,
-            dual_quats.dual,
-            dual_quats.stretch,
-        ]
-    elif rigid:
-        kernel = k.skin_points_dqs_rigid4_kernel if packed else k.skin_points_dqs_rigid_kernel
-        inputs = [values, joint_indices, joint_weights, dual_quats.real, dual_quats.dual]
+    elif packed:
+        if normals:
+            kernel = k.skin_normals_dqs4_kernel
+            inputs = [values, joint_indices, joint_weights, dq.packed, dq.stretch]
+        elif rigid:
+            kernel = k.skin_points_dqs_rigid4_kernel
+            inputs = [values, joint_indices, joint_weights, dq.packed, int(aligned)]
+        else:
+            kernel = k.skin_points_dqs4_kernel
+            inputs = [values, joint_indices, joint_weights, dq.packed, dq.stretch, int(aligned)]
+    elif rigid and not normals:
+        kernel = k.skin_points_dqs_rigid_kernel
+        inputs = [values, joint_indices, joint_weights, dq.real, dq.dual]
     else:
-        kernel = k.skin_points_dqs4_kernel if packed else k.skin_points_dqs_kernel
-        inputs = [
-            values,
-            joint_indices,
-            joint_weights,
-            dual_quats.real,
-            dual_quats.dual,
-            dual_quats.stretch,
-        ]
+        kernel = k.skin_normals_dqs_kernel if normals else k.skin_points_dqs_kernel
+        inputs = [values, joint_indices, joint_weights, dq.real, dq.dual, dq.stretch]
     launch_elements(kernel, values.shape[0], inputs=inputs, outputs=[out], device=values.device)
 
 
@@ -263,12 +290,14 @@ def _skin(
     _check_influences(values, joint_indices, joint_weights)
     if out is None:
         out = wp.empty_like(values)
+    aligned = False
+    indices, weights = influence_views(joint_indices, joint_weights)
     if method == "dqs":
         if dual_quats is None:
             dual_quats = convert_skin_dual_quats(joint_skin)
         if rigid is None and not normals:
             rigid = dual_quats.all_rigid()
-    indices, weights = influence_views(joint_indices, joint_weights)
+        aligned = _is_packed(indices) and not normals and dual_quats.aligned()
     launch_skin(
         values,
         indices,
@@ -279,6 +308,7 @@ def _skin(
         normals=normals,
         dual_quats=dual_quats,
         rigid=bool(rigid),
+        aligned=aligned,
     )
     return out
 

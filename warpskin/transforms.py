@@ -27,6 +27,8 @@ __all__ = [
     "quat_slerp",
     "transform_points",
     "is_rotation",
+    "align_quat_signs",
+    "quat_sign_continuous",
 ]
 
 
@@ -205,3 +207,38 @@ def is_rotation(m, tol: float = 1e-6) -> bool:
     """Whether ``m[:3, :3]`` is a rotation: ``‖MᵀM − I‖ ≤ tol`` and ``det M = 1 ± tol``."""
     r = np.asarray(m, dtype=np.float64)[:3, :3]
     return bool(np.linalg.norm(r.T @ r - np.eye(3)) <= tol and abs(np.linalg.det(r) - 1) <= tol)
+
+
+def align_quat_signs(quats, reference) -> np.ndarray:
+    """Flip each quaternion onto the hemisphere of its reference (``q`` and ``−q`` are one rotation).
+
+    Used to keep sampled rotations continuous from frame to frame, so interpolating viewers
+    (and USD's own slerp between time samples) take the short way.
+
+    Args:
+        quats: ``(..., 4)`` quaternions ``(x, y, z, w)``.
+        reference: ``(..., 4)`` quaternions of the same shape (e.g. the previous frame's).
+
+    Returns:
+        ``(..., 4)`` float64 copy of ``quats`` with ``dot(q, reference) ≥ 0`` for every row.
+    """
+    q = np.array(quats, dtype=np.float64)
+    flip = np.einsum("...k,...k->...", q, np.asarray(reference, dtype=np.float64)) < 0
+    q[flip] = -q[flip]
+    return q
+
+
+def quat_sign_continuous(quats) -> np.ndarray:
+    """Make a sequence of quaternions sign-continuous along axis 0.
+
+    Args:
+        quats: ``(F, ..., 4)`` quaternions, frame first.
+
+    Returns:
+        ``(F, ..., 4)`` float64 copy where every frame is :func:`align_quat_signs`-ed to the
+        frame before it.
+    """
+    q = np.array(quats, dtype=np.float64)
+    for f in range(1, q.shape[0]):
+        q[f] = align_quat_signs(q[f], q[f - 1])
+    return q

@@ -36,6 +36,7 @@ from ..skinning import (
     influence_views,
     launch_skin,
     matrices_are_rigid,
+    quats_aligned,
 )
 from ..timeline import FrameTime
 from ..weights import SkinWeights, compute_skin_weights
@@ -102,7 +103,9 @@ class Skinning(Deformer):
             self._joint_indices, self._joint_weights
         )
         self._bind_rigid = matrices_are_rigid(self.skeleton.inverse_bind)
-        self._rigid_view = self._dual_quats.rigid.numpy() if self.device.is_cpu else None
+        cpu = self.device.is_cpu
+        self._rigid_view = self._dual_quats.rigid.numpy() if cpu else None
+        self._real_view = self._dual_quats.real.numpy() if cpu else None
         #: Whether the last :meth:`apply` with DQS ran the rigid (no stretch) kernel.
         self.last_rigid: bool | None = None
         self._local64 = np.empty((count, 4, 4))
@@ -140,17 +143,20 @@ class Skinning(Deformer):
         self.pose(time)
         skin = self.device_skeleton.skin
         dq = None
-        rigid = False
+        rigid = aligned = False
         if self.method == "dqs":
             dq = self._dual_quats
             launch_elements(
                 skinning_kernels.convert_skin_dual_quats_kernel,
                 self.skeleton.joint_count,
                 inputs=[skin, RIGID_TOLERANCE],
-                outputs=[dq.real, dq.dual, dq.stretch, dq.rigid],
+                outputs=[dq.real, dq.dual, dq.stretch, dq.rigid, dq.packed],
                 device=self.device,
             )
             rigid = self.last_rigid = self._skin_is_rigid()
+            # On the CPU the pivot search is skipped when no joint can be flipped (host check
+            # of the J quaternions in place); on CUDA it always runs (no device → host copy).
+            aligned = self._real_view is not None and quats_aligned(self._real_view)
         launch_skin(
             points_in,
             self._indices_view,
@@ -160,6 +166,7 @@ class Skinning(Deformer):
             method=self.method,
             dual_quats=dq,
             rigid=rigid,
+            aligned=aligned,
         )
 
     def joint_positions(self, time: FrameTime) -> np.ndarray:
