@@ -37,8 +37,22 @@ def rng() -> np.random.Generator:
 
 
 def shared_mesh(name: str) -> Path:
-    """Path of a mesh in ``../shared/data/meshes``; skips the test when the folder is absent."""
+    """Path of a mesh in ``../shared/data/meshes``.
+
+    A checkout without the shared data folder beside it skips these tests with the reason; CI
+    (``CI`` set) always has it, so there a missing file fails the test instead.
+    """
     path = SHARED_MESHES / name
     if not path.exists():
-        pytest.skip(f"shared data not available: {path}")
+        require_shared_data()
     return path
+
+
+def require_shared_data() -> None:
+    """Skip (locally) or fail (in CI) when ``../shared/data/meshes`` is not there."""
+    if SHARED_MESHES.exists() and any(SHARED_MESHES.iterdir()):
+        return
+    message = f"shared data not available: {SHARED_MESHES}"
+    if os.environ.get("CI"):
+        pytest.fail(message + " (CI must run with shared/ beside the checkout)")
+    pytest.skip(message)

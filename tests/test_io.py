@@ -8,7 +8,7 @@ import warnings
 
 import numpy as np
 import pytest
-from conftest import PROJECT_DATA, SHARED_MESHES, shared_mesh
+from conftest import PROJECT_DATA, SHARED_MESHES, require_shared_data, shared_mesh
 
 from warpskin import Mesh, MeshError, MeshWarning
 from warpskin.errors import OutputError
@@ -50,8 +50,7 @@ OFF_FILES = [
 
 
 def test_every_shared_mesh_is_covered():
-    if not SHARED_MESHES.exists():
-        pytest.skip("shared data not available")
+    require_shared_data()
     names = {p.name for p in SHARED_MESHES.iterdir()}
     assert names == set(OFF_FILES) | {"dragon_100k.ply", "pig_cartoon.stl"}
 
