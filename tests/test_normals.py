@@ -9,11 +9,14 @@ import trimesh
 import warp as wp
 
 from warpskin.errors import MeshError, MeshWarning
+from warpskin.launch import cpu_thread_count, set_cpu_thread_count
 from warpskin.mesh import Mesh
 from warpskin.normals import (
+    build_vertex_fans,
     compute_face_normals,
     compute_vertex_normals,
     launch_vertex_normals,
+    vertex_fans,
     vertex_normals,
 )
 
@@ -154,3 +157,114 @@ def test_split_cpu_launch_is_bit_identical():
         single = vertex_normals(mesh, weighting="angle", device="cpu")
     np.testing.assert_array_equal(split, single)
     np.testing.assert_array_equal(first, single)
+
+
+def decoded_fans(fans):
+    """Readable decoder: the ``(i, j, k)`` faces of each vertex's fan encoding."""
+    offsets, corners = fans.offsets.numpy(), fans.corners.numpy()
+    faces = []
+    for i in range(offsets.shape[0] - 1):
+        previous = None
+        for corner in corners[offsets[i]:offsets[i + 1]]:
+            if corner < 0:
+                previous = -corner - 1
+            else:
+                assert previous is not None, f"vertex {i}: a face before any fan start"
+                faces.append((i, int(previous), int(corner)))
+                previous = corner
+    return sorted(faces)
+
+
+def star_corner_faces(faces):
+    """Each face rotated to start at each of its distinct corners (first occurrence)."""
+    rotated = []
+    for face in np.asarray(faces).tolist():
+        for vertex in dict.fromkeys(face):
+            c = face.index(vertex)
+            rotated.append((vertex, face[(c + 1) % 3], face[(c + 2) % 3]))
+    return sorted(rotated)
+
+
+@pytest.fixture
+def awkward():
+    """Open strip, a bowtie (two fans at vertex 4), a degenerate face, an isolated vertex."""
+    points = [[0, 0, 0], [1, 0, 0], [2, 0, 0], [0, 1, 0], [1, 1, 0.3], [2, 1, 0],
+              [0, 2, 0.2], [1, 2, 0], [2, 2, 0.1], [1.5, 1.5, 1.0], [9, 9, 9]]
+    faces = [[0, 1, 4], [0, 4, 3], [1, 2, 5], [1, 5, 4],  # strip around vertex 4
+             [4, 7, 6], [4, 8, 7],  # a second fan at 4 that shares no edge with the first
+             [4, 9, 8], [9, 9, 5]]  # and a degenerate face (repeated corner)
+    return Mesh(points, faces)
+
+
+def test_fans_encode_every_star_face_once(device, awkward, bumpy):
+    for mesh in (awkward, bumpy):
+        fans = build_vertex_fans(mesh.to_device(device))
+        assert decoded_fans(fans) == star_corner_faces(mesh.faces)
+    offsets = build_vertex_fans(awkward.to_device(device)).offsets.numpy()
+    assert offsets[5] - offsets[4] == 6 + 2  # vertex 4: two open fans, each started at its end
+
+
+def test_closed_manifold_fans_take_one_start_per_vertex(device, bumpy):
+    fans = build_vertex_fans(bumpy.to_device(device))
+    corners = fans.corners.numpy()
+    offsets = fans.offsets.numpy()
+    assert np.count_nonzero(corners < 0) == bumpy.vertex_count
+    np.testing.assert_array_equal(corners[offsets[:-1]] < 0, True)  # each starts its fan
+    assert corners.shape[0] == 3 * bumpy.face_count + bumpy.vertex_count
+
+
+@pytest.mark.parametrize("weighting", ["uniform", "area", "angle"])
+def test_open_and_non_manifold_normals_match_reference(device, awkward, weighting):
+    with pytest.warns(MeshWarning, match="1 isolated"):
+        got = vertex_normals(awkward, weighting=weighting, device=device)
+    expected = reference_vertex_normals(awkward.points, awkward.faces, weighting)
+    np.testing.assert_allclose(got, expected, atol=1e-6)
+    np.testing.assert_array_equal(got[10], 0.0)
+
+
+def test_fans_are_cached_per_device_mesh_and_frames_allocate_nothing(bumpy, monkeypatch):
+    import gc
+    import weakref
+
+    device_mesh = bumpy.to_device("cpu")
+    out = wp.empty(bumpy.vertex_count, dtype=wp.vec3, device="cpu")
+    launch_vertex_normals(device_mesh, device_mesh.points, out)  # builds the fans once
+    fans = vertex_fans(device_mesh)
+    assert vertex_fans(device_mesh) is fans
+    allocations = []
+    original = wp.array._init_new
+    monkeypatch.setattr(wp.array, "_init_new",
+                        lambda self, *a, **k: allocations.append(1) or original(self, *a, **k))
+    for weighting in ("uniform", "area", "angle"):
+        launch_vertex_normals(device_mesh, device_mesh.points, out, weighting=weighting)
+    monkeypatch.undo()
+    assert allocations == []
+    np.testing.assert_allclose(out.numpy(), reference_vertex_normals(bumpy.points, bumpy.faces,
+                                                                      "angle"), atol=1e-5)
+    other = Mesh(bumpy.points, bumpy.faces).to_device("cpu")  # a new device mesh, new fans
+    assert vertex_fans(other) is not fans
+    alive = weakref.ref(vertex_fans(other))
+    del other
+    gc.collect()
+    assert alive() is None  # freed with its device mesh
+
+
+@pytest.mark.parametrize("weighting", ["uniform", "area", "angle"])
+def test_one_and_two_cpu_threads_are_bit_identical(rng, weighting):
+    sphere = trimesh.creation.icosphere(6, radius=1.0)  # 40962 vertices: launches are split
+    points = sphere.vertices * (1 + 0.05 * rng.standard_normal((len(sphere.vertices), 1)))
+    mesh = Mesh(points, sphere.faces)
+    before = cpu_thread_count()
+    try:
+        set_cpu_thread_count(1)
+        one = vertex_normals(mesh, weighting=weighting, device="cpu")
+        fans_one = build_vertex_fans(mesh.to_device("cpu")).corners.numpy()
+        set_cpu_thread_count(2)
+        two = vertex_normals(mesh, weighting=weighting, device="cpu")
+        fans_two = build_vertex_fans(mesh.to_device("cpu")).corners.numpy()
+    finally:
+        set_cpu_thread_count(before)
+    np.testing.assert_array_equal(one, two)
+    np.testing.assert_array_equal(fans_one, fans_two)
+    np.testing.assert_allclose(two, reference_vertex_normals(points, sphere.faces, weighting),
+                               atol=1e-5)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from conftest import PROJECT_DATA
 from pxr import Gf, Usd, UsdGeom
+from scipy.spatial.transform import Rotation
 
 from warpskin import Mesh
 from warpskin.deform.base import Deformer
@@ -14,15 +15,28 @@ from warpskin.deform.rigid import Rotate
 from warpskin.errors import OutputError
 from warpskin.scene import Scene
 from warpskin.timeline import Timeline
-from warpskin.transforms import axis_angle_matrix, rotation_about, transform_points
 from warpskin.usd import bake_scene, gf_matrix, gf_matrix_array
 
 FRAMES = 4
 FPS = 30.0
 
 
+def rotation_matrix(axis, angle: float) -> np.ndarray:
+    """(3, 3) rotation by ``angle`` radians about ``axis`` (scipy, independent of warpskin)."""
+    u = np.asarray(axis, dtype=np.float64)
+    return Rotation.from_rotvec(angle * u / np.linalg.norm(u)).as_matrix()
+
+
+def about(pivot, axis, angle: float) -> np.ndarray:
+    """(4, 4) column-vector matrix of x ↦ R (x − pivot) + pivot."""
+    m = np.eye(4)
+    m[:3, :3] = rotation_matrix(axis, angle)
+    m[:3, 3] = np.asarray(pivot, float) - m[:3, :3] @ np.asarray(pivot, float)
+    return m
+
+
 def spin_reference(points: np.ndarray, t: float) -> np.ndarray:
-    return points @ axis_angle_matrix((0, 1, 0), np.pi * t).T
+    return points @ rotation_matrix((0, 1, 0), np.pi * t).T
 
 
 def area_normals(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -88,7 +102,7 @@ def test_point_cache_layout_and_samples(tmp_path, sphere, ext):
 
 
 def test_placement_goes_on_the_prim_not_the_points(tmp_path, sphere):
-    placement = rotation_about((1.0, 2.0, 3.0), (0.0, 0.0, 1.0), 0.5)
+    placement = about((1.0, 2.0, 3.0), (0.0, 0.0, 1.0), 0.5)
     placement[:3, 3] += (4.0, 0.0, 0.0)
     path = tmp_path / "placed.usda"
     bake_scene(spin_scene(sphere, transform=placement), path, device="cpu")
@@ -98,11 +112,11 @@ def test_placement_goes_on_the_prim_not_the_points(tmp_path, sphere):
     world = UsdGeom.Xformable(mesh).ComputeLocalToWorldTransform(Usd.TimeCode(0))
     p = sphere.points[7]
     moved = np.array(world.Transform(Gf.Vec3d(*p.tolist())))
-    np.testing.assert_allclose(moved, transform_points(placement, p[None])[0], atol=1e-9)
+    np.testing.assert_allclose(moved, placement[:3, :3] @ p + placement[:3, 3], atol=1e-9)
 
 
 def test_matrix_conversion_transposes_once():
-    m = rotation_about((0.3, -0.2, 0.5), (1.0, 2.0, 0.5), 1.1)
+    m = about((0.3, -0.2, 0.5), (1.0, 2.0, 0.5), 1.1)
     gm = gf_matrix(m)
     p = np.array([0.7, -1.3, 2.0])
     np.testing.assert_allclose(np.array(gm.Transform(Gf.Vec3d(*p))), m[:3, :3] @ p + m[:3, 3],
@@ -135,6 +149,32 @@ def test_influence_sphere_helper_is_time_sampled(tmp_path, sphere):
         np.testing.assert_allclose(np.array(local.ExtractTranslation()), center(t), atol=1e-12)
         np.testing.assert_allclose(np.asarray(helper.GetExtentAttr().Get(frame)),
                                    [[-radius(t)] * 3, [radius(t)] * 3], atol=1e-6)
+
+
+def boundary_edge_count(faces: np.ndarray) -> int:
+    """Edges used by exactly one triangle, counted with plain numpy."""
+    edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    _, counts = np.unique(edges, axis=0, return_counts=True)
+    return int(np.count_nonzero(counts == 1))
+
+
+def test_open_meshes_are_double_sided_closed_ones_are_not(tmp_path, sphere):
+    pig = Mesh.load(PROJECT_DATA / "pig.off")
+    strip = Mesh(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], float),
+                 np.array([[0, 1, 2], [2, 1, 3]]))
+    assert boundary_edge_count(pig.faces) == 55 and boundary_edge_count(strip.faces) == 4
+    assert boundary_edge_count(sphere.faces) == 0
+    scene = Scene("sides", timeline=Timeline(2, FPS))
+    for mesh, name in ((pig, "pig"), (strip, "strip"), (sphere, "ball")):
+        scene.add(mesh, deformers=[Rotate(lambda t: t, (0, 1, 0))], name=name)
+    path = tmp_path / "sides.usda"
+    bake_scene(scene, path, device="cpu")
+    stage = Usd.Stage.Open(str(path))
+    sided = {name: UsdGeom.Mesh(stage.GetPrimAtPath(f"/sides/{name}/mesh")).GetDoubleSidedAttr()
+             for name in ("pig", "strip", "ball")}
+    assert all(attr.HasAuthoredValue() for attr in sided.values())
+    assert {name: attr.Get() for name, attr in sided.items()} == {
+        "pig": True, "strip": True, "ball": False}
 
 
 class FailAt(Deformer):

@@ -112,13 +112,15 @@ def linearity_analysis() -> None:
     print("linearity of y = x + λ n(x)")
     print(f"  |y(2x) − 2y(x)|max = {np.abs(y(2 * x) - 2 * y(x)).max():.4f} (= λ = {lam})")
     print(f"  |y(x+x') − y(x) − y(x')|max = {np.abs(y(x + other) - y(x) - y(other)).max():.4f}")
-    print(f"  |y(x+c) − y(x) − c|max = {np.abs(y(x + [3.0, -1, 2]) - y(x) - [3.0, -1, 2]).max():.1e}")
+    shift = [3.0, -1, 2]
+    print(f"  |y(x+c) − y(x) − c|max = {np.abs(y(x + shift) - y(x) - shift).max():.1e}")
     mid = 0.5 * (y(x, 0.1) + y(x, 0.3))
     print(f"  |y_λ=0.2 − (y_λ=0.1 + y_λ=0.3)/2|max = {np.abs(y(x, 0.2) - mid).max():.1e}")
     radius = np.linalg.norm(x, axis=1)
     for distance in (0.1, -0.1):
         r = np.linalg.norm(y(x, distance), axis=1)
-        print(f"  noise (std of radius) {radius.std():.4f} -> {r.std():.4f} after offset {distance:+}")
+        print(f"  noise (std of radius) {radius.std():.4f} -> {r.std():.4f} "
+              f"after offset {distance:+}")
 
 
 def main() -> None:

@@ -25,7 +25,8 @@ SPLIT_THRESHOLD = 16384
 _state = threading.local()
 _pool: ThreadPoolExecutor | None = None
 _pool_lock = threading.Lock()
-_cpu_threads = max(1, min(os.cpu_count() or 1, int(os.environ.get("WARPSKIN_CPU_THREADS", "0")) or 64))
+_cpu_threads = int(os.environ.get("WARPSKIN_CPU_THREADS", "0")) or (os.cpu_count() or 1)
+_cpu_threads = max(1, min(_cpu_threads, 64))
 _loaded: set[tuple[int, str]] = set()
 
 

@@ -7,7 +7,8 @@ vertex (or authored per-corner) normals interpolated at the hit, a key and a fil
 to the camera, and ``displayColor`` when present (grey otherwise).
 
 The camera is fixed for a whole animation: a perspective 3/4 view from the front-right-above
-that frames the union of every frame's bounds (:func:`frame_camera`).
+fitted to the convex-hull vertices of every frame's points and aimed at the middle of their
+image (:func:`frame_camera`, :func:`framing_points`), so the mesh fills the picture.
 """
 
 from __future__ import annotations
@@ -31,8 +32,8 @@ __all__ = [
     "Camera",
     "MeshRenderer",
     "frame_camera",
+    "framing_points",
     "render_frames",
-    "compute_vertex_normals",
     "contact_sheet",
     "sheet_size",
     "write_gif",
@@ -55,6 +56,8 @@ LABEL_BACKGROUND = (250, 250, 248)
 #: Frames a contact sheet / a GIF shows when none are asked for.
 DEFAULT_SHEET_FRAMES = 9
 DEFAULT_GIF_FRAMES = 100
+#: Fewer points than this are fitted as they are, without a convex hull.
+_HULL_MIN_POINTS = 16
 #: Tile (contact sheet) or frame (GIF) size of :func:`preview_usd`, pixels (width, height).
 DEFAULT_PREVIEW_SIZE = (320, 320)
 _ROW_STRIDE = 8
@@ -101,6 +104,28 @@ class Camera:
         return 0.5 * height / math.tan(math.radians(self.fov_y) / 2.0)
 
 
+def _view_basis(up_axis: str, azimuth: float, elevation: float):
+    """World ``up``, unit ``direction`` (target → eye), image ``side`` and image ``up``."""
+    axis = up_axis.upper() if isinstance(up_axis, str) else up_axis
+    if axis == "Y":
+        up, front = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
+    elif axis == "Z":
+        up, front = np.array([0.0, 0.0, 1.0]), np.array([0.0, -1.0, 0.0])
+    else:
+        raise PreviewError(f"up axis must be 'Y' or 'Z', got {up_axis!r}")
+    right = np.cross(up, front)  # +X for both conventions
+    az, el = math.radians(azimuth), math.radians(elevation)
+    direction = math.cos(el) * (math.sin(az) * right + math.cos(az) * front) + math.sin(el) * up
+    side = np.cross(-direction, up)
+    side /= np.linalg.norm(side)
+    return up, direction, side, np.cross(side, -direction)
+
+
+#: Re-aiming passes of :func:`frame_camera` when it fits points (each shifts the target to
+#: the middle of the points' image extent, then refits the distance).
+_AIM_PASSES = 4
+
+
 def frame_camera(
     bounds: np.ndarray,
     up_axis: str = "Y",
@@ -110,11 +135,17 @@ def frame_camera(
     azimuth: float = 35.0,
     elevation: float = 25.0,
     margin: float = 1.06,
+    points: np.ndarray | None = None,
 ) -> Camera:
-    """A 3/4 view from the front-right-above that sees all of ``bounds``.
+    """A 3/4 view from the front-right-above that sees all of ``bounds`` (or of ``points``).
 
-    The camera looks at the box centre from the closest distance at which all eight box
-    corners, spread by ``margin``, lie inside the field of view.
+    The camera sits at the closest distance, along a fixed viewing direction, at which every
+    fitted point, spread by ``margin`` about the image centre, lies inside the field of view.
+    Without ``points`` the fitted points are the eight box corners and the camera looks at
+    the box centre. With ``points`` (e.g. the convex-hull vertices of every frame of an
+    animation, see :func:`framing_points`) those are fitted instead, and the target is moved,
+    in the image plane, to the middle of the points' image extent (a few fixed-point passes),
+    so the mesh itself, not its box, fills the picture.
 
     Args:
         bounds: ``(2, 3)`` minimum and maximum corner (metres).
@@ -123,46 +154,100 @@ def frame_camera(
         fov_y: Vertical field of view, degrees.
         azimuth: Degrees from the front toward the right (+X).
         elevation: Degrees above the horizontal plane.
-        margin: Extra room around the box's image (1: the outermost corner touches the border).
+        margin: Extra room around the image (1: the outermost point touches the border).
+        points: Optional ``(N, 3)`` points to fit instead of the box corners (metres).
+
+    Raises:
+        PreviewError: For bounds or points that are not finite arrays of the right shape, or
+            an unknown up axis.
     """
     bounds = np.asarray(bounds, dtype=np.float64)
     if bounds.shape != (2, 3) or not np.isfinite(bounds).all():
         raise PreviewError(f"bounds must be a finite (2, 3) array, got shape {bounds.shape}")
-    axis = up_axis.upper()
-    if axis == "Y":
-        up, front = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
-    elif axis == "Z":
-        up, front = np.array([0.0, 0.0, 1.0]), np.array([0.0, -1.0, 0.0])
-    else:
-        raise PreviewError(f"up axis must be 'Y' or 'Z', got {up_axis!r}")
-    right = np.cross(up, front)  # +X for both conventions
-    centre = bounds.mean(axis=0)
-    az, el = math.radians(azimuth), math.radians(elevation)
-    direction = math.cos(el) * (math.sin(az) * right + math.cos(az) * front) + math.sin(el) * up
+    up, direction, side, image_up = _view_basis(up_axis, azimuth, elevation)
     forward = -direction
-    side = np.cross(forward, up)
-    side /= np.linalg.norm(side)
-    image_up = np.cross(side, forward)
+    centre = bounds.mean(axis=0)
+    extent = float(np.linalg.norm(bounds[1] - bounds[0]))
+    if points is None:
+        fitted = np.array([[bounds[i, 0], bounds[j, 1], bounds[k, 2]]
+                           for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+    else:
+        fitted = np.asarray(points, dtype=np.float64)
+        if fitted.ndim != 2 or fitted.shape[1] != 3 or fitted.shape[0] == 0:
+            raise PreviewError(f"points must be a non-empty (N, 3) array, got {fitted.shape}")
+        if not np.isfinite(fitted).all():
+            bad = int(np.argmin(np.isfinite(fitted).all(axis=1)))
+            raise PreviewError(f"point {bad} is not finite: {fitted[bad].tolist()}")
+    if extent == 0.0:
+        return Camera(tuple(centre + direction), tuple(centre), tuple(up), fov_y)
     tan_y = math.tan(math.radians(fov_y) / 2.0)
     tan_x = aspect * tan_y
-    corners = np.array([[bounds[i, 0], bounds[j, 1], bounds[k, 2]]
-                        for i in (0, 1) for j in (0, 1) for k in (0, 1)]) - centre
-    x, y, z = corners @ side, corners @ image_up, corners @ forward
-    # Corner at depth d + z must satisfy |x| <= tan_x (d + z) and |y| <= tan_y (d + z).
-    distance = float(np.max(np.maximum(margin * np.abs(x) / tan_x, margin * np.abs(y) / tan_y) - z))
-    extent = float(np.linalg.norm(bounds[1] - bounds[0]))
-    distance = max(distance, float(np.max(-z)) + 1e-3 * extent, 1e-6)
-    if extent == 0.0:
-        distance = 1.0
-    eye = centre + distance * direction
-    return Camera(tuple(eye), tuple(centre), tuple(up), fov_y)
+
+    def fit(target):
+        q = fitted - target
+        x, y, z = q @ side, q @ image_up, q @ forward
+        # A point at depth d + z is inside when |x| <= tan_x (d + z) and |y| <= tan_y (d + z).
+        d = float(np.max(np.maximum(margin * np.abs(x) / tan_x, margin * np.abs(y) / tan_y) - z))
+        return max(d, float(np.max(-z)) + 1e-3 * extent), x, y, z
+
+    if points is not None:
+        for _ in range(_AIM_PASSES):
+            d, x, y, z = fit(centre)
+            u, v = x / (d + z), y / (d + z)  # image-plane tangents seen from the eye
+            centre = centre + d * (0.5 * (u.min() + u.max()) * side
+                                   + 0.5 * (v.min() + v.max()) * image_up)
+    distance = fit(centre)[0]
+    return Camera(tuple(centre + distance * direction), tuple(centre), tuple(up), fov_y)
+
+
+def _hull_points(points: np.ndarray) -> np.ndarray:
+    """The vertices of the convex hull of ``(N, 3)`` points (all of them when there is none).
+
+    Framing is a convex constraint (a point set is inside a view frustum exactly when its
+    hull is), so these suffice for :func:`frame_camera`. Meshes of fewer than
+    :data:`_HULL_MIN_POINTS` points and flat or degenerate ones (qhull fails) return every
+    point.
+
+    Args:
+        points: ``(N, 3)`` positions.
+
+    Returns:
+        ``(H, 3)`` float64 subset of ``points``.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    if points.shape[0] < _HULL_MIN_POINTS:
+        return points
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        return points[ConvexHull(points).vertices]
+    except (QhullError, ValueError):
+        return points
+
+
+def framing_points(frames: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds and hull vertices of every frame of an animation, for :func:`frame_camera`.
+
+    Args:
+        frames: ``T`` arrays of ``(V_t, 3)`` world positions.
+
+    Returns:
+        ``(bounds, points)``: ``(2, 3)`` union box and ``(N, 3)`` union of the frames'
+        :func:`_hull_points`.
+    """
+    points = np.concatenate([_hull_points(p) for p in frames])
+    return np.stack([points.min(axis=0), points.max(axis=0)]), points
 
 
 # -- rendering ------------------------------------------------------------------------------
 
 
-def compute_vertex_normals(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Area-weighted vertex normals (unit; zero for unreferenced vertices).
+def _host_vertex_normals(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area-weighted vertex normals on the host (unit; zero for unreferenced vertices).
+
+    Previews shade meshes of any topology straight from USD prims or caller arrays (no
+    :class:`~warpskin.mesh.Mesh`, no adjacency), per prim, and mix them with authored normals
+    in one host buffer; :mod:`warpskin.normals` is the device implementation for meshes.
 
     Args:
         points: ``(V, 3)`` positions.
@@ -275,8 +360,12 @@ class MeshRenderer:
         faces = np.asarray(faces)
         if faces.ndim != 2 or faces.shape[1] != 3 or faces.shape[0] == 0:
             raise PreviewError(f"faces must be a non-empty (F, 3) array, got shape {faces.shape}")
-        if faces.min() < 0 or faces.max() >= vertex_count:
-            raise PreviewError(f"face vertex index out of range [0, {vertex_count})")
+        bad = (faces < 0) | (faces >= vertex_count)
+        if bad.any():
+            face = int(np.argmax(bad.any(axis=1)))
+            value = int(faces[face][bad[face]][0])
+            raise PreviewError(f"face {face} has vertex index {value}, out of range "
+                               f"[0, {vertex_count})")
         self.device = wp.get_device(device)
         self.size = _checked_size(size)
         if int(supersample) != supersample or not 1 <= supersample <= 8:
@@ -333,7 +422,7 @@ class MeshRenderer:
             bad = int(np.argmin(np.isfinite(points).all(axis=1)))
             raise PreviewError(f"point {bad} is not finite: {points[bad].tolist()}")
         if normals is None:
-            normals = compute_vertex_normals(points, self.faces)
+            normals = _host_vertex_normals(points, self.faces)
         normals = np.asarray(normals, dtype=np.float32)
         needed = self._normals_needed
         if normals.ndim != 2 or normals.shape[1] != 3 or normals.shape[0] < needed:
@@ -385,7 +474,8 @@ def render_frames(
         normals: Optional ``T`` arrays of ``(V, 3)`` vertex normals; computed when None.
         colors: Linear RGB: ``(3,)`` or ``(V, 3)`` per vertex; grey when None.
         size: Image ``(width, height)`` in pixels.
-        camera: Defaults to :func:`frame_camera` of the union of all frames' bounds (Y up).
+        camera: Defaults to :func:`frame_camera` fitted to the convex-hull vertices of every
+            frame (:func:`framing_points`, Y up).
         supersample: Rays per pixel along each axis (see :class:`MeshRenderer`).
         device: Warp device; Warp's default when None.
 
@@ -399,17 +489,12 @@ def render_frames(
         raise PreviewError(f"got {len(normals)} normal arrays for {len(frames)} frames")
     size = _checked_size(size)
     if camera is None:
-        camera = frame_camera(_union_bounds(frames), "Y", aspect=size[0] / size[1])
+        bounds, hull = framing_points(frames)
+        camera = frame_camera(bounds, "Y", aspect=size[0] / size[1], points=hull)
     renderer = MeshRenderer(faces, frames[0].shape[0], camera=camera, size=size, colors=colors,
                             supersample=supersample, device=device)
     return [renderer.render(p, None if normals is None else normals[k])
             for k, p in enumerate(frames)]
-
-
-def _union_bounds(frames: Sequence[np.ndarray]) -> np.ndarray:
-    lo = np.min([p.min(axis=0) for p in frames], axis=0)
-    hi = np.max([p.max(axis=0) for p in frames], axis=0)
-    return np.stack([lo, hi])
 
 
 # -- contact sheets and GIFs ----------------------------------------------------------------
@@ -580,8 +665,9 @@ def preview_usd(
     All visible mesh prims of purpose ``default``/``render`` are drawn with their world
     transforms, authored normals (computed from the points when absent) and ``displayColor``
     (read at the first frame); UsdSkel-skinned meshes are posed by OpenUSD's skinning (point
-    caches and UsdSkel rigs both preview as they play). The camera frames the union of all
-    prims' world bounds over the whole time range, so nothing leaves the picture.
+    caches and UsdSkel rigs both preview as they play). The camera is fitted to the world
+    points of all prims at every whole time code in range (their convex hulls), so nothing
+    leaves the picture and the mesh fills it.
 
     Args:
         path: A ``.usd``, ``.usda`` or ``.usdc`` file (e.g. a baked point cache).
@@ -639,8 +725,9 @@ def preview_usd(
         sources.append(_PrimSource(prim, topology, mode, index, count, skinned))
 
     faces, normal_index, colors, color_index = _merge_static(sources, times[0])
-    bounds = _animation_bounds(sources, skinning, start, end, times, str(path))
-    camera = frame_camera(bounds, usd.stage_up_axis(stage), aspect=size[0] / size[1])
+    bounds, hull = _animation_framing(sources, skinning, start, end, times)
+    camera = frame_camera(bounds, usd.stage_up_axis(stage), aspect=size[0] / size[1],
+                          points=hull)
     vertex_count = sum(s.topology.point_count for s in sources)
     renderer = MeshRenderer(faces, vertex_count, camera=camera, size=size, colors=colors,
                             color_corner_index=color_index, normal_corner_index=normal_index,
@@ -695,27 +782,35 @@ def _merge_static(sources, time):
             np.concatenate(color_index) if any_color else None)
 
 
-def _animation_bounds(sources, skinning, start, end, times, source) -> np.ndarray:
-    """Union of the prims' world bounds over every whole time code in range and ``times``."""
+def _animation_framing(sources, skinning, start, end, times):
+    """:func:`framing_points` of the world points at every whole time code in range and ``times``."""
     from .usd import read as usd
 
-    codes = set(np.arange(math.ceil(start), math.floor(end) + 1).tolist()) | set(times)
-    rigid = [s.prim for s in sources if not s.skinned]
-    skinned = [s.prim for s in sources if s.skinned]
-    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
-    xforms = usd.make_xform_cache()
-    for t in sorted(codes):
-        boxes = [usd.read_world_bounds(rigid, t)] if rigid else []
-        xforms.SetTime(t)
-        for prim in skinned:
-            points = skinning.world_points(prim, xforms, t)
-            boxes.append(np.stack([points.min(axis=0), points.max(axis=0)]))
-        for box in boxes:
-            if box is not None:
-                lo, hi = np.minimum(lo, box[0]), np.maximum(hi, box[1])
-    if not np.isfinite(lo).all():
-        raise usd.UsdReadError(f"{source}: meshes have empty bounds")
-    return np.stack([lo, hi])
+    codes = sorted(set(np.arange(math.ceil(start), math.floor(end) + 1).tolist()) | set(times))
+    cache = usd.make_xform_cache()
+    frames = []
+    for t in codes:
+        cache.SetTime(t)
+        frames.append(np.concatenate([_world_points(s, skinning, cache, t)[0] for s in sources]))
+    return framing_points(frames)
+
+
+def _world_points(source, skinning, cache, t):
+    """World points of one prim at time ``t`` and its local-to-world matrix (None if skinned)."""
+    from .usd import read as usd
+
+    if source.skinned:
+        world, matrix = skinning.world_points(source.prim, cache, t), None
+    else:
+        local = usd.read_points(source.prim, t)
+        matrix = usd.read_world_transform(cache, source.prim)
+        world = local @ matrix[:3, :3].T + matrix[:3, 3]
+    if world.shape[0] != source.topology.point_count:
+        raise usd.UsdReadError(
+            f"{source.topology.path}: {world.shape[0]} points at frame {_frame_text(t)}, "
+            f"{source.topology.point_count} at the first frame (topology must not change)"
+        )
+    return world, matrix
 
 
 def _frame_geometry(sources, skinning, cache, t):
@@ -724,17 +819,7 @@ def _frame_geometry(sources, skinning, cache, t):
 
     points, normals = [], []
     for s in sources:
-        if s.skinned:
-            world = skinning.world_points(s.prim, cache, t)
-        else:
-            local = usd.read_points(s.prim, t)
-            matrix = usd.read_world_transform(cache, s.prim)
-            world = local @ matrix[:3, :3].T + matrix[:3, 3]
-        if world.shape[0] != s.topology.point_count:
-            raise usd.UsdReadError(
-                f"{s.topology.path}: {world.shape[0]} points at frame {_frame_text(t)}, "
-                f"{s.topology.point_count} at the first frame (topology must not change)"
-            )
+        world, matrix = _world_points(s, skinning, cache, t)
         points.append(world)
         if s.normal_mode == "authored":
             data = usd.read_normals(s.prim, t)
@@ -748,5 +833,5 @@ def _frame_geometry(sources, skinning, cache, t):
             normal_matrix = np.linalg.inv(linear).T if invertible else linear
             normals.append(data.values[:needed] @ normal_matrix.T)
         else:
-            normals.append(compute_vertex_normals(world, s.topology.corner_vertices))
+            normals.append(_host_vertex_normals(world, s.topology.corner_vertices))
     return np.concatenate(points), np.concatenate(normals)

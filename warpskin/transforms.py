@@ -183,7 +183,9 @@ def trs_matrix(translation=(0.0, 0.0, 0.0), rotation=(0.0, 0.0, 0.0, 1.0), scale
 
 
 def decompose_trs(m) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Split ``m = T · R · S`` (no shear) into translation ``(3,)``, quaternion ``(4,)``, scale ``(3,)``.
+    """Split ``m = T · R · S`` (no shear) into translation, quaternion and scale.
+
+    Returns translation ``(3,)``, quaternion ``(4,)`` and scale ``(3,)``.
 
     A negative determinant is carried by a negative scale on x.
     """
@@ -210,7 +212,7 @@ def is_rotation(m, tol: float = 1e-6) -> bool:
 
 
 def align_quat_signs(quats, reference) -> np.ndarray:
-    """Flip each quaternion onto the hemisphere of its reference (``q`` and ``−q`` are one rotation).
+    """Flip each quaternion onto its reference's hemisphere (``q`` and ``−q``: one rotation).
 
     Used to keep sampled rotations continuous from frame to frame, so interpolating viewers
     (and USD's own slerp between time samples) take the short way.

@@ -21,4 +21,6 @@ def resolve_device(name: str):
         return wp.get_device(name)
     except (ValueError, RuntimeError):
         available = ", ".join(str(d) for d in wp.get_devices())
-        raise DeviceError(f"no Warp device {name!r} on this machine; available: {available}") from None
+        raise DeviceError(
+            f"no Warp device {name!r} on this machine; available: {available}"
+        ) from None

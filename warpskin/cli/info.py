@@ -13,7 +13,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("mesh", help="mesh file (.off, .obj, .ply, .stl, .glb)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--curvature", action="store_true",
-                        help="add Gaussian and mean curvature statistics and the total angle defect")
+                        help="add Gaussian and mean curvature statistics and the total "
+                        "angle defect")
     parser.set_defaults(func=run)
 
 

@@ -7,7 +7,7 @@ import re
 
 from ._common import resolve_device
 
-ORDER = 40
+ORDER = 30
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -25,7 +25,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     which.add_argument("--every", type=int, help="render every N-th time code")
     parser.add_argument("--size", default=None,
                         help="tile (PNG) or frame (GIF) size WxH in pixels (default 320x320)")
-    parser.add_argument("--device", default=None, help="Warp device (default: Warp's default)")
+    parser.add_argument("--device", default="cpu", help="Warp device: cpu (default) or cuda:0")
     parser.set_defaults(func=run)
 
 

@@ -1,4 +1,4 @@
-"""``warpskin smooth IN OUT``: Laplacian smoothing of a mesh file, keeping vertex order and faces."""
+"""``warpskin smooth IN OUT``: Laplacian smoothing of a mesh file (vertex order and faces kept)."""
 
 from __future__ import annotations
 

@@ -38,7 +38,6 @@ __all__ = [
     "read_world_transform",
     "corner_indices",
     "make_xform_cache",
-    "read_world_bounds",
     "SkinnedMeshes",
 ]
 
@@ -268,25 +267,6 @@ def read_world_transform(cache: UsdGeom.XformCache, prim: Usd.Prim) -> np.ndarra
 def make_xform_cache(time: float | None = None) -> UsdGeom.XformCache:
     """A ``UsdGeom.XformCache`` at ``time`` (move it with ``cache.SetTime(t)``)."""
     return UsdGeom.XformCache(_code(time))
-
-
-def read_world_bounds(prims: list[Usd.Prim], time: float) -> np.ndarray | None:
-    """``(2, 3)`` world-space axis-aligned box of ``prims`` at ``time``, None if all empty.
-
-    Uses authored ``extent`` where present (``UsdGeom.BBoxCache``), else the points; the prims'
-    purposes are not filtered again (pass the prims to count).
-    """
-    purposes = [UsdGeom.Tokens.default_, UsdGeom.Tokens.render, UsdGeom.Tokens.proxy,
-                UsdGeom.Tokens.guide]
-    cache = UsdGeom.BBoxCache(_code(time), purposes, useExtentsHint=True)
-    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
-    for prim in prims:
-        box = cache.ComputeWorldBound(prim).ComputeAlignedRange()
-        if box.IsEmpty():
-            continue
-        lo = np.minimum(lo, np.asarray(box.GetMin(), dtype=np.float64))
-        hi = np.maximum(hi, np.asarray(box.GetMax(), dtype=np.float64))
-    return np.stack([lo, hi]) if np.isfinite(lo).all() else None
 
 
 def corner_indices(topology: MeshTopology, data: PrimvarData) -> np.ndarray:

@@ -87,7 +87,8 @@ class SkelRigWriter:
         skel.CreateJointNamesAttr(Vt.TokenArray(list(skeleton.names)))
         skel.CreateBindTransformsAttr(gf_matrix_array(skeleton.bind_world))
         skel.CreateRestTransformsAttr(gf_matrix_array(skeleton.rest_local))
-        skel.CreatePurposeAttr(UsdGeom.Tokens.guide)
+        # No guide purpose on the Skeleton: some importers (older Blender) drop guide prims and
+        # would lose the armature. Only the bone curves under ``helpers`` are guides.
 
         anim = UsdSkel.Animation.Define(stage, path.AppendChild("animation"))
         anim.CreateJointsAttr(joints)

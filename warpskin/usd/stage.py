@@ -24,6 +24,7 @@ __all__ = [
     "define_mesh",
     "gf_matrix",
     "gf_matrix_array",
+    "mesh_is_open",
     "set_transform",
     "vec3f_array",
 ]
@@ -131,6 +132,11 @@ def set_transform(xformable: UsdGeom.Xformable, matrix: np.ndarray, time=None) -
         op.Set(value, Usd.TimeCode(time))
 
 
+def mesh_is_open(mesh: Mesh) -> bool:
+    """True when ``mesh`` has boundary edges (edges used by one face): it is not closed."""
+    return len(mesh.topology.boundary_edges) > 0
+
+
 def define_mesh(
     stage: Usd.Stage,
     path: Sdf.Path | str,
@@ -148,6 +154,9 @@ def define_mesh(
         normals: Optional ``(V, 3)`` rest vertex normals (default value).
         display_color: Optional ``(V, 3)`` vertex colours, written as the ``displayColor``
             primvar with vertex interpolation.
+
+    ``doubleSided`` is true for an open mesh (one with boundary edges, :func:`mesh_is_open`),
+    so viewers that cull back faces do not show holes; false for a closed mesh.
     """
     usd_mesh = UsdGeom.Mesh.Define(stage, path)
     faces = np.ascontiguousarray(mesh.faces, dtype=np.int32)
@@ -155,7 +164,8 @@ def define_mesh(
     usd_mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(faces.ravel()))
     usd_mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
     usd_mesh.CreateOrientationAttr(UsdGeom.Tokens.rightHanded)
-    usd_mesh.CreateDoubleSidedAttr(False)
+    # An open surface shows its inside through its holes: back-face culling would show gaps.
+    usd_mesh.CreateDoubleSidedAttr(mesh_is_open(mesh))
     points = np.asarray(mesh.points, dtype=np.float32)
     usd_mesh.CreatePointsAttr(vec3f_array(points))
     usd_mesh.CreateExtentAttr(vec3f_array(np.stack([points.min(axis=0), points.max(axis=0)])))
