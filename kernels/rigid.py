@@ -175,7 +175,7 @@ def blend_sphere_points_kernel(
 def blend_sphere_hierarchy_kernel(
     element_offset: int,
     points_in: wp.array(dtype=wp.vec3),
-    level_count: int,
+    order: wp.array(dtype=int),
     centers: wp.array(dtype=wp.vec3),
     radii: wp.array(dtype=float),
     betas: wp.array(dtype=float),
@@ -186,16 +186,17 @@ def blend_sphere_hierarchy_kernel(
     angles: wp.array(dtype=float),
     points_out: wp.array(dtype=wp.vec3),
 ):
-    """One vertex: ``y = B_0(x) B_1(x) … B_{n−1}(x) x``, deepest level applied first.
+    """One vertex: apply the levels ``order[0], order[1], …`` in turn to ``x``.
 
-    Every level's membership and falloff use the input point ``x``; levels are stored
-    parent-before-child, so a child acts in the rest frame and its parents carry the result.
+    ``order`` is the host's post-order walk of the level tree (every level after all of its
+    descendants), so ``y = … B_parent(x) · B_child(x) · x``: a child acts first and its
+    ancestors carry the result. Every level's membership and falloff use the input point ``x``.
     """
     i = element_offset + wp.tid()
     x = points_in[i]
     p = x
-    for k in range(level_count):
-        j = level_count - 1 - k
+    for k in range(order.shape[0]):
+        j = order[k]
         p = blend_sphere_point(
             x, p, centers[j], radii[j], betas[j], modes[j], matrices[j], axes[j], pivots[j],
             angles[j],

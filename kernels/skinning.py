@@ -11,10 +11,16 @@ DQS follows UsdSkel's ``dualQuaternion`` method: each matrix is split into a rig
 ``R, t`` (polar decomposition) and a stretch ``S = Rᵀ L`` (``L`` its 3×3 block); the stretches
 are blended linearly and applied first, then the normalized blend of the rigid dual
 quaternions, each flipped into the hemisphere of the most-weighted influence. When every
-skinning matrix is rigid (``S = I``) the ``*_rigid_*`` kernels skip the stretch.
+skinning matrix is rigid (``S = I``) the ``*_rigid_*`` kernels skip the stretch. The
+four-influence DQS kernels read each joint's dual quaternion as one :data:`dual_quat8` and
+normalize without a square root; their ``aligned`` flag (no two joints' quaternions with a
+negative dot product, checked by the host) skips the pivot search, which cannot flip anything
+then.
 """
 
 import warp as wp
+
+wp.set_module_options({"enable_backward": False})  # forward only: halves the compile time
 
 #: A joint's unit dual quaternion packed as ``(q_x, q_y, q_z, q_w, d_x, d_y, d_z, d_w)``: the
 #: four-influence DQS kernels blend all eight numbers of a joint in one vector operation.
@@ -152,12 +158,9 @@ def skin_points_lbs4_kernel(
     i = element_offset + wp.tid()
     idx = joint_indices[i]
     w = joint_weights[i]
-    blend = (
-        w[0] * joint_skin[idx[0]]
-        + w[1] * joint_skin[idx[1]]
-        + w[2] * joint_skin[idx[2]]
-        + w[3] * joint_skin[idx[3]]
-    )
+    blend = (w[0] * joint_skin[idx[0]] + w[1] * joint_skin[idx[1]]) + (
+        w[2] * joint_skin[idx[2]] + w[3] * joint_skin[idx[3]]
+    )  # a tree: two short dependency chains
     points_out[i] = affine_point(blend, points[i])
 
 

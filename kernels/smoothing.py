@@ -143,3 +143,79 @@ def fill_implicit_system_kernel(
             r += 1
     inverse_diagonal_out[i] = wp.vec3(1.0 / diagonal)
     rhs_out[i] = rhs
+
+
+#: Entries per partial sum of the conjugate-gradient reductions (fixed: the summation order,
+#: hence the result, does not depend on how a launch is split over threads).
+REDUCTION_BLOCK = wp.constant(256)
+
+
+@wp.kernel
+def dot_blocks_kernel(
+    element_offset: int,
+    a: wp.array(dtype=wp.vec3),
+    b: wp.array(dtype=wp.vec3),
+    count: int,
+    partials_out: wp.array(dtype=wp.float64),
+):
+    """One thread per block of :data:`REDUCTION_BLOCK` entries: ``Σ a_i · b_i`` in float64.
+
+    Summed in index order; the host adds the partials in block order (no atomics).
+    """
+    block = element_offset + wp.tid()
+    start = block * REDUCTION_BLOCK
+    stop = wp.min(start + REDUCTION_BLOCK, count)
+    total = wp.float64(0.0)
+    i = start
+    while i < stop:
+        total += wp.float64(wp.dot(a[i], b[i]))
+        i += 1
+    partials_out[block] = total
+
+
+@wp.kernel
+def update_cg_solution_kernel(
+    element_offset: int,
+    alpha: float,
+    direction: wp.array(dtype=wp.vec3),
+    matrix_direction: wp.array(dtype=wp.vec3),
+    inverse_diagonal: wp.array(dtype=wp.vec3),
+    count: int,
+    solution_out: wp.array(dtype=wp.vec3),
+    residual_out: wp.array(dtype=wp.vec3),
+    preconditioned_out: wp.array(dtype=wp.vec3),
+    partials_out: wp.array(dtype=wp.vec2d),
+):
+    """One thread per block: a conjugate-gradient step and the partial sums it needs next.
+
+    For each entry ``i`` of the block: ``x += α·p``, ``r −= α·A p``, ``z = M⁻¹ r`` (Jacobi,
+    component-wise), then ``partials_out[block] = (Σ r·z, Σ r·r)`` in float64.
+    """
+    block = element_offset + wp.tid()
+    start = block * REDUCTION_BLOCK
+    stop = wp.min(start + REDUCTION_BLOCK, count)
+    rz = wp.float64(0.0)
+    rr = wp.float64(0.0)
+    i = start
+    while i < stop:
+        solution_out[i] = solution_out[i] + alpha * direction[i]
+        r = residual_out[i] - alpha * matrix_direction[i]
+        residual_out[i] = r
+        z = wp.cw_mul(inverse_diagonal[i], r)
+        preconditioned_out[i] = z
+        rz += wp.float64(wp.dot(r, z))
+        rr += wp.float64(wp.dot(r, r))
+        i += 1
+    partials_out[block] = wp.vec2d(rz, rr)
+
+
+@wp.kernel
+def update_cg_direction_kernel(
+    element_offset: int,
+    beta: float,
+    preconditioned: wp.array(dtype=wp.vec3),
+    direction_out: wp.array(dtype=wp.vec3),
+):
+    """One thread per entry: the next search direction ``p = z + β·p``."""
+    i = element_offset + wp.tid()
+    direction_out[i] = preconditioned[i] + beta * direction_out[i]

@@ -229,19 +229,27 @@ def test_every_track_kind_sampled_at_once_matches_joint_by_joint_reference(chain
     t3 = [0.1, 0.4, 0.9]
     tracks = {
         "j1": JointTrack(translation=Keyframes([0.2, 0.6], [[0, 0, 0], [1, 2, 3]])),
-        "j2": JointTrack(translation=Keyframes(t3, [[0, 0, 0], [1, 0, 0], [1, 1, -1]]),
-                         scale=Keyframes([0.0, 1.0], [1.0, 3.0])),
+        "j2": JointTrack(
+            translation=Keyframes(t3, [[0, 0, 0], [1, 0, 0], [1, 1, -1]]),
+            scale=Keyframes([0.0, 1.0], [1.0, 3.0]),
+        ),
         "j3": JointTrack(rotation=RotationKeys(t3, [qa, qb, -qc])),
         "j4": JointTrack(rotation=RotationKeys([0.5], [qb])),
         "j5": JointTrack(rotation=axis_angle_rotation((1, 2, 0), Keyframes([0, 1], [0.0, 2.0]))),
         "j6": JointTrack(rotation=axis_angle_rotation((0, 0, 3), 0.7), scale=2.0),
-        "j7": JointTrack(rotation=axis_angle_rotation((0, 1, 1), lambda t: 5 * t),
-                         relative_rotation=True),
-        "j8": JointTrack(rotation=lambda t: (np.sin(t), 0.0, 0.0, 2.0),
-                         translation=lambda t: np.array([t, -t, 0.5]),
-                         scale=lambda t: (1.0, 1.0 + t, 2.0)),
-        "j9": JointTrack(rotation=qa * 3.0, relative_rotation=True,
-                         scale=Keyframes([0, 1], [[1, 2, 3], [3, 2, 1]])),
+        "j7": JointTrack(
+            rotation=axis_angle_rotation((0, 1, 1), lambda t: 5 * t), relative_rotation=True
+        ),
+        "j8": JointTrack(
+            rotation=lambda t: (np.sin(t), 0.0, 0.0, 2.0),
+            translation=lambda t: np.array([t, -t, 0.5]),
+            scale=lambda t: (1.0, 1.0 + t, 2.0),
+        ),
+        "j9": JointTrack(
+            rotation=qa * 3.0,
+            relative_rotation=True,
+            scale=Keyframes([0, 1], [[1, 2, 3], [3, 2, 1]]),
+        ),
         "j10": JointTrack(matrix=lambda t: ((t, 0, 0), qc, (1, 2, 1))),
     }
     anim = SkeletonAnimation(chain, tracks)
@@ -256,19 +264,25 @@ def test_every_track_kind_sampled_at_once_matches_joint_by_joint_reference(chain
         def relative(j, q):
             return (Rotation.from_quat(rest_r[j]) * Rotation.from_quat(q)).as_quat()
 
-        out[1] = trs_reference(lerp_reference([0.2, 0.6], [[0, 0, 0], [1, 2, 3]], t),
-                               rest_r[1], rest_s[1])
-        out[2] = trs_reference(lerp_reference(t3, [[0, 0, 0], [1, 0, 0], [1, 1, -1]], t),
-                               rest_r[2], np.interp(t, [0, 1], [1, 3]))
+        out[1] = trs_reference(
+            lerp_reference([0.2, 0.6], [[0, 0, 0], [1, 2, 3]], t), rest_r[1], rest_s[1]
+        )
+        out[2] = trs_reference(
+            lerp_reference(t3, [[0, 0, 0], [1, 0, 0], [1, 1, -1]], t),
+            rest_r[2],
+            np.interp(t, [0, 1], [1, 3]),
+        )
         out[3] = trs_reference(rest_t[3], slerp_reference(t3, [qa, qb, -qc], t), rest_s[3])
         out[4] = trs_reference(rest_t[4], unit(qb), rest_s[4])
-        out[5] = trs_reference(rest_t[5], axis_quat((1, 2, 0), np.interp(t, [0, 1], [0, 2])),
-                               rest_s[5])
+        out[5] = trs_reference(
+            rest_t[5], axis_quat((1, 2, 0), np.interp(t, [0, 1], [0, 2])), rest_s[5]
+        )
         out[6] = trs_reference(rest_t[6], axis_quat((0, 0, 3), 0.7), 2.0)
         out[7] = trs_reference(rest_t[7], relative(7, axis_quat((0, 1, 1), 5 * t)), rest_s[7])
         out[8] = trs_reference([t, -t, 0.5], unit((np.sin(t), 0, 0, 2)), (1, 1 + t, 2))
-        out[9] = trs_reference(rest_t[9], relative(9, unit(qa)),
-                               lerp_reference([0, 1], [[1, 2, 3], [3, 2, 1]], t))
+        out[9] = trs_reference(
+            rest_t[9], relative(9, unit(qa)), lerp_reference([0, 1], [[1, 2, 3], [3, 2, 1]], t)
+        )
         out[10] = trs_reference((t, 0, 0), qc, (1, 2, 1))
         return out
 

@@ -8,7 +8,7 @@ import pytest
 from pxr import Usd, UsdSkel
 
 from warpskin.cli import main
-from warpskin.cli.bake import ProgressBar, parse_options
+from warpskin.cli.bake import ProgressBar, _size, parse_options
 from warpskin.scenes import list_scenes
 
 BROKEN_SCENES = {
@@ -34,6 +34,23 @@ def test_bake_writes_the_file_and_a_summary(tmp_path, capsys):
     assert "3 frames at 30 fps" in stdout and "468 vertices" in stdout and "ms/frame" in stdout
     stage = Usd.Stage.Open(str(out))
     assert stage.GetEndTimeCode() == 2 and stage.GetTimeCodesPerSecond() == 30
+
+
+@pytest.mark.parametrize("count, text", [
+    (0, "0 B"), (999, "999 B"), (1000, "1.0 kB"), (1024, "1.0 kB"), (240_600_000, "240.6 MB"),
+    (1_048_576, "1.0 MB"), (5_500_000_000, "5.5 GB"),
+])
+def test_file_sizes_are_printed_in_decimal_units_as_in_the_docs(count, text):
+    assert _size(count) == text
+
+
+def test_summary_prints_the_file_size_in_decimal_units(tmp_path, capsys):
+    out = tmp_path / "rotation.usdc"
+    code, stdout, stderr = bake(capsys, "global_rotation", "-o", str(out), "--frames", "2")
+    assert code == 0, stderr
+    size = out.stat().st_size
+    assert 1000 <= size < 10**6
+    assert f"{size / 1000:.1f} kB)" in stdout
 
 
 def test_bake_skeletal_scene_method_and_format(tmp_path, capsys):

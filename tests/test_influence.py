@@ -307,6 +307,70 @@ def test_siblings_under_one_parent(pig, device):
     np.testing.assert_allclose(got, apply_matrices(b[0] @ b[1] @ b[2], x), atol=TOL)
 
 
+def tree_levels():
+    """Four overlapping levels on the pig: head (0) → snout (1) → tip (3), and a cheek root (2).
+
+    The cheek (2) overlaps the snout and its tip but is not their ancestor.
+    """
+    return [
+        InfluenceSphere(S1["center"], S1["radius"], 0.7, (1, 0, 0), C1, name="head"),
+        InfluenceSphere(S2["center"], 0.16, -1.1, (0, 1, 0.3), C2, name="snout"),
+        InfluenceSphere((0.08, 0.12, -0.45), 0.15, 0.9, (0, 0, 1), (0.08, 0.0, -0.4),
+                        falloff="smooth", blend="rotation", name="cheek"),
+        InfluenceSphere((0.0, 0.17, -0.5), 0.08, 0.6, (1, 0, 0), (0.0, 0.17, -0.45),
+                        falloff="smooth", blend="matrix", beta=1.5, name="tip"),
+    ]
+
+
+def tree_matrices(x, spheres):
+    modes = {0: "rigid", 1: "matrix", 2: "rotation"}
+    return [level_matrices(x, s.center, s.radius, s.angle, s.axis, s.pivot, modes[s.mode],
+                           s.beta) for s in spheres]
+
+
+def test_a_level_is_carried_only_by_its_ancestors(pig, device):
+    spheres = tree_levels()
+    hierarchy = InfluenceHierarchy(spheres, parents=[-1, 0, -1, 1])
+    assert hierarchy.order == [3, 1, 0, 2]
+    got = hierarchy.deform(pig, device=device)
+    x = pig.points
+    b = tree_matrices(x, spheres)
+    # chain head → snout → tip, then the separate cheek root carries the result (list order)
+    expected = apply_matrices(b[2] @ (b[0] @ b[1] @ b[3]), x)
+    np.testing.assert_allclose(got, expected, atol=TOL)
+    # list-order composition would let the cheek carry the tip: really different here
+    interleaved = apply_matrices(b[0] @ b[1] @ b[2] @ b[3], x)
+    assert np.abs(interleaved - expected).max() > 1e-2
+
+
+def test_overlapping_sibling_subtrees_apply_in_list_order(pig, device):
+    head_, snout, cheek, tip = tree_levels()
+    spheres = [head_, snout, cheek, tip]  # snout (with its tip) and cheek are both under the head
+    hierarchy = InfluenceHierarchy(spheres, parents=[-1, 0, 0, 1])
+    assert hierarchy.order == [3, 1, 2, 0]
+    got = hierarchy.deform(pig, device=device)
+    x = pig.points
+    b = tree_matrices(x, spheres)
+    expected = apply_matrices(b[0] @ b[2] @ b[1] @ b[3], x)  # y = B_head B_cheek (B_snout B_tip) x
+    np.testing.assert_allclose(got, expected, atol=TOL)
+    both = (np.linalg.norm(x - snout.center, axis=1) <= snout.radius) & (
+        np.linalg.norm(x - cheek.center, axis=1) < cheek.radius)
+    assert both.sum() >= 5  # the siblings really overlap
+    other_order = apply_matrices(b[0] @ b[1] @ b[3] @ b[2], x)
+    assert np.abs(other_order - expected).max() > 1e-2
+
+
+def test_post_order_of_trees():
+    def order(parents):
+        spheres = [InfluenceSphere((0, 0, 0), 1.0, 0.1) for _ in parents]
+        return InfluenceHierarchy(spheres, parents=parents).order
+
+    assert order([-1]) == [0]
+    assert order([-1, 0, 1, 2]) == [3, 2, 1, 0]  # a chain: deepest first, as B_0 B_1 B_2 B_3
+    assert order([-1, 0, 0]) == [1, 2, 0]
+    assert order([-1, 0, 1, 0, 3, -1]) == [2, 1, 4, 3, 0, 5]
+
+
 # -- bad input --------------------------------------------------------------------------------
 
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import trimesh
 import warp as wp
+from conftest import PROJECT_DATA
 from PIL import Image
 from pxr import Gf, Usd, UsdGeom, UsdSkel, Vt
 from warpskin.kernels import raycast
@@ -15,6 +16,7 @@ from warpskin.kernels import raycast
 from warpskin import launch, preview
 from warpskin.cli import main
 from warpskin.errors import WarpskinError
+from warpskin.mesh import Mesh
 from warpskin.usd import read as usd_read
 
 BACKGROUND = np.array(preview.BACKGROUND)
@@ -178,7 +180,7 @@ def test_sphere_silhouette_matches_perspective_projection(device, size):
 def test_vertex_normals_match_loop_reference_and_are_radial_on_a_sphere(rng):
     points, faces = sphere_mesh(2.0)
     points = np.vstack([points + rng.normal(0, 0.01, points.shape), [[5.0, 5, 5]]])  # + unused
-    normals = preview.compute_vertex_normals(points, faces)
+    normals = preview._host_vertex_normals(points, faces)
     reference = np.zeros_like(points)
     for a, b, c in faces:  # sum of face normals weighted by twice the face area
         n = np.cross(points[b] - points[a], points[c] - points[a])
@@ -188,7 +190,7 @@ def test_vertex_normals_match_loop_reference_and_are_radial_on_a_sphere(rng):
     reference = np.divide(reference, length, out=np.zeros_like(reference), where=length > 0)
     np.testing.assert_allclose(normals, reference, atol=1e-12)
     assert (normals[-1] == 0).all()
-    smooth = preview.compute_vertex_normals(*sphere_mesh(2.0))
+    smooth = preview._host_vertex_normals(*sphere_mesh(2.0))
     np.testing.assert_allclose(smooth, sphere_mesh(2.0)[0] / 2.0, atol=2e-2)
 
 
@@ -274,11 +276,95 @@ def test_frame_camera_sees_every_corner_from_front_right_above(up_axis, size):
     assert front > offset[0]  # a 3/4 view, nearer the front than the side
 
 
+def half_turn(points):
+    """``points`` turned 180° about +Y (a half-turn world transform)."""
+    return points @ np.diag([-1.0, 1.0, -1.0])
+
+
+def pig_points():
+    return Mesh.load(PROJECT_DATA / "pig.off").points
+
+
+def fill(camera, size, points):
+    """Projected extent of ``points`` as fractions of the tile, and its middle, per axis."""
+    u, v, depth = project(camera, size, points)
+    assert (depth > 0).all()
+    assert (u >= 0).all() and (u <= size[0]).all() and (v >= 0).all() and (v <= size[1]).all()
+    span = np.array([(u.max() - u.min()) / size[0], (v.max() - v.min()) / size[1]])
+    middle = np.array([0.5 * (u.min() + u.max()) / size[0], 0.5 * (v.min() + v.max()) / size[1]])
+    return span, middle
+
+
+@pytest.mark.parametrize("shape", ["pig", "pig turned", "sphere"])
+@pytest.mark.parametrize("up_axis", ["Y", "Z"])
+@pytest.mark.parametrize("size", [(200, 100), (100, 160), (64, 64)])
+def test_frame_camera_fitted_to_points_fills_the_tile(shape, up_axis, size):
+    points = {"pig": pig_points, "pig turned": lambda: half_turn(pig_points()),
+              "sphere": lambda: sphere_mesh(0.8, (0.3, 1.0, -0.2))[0]}[shape]()
+    bounds, hull = preview.framing_points([points])
+    if shape != "sphere":  # only the hull vertices are fitted (all of a sphere's are on it)
+        assert len(hull) < 0.5 * len(points)
+    camera = preview.frame_camera(bounds, up_axis, aspect=size[0] / size[1], points=hull)
+    span, middle = fill(camera, size, points)  # every point inside the tile
+    assert span.max() >= 0.85  # tight in the limiting dimension (1 / margin = 0.943)
+    assert span.max() <= 1 / 1.06 + 1e-6
+    np.testing.assert_allclose(middle, 0.5, atol=0.01)  # aimed at the middle of the image
+    if shape != "sphere":  # the box corners leave much empty space around the pig
+        corners_only = preview.frame_camera(bounds, up_axis, aspect=size[0] / size[1])
+        assert fill(corners_only, size, points)[0].max() < 0.8
+
+
+def test_framing_points_union_over_frames_and_flat_meshes():
+    pig = pig_points()
+    frames = [pig, half_turn(pig) + [3.0, 0.0, 0.0]]
+    bounds, hull = preview.framing_points(frames)
+    np.testing.assert_allclose(bounds, [np.min(np.vstack(frames), axis=0),
+                                        np.max(np.vstack(frames), axis=0)])
+    camera = preview.frame_camera(bounds, "Y", aspect=1.5, points=hull)
+    span, _ = fill(camera, (150, 100), np.vstack(frames))
+    assert span.max() >= 0.85
+    # a flat square (qhull fails) and a single triangle (too few points) keep every point
+    square = np.array([[x, 0.0, z] for x in np.linspace(0, 1, 5) for z in np.linspace(0, 1, 5)])
+    triangle = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    for flat in (square, triangle):
+        bounds, hull = preview.framing_points([flat])
+        assert len(hull) == len(flat)
+        span, _ = fill(preview.frame_camera(bounds, "Y", points=hull), (80, 80), flat)
+        assert span.max() >= 0.85
+    with pytest.raises(WarpskinError, match="no points to frame"):
+        preview.framing_points([np.zeros((0, 3))])
+
+
+def test_render_frames_default_camera_fills_the_tile():
+    pig = pig_points()
+    faces = Mesh.load(PROJECT_DATA / "pig.off").faces
+    size = (96, 64)
+    for points in (pig, half_turn(pig)):
+        image = preview.render_frames([points], faces, size=size, device="cpu")[0]
+        covered = (image != np.rint(BACKGROUND * 255).astype(np.uint8)).any(axis=2)
+        ys, xs = np.nonzero(covered)
+        assert xs.min() > 0 and ys.min() > 0 and xs.max() < size[0] - 1 and ys.max() < size[1] - 1
+        span = max((xs.max() - xs.min() + 1) / size[0], (ys.max() - ys.min() + 1) / size[1])
+        assert span >= 0.85
+
+
 def test_frame_camera_rejects_bad_input():
     with pytest.raises(WarpskinError, match="up axis"):
         preview.frame_camera(np.zeros((2, 3)), "X")
     with pytest.raises(WarpskinError, match="bounds"):
         preview.frame_camera(np.zeros(3))
+    with pytest.raises(WarpskinError, match="points must be a non-empty"):
+        preview.frame_camera(np.ones((2, 3)), points=np.zeros((0, 3)))
+    with pytest.raises(WarpskinError, match=r"point 1 is not finite"):
+        preview.frame_camera(np.ones((2, 3)), points=[[0, 0, 0], [np.nan, 0, 0]])
+
+
+def test_renderer_names_out_of_range_face():
+    camera = preview.Camera((0.0, 0.0, 5.0), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0))
+    with pytest.raises(WarpskinError, match=r"face 1 has vertex index 7, out of range \[0, 4\)"):
+        preview.MeshRenderer([[0, 1, 2], [1, 7, 3]], 4, camera=camera, size=(8, 8))
+    with pytest.raises(WarpskinError, match=r"face 0 has vertex index -1"):
+        preview.MeshRenderer([[0, -1, 2]], 4, camera=camera, size=(8, 8))
 
 
 # -- frames, sheets, GIFs ---------------------------------------------------------------------
@@ -497,17 +583,43 @@ def test_preview_applies_world_transform_and_authored_normals(tmp_path):
     mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(points.astype(np.float32)))
     mesh.CreateFaceVertexCountsAttr([3] * len(faces))
     mesh.CreateFaceVertexIndicesAttr(faces.ravel().tolist())
-    mesh.CreateNormalsAttr(Vt.Vec3fArray.FromNumpy(-points.astype(np.float32)))
+    stored = points.astype(np.float32).astype(np.float64)  # the file holds float32 points
+    inverted = -preview._host_vertex_normals(stored, faces)  # exactly what is computed, negated
+    mesh.CreateNormalsAttr(Vt.Vec3fArray.FromNumpy(inverted.astype(np.float32)))
     mesh.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
     stage.GetRootLayer().Save()
     out = preview.preview_usd(path, tmp_path / "moved.png", size=(48, 48))
     with Image.open(out) as image:
         tile = np.asarray(image.convert("RGB"))[preview.SHEET_PAD:preview.SHEET_PAD + 48,
                                                  preview.SHEET_PAD:preview.SHEET_PAD + 48]
-    camera = preview.frame_camera(np.array([[9.0, -1, -1], [11, 1, 1]]), "Y")
-    expected = preview.render_frames([points + [10, 0, 0]], faces, size=(48, 48), camera=camera,
-                                     supersample=2)[0]
+    expected = preview.render_frames([stored + [10, 0, 0]], faces, size=(48, 48),
+                                     supersample=2)[0]  # camera fitted to the moved sphere
     assert np.abs(tile.astype(int) - expected.astype(int)).max() <= 2
+
+
+def test_preview_usd_frames_the_turned_pig_tightly(tmp_path):
+    # The pig under a parent Xform turned 180° about Y: the sheet's tile is filled by the mesh.
+    pig = Mesh.load(PROJECT_DATA / "pig.off")
+    path = tmp_path / "pig.usda"
+    stage = Usd.Stage.CreateNew(str(path))
+    UsdGeom.Xform.Define(stage, "/W").AddRotateYOp().Set(180.0)
+    mesh = UsdGeom.Mesh.Define(stage, "/W/pig")
+    mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(pig.points.astype(np.float32)))
+    mesh.CreateFaceVertexCountsAttr([3] * pig.face_count)
+    mesh.CreateFaceVertexIndicesAttr(pig.faces.ravel().tolist())
+    stage.GetRootLayer().Save()
+    size = 64
+    out = preview.preview_usd(path, tmp_path / "pig.png", size=(size, size), supersample=1)
+    with Image.open(out) as image:
+        pad = preview.SHEET_PAD
+        tile = np.asarray(image.convert("RGB"))[pad:pad + size, pad:pad + size]
+    covered = (tile != np.rint(BACKGROUND * 255).astype(np.uint8)).any(axis=2)
+    ys, xs = np.nonzero(covered)
+    assert xs.min() > 0 and ys.min() > 0 and xs.max() < size - 1 and ys.max() < size - 1
+    assert max(xs.max() - xs.min() + 1, ys.max() - ys.min() + 1) >= 0.85 * size
+    # the same as rendering the turned points with the default camera
+    expected = preview.render_frames([half_turn(pig.points)], pig.faces, size=(size, size))[0]
+    assert (np.abs(tile.astype(int) - expected.astype(int)).max(axis=2) > 3).mean() < 0.01
 
 
 def write_rotating_ball(path, *, skel):
@@ -582,6 +694,19 @@ def test_cli_preview(tmp_path, capsys):
                  "--size", "24x24"]) == 0
     with Image.open(tmp_path / "a.gif") as gif:
         assert gif.n_frames == 2
+
+
+def test_cli_preview_renders_on_the_cpu_by_default(tmp_path, monkeypatch):
+    seen = {}
+
+    def fake_preview_usd(path, out, **options):
+        seen.update(options)
+        return out
+
+    monkeypatch.setattr(preview, "preview_usd", fake_preview_usd)
+    assert main(["preview", "ball.usda", "-o", str(tmp_path / "x.png")]) == 0
+    assert seen["device"] == wp.get_device("cpu")
+    assert main(["preview", "ball.usda", "-o", "x.png", "--device", "nowhere:9"]) == 2
 
 
 @pytest.mark.parametrize("args, message", [

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import warp as wp
 from conftest import PROJECT_DATA
+from scipy.spatial.transform import Rotation
 
 from warpskin import Mesh
 from warpskin.deform.rigid import Rotate
@@ -13,7 +14,6 @@ from warpskin.errors import SceneError
 from warpskin.launch import single_threaded
 from warpskin.scene import Evaluator, Scene, SceneObject, prim_name
 from warpskin.timeline import Timeline
-from warpskin.transforms import axis_angle_matrix
 
 
 def area_normals_reference(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -44,7 +44,19 @@ def sphere() -> Mesh:
 
 
 def rotate_reference(points: np.ndarray, t: float) -> np.ndarray:
-    return points @ axis_angle_matrix((0, 0, 1), 2 * np.pi * t).T
+    """Points rotated by 2πt about +z (scipy, independent of warpskin.transforms)."""
+    return points @ Rotation.from_rotvec([0.0, 0.0, 2 * np.pi * t]).as_matrix().T
+
+
+def tip_skin_matrices(angle: float) -> np.ndarray:
+    """(2, 4, 4) skinning matrices of the root (0, −0.5, 0) → tip (0, 0, 0) chain below.
+
+    The root is not animated (identity); the tip rotates by ``angle`` about +x through its own
+    rest position, the origin, so its skinning matrix is that rotation.
+    """
+    skin = np.tile(np.eye(4), (2, 1, 1))
+    skin[1, :3, :3] = Rotation.from_rotvec([angle, 0.0, 0.0]).as_matrix()
+    return skin
 
 
 def test_step_matches_reference_points_and_normals(device, sphere):
@@ -188,8 +200,7 @@ def test_skinning_runs_before_the_stack(device, sphere):
     evaluator = Evaluator(model)
     for time in scene.timeline:
         evaluator.step(state, time)
-        skin = skeleton.skinning_matrices(animation.sample_local(time))
-        skinned = lbs_reference(sphere.points, skinning.weights, skin)
+        skinned = lbs_reference(sphere.points, skinning.weights, tip_skin_matrices(0.8 * time.t))
         np.testing.assert_allclose(state.objects[0].skinned.numpy(), skinned, atol=1e-5)
         np.testing.assert_allclose(state.objects[0].points.numpy(),
                                    rotate_reference(skinned, time.t), atol=1e-5)
@@ -201,9 +212,35 @@ def test_skinning_runs_before_the_stack(device, sphere):
     state = model.state()
     assert state.objects[0].skinned is None and only_skin.objects[0].skin_only
     Evaluator(model).step(state, only_skin.timeline.at(2))
-    skin = skeleton.skinning_matrices(animation.sample_local(only_skin.timeline.at(2)))
     np.testing.assert_allclose(state.objects[0].points.numpy(),
-                               lbs_reference(sphere.points, skinning.weights, skin), atol=1e-5)
+                               lbs_reference(sphere.points, skinning.weights, tip_skin_matrices(0.8)),
+                               atol=1e-5)
+
+
+def test_model_helpers_include_the_skinning_joints_then_the_stack(sphere):
+    from warpskin.animation import JointTrack, SkeletonAnimation, axis_angle_rotation
+    from warpskin.deform.influence import InfluenceSphere
+    from warpskin.deform.skin import Skinning
+    from warpskin.skeleton import Skeleton
+
+    skeleton = Skeleton.from_positions(["root", "tip"], [None, "root"], [(0, -0.5, 0), (0, 0.5, 0)])
+    animation = SkeletonAnimation(skeleton, {
+        "root": JointTrack(rotation=axis_angle_rotation((0, 0, 1), lambda t: 0.5 * np.pi * t))})
+    skinning = Skinning(skeleton, animation, weight_options={"leaf_length": 0.5},
+                        joint_helper_radius=0.05)
+    scene = Scene("helpers", timeline=Timeline(3))
+    scene.add(sphere, skinning=skinning,
+              deformers=[InfluenceSphere((0.1, 0.2, 0.3), 0.4, 0.5, name="bump")])
+    model = scene.finalize("cpu")
+    helpers = model.helpers(scene.timeline.at(2))
+    assert [(obj.object.name, h.name) for obj, h in helpers] == [
+        (model.objects[0].object.name, name) for name in ("joint_root", "joint_tip", "bump")]
+    # t = 1: the root turns the tip by 90° about +z through the root (0, −0.5, 0).
+    np.testing.assert_allclose(helpers[0][1].center, (0, -0.5, 0), atol=1e-12)
+    np.testing.assert_allclose(helpers[1][1].center, (-1.0, -0.5, 0), atol=1e-9)
+    np.testing.assert_allclose(helpers[2][1].center, (0.1, 0.2, 0.3))
+    assert [h.radius for _, h in helpers] == pytest.approx([0.05, 0.05, 0.4])
+    assert model.objects[0].helpers(scene.timeline.at(2))[2].name == "bump"
 
 
 def test_a_deformer_belongs_to_one_object(sphere):

@@ -45,6 +45,31 @@ def test_scene_bakes_and_validates(tmp_path, name):
             np.testing.assert_array_equal(faces, obj.mesh.faces.ravel())
             points = np.asarray(mesh.GetPointsAttr().Get(FRAMES - 1))
             assert points.shape == (obj.mesh.vertex_count, 3) and np.isfinite(points).all()
+            assert_stays_near_the_rest_pose(stage, scene, obj)
+
+
+def assert_stays_near_the_rest_pose(stage, scene, obj) -> None:
+    """Every baked frame's points lie within 3 rest bounding-box diagonals of the rest centre.
+
+    The points checked are warpskin's own: the point cache, or the ``baked`` copy beside a rig.
+    A rig alone (no evaluated points) is checked by tests/test_usd_skel.py.
+    """
+    rest = np.asarray(obj.mesh.points, dtype=np.float64)
+    low, high = rest.min(axis=0), rest.max(axis=0)
+    centre, diagonal = (low + high) / 2, float(np.linalg.norm(high - low))
+    checked = 0
+    for child in ("mesh", "baked"):
+        prim = stage.GetPrimAtPath(f"/{scene.name}/{obj.name}/{child}")
+        if not prim or not UsdGeom.Mesh(prim).GetPointsAttr().GetNumTimeSamples():
+            continue
+        for frame in range(FRAMES):
+            points = np.asarray(UsdGeom.Mesh(prim).GetPointsAttr().Get(frame), dtype=np.float64)
+            far = float(np.linalg.norm(points - centre, axis=1).max())
+            assert far <= 3.0 * diagonal, (
+                f"{scene.name}/{obj.name}/{child} frame {frame}: a point lies {far:.3g} m from the "
+                f"rest centre, more than 3 rest diagonals ({3 * diagonal:.3g} m)")
+            checked += 1
+    assert checked == FRAMES
 
 
 def test_find_and_load_errors(tmp_path):

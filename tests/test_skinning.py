@@ -13,12 +13,24 @@ from conftest import shared_mesh
 from pxr import Gf, UsdSkel, Vt
 from scipy.spatial.transform import Rotation
 
+from warpskin.animation import JointTrack, SkeletonAnimation
 from warpskin.deform.skin import Skinning
 from warpskin.errors import SkeletonError
 from warpskin.mesh import Mesh
+from warpskin.params import Keyframes
 from warpskin.rigs import candy_wrapper_weight_options, make_candy_wrapper, make_pig_rig
 from warpskin.skeleton import Skeleton
-from warpskin.skinning import convert_skin_dual_quats, skin_mesh, skin_normals, skin_points
+from warpskin.skinning import (
+    DualQuatBuffers,
+    convert_skin_dual_quats,
+    influence_views,
+    launch_skin,
+    matrices_are_rigid,
+    quats_aligned,
+    skin_mesh,
+    skin_normals,
+    skin_points,
+)
 from warpskin.timeline import Timeline
 from warpskin.weights import SkinWeights, compute_skin_weights
 
@@ -335,3 +347,199 @@ def test_skinning_errors(pig):
         Skinning(skel, weights=SkinWeights.rigid([0, 0, 0])).bind(pig, "cpu")
     with pytest.raises(SkeletonError, match="bind must be called"):
         Skinning(skel).pose(Timeline().at(0))
+
+
+# -- the specialised paths: four influences, rigid joints, aligned quaternions -----------------
+
+
+def opposite_hemisphere_rigid(rng, count):
+    """Rigid matrices whose quaternions are spread over both hemispheres (flips happen)."""
+    mats = random_rigid(rng, count)
+    mats[1, :3, :3] = Rotation.from_rotvec([0, 0, 3.0]).as_matrix()  # ~172 degrees
+    mats[2, :3, :3] = Rotation.from_rotvec([0, 0, -3.0]).as_matrix()
+    return mats
+
+
+def test_influence_views_pack_only_contiguous_four_influences(device, rng):
+    idx4, w4 = random_influences(rng, 20, 6, 4)
+    _, ia, wa, _ = upload(device, np.zeros((20, 3)), idx4, w4, np.eye(4)[None])
+    vi, vw = influence_views(ia, wa)
+    assert vi.dtype == wp.vec4i and vw.dtype == wp.vec4 and vi.shape == (20,)
+    assert vi.ptr == ia.ptr and vw.ptr == wa.ptr  # zero-copy
+    np.testing.assert_array_equal(vi.numpy(), idx4)
+    idx3, w3 = random_influences(rng, 20, 6, 3)
+    _, ib, wb, _ = upload(device, np.zeros((20, 3)), idx3, w3, np.eye(4)[None])
+    assert influence_views(ib, wb) == (ib, wb)
+    wide = wp.array(np.tile(idx4, (1, 2)), dtype=wp.int32, device=device)
+    strided_i, strided_w = (
+        wide[:, :4],
+        wp.array(np.tile(w4, (1, 2)), dtype=wp.float32, device=device)[:, :4],
+    )
+    assert influence_views(strided_i, strided_w)[0].dtype == wp.int32  # not contiguous
+
+
+@pytest.mark.parametrize("k", [1, 2, 4, 5, 8])
+@pytest.mark.parametrize("scale", [False, True])
+def test_lbs_points_and_normals_every_influence_count(device, rng, k, scale):
+    points = rng.uniform(-1, 1, (120, 3))
+    idx, w = random_influences(rng, 120, 9, k)
+    mats = random_rigid(rng, 9, scale=scale)
+    args = upload(device, points, idx, w, mats)
+    out = skin_points(*args, method="lbs").numpy()
+    np.testing.assert_allclose(out, lbs_reference(points, idx, w, mats), atol=1e-5)
+    normals = points / np.linalg.norm(points, axis=1, keepdims=True)
+    nargs = upload(device, normals, idx, w, mats)
+    n_out = skin_normals(*nargs, method="lbs").numpy()
+    np.testing.assert_allclose(n_out, lbs_normals_reference(normals, idx, w, mats), atol=1e-5)
+
+
+def test_four_influence_kernels_equal_the_general_kernels(device, rng):
+    points = rng.uniform(-1, 1, (300, 3))
+    idx, w = random_influences(rng, 300, 7, 4)
+    w[:40, 2:] = 0.0  # zero weights
+    w[:40] /= w[:40].sum(axis=1, keepdims=True)
+    w[40:60] = [0.4, 0.4, 0.2, 0.0]  # a tie for the pivot
+    for mats in (random_rigid(rng, 7, scale=True), opposite_hemisphere_rigid(rng, 7)):
+        p, ia, wa, m = upload(device, points, idx, w, mats)
+        vi, vw = influence_views(ia, wa)
+        dq = convert_skin_dual_quats(m)
+        for method in ("lbs", "dqs"):
+            for normals in (False, True):
+                general, packed = wp.empty_like(p), wp.empty_like(p)
+                launch_skin(p, ia, wa, m, general, method=method, normals=normals, dual_quats=dq)
+                launch_skin(p, vi, vw, m, packed, method=method, normals=normals, dual_quats=dq)
+                np.testing.assert_allclose(packed.numpy(), general.numpy(), atol=2e-6)
+
+
+@pytest.mark.parametrize("k", [3, 4])
+def test_dqs_rigid_fast_path_matches_references_and_usd(device, rng, k):
+    points = rng.uniform(-1, 1, (200, 3))
+    idx, w = random_influences(rng, 200, 6, k)
+    for mats in (random_rigid(rng, 6), opposite_hemisphere_rigid(rng, 6)):
+        args = upload(device, points, idx, w, mats)
+        dq = convert_skin_dual_quats(args[3])
+        assert dq.all_rigid()
+        np.testing.assert_array_equal(dq.stretch.numpy(), np.broadcast_to(np.eye(3), (6, 3, 3)))
+        fast = skin_points(*args, method="dqs", dual_quats=dq).numpy()  # detects rigid
+        slow = skin_points(*args, method="dqs", dual_quats=dq, rigid=False).numpy()
+        np.testing.assert_allclose(fast, slow, atol=2e-6)
+        np.testing.assert_allclose(fast, dqs_reference(points, idx, w, mats), atol=2e-5)
+        np.testing.assert_allclose(fast, usd_skin_points("dqs", points, idx, w, mats), atol=2e-5)
+
+
+def test_dqs_aligned_quaternions_skip_the_pivot_with_the_same_result(device, rng):
+    points = rng.uniform(-1, 1, (200, 3))
+    idx, w = random_influences(rng, 200, 6, 4)
+    mats = random_rigid(rng, 6)
+    small = Rotation.from_rotvec(rng.uniform(-0.5, 0.5, (6, 3)))  # all within 90 degrees of I
+    mats[:, :3, :3] = small.as_matrix()
+    args = upload(device, points, idx, w, mats)
+    dq = convert_skin_dual_quats(args[3])
+    assert dq.aligned()
+    vi, vw = influence_views(args[1], args[2])
+    pivot, skipped = wp.empty_like(args[0]), wp.empty_like(args[0])
+    for rigid in (False, True):
+        launch_skin(args[0], vi, vw, args[3], pivot, method="dqs", dual_quats=dq, rigid=rigid)
+        launch_skin(
+            args[0],
+            vi,
+            vw,
+            args[3],
+            skipped,
+            method="dqs",
+            dual_quats=dq,
+            rigid=rigid,
+            aligned=True,
+        )
+        np.testing.assert_allclose(skipped.numpy(), pivot.numpy(), atol=1e-6)
+        np.testing.assert_allclose(skipped.numpy(), dqs_reference(points, idx, w, mats), atol=2e-5)
+    spread = convert_skin_dual_quats(
+        upload(device, points, idx, w, opposite_hemisphere_rigid(rng, 6))[3]
+    )
+    assert not spread.aligned()
+
+
+def test_scaled_or_mirrored_joints_are_not_rigid_and_keep_their_stretch(device, rng):
+    mats = random_rigid(rng, 5)
+    mats[1, :3, :3] *= 1.001  # a slight uniform scale
+    mats[3, :3, :3] = mats[3, :3, :3] @ np.diag([-1.0, 1.0, 1.0])  # a mirror
+    dq = convert_skin_dual_quats(wp.array(mats.astype(np.float32), dtype=wp.mat44, device=device))
+    np.testing.assert_array_equal(dq.rigid.numpy(), [1, 0, 1, 0, 1])
+    assert not dq.all_rigid()
+    q, d, stretch = dual_quat_reference(mats[1])
+    sign = np.sign(dq.real.numpy()[1] @ q)
+    np.testing.assert_allclose(dq.real.numpy()[1], sign * q, atol=2e-6)
+    np.testing.assert_allclose(dq.stretch.numpy()[1], stretch, atol=1e-5)
+    # the mirror: a proper rotation times a stretch of negative determinant
+    rot = Rotation.from_quat(dq.real.numpy()[3]).as_matrix()
+    assert np.linalg.det(dq.stretch.numpy()[3]) < 0
+    np.testing.assert_allclose(rot @ dq.stretch.numpy()[3], mats[3, :3, :3], atol=1e-5)
+    packed = dq.packed.numpy()
+    np.testing.assert_array_equal(packed[:, :4], dq.real.numpy())
+    np.testing.assert_array_equal(packed[:, 4:], dq.dual.numpy())
+    # a scaled joint through the public call: the stretch path, as OpenUSD
+    mats[3] = random_rigid(rng, 1)[0]
+    points = rng.uniform(-1, 1, (100, 3))
+    idx, w = random_influences(rng, 100, 5, 4)
+    out = skin_points(*upload(device, points, idx, w, mats), method="dqs").numpy()
+    np.testing.assert_allclose(out, usd_skin_points("dqs", points, idx, w, mats), atol=2e-5)
+
+
+def test_rigidity_and_alignment_checks_on_the_host():
+    rot = Rotation.from_rotvec([[0.3, -1.0, 2.0], [0.0, 0.0, 0.0]]).as_matrix()
+    mats = np.repeat(np.eye(4)[None], 2, axis=0)
+    mats[:, :3, :3] = rot
+    assert matrices_are_rigid(mats) and matrices_are_rigid(mats.astype(np.float32))
+    assert matrices_are_rigid(np.zeros((0, 4, 4)))
+    nudged = mats.copy()
+    nudged[0, 0, 0] += 1e-7
+    assert matrices_are_rigid(nudged)
+    for bad in (np.diag([1.0, 1.0, 1.001]), np.diag([-1.0, 1.0, 1.0]), np.full((3, 3), np.nan)):
+        m = mats.copy()
+        m[1, :3, :3] = bad
+        assert not matrices_are_rigid(m)
+    z = Rotation.from_rotvec([[0, 0, 0.5], [0, 0, 2.0]]).as_quat()
+    assert quats_aligned(z)
+    assert not quats_aligned(np.array([[0, 0, 0, 1.0], [0, 0, 1.0, 0.0]]))  # dot 0: no margin
+    assert not quats_aligned(np.array([[0, 0, 0, 1.0], [0, 0, 0.1, -0.99]]))
+
+
+def test_skinning_deformer_dqs_switches_between_rigid_and_stretch_paths(device, pig):
+    skel, anim = make_pig_rig()
+    tracks = dict(anim.tracks)
+    tracks[skel.index("head")] = JointTrack(scale=Keyframes([0.0, 0.5, 1.0], [1.0, 1.6, 1.0]))
+    grown = SkeletonAnimation(skel, {skel.names[j]: t for j, t in tracks.items()})
+    deformer = Skinning(skel, grown, method="dqs")
+    deformer.bind(pig, device)
+    # the CUDA decision (from the host's local and inverse bind transforms), here on any device
+    host_check = Skinning(skel, grown, weights=deformer.weights, method="dqs")
+    host_check.bind(pig, device)
+    host_check._rigid_view = host_check._real_view = None
+    points_in = pig.to_device(device).points
+    points_out = wp.empty_like(points_in)
+    host_out = wp.empty_like(points_in)
+    timeline = Timeline(frame_count=5)
+    for frame, rigid in ((0, True), (1, False), (2, False)):
+        time = timeline.at(frame)
+        deformer.apply(points_in, points_out, time)
+        host_check.apply(points_in, host_out, time)
+        assert deformer.last_rigid is rigid
+        assert host_check.last_rigid is rigid
+        np.testing.assert_allclose(host_out.numpy(), points_out.numpy(), atol=1e-6)
+        local = grown.sample_local(time)
+        expected = dqs_reference(
+            pig.points,
+            deformer.weights.joint_indices,
+            deformer.weights.joint_weights.astype(float),
+            skel.skinning_matrices(local),
+        )
+        np.testing.assert_allclose(points_out.numpy(), expected, atol=2e-5)
+
+
+def test_dual_quat_buffers_are_reused(device, rng):
+    mats = wp.array(random_rigid(rng, 4).astype(np.float32), dtype=wp.mat44, device=device)
+    out = DualQuatBuffers.allocate(4, device)
+    ptrs = [a.ptr for a in (out.real, out.dual, out.stretch, out.rigid, out.packed)]
+    assert convert_skin_dual_quats(mats, out=out) is out
+    assert [a.ptr for a in (out.real, out.dual, out.stretch, out.rigid, out.packed)] == ptrs
+    assert out.all_rigid()

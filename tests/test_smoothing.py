@@ -243,3 +243,75 @@ def test_bad_arguments(noisy):
         LaplacianSmoother(noisy, method="uniform", weights="cotan")
     with pytest.raises(SmoothingError, match="iterations"):
         smooth_points(noisy, iterations=-1)
+
+
+def test_uniform_kernel_equals_weighted_kernel_with_unit_weights(device, noisy):
+    from warpskin.kernels import smoothing as ks
+
+    dm = noisy.to_device(device)
+    ones = wp.ones(dm.ring_vertices.shape[0], dtype=wp.float32, device=device)
+    weighted = wp.empty_like(dm.points)
+    wp.launch(ks.smooth_points_kernel, dim=dm.vertex_count,
+              inputs=[0, dm.points, dm.ring_offsets, dm.ring_vertices, ones, 0.35],
+              outputs=[weighted], device=device)
+    uniform = smooth_points(noisy, method="uniform", lam=0.35, device=device)
+    np.testing.assert_array_equal(uniform, weighted.numpy())
+    np.testing.assert_allclose(uniform, reference_step(noisy.points, adjacency(noisy), 0.35),
+                               atol=1e-5)
+
+
+def test_dot_blocks_match_numpy_block_sums(device, rng):
+    from warpskin.kernels import smoothing as ks
+
+    count = 3 * ks.REDUCTION_BLOCK + 17  # a partial last block
+    a, b = rng.standard_normal((2, count, 3))
+    partials = wp.zeros(4, dtype=wp.float64, device=device)
+    wp.launch(ks.dot_blocks_kernel, dim=4,
+              inputs=[0, wp.array(a, dtype=wp.vec3, device=device),
+                      wp.array(b, dtype=wp.vec3, device=device), count],
+              outputs=[partials], device=device)
+    products = np.sum(a.astype(np.float32).astype(np.float64)
+                      * b.astype(np.float32).astype(np.float64), axis=1)
+    expected = [products[k * ks.REDUCTION_BLOCK:(k + 1) * ks.REDUCTION_BLOCK].sum()
+                for k in range(4)]
+    np.testing.assert_allclose(partials.numpy(), expected, rtol=1e-6)
+
+
+def test_implicit_solve_converges_early_and_allocates_nothing(noisy, monkeypatch):
+    smoother = LaplacianSmoother(noisy, method="implicit", tolerance=1e-6, device="cpu")
+    points_in = wp.array(noisy.points.astype(np.float32), dtype=wp.vec3, device="cpu")
+    points_out = wp.empty_like(points_in)
+    smoother.smooth(points_in, points_out, lam=1.0)  # loads the kernels
+    allocations = []
+    original = wp.array._init_new
+    monkeypatch.setattr(wp.array, "_init_new",
+                        lambda self, *a, **k: allocations.append(1) or original(self, *a, **k))
+    smoother.smooth(points_in, points_out, lam=1.0)
+    monkeypatch.undo()
+    assert allocations == []
+    iterations, residual, atol = smoother.last_solve
+    assert 0 < iterations < 60 and residual <= atol
+    np.testing.assert_allclose(atol, 1e-6 * np.linalg.norm(  # ‖b‖ = ‖D x‖
+        np.asarray(adjacency(noisy).sum(axis=1)) * noisy.points), rtol=1e-4)
+    np.testing.assert_allclose(points_out.numpy(),
+                               reference_implicit(noisy.points, adjacency(noisy), 1.0), atol=2e-5)
+
+
+@pytest.mark.parametrize("method", ["uniform", "cotan", "taubin", "implicit"])
+def test_one_and_two_cpu_threads_are_bit_identical(rng, method):
+    from warpskin.launch import cpu_thread_count, set_cpu_thread_count
+
+    sphere = trimesh.creation.icosphere(6, radius=1.0)  # 40962 vertices: launches are split
+    points = sphere.vertices + 0.01 * rng.standard_normal(sphere.vertices.shape)
+    mesh = Mesh(points, sphere.faces)
+    before = cpu_thread_count()
+    try:
+        results = []
+        for threads in (1, 2):
+            set_cpu_thread_count(threads)
+            results.append(smooth_points(mesh, method=method, lam=0.5, iterations=2,
+                                         device="cpu"))
+    finally:
+        set_cpu_thread_count(before)
+    np.testing.assert_array_equal(results[0], results[1])
+    assert np.abs(results[0] - points).max() > 1e-4  # it did smooth

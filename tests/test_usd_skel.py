@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from pxr import Usd, UsdGeom, UsdSkel
+from scipy.spatial.transform import Rotation
 
 from warpskin import Mesh
 from warpskin.animation import JointTrack, SkeletonAnimation, axis_angle_rotation
@@ -13,10 +14,32 @@ from warpskin.deform.skin import Skinning
 from warpskin.scene import Scene
 from warpskin.skeleton import Skeleton
 from warpskin.timeline import Timeline
-from warpskin.transforms import quat_from_axis_angle, rotation_about
 from warpskin.usd import bake_scene, baked_points, validate_file
 
 FRAMES = 6
+
+
+def rt(rotvec=(0.0, 0.0, 0.0), translation=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """(4, 4) column-vector matrix T(translation) · R(rotvec), built with scipy and numpy."""
+    m = np.eye(4)
+    m[:3, :3] = Rotation.from_rotvec(rotvec).as_matrix()
+    m[:3, 3] = translation
+    return m
+
+
+def expected_joint_positions(t: float) -> dict[str, np.ndarray]:
+    """World positions of :func:`animated_skinning`'s joints at time t, composed by hand.
+
+    Rest rotations are identity (``Skeleton.from_positions``), so each local matrix is the
+    translation to the joint from its parent's rest position times the track's rotation.
+    """
+    root = np.eye(4)
+    spine = root @ rt((0, 0, 0.6 * t), (0, 0.7, 0))
+    neck = spine @ rt((0, 2.0 * t, 0), (0, 0.8, 0))
+    head = neck @ rt(translation=(0.1 * t, 0.5, 0))
+    arm = spine @ rt((-1.0 * t, 0, 0), (0.1, 0.5, 0))
+    world = {"root": root, "spine": spine, "neck": neck, "head": head, "arm": arm}
+    return {name: m[:3, 3] for name, m in world.items()}
 
 
 def tube(rings: int = 13, segments: int = 16, radius: float = 0.2, length: float = 2.0) -> Mesh:
@@ -83,8 +106,7 @@ def usd_skinned_points(path, frames: int) -> np.ndarray:
 
 @pytest.mark.parametrize("method", ["lbs", "dqs"])
 def test_usd_skinning_reproduces_baked_points(tmp_path, method):
-    placement = rotation_about((0.0, 0.0, 0.0), (0, 1, 0), 0.3)
-    placement[:3, 3] = (1.0, 0.0, 0.5)
+    placement = rt((0, 0.3, 0), (1.0, 0.0, 0.5))
     scene = skinned_scene(method, placement=placement)
     path = tmp_path / f"rig_{method}.usdc"
     result = bake_scene(scene, path, device="cpu", format="both")
@@ -118,6 +140,11 @@ def test_skeleton_and_animation_prims(tmp_path):
     stage = Usd.Stage.Open(str(path))
     skeleton = scene.objects[0].skinning.skeleton
     skel = UsdSkel.Skeleton(stage.GetPrimAtPath("/skel_lbs/tube/skeleton"))
+    # no guide purpose on the Skeleton: importers that drop guide prims would lose the armature
+    assert not skel.GetPurposeAttr().HasAuthoredValue()
+    assert UsdGeom.Imageable(skel).ComputePurpose() == UsdGeom.Tokens.default_
+    # the tube is open (two boundary loops): double-sided so culling viewers show no holes
+    assert UsdGeom.Mesh(stage.GetPrimAtPath("/skel_lbs/tube/mesh")).GetDoubleSidedAttr().Get()
     joints = list(skel.GetJointsAttr().Get())
     assert sorted(joints) == ["root", "root/spine", "root/spine/arm", "root/spine/neck",
                               "root/spine/neck/head"]
@@ -136,7 +163,7 @@ def test_skeleton_and_animation_prims(tmp_path):
     # the neck turns by 2 t about +y on top of its (identity) rest rotation
     neck = joints.index("root/spine/neck")
     q = anim.GetRotationsAttr().Get(FRAMES - 1)[neck]
-    expected = quat_from_axis_angle((0, 1, 0), 2.0)
+    expected = Rotation.from_rotvec([0, 2.0, 0]).as_quat()  # (x, y, z, w)
     got = np.array([*q.GetImaginary(), q.GetReal()])
     np.testing.assert_allclose(np.abs(np.dot(got, expected)), 1.0, atol=1e-6)
     mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/skel_lbs/tube/mesh"))
@@ -165,13 +192,44 @@ def test_bone_curves_follow_the_posed_joints(tmp_path, fmt):
     scene = skinned_scene("lbs")
     path = tmp_path / f"bones_{fmt}.usda"
     bake_scene(scene, path, device="cpu", format=fmt)
-    skinning = scene.objects[0].skinning
-    skeleton, animation = skinning.skeleton, skinning.animation
+    skeleton = scene.objects[0].skinning.skeleton
     stage = Usd.Stage.Open(str(path))
     bones = UsdGeom.BasisCurves(stage.GetPrimAtPath("/skel_lbs/tube/helpers/bones"))
-    children = [j for j in range(skeleton.joint_count) if skeleton.parents[j] >= 0]
+    parent_of = {"spine": "root", "neck": "spine", "head": "neck", "arm": "spine"}
+    children = [name for name in skeleton.names if name in parent_of]  # the writer's bone order
+    assert len(children) == 4
+    def segments(t: float) -> np.ndarray:
+        joints = expected_joint_positions(t)
+        return np.stack([[joints[parent_of[name]], joints[name]] for name in children])
+
     for time in scene.timeline:
-        world = skeleton.world_transforms(animation.sample_local(time))
-        expected = np.stack([[world[skeleton.parents[j], :3, 3], world[j, :3, 3]] for j in children])
         got = np.asarray(bones.GetPointsAttr().Get(time.frame)).reshape(-1, 2, 3)
-        np.testing.assert_allclose(got, expected, atol=1e-5)
+        np.testing.assert_allclose(got, segments(time.t), atol=1e-5)
+    assert np.abs(segments(1.0) - segments(0.0)).max() > 0.3  # the pose really changes
+
+
+def test_written_rotations_are_sign_continuous(tmp_path):
+    skeleton = Skeleton.from_positions(["root", "tip"], [None, "root"], [(0, 0, 0), (0, 1.0, 0)])
+    frames = 9  # 4π over 8 steps: π/2 per frame, the quaternion turns by π/4 per frame
+
+    def spin(t: float) -> np.ndarray:  # a matrix track: its quaternions come back with w ≥ 0
+        return rt((0, 4 * np.pi * t, 0))
+
+    animation = SkeletonAnimation(skeleton, {"root": JointTrack(matrix=spin)})
+    raw = [animation.sample_trs(time)[1][0] for time in Timeline(frames, 24.0)]
+    assert min(np.dot(a, b) for a, b in zip(raw, raw[1:])) < 0  # the samples do jump to −q
+    scene = Scene("spin", timeline=Timeline(frames, 24.0))
+    scene.add(tube(), skinning=Skinning(skeleton, animation), name="tube")
+    path = tmp_path / "spin.usda"
+    bake_scene(scene, path, device="cpu", format="skel")
+    stage = Usd.Stage.Open(str(path))
+    anim = UsdSkel.Animation(stage.GetPrimAtPath("/spin/tube/animation"))
+    root = list(anim.GetJointsAttr().Get()).index("root")
+    quats = []
+    for frame in range(frames):
+        q = anim.GetRotationsAttr().Get(frame)[root]
+        quats.append(np.array([*q.GetImaginary(), q.GetReal()]))
+        expected = Rotation.from_rotvec([0, 4 * np.pi * frame / (frames - 1), 0]).as_quat()
+        np.testing.assert_allclose(abs(np.dot(quats[-1], expected)), 1.0, atol=1e-6)
+    dots = [float(np.dot(a, b)) for a, b in zip(quats, quats[1:])]
+    np.testing.assert_allclose(dots, np.cos(np.pi / 4), atol=1e-6)  # never a jump to −q

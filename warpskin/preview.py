@@ -106,7 +106,7 @@ class Camera:
 
 def _view_basis(up_axis: str, azimuth: float, elevation: float):
     """World ``up``, unit ``direction`` (target → eye), image ``side`` and image ``up``."""
-    axis = up_axis.upper() if isinstance(up_axis, str) else up_axis
+    axis = str(up_axis).upper()
     if axis == "Y":
         up, front = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
     elif axis == "Z":
@@ -234,8 +234,14 @@ def framing_points(frames: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray
     Returns:
         ``(bounds, points)``: ``(2, 3)`` union box and ``(N, 3)`` union of the frames'
         :func:`_hull_points`.
+
+    Raises:
+        PreviewError: If the frames hold no point at all.
     """
-    points = np.concatenate([_hull_points(p) for p in frames])
+    hulls = [_hull_points(np.asarray(p, dtype=np.float64).reshape(-1, 3)) for p in frames]
+    points = np.concatenate(hulls) if hulls else np.zeros((0, 3))
+    if points.shape[0] == 0:
+        raise PreviewError("no points to frame: every frame is empty")
     return np.stack([points.min(axis=0), points.max(axis=0)]), points
 
 
@@ -783,7 +789,11 @@ def _merge_static(sources, time):
 
 
 def _animation_framing(sources, skinning, start, end, times):
-    """:func:`framing_points` of the world points at every whole time code in range and ``times``."""
+    """:func:`framing_points` of the world points at every whole time code in range and ``times``.
+
+    Every frame counts (not only the rendered ones), so the camera does not depend on the frame
+    selection; the point count is checked only on rendered frames (:func:`_frame_geometry`).
+    """
     from .usd import read as usd
 
     codes = sorted(set(np.arange(math.ceil(start), math.floor(end) + 1).tolist()) | set(times))
@@ -805,11 +815,6 @@ def _world_points(source, skinning, cache, t):
         local = usd.read_points(source.prim, t)
         matrix = usd.read_world_transform(cache, source.prim)
         world = local @ matrix[:3, :3].T + matrix[:3, 3]
-    if world.shape[0] != source.topology.point_count:
-        raise usd.UsdReadError(
-            f"{source.topology.path}: {world.shape[0]} points at frame {_frame_text(t)}, "
-            f"{source.topology.point_count} at the first frame (topology must not change)"
-        )
     return world, matrix
 
 
@@ -820,6 +825,11 @@ def _frame_geometry(sources, skinning, cache, t):
     points, normals = [], []
     for s in sources:
         world, matrix = _world_points(s, skinning, cache, t)
+        if world.shape[0] != s.topology.point_count:
+            raise usd.UsdReadError(
+                f"{s.topology.path}: {world.shape[0]} points at frame {_frame_text(t)}, "
+                f"{s.topology.point_count} at the first frame (topology must not change)"
+            )
         points.append(world)
         if s.normal_mode == "authored":
             data = usd.read_normals(s.prim, t)

@@ -240,6 +240,16 @@ class ModelObject:
     def skinning(self) -> Deformer | None:
         return self.object.skinning
 
+    def helpers(self, time: FrameTime) -> list[SphereHelper]:
+        """Every helper sphere of this object at ``time``: the skinning's, then the stack's.
+
+        The one place listing an object's helpers (:meth:`Model.helpers` and the USD bake use
+        it).
+        """
+        skinning = self.object.skinning
+        own = skinning.helpers(time) if skinning is not None else []
+        return list(own) + list(self.stack.helpers(time))
+
 
 @dataclass(eq=False)
 class ObjectState:
@@ -303,8 +313,8 @@ class Model:
         return State(states)
 
     def helpers(self, time: FrameTime) -> list[tuple[ModelObject, SphereHelper]]:
-        """Influence spheres of every object's deformers at ``time``, with their object."""
-        return [(obj, helper) for obj in self.objects for helper in obj.stack.helpers(time)]
+        """Helper spheres of every object at ``time`` (:meth:`ModelObject.helpers`), paired."""
+        return [(obj, helper) for obj in self.objects for helper in obj.helpers(time)]
 
 
 class Evaluator:

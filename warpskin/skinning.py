@@ -13,11 +13,16 @@ Both read bind-pose points, ``(V, K)`` influences (:class:`warpskin.weights.Skin
   the most-weighted influence, normalized, and applied to ``p_s``. When every skinning matrix
   is rigid (orthonormal 3×3 block with ``det = +1``, within :data:`RIGID_TOLERANCE`) the
   stretch is the identity and a pure dual quaternion kernel runs instead (``rigid=None``
-  detects this on the host per call).
+  reads per-joint flags the conversion kernel writes, on the host, per call).
 
 Four influences per vertex (the common case) run specialised kernels that read each vertex's
 indices and weights as one ``wp.vec4i`` / ``wp.vec4`` (zero-copy views of the ``(V, 4)``
-arrays); any other ``K`` runs the general kernels.
+arrays); any other ``K`` runs the general kernels. For four-influence DQS the host also checks
+whether all joints' quaternions lie in one hemisphere (:func:`quats_aligned`); then no
+influence can be flipped and the kernel skips the pivot search (same result).
+
+:func:`launch_skin` is the per-frame entry (no checks, no allocation); :func:`skin_points` and
+:func:`skin_normals` check their inputs, pick the layout and detect the fast paths.
 """
 
 from __future__ import annotations

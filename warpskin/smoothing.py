@@ -193,7 +193,6 @@ class LaplacianSmoother:
         self._ring_weights = wp.ones(dm.ring_vertices.shape[0] if needs_weights else 0,
                                      dtype=wp.float32, device=self.device)
         self._buffers = [wp.empty(v, dtype=wp.vec3, device=self.device) for _ in range(2)]
-        self._solver = None
         #: (iterations, residual norm, absolute tolerance) of the last conjugate-gradient solve.
         self.last_solve: tuple[int, float, float] | None = None
         if method == "implicit":
@@ -202,7 +201,6 @@ class LaplacianSmoother:
     # -- implicit system -----------------------------------------------------------------
     def _bind_implicit(self, tolerance: float, max_cg_iterations: int) -> None:
         import warp.sparse as sparse
-        from warp.optim.linear import aslinearoperator, cg
 
         dm = self.device_mesh
         v = dm.vertex_count
@@ -228,12 +226,71 @@ class LaplacianSmoother:
         self._matrix = matrix
         self._inverse_diagonal = wp.ones(v, dtype=wp.vec3, device=self.device)
         self._rhs = wp.zeros(v, dtype=wp.vec3, device=self.device)
-        self._solution = wp.zeros(v, dtype=wp.vec3, device=self.device)
-        self._preconditioner = aslinearoperator(self._inverse_diagonal)
-        self._solver = cg(
-            matrix, self._rhs, self._solution, tol=tolerance, maxiter=max_cg_iterations,
-            M=self._preconditioner, use_cuda_graph=False, run=False,
+        self._tolerance = float(tolerance)
+        self._max_cg_iterations = int(max_cg_iterations)
+        # conjugate-gradient work vectors (residual r, preconditioned z, direction p, A·p) and
+        # the per-block partial sums of its dot products
+        self._cg = [wp.zeros(v, dtype=wp.vec3, device=self.device) for _ in range(4)]
+        blocks = -(-v // ks.REDUCTION_BLOCK)
+        self._dot_partials = wp.zeros(blocks, dtype=wp.float64, device=self.device)
+        self._step_partials = wp.zeros(blocks, dtype=wp.vec2d, device=self.device)
+
+    def _dot(self, a: wp.array, b: wp.array) -> float:
+        """``Σ a_i · b_i``: float64 partial sums per fixed block, added in block order."""
+        v = a.shape[0]
+        launch_elements(ks.dot_blocks_kernel, self._dot_partials.shape[0], inputs=[a, b, v],
+                        outputs=[self._dot_partials], device=self.device)
+        return float(np.sum(self._dot_partials.numpy()))
+
+    def _cg_update(self, alpha: float, x: wp.array) -> tuple[float, float]:
+        r, z, p, ap = self._cg
+        launch_elements(
+            ks.update_cg_solution_kernel,
+            self._step_partials.shape[0],
+            inputs=[float(alpha), p, ap, self._inverse_diagonal, x.shape[0]],
+            outputs=[x, r, z, self._step_partials],
+            device=self.device,
         )
+        rz, rr = np.sum(self._step_partials.numpy(), axis=0)
+        return float(rz), float(rr)
+
+    def _set_direction(self, beta: float) -> None:
+        _, z, p, _ = self._cg
+        launch_elements(ks.update_cg_direction_kernel, p.shape[0], inputs=[float(beta), z],
+                        outputs=[p], device=self.device)
+
+    def _solve(self, b: wp.array, x: wp.array) -> tuple[int, float, float]:
+        """Jacobi-preconditioned conjugate gradient on ``A x = b``, starting from ``x``.
+
+        ``A`` is the bound ``warp.sparse`` BSR matrix (products by :func:`warp.sparse.bsr_mv`);
+        the dot products are float64 sums over fixed blocks, added in a fixed order, so the
+        solve is deterministic and independent of the CPU thread split. Stops when
+        ``‖r‖ ≤ tolerance·‖b‖`` or after ``max_cg_iterations`` iterations.
+
+        Returns:
+            ``(iterations, ‖r‖, tolerance·‖b‖)`` with ``r`` the recursively updated residual.
+        """
+        import warp.sparse as sparse
+
+        r, _, p, ap = self._cg
+        atol = self._tolerance * float(np.sqrt(self._dot(b, b)))
+        wp.copy(r, b)
+        sparse.bsr_mv(self._matrix, x, r, alpha=-1.0, beta=1.0)  # r = b − A x
+        p.zero_()
+        ap.zero_()
+        rz, rr = self._cg_update(0.0, x)  # z = M⁻¹ r (x and r unchanged: α = 0, p = A p = 0)
+        self._set_direction(0.0)  # p = z
+        iterations = 0
+        while np.sqrt(rr) > atol and iterations < self._max_cg_iterations:
+            sparse.bsr_mv(self._matrix, p, ap, alpha=1.0, beta=0.0)
+            curvature = self._dot(p, ap)
+            if not curvature > 0.0:  # p = 0 (exact solution) or a breakdown
+                break
+            rz_next, rr = self._cg_update(rz / curvature, x)
+            self._set_direction(rz_next / rz if rz != 0.0 else 0.0)
+            rz = rz_next
+            iterations += 1
+        return iterations, float(np.sqrt(rr)), atol
 
     # -- steps -------------------------------------------------------------------------------
     def _update_weights(self, points: wp.array) -> None:
@@ -281,7 +338,7 @@ class LaplacianSmoother:
             device=self.device,
         )
         wp.copy(target, source)  # initial guess: the current points
-        iterations, residual, atol = self._solver(b=self._rhs, x=target)
+        iterations, residual, atol = self._solve(self._rhs, target)
         self.last_solve = (int(iterations), float(residual), float(atol))
 
     def smooth(

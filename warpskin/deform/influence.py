@@ -15,10 +15,11 @@ The lab's codes [9]–[11]. An :class:`InfluenceSphere` (centre c, radius r) car
 
 Points with ``d > r`` are returned bit-for-bit unchanged in every mode.
 
-:class:`InfluenceHierarchy` nests spheres (code [11]): ``y = B_0(x) B_1(x) … B_{n−1}(x) x`` with
-levels parent-before-child, each ``B_k`` the blended 4×4 of level k at x. For a parent (head)
-and child (snout) in rigid mode, a point inside both gets ``y = M_1 M_2 x =
+:class:`InfluenceHierarchy` nests spheres (code [11]) in a tree: along each chain root → … →
+leaf, ``y = B_root(x) · … · B_leaf(x) · x``, each ``B_k`` the blended 4×4 of level k at x. For a
+parent (head) and child (snout) in rigid mode, a point inside both gets ``y = M_1 M_2 x =
 R_1(R_2(x − c_2) + c_2 − c_1) + c_1`` (pivots c_1, c_2), a point only in the parent ``M_1 x``.
+Sibling subtrees are applied in list order (see :class:`InfluenceHierarchy`).
 """
 
 from __future__ import annotations
@@ -178,27 +179,33 @@ class InfluenceHierarchy(Deformer):
     """Nested influence spheres of any depth (code [11]): a child moves with its parent.
 
     Levels are :class:`InfluenceSphere` objects (their own parameters, falloff and blend, all
-    given in the rest frame of the mesh), listed parent-before-child. Each frame, for every
-    vertex with input position x::
+    given in the rest frame of the mesh), listed parent-before-child, linked by ``parents`` into
+    a tree (a forest). ``B_k(x)`` is level k's blended 4×4 at the vertex's input position x
+    (``M_k`` or I in rigid mode; ``f_k M_k + (1 − f_k) I`` or ``R(f_k θ_k)`` about the pivot with
+    smooth falloff). Each level k's *subtree* acts on a point p as::
 
-        y = B_0(x) · B_1(x) · … · B_{n−1}(x) · x
+        T_k(p) = B_k(x) · T_{c_m}( … T_{c_1}(p) … )      children c_1 < … < c_m of k
 
-    where ``B_k(x)`` is level k's blended 4×4 at x (``M_k`` or I in rigid mode; ``f_k M_k +
-    (1 − f_k) I`` or ``R(f_k θ_k)`` about the pivot with smooth falloff): the deepest level acts
-    first in rest space, then each parent carries the result, so a child's sphere and pivot
-    move with its parents. Every level tests membership and computes its own falloff ``f_k``
-    from the *rest* position x and blends its *own* matrix — a point inside the snout and the
-    head with smooth falloff gets ``B_head(x) B_snout(x) x``. A point inside a child's sphere
-    but outside its parent's gets only the child's ``B``; a point outside every sphere is
-    unchanged exactly. With one level this equals :class:`InfluenceSphere` bit for bit.
+    and the vertex goes to ``y = T_{r_m}( … T_{r_1}(x) … )`` over the roots ``r_1 < … < r_m``.
+    So along every chain root → … → leaf, ``y = B_root(x) · … · B_leaf(x) · x``: the deepest
+    level acts first in rest space, then each ancestor carries the result, so a child's sphere
+    and pivot move with its ancestors — and *only* with its ancestors: a level never carries a
+    level that is not its descendant. Every level tests membership and computes its falloff
+    ``f_k`` from the *rest* position x. A point inside a child's sphere but outside its
+    parent's gets only the child's ``B``; a point outside every sphere is unchanged exactly.
+    With one level this equals :class:`InfluenceSphere` bit for bit.
 
-    Siblings (two children of one parent) are applied in reverse list order where they
-    overlap; where they don't, order does not matter.
+    Where the spheres of two sibling subtrees overlap (a vertex inside both), the siblings'
+    subtrees are applied in list order: the earlier sibling's whole subtree first, then the
+    later sibling's subtree carries that result, then the common parent — as deformers in a
+    stack. For ``parents=[-1, 0, 0]``, ``y = B_0 · B_2 · B_1 · x``. Roots likewise. Where
+    siblings do not overlap, their order does not matter. The device applies the levels in
+    :attr:`order` (this post-order walk of the tree), computed once.
 
     Args:
         spheres: Levels, parent-before-child.
         parents: ``parents[k]`` is the index of level k's parent (``< k``) or −1 for a root;
-            a chain ``(−1, 0, 1, …)`` by default.
+            a chain ``(−1, 0, 1, …)`` by default. Any tree (or forest) is accepted.
         name: Label.
 
     Raises:
@@ -227,6 +234,9 @@ class InfluenceHierarchy(Deformer):
                     f"{name}: level {k} has parent {p}; parents must be −1 or an earlier level"
                 )
         self.parents = parents
+        #: Level indices in the order the device applies them: a post-order walk of the tree
+        #: (children in list order, each subtree complete, then its parent; roots in list order).
+        self.order = _post_order(parents)
 
     def levels(self, t: float) -> list[SphereLevel]:
         """Every level's values at normalized time ``t``."""
@@ -235,6 +245,7 @@ class InfluenceHierarchy(Deformer):
     def bind(self, mesh: Mesh, device: wp.context.Device | str | None = None) -> None:
         super().bind(mesh, device)
         n, dev = len(self.spheres), self.device
+        self._order = wp.array(np.asarray(self.order, dtype=np.int32), dtype=int, device=dev)
         self._staged: dict[str, StagedArray] = {
             "centers": StagedArray(n, wp.vec3, dev),
             "radii": StagedArray(n, float, dev),
@@ -262,7 +273,7 @@ class InfluenceHierarchy(Deformer):
         launch_elements(
             rigid_kernels.blend_sphere_hierarchy_kernel,
             points_in.shape[0],
-            inputs=[points_in, len(lv), *arrays],
+            inputs=[points_in, self._order, *arrays],
             outputs=[points_out],
             device=self.device,
         )
@@ -292,3 +303,21 @@ class InfluenceHierarchy(Deformer):
             name = sphere.name if unique else f"{sphere.name}_{k}"
             out.append(SphereHelper(name, p[:3].copy(), lv[k].radius))
         return out
+
+
+def _post_order(parents: Sequence[int]) -> list[int]:
+    """Level indices in post-order: each subtree (children in list order) before its root."""
+    children: list[list[int]] = [[] for _ in parents]
+    roots = []
+    for k, p in enumerate(parents):
+        (roots if p < 0 else children[p]).append(k)
+    order: list[int] = []
+
+    def visit(k: int) -> None:  # depth ≤ level count, which is small
+        for c in children[k]:
+            visit(c)
+        order.append(k)
+
+    for r in roots:
+        visit(r)
+    return order

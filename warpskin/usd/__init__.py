@@ -5,7 +5,7 @@ Main entry point: :func:`bake_scene`. Writers for custom pipelines: :class:`Poin
 """
 
 from .bake import FORMATS, BakeResult, bake_scene, baked_points, choose_format
-from .helpers import BoneCurvesWriter, SphereHelperWriter, bone_segments
+from .helpers import BoneCurvesWriter, SphereHelperWriter, bone_curve_points
 from .points import PointCacheWriter, points_extent
 from .skel import SKINNING_METHOD_TOKENS, SkelRigWriter, rig_parts
 from .stage import USD_EXTENSIONS, check_usd_path, create_stage, gf_matrix, gf_matrix_array
@@ -23,7 +23,7 @@ __all__ = [
     "ValidationIssue",
     "bake_scene",
     "baked_points",
-    "bone_segments",
+    "bone_curve_points",
     "check_usd_path",
     "choose_format",
     "create_stage",

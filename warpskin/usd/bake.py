@@ -30,7 +30,7 @@ import warp as wp
 from ..atomic import atomic_write_path
 from ..errors import OutputError, SceneError
 from ..scene import Evaluator, Model, ObjectState, Scene, SceneObject
-from .helpers import BoneCurvesWriter, SphereHelperWriter, bone_segments
+from .helpers import BoneCurvesWriter, SphereHelperWriter, bone_curve_points
 from .points import PointCacheWriter
 from .stage import check_usd_path, create_stage, set_transform
 
@@ -172,9 +172,7 @@ class _ObjectWriter:
                     writer.write_frame(frame, points, normals)
         if self.rig is not None:
             self.rig.write_frame(frame, time)
-        helpers = model_object.stack.helpers(time)
-        if self.object.skinning is not None:
-            helpers = self.object.skinning.helpers(time) + helpers
+        helpers = model_object.helpers(time)
         if helpers:
             if self.spheres is None:
                 self.spheres = SphereHelperWriter(self.stage, self._helpers_root())
@@ -192,7 +190,7 @@ class _ObjectWriter:
             world = device_skeleton.world.numpy().astype(np.float64)
         else:
             world = skeleton.world_transforms(animation.sample_local(time))
-        segments = bone_segments(world, skeleton.parents)
+        segments = bone_curve_points(world, skeleton.parents)
         if not len(segments):
             return
         if self.bones is None:

@@ -14,7 +14,7 @@ from ..scene import prim_name
 from ..transforms import translation_matrix
 from .stage import set_transform, vec3f_array
 
-__all__ = ["BoneCurvesWriter", "SphereHelperWriter", "bone_segments"]
+__all__ = ["BoneCurvesWriter", "SphereHelperWriter", "bone_curve_points"]
 
 
 class SphereHelperWriter:
@@ -66,8 +66,11 @@ class SphereHelperWriter:
             sphere.GetExtentAttr().Set(vec3f_array(extent), time)
 
 
-def bone_segments(joint_world: np.ndarray, joint_parent: np.ndarray) -> np.ndarray:
-    """``(B, 2, 3)`` bone segments parent joint → child joint from world joint matrices.
+def bone_curve_points(joint_world: np.ndarray, joint_parent: np.ndarray) -> np.ndarray:
+    """``(B, 2, 3)`` end points of the bone curves (parent joint, child joint), from world matrices.
+
+    Not to be confused with ``warpskin.weights.bone_segments`` (the segments used to compute
+    skin weights, with leaf bones extended): this is only what the bone curves draw.
 
     Args:
         joint_world: ``(J, 4, 4)`` world (mesh-space) joint transforms, column-vector.

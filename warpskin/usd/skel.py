@@ -28,7 +28,8 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 from ..errors import SceneError
 from ..scene import SceneObject
 from ..timeline import FrameTime
-from .helpers import BoneCurvesWriter, bone_segments
+from ..transforms import quat_sign_continuous
+from .helpers import BoneCurvesWriter, bone_curve_points
 from .stage import define_mesh, gf_matrix_array, set_transform, vec3f_array
 
 __all__ = ["SKINNING_METHOD_TOKENS", "SkelRigWriter", "rig_parts"]
@@ -134,8 +135,7 @@ class SkelRigWriter:
         """Time-sample every joint's local translation, rotation and scale at ``time``."""
         translations, rotations, scales = self.animation.sample_trs(time)
         if self._previous_rotations is not None:  # keep quaternion signs continuous
-            flip = np.einsum("jk,jk->j", rotations, self._previous_rotations) < 0
-            rotations[flip] = -rotations[flip]
+            rotations = quat_sign_continuous(np.stack([self._previous_rotations, rotations]))[1]
         self._previous_rotations = rotations
         code = Usd.TimeCode(frame)
         self._translations.Set(vec3f_array(translations), code)
@@ -146,7 +146,7 @@ class SkelRigWriter:
         if self.bones is not None:
             local = self.animation.sample_local(time)
             world = self.skeleton.world_transforms(local)
-            self.bones.write_frame(frame, bone_segments(world, self._parents))
+            self.bones.write_frame(frame, bone_curve_points(world, self._parents))
 
 
 def _rest_normals(mesh) -> np.ndarray | None:
