@@ -315,6 +315,12 @@ def test_tracks_changed_after_construction_are_used(skel):
     np.testing.assert_array_equal(anim.sample_local(0.5), skel.rest_local)
     anim.tracks[skel.index("hand")] = JointTrack(translation=(0.0, 0.0, 4.0))
     np.testing.assert_allclose(anim.sample_local(0.5)[2, :3, 3], [0, 0, 4])
+    anim.tracks[skel.index("hand")] = JointTrack(translation=(0.0, 1.0, 0.0))  # replaced
+    np.testing.assert_allclose(anim.sample_local(0.5)[2, :3, 3], [0, 1, 0])
+    del anim.tracks[skel.index("hand")]
+    np.testing.assert_array_equal(anim.sample_local(0.5), skel.rest_local)
+    anim.tracks = {skel.index("root"): JointTrack(translation=(2.0, 0.0, 0.0))}  # a plain dict
+    np.testing.assert_allclose(anim.sample_local(0.5)[0, :3, 3], [2, 0, 0])
 
 
 def test_axis_angle_rotation_is_a_callable_with_a_unit_axis():

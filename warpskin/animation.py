@@ -425,6 +425,47 @@ class _TrackSampler:
             out[j] = v if isinstance(v, np.ndarray) else transforms.trs_matrix(*v)
 
 
+class _TrackDict(dict):
+    """``{joint index: JointTrack}`` that counts its changes (so sampling knows to recompile)."""
+
+    version = 0
+
+    def _changed(self) -> None:
+        self.version += 1
+
+    def __setitem__(self, key, value) -> None:
+        super().__setitem__(key, value)
+        self._changed()
+
+    def __delitem__(self, key) -> None:
+        super().__delitem__(key)
+        self._changed()
+
+    def __ior__(self, other):
+        self.update(other)
+        return self
+
+    def update(self, *args, **kwargs) -> None:
+        super().update(*args, **kwargs)
+        self._changed()
+
+    def pop(self, *args):
+        self._changed()
+        return super().pop(*args)
+
+    def popitem(self):
+        self._changed()
+        return super().popitem()
+
+    def setdefault(self, key, default=None):
+        self._changed()
+        return super().setdefault(key, default)
+
+    def clear(self) -> None:
+        super().clear()
+        self._changed()
+
+
 class SkeletonAnimation:
     """Tracks for some joints of a skeleton; the other joints stay at rest.
 
@@ -449,7 +490,7 @@ class SkeletonAnimation:
             raise SkeletonError(f"time_unit must be 't' or 'seconds', got {time_unit!r}")
         self.skeleton = skeleton
         self.time_unit = time_unit
-        self.tracks: dict[int, JointTrack] = {}
+        self.tracks: dict[int, JointTrack] = _TrackDict()
         for name, track in (tracks or {}).items():
             if not isinstance(track, JointTrack):
                 raise SkeletonError(f"track of joint {name!r} must be a JointTrack")
@@ -465,7 +506,11 @@ class SkeletonAnimation:
 
     def _sampler(self) -> _TrackSampler:
         """The compiled tracks, rebuilt when :attr:`tracks` has changed."""
-        key = tuple((j, id(track)) for j, track in self.tracks.items())
+        tracks = self.tracks
+        if isinstance(tracks, _TrackDict):
+            key = tracks.version
+        else:  # a plain dict assigned by the user: compare its contents
+            key = tuple((j, id(track)) for j, track in tracks.items())
         if getattr(self, "_sampler_key", None) != key:
             rest = (self._rest_t, self._rest_r, self._rest_s)
             self._compiled = _TrackSampler(self.skeleton, self.tracks, rest)

@@ -76,15 +76,10 @@ def matrices_are_rigid(matrices: np.ndarray, tol: float = RIGID_TOLERANCE) -> bo
     lin = np.asarray(matrices)[:, :3, :3]
     if lin.shape[0] == 0:
         return True
-    gram = np.einsum("jki,jkl->jil", lin, lin)
-    gram[:, 0, 0] -= 1.0
-    gram[:, 1, 1] -= 1.0
-    gram[:, 2, 2] -= 1.0
+    gram = np.matmul(lin.transpose(0, 2, 1), lin) - np.eye(3, dtype=lin.dtype)
     if not np.abs(gram).max() <= tol:  # also False for NaN
         return False
-    c0, c1, c2 = lin[:, :, 0], lin[:, :, 1], lin[:, :, 2]
-    det = np.einsum("ji,ji->j", c0, np.cross(c1, c2))
-    return bool(np.abs(det - 1.0).max() <= tol)
+    return bool(np.abs(np.linalg.det(lin) - 1.0).max() <= tol)
 
 
 #: Smallest pairwise quaternion dot product for which :func:`quats_aligned` is True.

@@ -12,7 +12,9 @@ Four influences per vertex run the ``wp.vec4i`` / ``wp.vec4`` kernels
 is rigid and then runs the pure dual quaternion kernel (no stretch blend): on the CPU from the
 per-joint flags the conversion kernel writes (read in place), on CUDA from the host-side local
 and inverse bind transforms (all rigid ⇒ every product rigid), so no device → host copy is
-needed.
+needed (a CUDA graph captured from :meth:`apply` replays the choice made at capture time). On
+the CPU, four-influence DQS also skips the pivot search when no two joints' quaternions have a
+negative dot product (:func:`warpskin.skinning.quats_aligned`; the result is the same).
 """
 
 from __future__ import annotations
