@@ -214,3 +214,28 @@ def test_bad_parameters(bumpy):
         NormalOffset(0.1, normals="face")
     with pytest.raises(DeformerError, match="distance"):
         NormalOffset(lambda t: "far").deform(bumpy)
+
+
+def test_first_apply_after_bind_allocates_nothing(bumpy, monkeypatch):
+    """bind() builds the normals' vertex fans, so even the first frame can be captured."""
+    points_in = wp.array(bumpy.points.astype(np.float32), dtype=wp.vec3, device="cpu")
+    points_out = wp.empty_like(points_in)
+    deformers = [NormalOffset(0.1), Wave(0.1, 1.0, direction="normal")]
+    for deformer in deformers:
+        deformer.bind(Mesh(bumpy.points, bumpy.faces), "cpu")  # a fresh mesh: no cached fans
+    for deformer in deformers:  # load the kernels outside the count
+        deformer.apply(deformer.device_mesh.points, points_out, at(0.0))
+    fresh = [NormalOffset(0.1), Wave(0.1, 1.0, direction="normal")]
+    for deformer in fresh:
+        deformer.bind(Mesh(bumpy.points, bumpy.faces), "cpu")
+    allocations = []
+    original = wp.array._init_new
+    monkeypatch.setattr(wp.array, "_init_new",
+                        lambda self, *a, **k: allocations.append(1) or original(self, *a, **k))
+    fresh[0].apply(points_in, points_out, at(0.5))
+    offset = points_out.numpy().copy()
+    fresh[1].apply(points_in, points_out, at(0.5))
+    monkeypatch.undo()
+    assert allocations == []
+    np.testing.assert_allclose(offset, bumpy.points + 0.1 * area_normals(bumpy.points, bumpy.faces),
+                               atol=1e-5)

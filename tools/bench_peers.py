@@ -186,9 +186,18 @@ class SkinData:
 
 
 def make_skin(vertex_count: int, joint_count: int, seed: int = 8) -> SkinData:
-    """Seeded random skinning data for ``vertex_count`` vertices (see :class:`SkinData`)."""
+    """Seeded skinning data for ``vertex_count`` vertices (see :class:`SkinData`).
+
+    Like a real rig, neighbouring vertices share their joints: vertex ``v`` is bound to the
+    ``INFLUENCES`` consecutive joints from ``v · J // V`` (in a shuffled order), with random
+    weights. Vertex order of the meshes is spatially coherent, so this mimics bones covering
+    bands of the mesh. (Uniformly random joints per vertex is the GPU's worst case: gathers of
+    four unrelated matrices per thread; ``docs/BENCHMARKS.md`` quotes it too.)
+    """
     rng = np.random.default_rng(seed + joint_count)
-    indices = rng.integers(0, joint_count, (vertex_count, INFLUENCES), dtype=np.int32)
+    base = (np.arange(vertex_count, dtype=np.int64) * joint_count) // max(vertex_count, 1)
+    offsets = rng.permuted(np.tile(np.arange(INFLUENCES), (vertex_count, 1)), axis=1)
+    indices = ((base[:, None] + offsets) % joint_count).astype(np.int32)
     raw = rng.random((vertex_count, INFLUENCES), dtype=np.float32) + np.float32(0.05)
     weights = (raw / raw.sum(axis=1, keepdims=True)).astype(np.float32)
     matrices = np.zeros((joint_count, 4, 4))

@@ -15,8 +15,11 @@ The methods:
   clamped to 0 (then normalized by their sum, so the step is still a convex combination);
 * ``"taubin"``: a ``λ`` step then a ``μ`` step (``μ < −λ < 0``), which cancels the shrinkage;
 * ``"implicit"``: backward Euler ``(I − λL)·y = x`` with ``L = D⁻¹W − I``, solved in the
-  symmetric form ``(D + λ(D − W))·y = D·x`` with Warp's sparse matrices and conjugate gradient;
-  stable for every ``λ ≥ 0``.
+  symmetric form ``(D + λ(D − W))·y = D·x`` with Warp's sparse matrices (a ``warp.sparse``
+  BSR matrix, products by ``bsr_mv``) and a Jacobi-preconditioned conjugate gradient whose dot
+  products are float64 partial sums over fixed blocks added in a fixed order (deterministic,
+  no atomics; Warp 1.19's ``warp.optim.linear.cg`` reduces with 512-wide tiles that cost
+  ~16 ms per dot product on the CPU); stable for every ``λ ≥ 0``.
 
 For the explicit operators a mode of "frequency" ``k ∈ [0, 2]`` (an eigenvector of ``I − D⁻¹W``
 with eigenvalue ``k``) is multiplied per step by ``1 − λk``: ``|1 − λk| ≤ 1`` for all ``k``

@@ -19,7 +19,7 @@ from ..errors import DeformerError
 from ..kernels import normals as kn
 from ..launch import launch_elements
 from ..mesh import Mesh
-from ..normals import launch_vertex_normals, weighting_code
+from ..normals import launch_vertex_normals, vertex_fans, weighting_code
 from ..params import Param, evaluate
 from ..smoothing import DEFAULT_MU, METHODS, LaplacianSmoother, SmoothingError, check_lambda
 from ..timeline import FrameTime
@@ -86,6 +86,7 @@ class NormalOffset(Deformer):
         super().bind(mesh, device)
         dm = self.device_mesh
         self._normals = wp.empty(dm.vertex_count, dtype=wp.vec3, device=self.device)
+        vertex_fans(dm)  # built (and allocated) here, not in a frame that may be captured
         if self.normals == "rest":
             launch_vertex_normals(dm, dm.points, self._normals, weighting=self.weighting)
 
@@ -200,6 +201,8 @@ class Wave(Deformer):
         v = dm.vertex_count
         self._vertex_weights = wp.array(self._weights(v), dtype=wp.float32, device=self.device)
         self._normals = wp.zeros(v, dtype=wp.vec3, device=self.device)
+        if self.along_normal:
+            vertex_fans(dm)  # built here, not in a frame that may be captured
         if self.along_normal and self.normals == "rest":
             launch_vertex_normals(dm, dm.points, self._normals, weighting=self.weighting)
 
