@@ -353,11 +353,12 @@ class Evaluator:
 
 def _normals_function(obj: ModelObject) -> Any:
     """``f(points, normals_out)`` computing the object's vertex normals on its device."""
-    from .normals import launch_vertex_normals, weighting_code
+    from .normals import launch_vertex_normals, vertex_fans, weighting_code
 
     device_mesh = obj.device_mesh
     weighting = obj.object.normal_weighting
     weighting_code(weighting)  # reject an unknown weighting at finalize time, not per frame
+    vertex_fans(device_mesh)  # built (and cached) now, so no step ever allocates, even captured
 
     def compute(points: wp.array, normals_out: wp.array) -> None:
         launch_vertex_normals(device_mesh, points, normals_out, weighting=weighting)
