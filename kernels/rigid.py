@@ -77,7 +77,7 @@ def rotate_points_kernel(
     pivot: wp.vec3,
     points_out: wp.array(dtype=wp.vec3),
 ):
-    """One vertex: rotate ``points_in[i]`` by its own ``angles[i]`` about ``axis`` through ``pivot``."""
+    """One vertex: rotate ``points_in[i]`` by ``angles[i]`` about ``axis`` through ``pivot``."""
     i = element_offset + wp.tid()
     points_out[i] = rotate_about_axis(points_in[i], axis, pivot, angles[i])
 

@@ -1,4 +1,4 @@
-"""Lab code [8]: the front part of the pig bends up and down, a local, position-dependent rotation."""
+"""Lab code [8]: the front of the pig bends up and down, a local, position-dependent rotation."""
 
 from __future__ import annotations
 

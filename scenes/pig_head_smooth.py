@@ -1,4 +1,4 @@
-"""Lab code [10]: the head turns with a smooth falloff; matrix blend (left) vs rotation blend (right)."""
+"""Lab code [10]: the head turns with a smooth falloff; matrix (left) vs rotation blend (right)."""
 
 from __future__ import annotations
 

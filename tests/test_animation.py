@@ -107,6 +107,39 @@ def test_relative_rotation_composes_after_rest(skel):
     )
 
 
+def test_relative_rotation_is_stable_over_repeated_samples(skel):
+    arm = skel.index("arm")
+    rotations = (
+        quat_z(0.3),
+        axis_angle_rotation((0, 0, 1), 0.3),
+        RotationKeys([0.0], [quat_z(0.3)]),
+    )
+    for rotation in rotations:
+        track = JointTrack(rotation=rotation, relative_rotation=True)
+        anim = SkeletonAnimation(skel, {"arm": track})
+        for _ in range(3):  # q_rest ⊗ q every time, never compounded onto the previous sample
+            assert same_rotation(anim.sample_trs(0.5)[1][arm], quat_z(0.5))
+            np.testing.assert_allclose(
+                anim.sample_local(0.5)[arm, :3, :3],
+                Rotation.from_rotvec([0, 0, 0.5]).as_matrix() * 2,
+                atol=1e-12,
+            )
+
+
+def test_relative_track_without_rotation_keeps_the_rest_rotation(skel):
+    arm = skel.index("arm")
+    anim = SkeletonAnimation(
+        skel, {"arm": JointTrack(translation=(1.0, 0.0, 0.0), relative_rotation=True)}
+    )
+    for _ in range(3):
+        assert same_rotation(anim.sample_trs(0.5)[1][arm], quat_z(0.2))  # not rest ⊗ rest
+        np.testing.assert_allclose(
+            anim.sample_local(0.5)[arm, :3, :3],
+            Rotation.from_rotvec([0, 0, 0.2]).as_matrix() * 2,
+            atol=1e-12,
+        )
+
+
 def test_time_units_seconds_and_normalized(skel):
     timeline = Timeline(frame_count=49, fps=24.0)
     time = timeline.at(24)  # 1 s, t = 0.5

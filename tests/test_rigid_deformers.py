@@ -120,7 +120,8 @@ def test_twist_callable_rate(pig, device):
     deformer = Twist(lambda t: 5.0 * t, (0, 1, 0))
     got = deformer.deform(pig, 0.4, device=device)
     s = pig.points[:, 1]
-    np.testing.assert_allclose(got, rotate_each(pig.points, (0, 1, 0), np.zeros(3), 2.0 * s), atol=TOL)
+    expected = rotate_each(pig.points, (0, 1, 0), np.zeros(3), 2.0 * s)
+    np.testing.assert_allclose(got, expected, atol=TOL)
 
 
 # -- Bend -------------------------------------------------------------------------------------

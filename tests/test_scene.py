@@ -72,7 +72,8 @@ def test_step_matches_reference_points_and_normals(device, sphere):
         points = state.objects[0].points.numpy()
         np.testing.assert_allclose(points, expected, atol=1e-5)
         normals = state.objects[0].normals.numpy()
-        np.testing.assert_allclose(normals, area_normals_reference(expected, sphere.faces), atol=1e-5)
+        reference = area_normals_reference(expected, sphere.faces)
+        np.testing.assert_allclose(normals, reference, atol=1e-5)
     assert spin.seen == pytest.approx([0.0, 0.25, 0.5, 0.75, 1.0])
     assert state.time.frame == 4
 
@@ -142,8 +143,8 @@ def test_several_objects_keep_their_own_buffers(device, sphere):
     model = scene.finalize(device)
     state = model.state()
     Evaluator(model).step(state, scene.timeline.at(2))
-    np.testing.assert_allclose(state.objects[0].points.numpy(), rotate_reference(sphere.points, 1.0),
-                               atol=1e-5)
+    expected = rotate_reference(sphere.points, 1.0)
+    np.testing.assert_allclose(state.objects[0].points.numpy(), expected, atol=1e-5)
     np.testing.assert_array_equal(state.objects[1].points.numpy(), other.points.astype(np.float32))
     assert scene.vertex_count == sphere.vertex_count + other.vertex_count
 
@@ -212,9 +213,8 @@ def test_skinning_runs_before_the_stack(device, sphere):
     state = model.state()
     assert state.objects[0].skinned is None and only_skin.objects[0].skin_only
     Evaluator(model).step(state, only_skin.timeline.at(2))
-    np.testing.assert_allclose(state.objects[0].points.numpy(),
-                               lbs_reference(sphere.points, skinning.weights, tip_skin_matrices(0.8)),
-                               atol=1e-5)
+    expected = lbs_reference(sphere.points, skinning.weights, tip_skin_matrices(0.8))
+    np.testing.assert_allclose(state.objects[0].points.numpy(), expected, atol=1e-5)
 
 
 def test_model_helpers_include_the_skinning_joints_then_the_stack(sphere):

@@ -82,7 +82,8 @@ def test_find_and_load_errors(tmp_path):
     assert "max_angle" in scene_options("twist")
     helper = tmp_path / "mine.py"
     helper.write_text('"""Mine."""\nfrom warpskin.scene import Scene\n'
-                      'def build_scene(**options):\n    return Scene("mine", description=str(options))\n')
+                      'def build_scene(**options):\n'
+                      '    return Scene("mine", description=str(options))\n')
     assert load_scene(str(helper), a=1).description == "{'a': 1}"
     assert [i.summary for i in list_scenes(tmp_path)] == ["Mine."]
 
@@ -134,7 +135,7 @@ def baked(name: str, options: dict, path, device: str) -> tuple[Scene, np.ndarra
 
 @pytest.mark.parametrize(("name", "options"), CROSS_DEVICE)
 def test_bakes_agree_across_devices_and_thread_counts(tmp_path, name, options):
-    """CPU bakes are bit-identical whatever the thread split; CUDA matches CPU to 1e-5 of the size."""
+    """CPU bakes are bit-identical for any thread split; CUDA matches CPU to 1e-5 of the size."""
     import warp as wp
 
     from warpskin.launch import cpu_thread_count, set_cpu_thread_count

@@ -40,7 +40,8 @@ def spin_reference(points: np.ndarray, t: float) -> np.ndarray:
 
 
 def area_normals(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    cross = np.cross(points[faces[:, 1]] - points[faces[:, 0]], points[faces[:, 2]] - points[faces[:, 0]])
+    corner = points[faces[:, 0]]
+    cross = np.cross(points[faces[:, 1]] - corner, points[faces[:, 2]] - corner)
     normals = np.zeros_like(points)
     for corner in range(3):
         np.add.at(normals, faces[:, corner], cross)

@@ -847,7 +847,8 @@ def parse_args(argv: list[str] | None = None):
     parser.add_argument("--device", default="cpu", help="cpu or cuda:0")
     parser.add_argument("--sizes", default=DEFAULT_SIZES,
                         help="comma list of 10k,160k,650k,2.6M,dragon (and 10M: skinning only)")
-    parser.add_argument("--ops", default=",".join(ALL_OPS), help="comma list of " + ",".join(ALL_OPS))
+    parser.add_argument("--ops", default=",".join(ALL_OPS),
+                        help="comma list of " + ",".join(ALL_OPS))
     parser.add_argument("--repeat", type=int, default=7, help="timed runs per case (>= 1)")
     parser.add_argument("--budget", type=float, default=10.0,
                         help="seconds per case after which a slow case stops at 3 runs")

@@ -128,12 +128,14 @@ def load_mesh(name: str) -> MeshData:
         if not DRAGON.exists():
             raise Unavailable(f"{DRAGON} not found")
         mesh = trimesh.load(DRAGON, process=False, force="mesh")
-        return MeshData(name, np.asarray(mesh.vertices, np.float32), np.asarray(mesh.faces, np.int32))
+        return MeshData(name, np.asarray(mesh.vertices, np.float32),
+                        np.asarray(mesh.faces, np.int32))
     if name == "10M":
         rng = np.random.default_rng(10)
         return MeshData(name, rng.uniform(-1, 1, (10_000_000, 3)).astype(np.float32), None)
     if name not in SIZES:
-        raise ValueError(f"unknown size {name!r}; choose from {', '.join([*SIZES, 'dragon', '10M'])}")
+        choices = ", ".join([*SIZES, "dragon", "10M"])
+        raise ValueError(f"unknown size {name!r}; choose from {choices}")
     path = CACHE / f"icosphere_{SIZES[name]}.npz"
     if path.exists():
         with np.load(path) as data:
@@ -359,7 +361,8 @@ def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     ax, ay, az, aw = np.moveaxis(a, -1, 0)
     bx, by, bz, bw = np.moveaxis(b, -1, 0)
     return np.stack([aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz], -1)
+                     aw * bz + ax * by - ay * bx + az * bw,
+                     aw * bw - ax * bx - ay * by - az * bz], -1)
 
 
 def reference_dqs(points: np.ndarray, skin: SkinData, dtype=np.float64) -> np.ndarray:
@@ -715,7 +718,7 @@ def dqs_usd(mesh: MeshData, skin: SkinData) -> Case:
 
 
 def lbs_igl(mesh: MeshData, skin: SkinData) -> Case:
-    """libigl: ``M = igl.lbs_matrix(V, W)`` built once (dense, float64), then ``M @ T`` per frame."""
+    """libigl: ``M = igl.lbs_matrix(V, W)`` built once (dense float64), then ``M @ T`` per frame."""
     import igl
 
     v, j = mesh.vertex_count, skin.joint_count

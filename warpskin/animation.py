@@ -361,6 +361,8 @@ class _TrackSampler:
                 self.rotation.add(j, track.rotation)
             if track.relative_rotation:
                 relative.append(j)
+                if track.rotation is None:  # q_rest ⊗ identity: the rest rotation itself
+                    self.rotation.values[j] = (0.0, 0.0, 0.0, 1.0)
         for channel in (self.translation, self.rotation, self.scale):
             channel.finish()
         self.axis_rows = np.array([a[0] for a in axes], int)
@@ -582,9 +584,7 @@ class SkeletonAnimation:
         }
         for f, time in enumerate(frames):
             t, r, s = self.sample_trs(time)
-            if f > 0:
-                flip = np.einsum("jk,jk->j", r, out["rotations"][f - 1]) < 0
-                r[flip] = -r[flip]
             out["translations"][f], out["rotations"][f], out["scales"][f] = t, r, s
             self.sample_local(time, out=out["local"][f])
+        out["rotations"] = transforms.quat_sign_continuous(out["rotations"])
         return out

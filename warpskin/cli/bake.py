@@ -102,7 +102,8 @@ def run(args: argparse.Namespace) -> int:
     options = parse_options(args.options)
     if args.method is not None:
         if "method" not in scene_options(args.scene):
-            raise WarpskinError(f"scene {args.scene!r} has no skinning method option; drop --method")
+            raise WarpskinError(
+                f"scene {args.scene!r} has no skinning method option; drop --method")
         options["method"] = args.method
     scene = load_scene(args.scene, **options)
     if args.frames is not None or args.fps is not None:
@@ -121,8 +122,9 @@ def run(args: argparse.Namespace) -> int:
     evaluate = (f"evaluate {1000 * result.evaluate_seconds / frames:.2f}" if result.evaluated
                 else "evaluate skipped (rig only: USD skins it at playback)")
     print(f"  {result.ms_per_frame:.2f} ms/frame on {result.device}: {evaluate}, write "
-          f"{1000 * result.write_seconds / frames:.2f} ms/frame; setup {result.setup_seconds:.2f} s, "
-          f"save {result.save_seconds:.2f} s, total {result.total_seconds:.2f} s")
+          f"{1000 * result.write_seconds / frames:.2f} ms/frame; "
+          f"setup {result.setup_seconds:.2f} s, save {result.save_seconds:.2f} s, "
+          f"total {result.total_seconds:.2f} s")
     for note in result.notes:
         print(f"  note: {note}")
     if args.preview:

@@ -91,7 +91,9 @@ def _vec(v: np.ndarray) -> wp.vec3:
     return wp.vec3(float(v[0]), float(v[1]), float(v[2]))
 
 
-def rotation_matrix_at(angle: Param, axis: Param, center: Param, t: float, *, owner: str = "rotation"):
+def rotation_matrix_at(
+    angle: Param, axis: Param, center: Param, t: float, *, owner: str = "rotation"
+):
     """``(4, 4)`` rotation ``x ↦ R(x − c) + c`` from time-varying angle, axis and centre.
 
     Args:
@@ -205,7 +207,8 @@ class Twist(Deformer):
         if limits is not None:
             lo, hi = (float(v) for v in limits)
             if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
-                raise DeformerError(f"{name}: limits must be finite with s_min < s_max, got {limits}")
+                raise DeformerError(
+                    f"{name}: limits must be finite with s_min < s_max, got {limits}")
             limits = (lo, hi)
         self.limits = limits
         _check_now(self.values, rate, axis, center)
@@ -224,7 +227,8 @@ class Twist(Deformer):
         launch_elements(
             rigid_kernels.twist_points_kernel,
             points_in.shape[0],
-            inputs=[points_in, _vec(axis), _vec(center), rate, int(self.limits is not None), lo, hi],
+            inputs=[points_in, _vec(axis), _vec(center), rate, int(self.limits is not None),
+                    lo, hi],
             outputs=[points_out],
             device=self.device,
         )
@@ -270,7 +274,7 @@ class Bend(Deformer):
         _check_now(self.frame, angle, length, origin, direction, axis)
 
     def frame(self, t: float) -> dict[str, Any]:
-        """Evaluated values at ``t``: ``origin, along, toward, axis`` (unit), ``curvature, length``."""
+        """Values at ``t``: ``origin, along, toward, axis`` (unit), ``curvature, length``."""
         d = _axis(self.direction, t, "direction", self.name)
         a = _axis(self.axis, t, "axis", self.name)
         a = a - np.dot(a, d) * d
@@ -353,7 +357,8 @@ class PositionRotation(Deformer):
         values = np.broadcast_to(values, (points.shape[0],)) if values.ndim == 0 else values
         if values.shape != (points.shape[0],):
             raise DeformerError(
-                f"{self.name}: angle_fn must return {points.shape[0]} angles, got shape {values.shape}"
+                f"{self.name}: angle_fn must return {points.shape[0]} angles, "
+                f"got shape {values.shape}"
             )
         if not np.isfinite(values).all():
             bad = int(np.flatnonzero(~np.isfinite(values))[0])

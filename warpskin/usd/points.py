@@ -12,7 +12,7 @@ __all__ = ["PointCacheWriter", "points_extent"]
 
 
 def points_extent(points: np.ndarray) -> np.ndarray:
-    """``(2, 3)`` float32 axis-aligned bounds (minimum corner, maximum corner) of ``(V, 3)`` points."""
+    """``(2, 3)`` float32 axis-aligned bounds (minimum, maximum corner) of ``(V, 3)`` points."""
     return np.stack([points.min(axis=0), points.max(axis=0)]).astype(np.float32)
 
 
