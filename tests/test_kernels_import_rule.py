@@ -2,6 +2,7 @@
 
 import ast
 import sys
+from pathlib import Path
 
 from conftest import ROOT
 
@@ -41,5 +42,6 @@ def test_host_code_never_imports_top_level_kernels():
 def test_kernels_package_maps_to_kernels_folder():
     import warpskin.kernels
 
-    assert warpskin.kernels.__file__.startswith(str(KERNELS))
+    # resolve(): on machines where the package is not installed, warpskin/kernels may be a link
+    assert Path(warpskin.kernels.__file__).resolve().is_relative_to(KERNELS.resolve())
     assert "kernels" not in sys.modules or sys.modules["kernels"] is not warpskin.kernels

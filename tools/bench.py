@@ -46,7 +46,7 @@ from bench_peers import Case, Unavailable  # noqa: E402
 
 ALL_OPS = ("adjacency", "normals", "laplacian", "lbs", "dqs", "frame", "usd")
 DEFAULT_SIZES = "10k,160k,650k,2.6M,dragon"
-DOCS = ROOT / "docs" / "BENCHMARKS_TABLES.md"
+DOCS = ROOT / "docs" / "BENCHMARKS.md"
 USD_FRAMES = 100
 USD_MAX_VERTICES = 200_000  # 100 frames of points + normals: 24 B per vertex per frame on disk
 HOST_ONLY_OPS = ("usd",)  # pxr on the host whatever the device
@@ -824,7 +824,7 @@ def docs_section(rows: list[Row], info: dict) -> str:
 
 
 def write_docs(rows: list[Row], info: dict, path: Path = DOCS) -> None:
-    """Write (or replace) this device's section of ``docs/BENCHMARKS_TABLES.md``."""
+    """Write (or replace) this device's section of ``docs/BENCHMARKS.md``."""
     from warpskin.atomic import atomic_write_path
 
     section = docs_section(rows, info)

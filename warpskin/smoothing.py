@@ -14,6 +14,7 @@ The methods:
 * ``"cotan"``: ``w_ij = (cot α_ij + cot β_ij) / 2`` from the current points, negative weights
   clamped to 0 (then normalized by their sum, so the step is still a convex combination);
 * ``"taubin"``: a ``λ`` step then a ``μ`` step (``μ < −λ < 0``), which cancels the shrinkage;
+  by default ``μ = taubin_mu(λ)`` (pass band ``k_pb = 1/λ + 1/μ = 0.1``);
 * ``"implicit"``: backward Euler ``(I − λL)·y = x`` with ``L = D⁻¹W − I``, solved in the
   symmetric form ``(D + λ(D − W))·y = D·x`` with Warp's sparse matrices (a ``warp.sparse``
   BSR matrix, products by ``bsr_mv``) and a Jacobi-preconditioned conjugate gradient whose dot
@@ -24,7 +25,11 @@ The methods:
 For the explicit operators a mode of "frequency" ``k ∈ [0, 2]`` (an eigenvector of ``I − D⁻¹W``
 with eigenvalue ``k``) is multiplied per step by ``1 − λk``: ``|1 − λk| ≤ 1`` for all ``k``
 exactly when ``λ ∈ [0, 1]``; beyond it the highest frequencies (``k`` near 2, factor
-``1 − 2λ``) grow. :func:`check_lambda` warns with :class:`~warpskin.errors.StabilityWarning`.
+``1 − 2λ``) grow. A Taubin iteration multiplies it by ``(1 − λk)(1 − μk)``, a parabola in
+``k`` whose largest magnitude on ``[0, 2]`` is at ``k = 0``, ``k = 2`` or its vertex; the pair
+is accepted while that maximum is at most :data:`TAUBIN_GAIN_TOLERANCE` (a little above 1: the
+pass band of every Taubin pair bumps slightly above 1, e.g. 1.0008 for λ = 0.5, μ = −0.53).
+:func:`check_lambda` warns with :class:`~warpskin.errors.StabilityWarning`.
 
 :class:`LaplacianSmoother` is the per-frame API (buffers allocated once); :func:`smooth_points`
 and :func:`smooth_mesh` are one-shot conveniences.
@@ -45,24 +50,88 @@ from .params import Param, evaluate
 
 __all__ = [
     "METHODS",
-    "DEFAULT_MU",
+    "TAUBIN_GAIN_TOLERANCE",
+    "TAUBIN_PASS_BAND",
     "LaplacianSmoother",
     "SmoothingError",
     "check_lambda",
+    "check_method",
     "explicit_factor",
     "smooth_mesh",
     "smooth_points",
     "taubin_factor",
+    "taubin_max_gain",
+    "taubin_mu",
 ]
 
 #: The smoothing methods.
 METHODS = ("uniform", "cotan", "taubin", "implicit")
-#: Taubin's μ for λ = 0.5: pass-band frequency k_pb = 1/λ + 1/μ ≈ 0.113.
-DEFAULT_MU = -0.53
+#: Default Taubin pass-band frequency ``k_pb = 1/λ + 1/μ`` of :func:`taubin_mu`.
+TAUBIN_PASS_BAND = 0.1
+#: Largest per-iteration Taubin gain ``|(1 − λk)(1 − μk)|`` over ``k ∈ [0, 2]`` that
+#: :func:`check_lambda` accepts: 1 plus room for the pass-band bump (at most ~1.0008 for the
+#: usual pairs) and for rounding; a gain of 1.01 doubles a mode only after ~70 iterations.
+TAUBIN_GAIN_TOLERANCE = 1.01
+#: Largest frequency ``k`` of ``I − D⁻¹W`` (non-negative weights: its eigenvalues lie in [0, 2]).
+_K_MAX = 2.0
 
 
 class SmoothingError(WarpskinError, ValueError):
     """A smoothing method or parameter is invalid."""
+
+
+def check_method(method: str) -> str:
+    """Return ``method`` if it is one of :data:`METHODS`.
+
+    Raises:
+        SmoothingError: Naming the unknown method and the known ones.
+    """
+    if method not in METHODS:
+        raise SmoothingError(
+            f"unknown smoothing method {method!r}; expected one of {', '.join(METHODS)}"
+        )
+    return method
+
+
+def taubin_mu(lam: float, pass_band: float = TAUBIN_PASS_BAND) -> float:
+    """Taubin's μ for ``lam`` and pass band ``k_pb``: ``μ = 1 / (k_pb − 1/λ) = −λ / (1 − k_pb λ)``.
+
+    ``|μ|`` is then slightly larger than λ (no shrinkage of the frequencies below ``k_pb``) and
+    the pair's gain stays within :data:`TAUBIN_GAIN_TOLERANCE` for every λ in (0, 0.6]. λ = 0
+    gives μ = 0 (both steps the identity).
+
+    Args:
+        lam: The λ step, ``0 <= λ < 1/k_pb``.
+        pass_band: ``k_pb`` in (0, 2).
+
+    Raises:
+        SmoothingError: For λ or ``k_pb`` out of those ranges.
+    """
+    lam, pass_band = float(lam), float(pass_band)
+    if not 0.0 < pass_band < _K_MAX:
+        raise SmoothingError(f"Taubin pass band must be in (0, 2), got {pass_band}")
+    if not (np.isfinite(lam) and 0.0 <= lam < 1.0 / pass_band):
+        raise SmoothingError(
+            f"taubin_mu needs 0 <= λ < 1/k_pb = {1.0 / pass_band:g}, got λ = {lam}"
+        )
+    return -lam / (1.0 - pass_band * lam)
+
+
+def taubin_max_gain(lam: float, mu: float) -> tuple[float, float]:
+    """Largest ``|(1 − λk)(1 − μk)|`` over ``k ∈ [0, 2]`` and the ``k`` where it is reached.
+
+    The gain is a parabola in ``k``: its extremes on the interval are at the ends or at the
+    vertex ``k = (λ + μ) / (2λμ)``, evaluated exactly (no sampling grid).
+    """
+    candidates = [0.0, _K_MAX]
+    if lam * mu != 0.0:
+        vertex = (lam + mu) / (2.0 * lam * mu)
+        if 0.0 < vertex < _K_MAX:
+            candidates.append(vertex)
+    k = np.asarray(candidates)
+    gains = np.abs(taubin_factor(lam, mu, k))
+    best = int(np.argmax(gains))
+    return float(gains[best]), float(k[best])
 
 
 def explicit_factor(lam: float, k: np.ndarray | float) -> np.ndarray | float:
@@ -82,28 +151,31 @@ def check_lambda(method: str, lam: float, mu: float | None = None, *, stacklevel
     Args:
         method: One of :data:`METHODS`.
         lam: The step's λ.
-        mu: Taubin's μ (only for ``"taubin"``).
+        mu: Taubin's μ (only for ``"taubin"``); :func:`taubin_mu` of λ when None.
         stacklevel: Passed to :func:`warnings.warn`.
 
     Returns:
-        True when the parameters are in the stable range.
+        True when the parameters are in the stable range: λ ∈ [0, 1] for the explicit
+        methods; for Taubin ``0 < λ < −μ`` and a gain ``|(1 − λk)(1 − μk)|`` of at most
+        :data:`TAUBIN_GAIN_TOLERANCE` for every ``k ∈ [0, 2]``.
 
     Warns:
-        StabilityWarning: Naming the range and why, when an explicit method leaves it.
+        StabilityWarning: Naming the range and why, when an explicit method leaves it (for
+            Taubin: the largest gain, the frequency where it peaks and a suggested μ).
 
     Raises:
-        SmoothingError: For an unknown method, a non-finite λ, or λ < 0 with ``"implicit"``
-            (the system is then no longer positive definite).
+        SmoothingError: For an unknown method, a non-finite λ or μ, or λ < 0 with
+            ``"implicit"`` (the system is then no longer positive definite).
     """
-    if method not in METHODS:
-        raise SmoothingError(f"unknown smoothing method {method!r}; expected one of {', '.join(METHODS)}")
+    check_method(method)
     lam = float(lam)
     if not np.isfinite(lam):
         raise SmoothingError(f"smoothing λ must be finite, got {lam}")
     if method == "implicit":
         if lam < 0:
             raise SmoothingError(
-                f"implicit smoothing needs λ >= 0 (I − λL is positive definite only then), got {lam}"
+                f"implicit smoothing needs λ >= 0 (I − λL is positive definite only then), "
+                f"got {lam}"
             )
         return True
     if method in ("uniform", "cotan"):
@@ -118,26 +190,35 @@ def check_lambda(method: str, lam: float, mu: float | None = None, *, stacklevel
             stacklevel=stacklevel,
         )
         return False
-    mu = DEFAULT_MU if mu is None else float(mu)
-    if not np.isfinite(mu):
-        raise SmoothingError(f"Taubin μ must be finite, got {mu}")
-    k = np.linspace(0.0, 2.0, 2001)
-    gain = np.abs(taubin_factor(lam, mu, k))
     problems = []
-    if not (lam > 0 and mu < -lam):
-        problems.append("Taubin smoothing needs λ > 0 and μ < −λ (else it shrinks or sharpens)")
+    if mu is None:
+        if 0.0 < lam < 1.0 / TAUBIN_PASS_BAND:
+            mu = taubin_mu(lam)
+        else:
+            problems.append(f"μ = taubin_mu(λ) needs 0 < λ < {1.0 / TAUBIN_PASS_BAND:g}")
     else:
-        k_pb = 1.0 / lam + 1.0 / mu
-        stop = gain[k >= k_pb]
-        if stop.size and stop.max() > 1.0:
+        mu = float(mu)
+        if not np.isfinite(mu):
+            raise SmoothingError(f"Taubin μ must be finite, got {mu}")
+    if mu is not None:
+        if not (lam > 0 and mu < -lam):
+            problems.append("Taubin smoothing needs λ > 0 and μ < −λ (else it shrinks or sharpens)")
+        gain, peak = taubin_max_gain(lam, mu)
+        if gain > TAUBIN_GAIN_TOLERANCE:
+            advice = "use λ <= 0.5"
+            if 0.0 < lam < 1.0 / TAUBIN_PASS_BAND:
+                suggested = taubin_mu(lam)
+                if taubin_max_gain(lam, suggested)[0] <= TAUBIN_GAIN_TOLERANCE:
+                    advice = f"try μ = {suggested:.4g} (taubin_mu(λ), pass band {TAUBIN_PASS_BAND:g})"
             problems.append(
-                f"the gain (1 − λk)(1 − μk) reaches {stop.max():.3g} > 1 above the pass band "
-                f"k_pb = {k_pb:.3g}, so high frequencies grow"
+                f"the gain |(1 − λk)(1 − μk)| per iteration reaches {gain:.4g} at k = {peak:.3g} "
+                f"(more than {TAUBIN_GAIN_TOLERANCE:g}), so that frequency grows; {advice}"
             )
     if not problems:
         return True
+    shown = "None" if mu is None else f"{mu:g}"
     warnings.warn(
-        f"Taubin λ = {lam:g}, μ = {mu:g} are outside the stable range: " + "; ".join(problems),
+        f"Taubin λ = {lam:g}, μ = {shown} are outside the stable range: " + "; ".join(problems),
         StabilityWarning,
         stacklevel=stacklevel,
     )
@@ -173,10 +254,7 @@ class LaplacianSmoother:
         max_cg_iterations: int = 500,
         device: wp.context.Device | str | None = None,
     ):
-        if method not in METHODS:
-            raise SmoothingError(
-                f"unknown smoothing method {method!r}; expected one of {', '.join(METHODS)}"
-            )
+        check_method(method)
         if method in ("uniform", "cotan"):
             if weights not in (None, method):
                 raise SmoothingError(f"method {method!r} fixes weights={method!r}, got {weights!r}")
@@ -343,6 +421,15 @@ class LaplacianSmoother:
         wp.copy(target, source)  # initial guess: the current points
         iterations, residual, atol = self._solve(self._rhs, target)
         self.last_solve = (int(iterations), float(residual), float(atol))
+        if residual > atol:
+            warnings.warn(
+                f"implicit smoothing (λ = {lam:g}): conjugate gradient stopped after "
+                f"{iterations} iteration(s) with residual {residual:.3g} > tolerance {atol:.3g} "
+                f"(relative {self._tolerance:g}); the points are only approximately smoothed. "
+                f"Raise max_cg_iterations (now {self._max_cg_iterations}) or the tolerance",
+                StabilityWarning,
+                stacklevel=4,
+            )
 
     def smooth(
         self,
@@ -361,11 +448,15 @@ class LaplacianSmoother:
             points_out: ``(V,)`` ``wp.vec3`` output, distinct from ``points_in``.
             lam: The step's λ (see the module docstring for each method's range).
             iterations: Number of steps (Taubin: λ|μ pairs; implicit: solves), ``>= 0``.
-            mu: Taubin's μ; :data:`DEFAULT_MU` when None.
+            mu: Taubin's μ; :func:`taubin_mu` of ``lam`` when None.
             warn: Check λ (and μ) with :func:`check_lambda`.
 
         Returns:
             ``points_out``.
+
+        Warns:
+            StabilityWarning: From :func:`check_lambda` (with ``warn``), and when an implicit
+                solve stops at ``max_cg_iterations`` above the tolerance.
 
         Raises:
             SmoothingError: For a negative iteration count or an invalid λ.
@@ -373,7 +464,6 @@ class LaplacianSmoother:
         iterations = int(iterations)
         if iterations < 0:
             raise SmoothingError(f"iterations must be >= 0, got {iterations}")
-        mu = DEFAULT_MU if mu is None else float(mu)
         if warn:
             check_lambda(self.method, lam, mu, stacklevel=3)
         elif self.method == "implicit" and lam < 0:
@@ -382,6 +472,7 @@ class LaplacianSmoother:
             wp.copy(points_out, points_in)
             return points_out
         if self.method == "taubin":
+            mu = taubin_mu(lam) if mu is None else float(mu)
             steps = [lam, mu] * iterations
         else:
             steps = [lam] * iterations
@@ -414,7 +505,7 @@ def smooth_points(
         method: One of :data:`METHODS`.
         lam: λ: a number, a function of ``t`` or :class:`~warpskin.params.Keyframes`.
         iterations: Number of steps.
-        mu: Taubin's μ.
+        mu: Taubin's μ; :func:`taubin_mu` of the evaluated λ when None.
         weights: Weights of taubin / implicit (``"uniform"`` or ``"cotan"``).
         t: Normalized time at which ``lam`` is evaluated.
         device: Warp device.
