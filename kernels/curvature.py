@@ -37,7 +37,9 @@ def mixed_area(p: wp.vec3, a: wp.vec3, b: wp.vec3) -> float:
         return 0.5 * area
     if obtuse_a or obtuse_b:
         return 0.25 * area
-    return 0.125 * (wp.length_sq(a - p) * cotangent(b, p, a) + wp.length_sq(b - p) * cotangent(a, b, p))
+    return 0.125 * (
+        wp.length_sq(a - p) * cotangent(b, p, a) + wp.length_sq(b - p) * cotangent(a, b, p)
+    )
 
 
 @wp.kernel

@@ -244,10 +244,11 @@ def displace_wave_kernel(
     waveform: int,
     points_out: wp.array(dtype=wp.vec3),
 ):
-    """One thread per vertex: ``y = x + w·A·f(angle + k·dot(x_rest, travel))·d``.
+    """One thread per vertex: ``y = x + w·A·f(angle − k·dot(x_rest, travel))·d``.
 
-    ``d`` is ``normals[i]`` when ``along_normal`` is 1, else ``direction``; ``w`` the vertex's
-    weight (0 leaves it in place).
+    The phase ``θ = ωτ + φ − k·(x·u)`` (``angle = ωτ + φ``) travels towards ``+u`` for
+    ``k > 0``. ``d`` is ``normals[i]`` when ``along_normal`` is 1, else ``direction``; ``w``
+    the vertex's weight (0 leaves it in place).
     """
     i = element_offset + wp.tid()
     w = vertex_weights[i]
@@ -258,5 +259,5 @@ def displace_wave_kernel(
     d = direction
     if along_normal != 0:
         d = normals[i]
-    theta = angle + wavenumber * wp.dot(rest_points[i], travel_direction)
+    theta = angle - wavenumber * wp.dot(rest_points[i], travel_direction)
     points_out[i] = x + (w * amplitude * waveform_value(waveform, theta)) * d

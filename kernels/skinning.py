@@ -333,7 +333,10 @@ def blend_rigid_dual_quat(
     joint_real: wp.array(dtype=wp.quat),
     joint_dual: wp.array(dtype=wp.quat),
 ):
-    """Weighted, hemisphere-aligned sum ``(Σ ±w_k q_k, Σ ±w_k d_k)`` of vertex ``i`` (not normalized)."""
+    """Weighted, hemisphere-aligned sum ``(Σ ±w_k q_k, Σ ±w_k d_k)`` of vertex ``i``.
+
+    Not normalized.
+    """
     pivot = joint_real[pivot_influence(i, joint_indices, joint_weights)]
     real = wp.quat(0.0, 0.0, 0.0, 0.0)
     dual = wp.quat(0.0, 0.0, 0.0, 0.0)

@@ -8,37 +8,6 @@ from warpskin.deform.surface import Smooth
 from warpskin.scene import Scene
 from warpskin.timeline import Timeline
 
-#: Taubin pass-band frequency k_pb = 1/λ + 1/μ: frequencies below it are kept, above it damped.
-#: 0.1, nudged off the 0.001 grid on which ``warpskin.smoothing.check_lambda`` samples the gain:
-#: the gain is exactly 1 at k_pb, and a grid point there reads 1 + 1e-16 and warns spuriously.
-TAUBIN_PASS_BAND = 0.1005
-
-
-def taubin_mu(lam: float, pass_band: float = TAUBIN_PASS_BAND) -> float:
-    """Taubin's μ for ``lam`` with pass band ``pass_band``: ``μ = 1 / (k_pb − 1/λ)``.
-
-    Then ``μ = −λ / (1 − k_pb λ)``, slightly larger in magnitude than λ, and the gain
-    ``(1 − λk)(1 − μk)`` stays within [−1, 1] above the pass band for every λ in (0, 0.5]. A
-    fixed μ = −0.53 with a small λ (0.001 at t = 0) would instead amplify the highest
-    frequencies by about 2 per iteration.
-    """
-    return 1.0 / (pass_band - 1.0 / lam)
-
-
-class _TaubinWithStableMu(Smooth):
-    """Taubin smoothing whose μ follows λ(t) through :func:`taubin_mu` every frame.
-
-    (Until ``Smooth`` chooses μ itself, e.g. ``mu=None``.)
-    """
-
-    def __init__(self, lam, *, iterations: int):
-        super().__init__(lam, method="taubin", iterations=iterations, mu=taubin_mu(lam(0.0)))
-        self._lam_of_t = lam
-
-    def apply(self, points_in, points_out, time):
-        self.mu = taubin_mu(self._lam_of_t(time.t))
-        super().apply(points_in, points_out, time)
-
 
 def build_scene(frames: int = 96, fps: float = 24.0, lam_max: float = 0.9, iterations: int = 10,
                 method: str = "uniform", compare_taubin: bool = True) -> Scene:
@@ -50,7 +19,8 @@ def build_scene(frames: int = 96, fps: float = 24.0, lam_max: float = 0.9, itera
         method: ``"uniform"``, ``"cotan"``, ``"taubin"`` or ``"implicit"``.
         compare_taubin: Add a second pig smoothed by Taubin's λ|μ (no shrinkage) beside it,
             with the same λ(t) clipped to Taubin's range [0.001, 0.5] and μ following λ
-            (:func:`taubin_mu`, pass band 0.1).
+            (``mu=None``: :func:`warpskin.smoothing.taubin_mu` of each frame's λ, pass band
+            0.1).
     """
     scene = Scene("laplacian_smoothing", timeline=Timeline(frames, fps),
                   description="Laplacian smoothing with λ(t) = λmax·t, N iterations per frame.")
@@ -63,8 +33,10 @@ def build_scene(frames: int = 96, fps: float = 24.0, lam_max: float = 0.9, itera
         scene.add(load_pig(), deformers=[smooth], transform=PIG_UPRIGHT)
         return scene
     scene.add(load_pig(), deformers=[smooth], name=f"pig_{method}", transform=beside(-0.4))
-    # Taubin's λ|μ pair needs 0 < λ < −μ and a gain ≤ 1 above the pass band: λ(t) clipped to
-    # [0.001, 0.5], μ(t) = 1 / (0.1 − 1/λ(t)) (a fixed μ = −0.53 blows up for small λ)
-    taubin = _TaubinWithStableMu(lambda t: min(max(lam(t), 1e-3), 0.5), iterations=iterations)
+    # Taubin's λ|μ pair needs 0 < λ < −μ and a gain of at most ~1 at every frequency: λ(t)
+    # clipped to [0.001, 0.5], μ(t) = 1 / (0.1 − 1/λ(t)) each frame (mu=None; a fixed
+    # μ = −0.53 would amplify the highest frequencies ~2× per iteration for small λ)
+    taubin = Smooth(lambda t: min(max(lam(t), 1e-3), 0.5), method="taubin",
+                    iterations=iterations, mu=None)
     scene.add(load_pig(), deformers=[taubin], name="pig_taubin", transform=beside(0.4))
     return scene

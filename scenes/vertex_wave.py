@@ -26,7 +26,8 @@ def build_scene(frames: int = 96, fps: float = 24.0, amplitude: float = 0.04) ->
         Wave(amplitude, 2.0, direction=(0.0, 1.0, 0.0), waveform="square", vertices=left_ear),
         Wave(amplitude, 2.0, direction=(0.0, 1.0, 0.0), waveform="triangle", vertices=right_ear),
         Wave(amplitude, 4.0, direction=(1.0, 0.0, 0.0), waveform="sawtooth", vertices=tail),
-        # travelling wave along z: 2 cycles over the animation, wavelength one pig length
+        # travelling wave along +z (snout to tail, k > 0 travels towards +u): 2 cycles over the
+        # animation, wavelength one pig length
         Wave(0.2 * amplitude, 2.0, direction="normal", travel_direction=(0.0, 0.0, 1.0),
              wavenumber=2.0 * np.pi, normals="rest"),
     ]

@@ -234,8 +234,10 @@ def slerp_reference(times, quats, t):
 
 
 def trs_reference(t, q, s):
+    """T · R · S with the scale stored as UsdSkel stores it: IEEE half floats."""
+    half = np.asarray(np.broadcast_to(s, (3,)), dtype=np.float16).astype(np.float64)
     m = np.eye(4)
-    m[:3, :3] = Rotation.from_quat(q).as_matrix() * np.broadcast_to(s, (3,))
+    m[:3, :3] = Rotation.from_quat(q).as_matrix() * half
     m[:3, 3] = t
     return m
 
@@ -288,7 +290,7 @@ def test_every_track_kind_sampled_at_once_matches_joint_by_joint_reference(chain
     anim = SkeletonAnimation(chain, tracks)
 
     def reference(t):
-        out = chain.rest_local.copy()
+        out = np.stack([trs_reference(*trs) for trs in zip(rest_t, rest_r, rest_s)])
         unit = lambda q: np.asarray(q, float) / np.linalg.norm(q)  # noqa: E731
 
         def axis_quat(axis, angle):
@@ -322,7 +324,8 @@ def test_every_track_kind_sampled_at_once_matches_joint_by_joint_reference(chain
     for t in (-0.5, 0.0, 0.1, 0.25, 0.4, 0.5, 0.6, 0.77, 0.9, 1.0, 1.5):
         local = anim.sample_local(t)
         np.testing.assert_allclose(local, reference(t), atol=1e-12, err_msg=f"t = {t}")
-        np.testing.assert_array_equal(local[[0, 11]], chain.rest_local[[0, 11]])
+        # rest joints: the rest transform, with the rest scale as a half float (USD's value)
+        np.testing.assert_allclose(local[[0, 11]], chain.rest_local[[0, 11]], rtol=1e-3)
         tr, rot, sc = anim.sample_trs(t)
         np.testing.assert_allclose(np.linalg.norm(rot, axis=1), 1.0, atol=1e-12)
         for j in range(chain.joint_count):
@@ -379,3 +382,40 @@ def test_vectorized_sampling_errors_name_the_joint(skel):
         SkeletonAnimation(skel, {"arm": JointTrack(translation=Keyframes([0, 1], [0, 1]))})
     with pytest.raises(SkeletonError, match="joint 'root': rotation is not finite"):
         SkeletonAnimation(skel, {"root": JointTrack(rotation=(np.inf, 0, 0, 1))})
+
+
+def test_scales_are_sampled_as_the_half_floats_usd_stores(skel):
+    half = 1.2998046875  # the float16 nearest to 1.3 (a UsdSkel SkelAnimation's half3 scale)
+    assert float(np.float16(1.3)) == half
+    rest = (
+        Skeleton.builder()
+        .joint("root")
+        .joint("arm", "root", translation=(1, 0, 0), scale=1.3)
+        .build()
+    )
+    tracks = {"root": JointTrack(scale=Keyframes([0.0, 1.0], [1.0, 1.6]))}  # 1.3 at t = 0.5
+    for anim in (
+        SkeletonAnimation(rest, tracks),
+        SkeletonAnimation(rest, {"root": JointTrack(matrix=lambda t: np.diag([1.3] * 3 + [1]))}),
+        SkeletonAnimation(rest, {"root": JointTrack(matrix=lambda t: ((0, 0, 0), quat_z(0), 1.3))}),
+    ):
+        _, _, scales = anim.sample_trs(0.5)
+        np.testing.assert_array_equal(scales, half)  # the animated root and the rest arm
+        local = anim.sample_local(0.5)
+        np.testing.assert_allclose(local[:, :3, :3], [np.eye(3) * half] * 2, atol=1e-15)
+        np.testing.assert_array_equal(local[1, :3, 3], [1, 0, 0])
+
+
+def test_sheared_procedural_matrices_raise_at_sample_time(skel):
+    sheared = np.eye(4)
+    sheared[0, 1] = 0.3  # x gains 0.3 y: the x and y axes are no longer orthogonal
+
+    anim = SkeletonAnimation(skel, {"hand": JointTrack(matrix=lambda t: sheared * (t > 0.5))})
+    message = r"joint 'hand': procedural matrix at time 0.75 has shear 0.287"
+    with pytest.raises(SkeletonError, match=message):
+        anim.sample_local(0.75)
+    with pytest.raises(SkeletonError, match=message):
+        anim.sample_trs(0.75)
+    fine = np.diag([2.0, 0.5, 1.0, 1.0])  # non-uniform scale is not shear
+    anim = SkeletonAnimation(skel, {"hand": JointTrack(matrix=lambda t: fine)})
+    np.testing.assert_allclose(anim.sample_local(0.75)[skel.index("hand")], fine, atol=1e-15)

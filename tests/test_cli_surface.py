@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 import trimesh
 from conftest import PROJECT_DATA
+from surface_reference import adjacency, reference_smooth
 
 from warpskin.cli import main
 from warpskin.io import load_mesh, save_mesh
 from warpskin.measures import enclosed_volume
 from warpskin.mesh import Mesh
-from warpskin.smoothing import smooth_points
 
 
 @pytest.fixture
@@ -27,11 +27,22 @@ def test_smooth_writes_same_topology(tmp_path, capsys, suffix):
     source = PROJECT_DATA / "pig.off"
     out = tmp_path / f"pig{suffix}"
     assert main(["smooth", str(source), str(out), "--method", "taubin", "--iterations", "5"]) == 0
-    assert str(out) in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert str(out) in printed
+    assert "open mesh" in printed and "volume" not in printed.replace("no volume", "")
     original, smoothed = load_mesh(source), load_mesh(out)
     np.testing.assert_array_equal(smoothed.faces, original.faces)
-    expected = smooth_points(original, method="taubin", lam=0.5, iterations=5, device="cpu")
+    mu = 1 / (0.1 - 1 / 0.5)  # the default μ for λ = 0.5
+    expected = reference_smooth(original.points, adjacency(original), 0.5, 5, mu=mu)
     np.testing.assert_allclose(smoothed.points, expected, atol=1e-5)
+
+
+def test_smooth_reports_volume_of_closed_mesh(tmp_path, sphere_off, capsys):
+    assert main(["smooth", str(sphere_off), str(tmp_path / "s.off"), "--iterations", "1"]) == 0
+    printed = capsys.readouterr().out
+    v0 = enclosed_volume(load_mesh(sphere_off))
+    v1 = enclosed_volume(load_mesh(tmp_path / "s.off"))
+    assert f"(volume {100 * (v1 / v0 - 1):+.2f} %)" in printed and "open mesh" not in printed
 
 
 def test_smooth_methods_and_lambda(tmp_path, sphere_off):

@@ -70,9 +70,17 @@ def grid_mesh(n=6, bump=0.0):
     return Mesh(points, faces)
 
 
+def grid_boundary(n):
+    """Boundary flags of :func:`grid_mesh`: vertex ``r·n + c`` with r or c equal to 0 or n − 1."""
+    r, c = np.divmod(np.arange(n * n), n)
+    return (r == 0) | (r == n - 1) | (c == 0) | (c == n - 1)
+
+
 def test_curvature_matches_numpy_reference(device, bumpy):
     got = compute_curvature(bumpy, device=device)
-    k, h, area, defect = reference_curvature(bumpy.points, bumpy.faces, got.boundary)
+    no_boundary = np.zeros(bumpy.vertex_count, dtype=bool)  # an icosphere is closed
+    k, h, area, defect = reference_curvature(bumpy.points, bumpy.faces, no_boundary)
+    np.testing.assert_array_equal(got.boundary, no_boundary)
     np.testing.assert_allclose(got.area, area, rtol=1e-5)
     np.testing.assert_allclose(got.angle_defect, defect, atol=1e-5)
     np.testing.assert_allclose(got.gaussian * area, k * area, atol=1e-5)
@@ -84,7 +92,9 @@ def test_curvature_with_obtuse_triangles_and_boundary(device):
     # stretch x so that many triangles become obtuse
     mesh = mesh.with_points(mesh.points * [3.0, 0.5, 1.0])
     got = compute_curvature(mesh, device=device)
-    k, h, area, defect = reference_curvature(mesh.points, mesh.faces, mesh.topology.boundary_vertices)
+    boundary = grid_boundary(5)
+    k, h, area, defect = reference_curvature(mesh.points, mesh.faces, boundary)
+    np.testing.assert_array_equal(got.boundary, boundary)
     np.testing.assert_allclose(got.area, area, rtol=1e-5)
     np.testing.assert_allclose(got.angle_defect, defect, atol=1e-5)
     np.testing.assert_allclose(got.mean, h, rtol=1e-4, atol=1e-4)
@@ -135,7 +145,7 @@ def test_gauss_bonnet(device, path, chi):
 def test_flat_grid_has_zero_interior_curvature_and_boundary_flags(device):
     mesh = grid_mesh(6)
     got = compute_curvature(mesh, device=device)
-    boundary = mesh.topology.boundary_vertices
+    boundary = grid_boundary(6)
     assert boundary.sum() == 20
     np.testing.assert_array_equal(got.boundary, boundary)
     np.testing.assert_allclose(got.gaussian[~boundary], 0.0, atol=1e-4)
@@ -166,7 +176,8 @@ def test_isolated_vertex_gets_zeros(device):
 
 def test_statistics_keys(device):
     sphere = trimesh.creation.icosphere(2, radius=1.0)
-    stats = curvature_statistics(compute_curvature(Mesh(sphere.vertices, sphere.faces), device=device))
+    mesh = Mesh(sphere.vertices, sphere.faces)
+    stats = curvature_statistics(compute_curvature(mesh, device=device))
     assert set(stats) >= {"gaussian_curvature", "mean_curvature", "total_gaussian_curvature"}
     g = stats["gaussian_curvature"]
     assert g["min"] <= g["mean"] <= g["max"]
@@ -174,8 +185,27 @@ def test_statistics_keys(device):
     assert stats["mean_curvature"]["mean"] == pytest.approx(1.0, rel=0.01)
 
 
-def test_deterministic(device, bumpy):
-    a = compute_curvature(bumpy, device=device)
-    b = compute_curvature(bumpy, device=device)
-    np.testing.assert_array_equal(a.gaussian, b.gaussian)
-    np.testing.assert_array_equal(a.mean, b.mean)
+def test_split_cpu_launch_is_bit_identical(rng):
+    from warpskin.launch import (
+        SPLIT_THRESHOLD,
+        cpu_thread_count,
+        set_cpu_thread_count,
+        single_threaded,
+    )
+
+    sphere = trimesh.creation.icosphere(6, radius=1.0)  # 40962 vertices: above the split size
+    points = sphere.vertices * (1 + 0.01 * rng.standard_normal((len(sphere.vertices), 1)))
+    mesh = Mesh(points, sphere.faces)
+    assert mesh.vertex_count > SPLIT_THRESHOLD
+    before = cpu_thread_count()
+    try:
+        set_cpu_thread_count(2)
+        compute_curvature(mesh, device="cpu")  # loads the kernel: later launches are split
+        split = compute_curvature(mesh, device="cpu")
+        with single_threaded():
+            single = compute_curvature(mesh, device="cpu")
+    finally:
+        set_cpu_thread_count(before)
+    for name in ("gaussian", "mean", "area", "angle_defect"):
+        np.testing.assert_array_equal(getattr(split, name), getattr(single, name))
+    assert np.ptp(split.mean) > 0.01  # a bumpy surface: the values differ between vertices

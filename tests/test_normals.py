@@ -127,12 +127,6 @@ def test_points_override_and_device_mesh_input(device, bumpy, rng):
                                atol=1e-5)
 
 
-def test_deterministic(device, bumpy):
-    a = vertex_normals(bumpy, weighting="angle", device=device)
-    b = vertex_normals(bumpy, weighting="angle", device=device)
-    np.testing.assert_array_equal(a, b)
-
-
 def test_bad_input_raises(bumpy):
     with pytest.raises(MeshError, match="unknown normal weighting 'mean'"):
         vertex_normals(bumpy, weighting="mean")
@@ -146,15 +140,25 @@ def test_bad_input_raises(bumpy):
 
 
 def test_split_cpu_launch_is_bit_identical():
-    from warpskin.launch import SPLIT_THRESHOLD, single_threaded
+    from warpskin.launch import (
+        SPLIT_THRESHOLD,
+        cpu_thread_count,
+        set_cpu_thread_count,
+        single_threaded,
+    )
 
     sphere = trimesh.creation.icosphere(6, radius=1.0)  # 40962 vertices: above the split size
     mesh = Mesh(sphere.vertices, sphere.faces)
     assert mesh.vertex_count > SPLIT_THRESHOLD
-    first = vertex_normals(mesh, weighting="angle", device="cpu")
-    split = vertex_normals(mesh, weighting="angle", device="cpu")
-    with single_threaded():
-        single = vertex_normals(mesh, weighting="angle", device="cpu")
+    before = cpu_thread_count()
+    try:
+        set_cpu_thread_count(2)  # split even on a one-core machine
+        first = vertex_normals(mesh, weighting="angle", device="cpu")
+        split = vertex_normals(mesh, weighting="angle", device="cpu")
+        with single_threaded():
+            single = vertex_normals(mesh, weighting="angle", device="cpu")
+    finally:
+        set_cpu_thread_count(before)
     np.testing.assert_array_equal(split, single)
     np.testing.assert_array_equal(first, single)
 

@@ -8,7 +8,7 @@ import warp as wp
 from scipy.spatial.transform import Rotation
 
 from warpskin.errors import SkeletonError
-from warpskin.skeleton import Skeleton, compute_joint_world
+from warpskin.skeleton import Skeleton, compute_joint_world, matrix_shear
 
 
 def random_trs(rng, count, *, scale=True):
@@ -205,3 +205,23 @@ def test_builder_trs_matches_matrix():
     np.testing.assert_allclose(t[0], [1, 2, 3])
     np.testing.assert_allclose(s[0], [1, 2, 3], atol=1e-12)
     assert abs(abs(np.dot(r[0], q)) - 1) < 1e-12
+
+
+def test_sheared_rest_transforms_are_rejected_with_the_joint_and_the_shear():
+    sheared = np.eye(4)
+    sheared[1, 2] = 0.5  # z gains 0.5 y: cos(y, z) = 0.5 / sqrt(1.25)
+    rest = np.stack([np.eye(4), sheared])
+    with pytest.raises(SkeletonError, match=r"joint 'b': rest transform has shear 0\.447"):
+        Skeleton(["a", "b"], [None, "a"], rest)
+    assert matrix_shear(sheared) == pytest.approx(0.5 / np.sqrt(1.25), abs=1e-15)
+    # rotations, non-uniform and negative scales are T · R · S: accepted
+    trs = np.eye(4)
+    trs[:3, :3] = Rotation.from_rotvec([0.3, -0.2, 1.0]).as_matrix() @ np.diag([2.0, -0.5, 1.0])
+    assert matrix_shear(trs) < 1e-15
+    Skeleton(["a", "b"], [None, "a"], np.stack([trs, trs]))
+    # a scaled parent above a rotated child shears the child's world rest (allowed: UsdSkel
+    # composes local T · R · S transforms the same way)
+    child = np.eye(4)
+    child[:3, :3] = Rotation.from_rotvec([0, 0, 0.7]).as_matrix()
+    skel = Skeleton(["a", "b"], [None, "a"], np.stack([np.diag([3.0, 1.0, 1.0, 1.0]), child]))
+    assert matrix_shear(skel.bind_world[1]) > 0.1

@@ -5,6 +5,8 @@ Also: invariants, the candy wrapper, the Skinning deformer and the pig rig.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 import scipy.linalg
@@ -14,8 +16,9 @@ from pxr import Gf, UsdSkel, Vt
 from scipy.spatial.transform import Rotation
 
 from warpskin.animation import JointTrack, SkeletonAnimation
-from warpskin.deform.skin import Skinning
+from warpskin.deform.skin import MirroredJointWarning, Skinning
 from warpskin.errors import SkeletonError
+from warpskin.launch import single_threaded
 from warpskin.mesh import Mesh
 from warpskin.params import Keyframes
 from warpskin.rigs import candy_wrapper_weight_options, make_candy_wrapper, make_pig_rig
@@ -534,6 +537,54 @@ def test_skinning_deformer_dqs_switches_between_rigid_and_stretch_paths(device, 
             skel.skinning_matrices(local),
         )
         np.testing.assert_allclose(points_out.numpy(), expected, atol=2e-5)
+
+
+def test_captured_dqs_frame_replays_a_non_rigid_pose_correctly(pig):
+    skel, anim = make_pig_rig()
+    tracks = dict(anim.tracks)
+    tracks[skel.index("head")] = JointTrack(scale=Keyframes([0.0, 0.5, 1.0], [1.0, 1.6, 1.0]))
+    grown = SkeletonAnimation(skel, {skel.names[j]: t for j, t in tracks.items()})
+    deformer = Skinning(skel, grown, method="dqs")
+    deformer.bind(pig, "cpu")
+    points_in = pig.to_device("cpu").points
+    points_out = wp.empty_like(points_in)
+    timeline = Timeline(frame_count=5)
+    deformer.apply(points_in, points_out, timeline.at(0))  # rigid: flags say so, kernels loaded
+    assert deformer.last_rigid is True
+    with single_threaded(), wp.ScopedCapture(device="cpu") as capture:
+        deformer.apply(points_in, points_out, timeline.at(0))  # a rigid pose, recorded
+    assert deformer.last_rigid is False  # the general kernel is what was recorded
+    deformer.pose(timeline.at(1))  # a scaled head: the replay must blend the stretch
+    wp.capture_launch(capture.graph)
+    expected = dqs_reference(
+        pig.points,
+        deformer.weights.joint_indices,
+        deformer.weights.joint_weights.astype(float),
+        skel.skinning_matrices(grown.sample_local(timeline.at(1))),
+    )
+    np.testing.assert_allclose(points_out.numpy(), expected, atol=2e-5)
+
+
+def test_dqs_of_a_mirrored_pose_warns_once(pig):
+    skel, anim = make_pig_rig()
+    tracks = dict(anim.tracks)
+    tracks[skel.index("head")] = JointTrack(scale=Keyframes([0.0, 1.0], [1.0, -1.0]))
+    mirrored = SkeletonAnimation(skel, {skel.names[j]: t for j, t in tracks.items()})
+    points_in = pig.to_device("cpu").points
+    points_out = wp.empty_like(points_in)
+    lbs = Skinning(skel, mirrored, method="lbs")
+    lbs.bind(pig, "cpu")
+    dqs = Skinning(skel, mirrored, weights=lbs.weights, method="dqs")
+    dqs.bind(pig, "cpu")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        dqs.apply(points_in, points_out, 0.25)  # scale 0.5: not mirrored, no warning
+        lbs.apply(points_in, points_out, 1.0)  # LBS matches OpenUSD for mirrors: no warning
+    with pytest.warns(MirroredJointWarning, match="'head'.*negative determinant"):
+        dqs.apply(points_in, points_out, 1.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        dqs.apply(points_in, points_out, 1.0)  # once per deformer
 
 
 def test_dual_quat_buffers_are_reused(device, rng):

@@ -6,62 +6,24 @@ import numpy as np
 import pytest
 import scipy.linalg
 import scipy.sparse
-import scipy.sparse.linalg
 import trimesh
 import trimesh.smoothing
 import warp as wp
+from surface_reference import adjacency, cotan_weights, reference_implicit, reference_step
 
 from warpskin.errors import StabilityWarning
 from warpskin.measures import enclosed_volume
 from warpskin.mesh import Mesh
 from warpskin.smoothing import (
+    TAUBIN_GAIN_TOLERANCE,
     LaplacianSmoother,
     SmoothingError,
     check_lambda,
     smooth_mesh,
     smooth_points,
+    taubin_max_gain,
+    taubin_mu,
 )
-
-
-def adjacency(mesh):
-    """Symmetric 0/1 vertex adjacency (scipy CSR) from the faces."""
-    f = mesh.faces
-    rows = np.concatenate([f[:, 0], f[:, 1], f[:, 2], f[:, 1], f[:, 2], f[:, 0]])
-    cols = np.concatenate([f[:, 1], f[:, 2], f[:, 0], f[:, 0], f[:, 1], f[:, 2]])
-    a = scipy.sparse.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(mesh.vertex_count,) * 2)
-    a = a.tocsr()
-    a.data[:] = 1.0
-    return a
-
-
-def cotan_weights(points, faces, clamp=True):
-    """w_ij = (cot α + cot β) / 2 as a symmetric scipy matrix, float64."""
-    p = np.asarray(points, dtype=np.float64)
-    rows, cols, vals = [], [], []
-    for face in faces:
-        for c in range(3):
-            i, j, k = face[c], face[(c + 1) % 3], face[(c + 2) % 3]
-            u, v = p[i] - p[k], p[j] - p[k]
-            cot = np.dot(u, v) / np.linalg.norm(np.cross(u, v))
-            rows += [i, j]
-            cols += [j, i]
-            vals += [cot / 2, cot / 2]
-    w = scipy.sparse.coo_matrix((vals, (rows, cols)), shape=(len(p),) * 2).tocsr()
-    if clamp:
-        w.data = np.maximum(w.data, 0.0)
-    return w
-
-
-def reference_step(points, w, lam):
-    """y = (1 − λ)x + λ D⁻¹W x."""
-    d = np.asarray(w.sum(axis=1)).ravel()
-    return (1 - lam) * points + lam * (w @ points) / d[:, None]
-
-
-def reference_implicit(points, w, lam):
-    """Solve (D + λ(D − W)) y = D x in float64."""
-    d = scipy.sparse.diags(np.asarray(w.sum(axis=1)).ravel())
-    return scipy.sparse.linalg.spsolve((d + lam * (d - w)).tocsc(), d @ points)
 
 
 @pytest.fixture
@@ -219,11 +181,75 @@ def test_check_lambda_ranges():
         check_lambda("gaussian", 0.5)
 
 
-@pytest.mark.parametrize("method", ["uniform", "cotan", "taubin", "implicit"])
-def test_deterministic(device, noisy, method):
-    a = smooth_points(noisy, method=method, lam=0.5, iterations=4, device=device)
-    b = smooth_points(noisy, method=method, lam=0.5, iterations=4, device=device)
-    np.testing.assert_array_equal(a, b)
+def numpy_max_taubin_gain(lam, mu):
+    """max |(1 − λk)(1 − μk)| on a fine k grid of [0, 2], float64."""
+    k = np.linspace(0.0, 2.0, 200_001)
+    gain = np.abs((1 - lam * k) * (1 - mu * k))
+    return gain.max(), k[np.argmax(gain)]
+
+
+@pytest.mark.parametrize("lam, gain", [(0.001, 2.056), (0.1, 1.648)])
+def test_taubin_check_catches_small_lambda_with_fixed_mu(lam, gain):
+    # μ = −0.53 suits λ = 0.5; with a small λ the pair amplifies the highest frequency k = 2
+    assert numpy_max_taubin_gain(lam, -0.53)[0] == pytest.approx(gain, abs=1e-3)
+    with pytest.warns(StabilityWarning, match=rf"reaches {gain} at k = 2 .*try μ = -"):
+        assert not check_lambda("taubin", lam, -0.53)
+
+
+def test_taubin_max_gain_matches_a_fine_grid():
+    for lam, mu in [(0.5, -0.53), (0.001, -0.53), (0.3, -0.9), (0.63, -0.67), (0.2, -0.21)]:
+        gain, peak = taubin_max_gain(lam, mu)
+        grid_gain, grid_peak = numpy_max_taubin_gain(lam, mu)
+        assert gain == pytest.approx(grid_gain, rel=1e-9)
+        assert peak == pytest.approx(grid_peak, abs=1e-4)
+    # the usual pair only bumps the pass band: 1.0008 at k = 0.0566, within the tolerance
+    gain, peak = taubin_max_gain(0.5, -0.53)
+    assert 1.0 < gain < 1.001 < TAUBIN_GAIN_TOLERANCE and peak == pytest.approx(0.0566, abs=1e-4)
+
+
+def test_taubin_mu_pairs_are_accepted_without_warning():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for lam in np.concatenate([np.geomspace(1e-4, 0.1, 13), np.linspace(0.1, 0.6, 26)]):
+            mu = taubin_mu(lam)
+            assert 1 / lam + 1 / mu == pytest.approx(0.1)  # the pass band
+            assert mu < -lam
+            assert check_lambda("taubin", lam, mu), lam
+            assert check_lambda("taubin", lam), lam  # mu=None means taubin_mu(λ)
+            assert numpy_max_taubin_gain(lam, mu)[0] <= TAUBIN_GAIN_TOLERANCE
+    assert taubin_mu(0.5) == pytest.approx(1 / (0.1 - 2.0))
+    assert taubin_mu(0.25, pass_band=0.2) == pytest.approx(1 / (0.2 - 4.0))
+    with pytest.raises(SmoothingError, match="taubin_mu needs"):
+        taubin_mu(10.0)
+    with pytest.raises(SmoothingError, match="pass band"):
+        taubin_mu(0.5, pass_band=0.0)
+
+
+def test_taubin_default_mu_follows_lambda(device, noisy):
+    got = smooth_points(noisy, method="taubin", lam=0.3, iterations=2, device=device)
+    w = adjacency(noisy)
+    mu = 1 / (0.1 - 1 / 0.3)
+    expected = noisy.points
+    for _ in range(2):
+        expected = reference_step(reference_step(expected, w, 0.3), w, mu)
+    np.testing.assert_allclose(got, expected, atol=1e-5)
+
+
+def test_implicit_warns_when_cg_stops_early(device, noisy):
+    smoother = LaplacianSmoother(noisy, method="implicit", tolerance=1e-9, max_cg_iterations=2,
+                                 device=device)
+    points_in = wp.array(noisy.points.astype(np.float32), dtype=wp.vec3, device=device)
+    points_out = wp.empty_like(points_in)
+    pattern = r"λ = 5\): conjugate gradient stopped after 2 iteration\(s\) with residual .* > "
+    with pytest.warns(StabilityWarning, match=pattern + r".*max_cg_iterations \(now 2\)"):
+        smoother.smooth(points_in, points_out, lam=5.0)
+    iterations, residual, atol = smoother.last_solve
+    assert iterations == 2 and residual > atol
+    # with the default cap the same solve converges and says nothing
+    converged = LaplacianSmoother(noisy, method="implicit", device=device)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        converged.smooth(points_in, points_out, lam=5.0)
 
 
 def test_lambda_as_function_of_t_and_zero_iterations(device, noisy):

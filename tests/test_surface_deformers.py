@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 import trimesh
 import warp as wp
+from surface_reference import adjacency, reference_implicit, reference_smooth
 
 from warpskin.curvature import compute_curvature
 from warpskin.deform.base import DeformerStack
 from warpskin.deform.surface import DeformerError, NormalOffset, Smooth, Wave
-from warpskin.errors import StabilityWarning
+from warpskin.errors import MeshWarning, StabilityWarning
 from warpskin.mesh import Mesh
 from warpskin.params import Keyframes
-from warpskin.smoothing import smooth_points
 from warpskin.timeline import FrameTime, Timeline
 
 
@@ -112,7 +112,7 @@ def test_wave_matches_reference(device, bumpy, shape):
     wave = Wave(0.1, 2.0, phase=0.4, wavenumber=3.0, direction=(0, 0, 2), waveform=shape,
                 travel_direction=(1, 0, 0))
     got = wave.deform(bumpy, t, device=device)
-    theta = 2 * np.pi * 2.0 * t + 0.4 + 3.0 * bumpy.points[:, 0]
+    theta = 2 * np.pi * 2.0 * t + 0.4 - 3.0 * bumpy.points[:, 0]  # θ = ωτ + φ − k·(x·u)
     expected = bumpy.points + np.outer(0.1 * waveform(shape, theta), [0, 0, 1])
     np.testing.assert_allclose(got, expected, atol=1e-5)
 
@@ -142,7 +142,8 @@ def test_wave_selection_indices_mask_and_weights(device, bumpy):
     np.testing.assert_array_equal(by_index, by_mask)
     moved = np.abs(by_index - bumpy.points.astype(np.float32)).max(axis=1) > 0
     np.testing.assert_array_equal(moved, mask)
-    np.testing.assert_allclose(by_index[picked] - bumpy.points[picked], [[0, 0.2, 0]] * 3, atol=1e-6)
+    np.testing.assert_allclose(by_index[picked] - bumpy.points[picked], [[0, 0.2, 0]] * 3,
+                               atol=1e-6)
     weights = np.linspace(0, 1, v)
     weighted = Wave(0.2, 1.0, phase=np.pi / 2, vertices=weights).deform(bumpy, device=device)
     np.testing.assert_allclose(weighted[:, 1] - bumpy.points[:, 1], 0.2 * weights, atol=1e-6)
@@ -167,18 +168,49 @@ def test_travelling_wave_moves_with_time(device):
     faces = [[i, i + 1, 11] for i in range(10)]
     mesh = Mesh(points, faces)
     k, nu = 2 * np.pi, 1.0  # wavelength 1 m, one cycle per unit t: speed 1 m per unit t
-    wave = Wave(0.1, nu, wavenumber=-k, direction=(0, 0, 1), travel_direction=(1, 0, 0))
-    a = wave.deform(mesh, 0.0, device=device)[:11, 2]
-    b = wave.deform(mesh, 0.1, device=device)[:11, 2]
-    # the profile at t = 0.1 is the profile at t = 0 shifted by 0.1 m along +x
-    np.testing.assert_allclose(b[1:], a[:-1], atol=1e-6)
+    # k > 0 travels towards +u: the profile at t = 0.1 is the one at t = 0 shifted 0.1 m along
+    # +x; k < 0 travels towards −u
+    for wavenumber, shift in ((k, 1), (-k, -1)):
+        wave = Wave(0.1, nu, wavenumber=wavenumber, direction=(0, 0, 1),
+                    travel_direction=(1, 0, 0))
+        a = wave.deform(mesh, 0.0, device=device)[:11, 2]
+        b = wave.deform(mesh, 0.1, device=device)[:11, 2]
+        assert np.abs(a).max() > 0.09  # a profile that can show a shift
+        if shift > 0:
+            np.testing.assert_allclose(b[1:], a[:-1], atol=1e-6)
+        else:
+            np.testing.assert_allclose(b[:-1], a[1:], atol=1e-6)
 
 
-def test_smooth_deformer_matches_smooth_points(device, bumpy):
-    for method in ("uniform", "taubin", "implicit"):
+def test_smooth_deformer_matches_numpy_reference(device, bumpy):
+    w = adjacency(bumpy)
+    mu = 1 / (0.1 - 1 / 0.5)  # the default μ: taubin_mu(λ), pass band 0.1
+    implicit = bumpy.points
+    for _ in range(3):
+        implicit = reference_implicit(implicit, w, 0.5)
+    expected = {
+        "uniform": reference_smooth(bumpy.points, w, 0.5, 3),
+        "taubin": reference_smooth(bumpy.points, w, 0.5, 3, mu=mu),
+        "implicit": implicit,
+    }
+    for method, reference in expected.items():
         got = Smooth(0.5, method=method, iterations=3).deform(bumpy, device=device)
-        expected = smooth_points(bumpy, method=method, lam=0.5, iterations=3, device=device)
-        np.testing.assert_array_equal(got, expected)
+        np.testing.assert_allclose(got, reference, atol=2e-5, err_msg=method)
+
+
+def test_smooth_mu_none_follows_lambda_each_frame(device, bumpy):
+    smooth = Smooth(lambda t: 0.05 + 0.45 * t, method="taubin", iterations=2)
+    smooth.bind(bumpy, device)
+    points_in = wp.array(bumpy.points.astype(np.float32), dtype=wp.vec3, device=device)
+    points_out = wp.empty_like(points_in)
+    w = adjacency(bumpy)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # μ = taubin_mu(λ) is stable for every λ here
+        for t in (0.0, 0.5, 1.0):
+            smooth.apply(points_in, points_out, at(t))
+            lam = 0.05 + 0.45 * t
+            expected = reference_smooth(bumpy.points, w, lam, 2, mu=1 / (0.1 - 1 / lam))
+            np.testing.assert_allclose(points_out.numpy(), expected, atol=1e-5)
 
 
 def test_smooth_warns_once_per_deformer(device, bumpy):
@@ -197,7 +229,7 @@ def test_stack_offset_then_smooth(device, bumpy):
     stack = DeformerStack([NormalOffset(0.1), Smooth(0.5, iterations=2)])
     got = stack.deform(bumpy, device=device)
     offset = bumpy.points + 0.1 * area_normals(bumpy.points, bumpy.faces)
-    expected = smooth_points(bumpy, offset, lam=0.5, iterations=2, device=device)
+    expected = reference_smooth(offset, adjacency(bumpy), 0.5, 2)
     np.testing.assert_allclose(got, expected, atol=1e-5)
 
 
@@ -239,3 +271,23 @@ def test_first_apply_after_bind_allocates_nothing(bumpy, monkeypatch):
     assert allocations == []
     np.testing.assert_allclose(offset, bumpy.points + 0.1 * area_normals(bumpy.points, bumpy.faces),
                                atol=1e-5)
+
+
+def test_isolated_vertices_warn_once_at_bind(device):
+    # two triangles and two vertices in no face
+    mesh = Mesh([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [5, 5, 5], [6, 6, 6]],
+                [[0, 1, 2], [1, 3, 2]])
+    for deformer in (NormalOffset(0.1), Wave(0.1, 1.0, phase=np.pi / 2, direction="normal")):
+        with pytest.warns(MeshWarning, match=rf"{deformer.name}: 2 isolated vertex"):
+            deformer.bind(mesh, device)
+        points_in = mesh.to_device(device).points
+        points_out = wp.empty_like(points_in)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # not again per frame
+            deformer.apply(points_in, points_out, at(0.0))
+        got = points_out.numpy()
+        np.testing.assert_array_equal(got[4:], mesh.points[4:])  # zero normal: not moved
+        np.testing.assert_allclose(got[:4, 2], 0.1, atol=1e-6)  # the others: +z by 0.1
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a fixed direction needs no normals: no warning
+        Wave(0.1, 1.0, direction=(0, 0, 1)).bind(mesh, device)

@@ -11,6 +11,7 @@ from warpskin import Mesh
 from warpskin.animation import JointTrack, SkeletonAnimation, axis_angle_rotation
 from warpskin.deform.rigid import Rotate
 from warpskin.deform.skin import Skinning
+from warpskin.params import Keyframes
 from warpskin.scene import Scene
 from warpskin.skeleton import Skeleton
 from warpskin.timeline import Timeline
@@ -64,10 +65,13 @@ def branching_skeleton() -> Skeleton:
     return Skeleton.from_positions(names, parents, positions)
 
 
-def animated_skinning(method: str) -> Skinning:
+def animated_skinning(method: str, *, scaled: bool = False) -> Skinning:
     skeleton = branching_skeleton()
+    # scaled: the spine grows to 1.3 (1.06, 1.12 ... per frame: none exact as a half float)
+    spine_scale = Keyframes([0.0, 1.0], [1.0, 1.3]) if scaled else None
     tracks = {
-        "spine": JointTrack(rotation=axis_angle_rotation((0, 0, 1), lambda t: 0.6 * t)),
+        "spine": JointTrack(rotation=axis_angle_rotation((0, 0, 1), lambda t: 0.6 * t),
+                            scale=spine_scale),
         "neck": JointTrack(rotation=axis_angle_rotation((0, 1, 0), lambda t: 2.0 * t),
                            relative_rotation=True),
         "head": JointTrack(translation=lambda t: (0.1 * t, 0.5, 0.0)),
@@ -77,10 +81,11 @@ def animated_skinning(method: str) -> Skinning:
     return Skinning(skeleton, animation, method=method, weight_options={"influences": 3})
 
 
-def skinned_scene(method: str, *, placement: np.ndarray | None = None, after=()) -> Scene:
+def skinned_scene(method: str, *, placement: np.ndarray | None = None, after=(),
+                  scaled: bool = False) -> Scene:
     scene = Scene(f"skel_{method}", timeline=Timeline(FRAMES, 24.0))
-    scene.add(tube(), skinning=animated_skinning(method), deformers=list(after), name="tube",
-              transform=placement)
+    scene.add(tube(), skinning=animated_skinning(method, scaled=scaled), deformers=list(after),
+              name="tube", transform=placement)
     return scene
 
 
@@ -104,10 +109,11 @@ def usd_skinned_points(path, frames: int) -> np.ndarray:
     return np.stack(out)
 
 
+@pytest.mark.parametrize("scaled", [False, True], ids=["rigid", "scaled"])
 @pytest.mark.parametrize("method", ["lbs", "dqs"])
-def test_usd_skinning_reproduces_baked_points(tmp_path, method):
+def test_usd_skinning_reproduces_baked_points(tmp_path, method, scaled):
     placement = rt((0, 0.3, 0), (1.0, 0.0, 0.5))
-    scene = skinned_scene(method, placement=placement)
+    scene = skinned_scene(method, placement=placement, scaled=scaled)
     path = tmp_path / f"rig_{method}.usdc"
     result = bake_scene(scene, path, device="cpu", format="both")
     assert result.format == "both" and not result.notes
@@ -119,6 +125,12 @@ def test_usd_skinning_reproduces_baked_points(tmp_path, method):
     for frame in range(FRAMES):
         error = np.abs(theirs[frame] - ours[frame]).max()
         assert error <= 1e-5 * size, f"frame {frame}: {error / size:.2e} of the mesh size"
+    if scaled:  # USD plays the half-float scales it stores: 1.3 is 1.2998046875
+        stage = Usd.Stage.Open(str(path))
+        anim = UsdSkel.Animation(stage.GetPrimAtPath(f"/skel_{method}/tube/animation"))
+        spine = list(anim.GetJointsAttr().Get()).index("root/spine")
+        last = anim.GetScalesAttr().Get(FRAMES - 1)[spine]
+        np.testing.assert_array_equal(last, [1.2998046875] * 3)
 
     stage = Usd.Stage.Open(str(path))
     binding = UsdSkel.BindingAPI(stage.GetPrimAtPath(f"/skel_{method}/tube/mesh"))

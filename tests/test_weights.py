@@ -236,3 +236,24 @@ def test_skin_weights_container_checks():
     np.testing.assert_array_equal(w.dense(6)[2], [0, 0, 0, 0, 0, 1])
     with pytest.raises(SkeletonError, match="vertex 1 has no positive skin weight"):
         SkinWeights(np.zeros((2, 2), np.int32), [[1, 0], [0, 0]]).check(2, 1)
+
+
+def test_points_option_is_used_and_checked_against_the_mesh(tree):
+    mesh = cylinder_mesh(sides=6, rings=3)
+    moved = mesh.points.copy()
+    moved[:] = [0.55, 1.0, 0.05]  # every vertex mid-way along c → d: bound to c's bone
+    w = compute_skin_weights(mesh, tree, points=moved, influences=1, warn=False)
+    np.testing.assert_array_equal(w.joint_indices[:, 0], tree.index("c"))
+    v = mesh.vertex_count
+    for bad, message in (
+        (moved[:-1], rf"points must have the mesh's shape \({v}, 3\) \({v} vertices\), got "
+         rf"\({v - 1}, 3\)"),
+        (moved[:, :2], rf"got \({v}, 2\)"),
+        (moved.ravel(), rf"got \({3 * v},\)"),
+        ([["a", "b", "c"]] * v, "points must be a"),
+    ):
+        with pytest.raises(SkeletonError, match=message):
+            compute_skin_weights(mesh, tree, points=bad, warn=False)
+    moved[4, 1] = np.nan
+    with pytest.raises(SkeletonError, match=r"points\[4\] is not finite"):
+        compute_skin_weights(mesh, tree, points=moved, warn=False)

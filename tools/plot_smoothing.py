@@ -45,7 +45,8 @@ def volume_curve(mesh, method, lam, iterations):
     elapsed = 0.0
     for _ in range(iterations):
         start = time.perf_counter()
-        smoother.smooth(a, b, lam=lam, iterations=1)
+        # the figure's Taubin curve uses the classic fixed μ = −0.53 (default: taubin_mu(λ))
+        smoother.smooth(a, b, lam=lam, iterations=1, mu=-0.53 if method == "taubin" else None)
         wp.synchronize_device("cpu")
         elapsed += time.perf_counter() - start
         a, b = b, a

@@ -19,6 +19,14 @@ joint at once (linear keys and slerp in numpy), builds all quaternions of axis-a
 once and composes all matrices at once. Only Python-function components are called joint by
 joint. Changing :attr:`SkeletonAnimation.tracks` after construction is picked up at the next
 sample.
+
+Every sampled scale (also a rest joint's, and a procedural track's) is rounded through float16
+(:func:`half_scales`) before it is used, because a UsdSkel ``SkelAnimation`` stores scales as
+``half3[]``: the points warpskin skins then equal what USD plays from the exported rig (a
+scale of 1.3 is 1.2998046875 in both). A procedural ``(4, 4)`` matrix must be shear-free
+(:func:`warpskin.skeleton.matrix_shear` at most :data:`~warpskin.skeleton.SHEAR_TOLERANCE`):
+it is decomposed into translation, rotation and scale like UsdSkel stores it, and a sheared
+one raises :class:`~warpskin.errors.SkeletonError` at sample time.
 """
 
 from __future__ import annotations
@@ -32,7 +40,7 @@ import numpy as np
 from . import transforms
 from .errors import SkeletonError
 from .params import Keyframes, Param, evaluate
-from .skeleton import Skeleton
+from .skeleton import SHEAR_TOLERANCE, Skeleton, matrix_shear
 from .timeline import FrameTime, Timeline
 
 __all__ = [
@@ -41,6 +49,7 @@ __all__ = [
     "RotationKeys",
     "SkeletonAnimation",
     "axis_angle_rotation",
+    "half_scales",
 ]
 
 
@@ -177,6 +186,30 @@ def _trs_from_value(
             f"(translation, rotation, scale) tuple, got shape {m.shape}"
         )
     return m
+
+
+def half_scales(scales: np.ndarray) -> np.ndarray:
+    """Scales rounded through float16, as a UsdSkel ``SkelAnimation`` stores them (``half3[]``).
+
+    Args:
+        scales: ``(..., 3)`` scales.
+
+    Returns:
+        ``(..., 3)`` float64 scales, each the nearest float16 (1.3 becomes 1.2998046875).
+    """
+    return np.asarray(scales).astype(np.float16).astype(np.float64)
+
+
+def _matrix_trs(name: str, m: np.ndarray, time: float) -> tuple[np.ndarray, ...]:
+    """``(t, q, s)`` of a procedural matrix; SkeletonError if it is sheared."""
+    shear = matrix_shear(m)
+    if shear > SHEAR_TOLERANCE:
+        raise SkeletonError(
+            f"joint {name!r}: procedural matrix at time {time} has shear {shear:.3g} "
+            f"(> {SHEAR_TOLERANCE:g}); UsdSkel stores translation, rotation and scale, so "
+            "return a shear-free matrix or a (translation, rotation, scale) tuple"
+        )
+    return transforms.decompose_trs(m)
 
 
 # -- vectorized sampling ------------------------------------------------------------------------
@@ -342,6 +375,7 @@ class _TrackSampler:
         self.matrix_rows = sorted(j for j, tr in tracks.items() if tr.matrix is not None)
         self.rows = np.array(sorted(j for j, tr in tracks.items() if tr.matrix is None), int)
         self.rest_rows = np.array([j for j in range(skeleton.joint_count) if j not in tracks])
+        self.rest_set = set(self.rest_rows.tolist())
         self.names = names
         rest_t, rest_r, rest_s = rest
         self.translation = _Channel(rest_t, names, "translation")
@@ -376,11 +410,18 @@ class _TrackSampler:
         self.matrix_tracks = {j: tracks[j].matrix for j in self.matrix_rows}
         self._matrices = np.empty((len(self.rows), 4, 4))
         self._rotation = np.empty_like(self.rotation.values)
+        self._scale = np.empty_like(self.scale.values)
+        # rest joints: their rest matrix, recomposed where USD's half scale differs
+        self._rest_half = [
+            (j, transforms.trs_matrix(rest_t[j], rest_r[j], half_scales(rest_s[j])))
+            for j in self.rest_set
+            if not np.array_equal(half_scales(rest_s[j]), rest_s[j])
+        ]
 
     def _check(self, time: float) -> None:
         t = self.translation.values[self.rows]
         r = self.rotation.values[self.rows]
-        s = self.scale.values[self.rows]
+        s = self._scale[self.rows]  # as rounded to float16 (overflow: inf)
         norm = np.linalg.norm(r, axis=1)
         ok = np.isfinite(t).all(1) & np.isfinite(r).all(1) & np.isfinite(s).all(1)
         ok &= norm >= 1e-12
@@ -393,11 +434,12 @@ class _TrackSampler:
     def sample(self, time: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(J, 3)`` translations, ``(J, 4)`` unit quaternions, ``(J, 3)`` scales at ``time``.
 
-        Rows of matrix tracks keep their rest values (see :meth:`matrices`). The arrays are
-        reused by the next call.
+        Rows of matrix tracks keep their rest values (see :meth:`matrices`). Scales are
+        rounded through float16 (:func:`half_scales`). The arrays are reused by the next call.
         """
         t = self.translation.sample(time)
-        s = self.scale.sample(time)
+        s = self._scale
+        s[...] = half_scales(self.scale.sample(time))  # what UsdSkel stores and plays
         r = self._rotation
         r[...] = self.rotation.sample(time)  # constant rows are kept unchanged in the channel
         if len(self.axis_rows):
@@ -423,8 +465,11 @@ class _TrackSampler:
             out[self.rows] = self._matrices
         if len(self.rest_rows):
             out[self.rest_rows] = rest_local[self.rest_rows]
+            for j, m in self._rest_half:
+                out[j] = m
         for j, v in self.matrices(time).items():
-            out[j] = v if isinstance(v, np.ndarray) else transforms.trs_matrix(*v)
+            t, r, s = _matrix_trs(self.names[j], v, time) if isinstance(v, np.ndarray) else v
+            out[j] = transforms.trs_matrix(t, r, half_scales(s))
 
 
 class _TrackDict(dict):
@@ -542,15 +587,16 @@ class SkeletonAnimation:
 
         Returns:
             ``(translations (J, 3), rotations (J, 4) unit quaternions (x, y, z, w),
-            scales (J, 3))`` float64 (new arrays). A procedural ``(4, 4)`` is decomposed
-            without shear.
+            scales (J, 3))`` float64 (new arrays). Scales are rounded through float16
+            (:func:`half_scales`), as UsdSkel stores them. A procedural ``(4, 4)`` is
+            decomposed (SkeletonError if it is sheared).
         """
         sampler = self._sampler()
         value = self.time_value(time)
         t, r, s = (a.copy() for a in sampler.sample(value))
         for j, v in sampler.matrices(value).items():
             if isinstance(v, np.ndarray):
-                t[j], r[j], s[j] = transforms.decompose_trs(v)
+                t[j], r[j], s[j] = _matrix_trs(self.skeleton.names[j], v, value)
             else:
                 t[j] = sampler.translation.coerce(j, v[0])
                 r[j] = sampler.rotation.coerce(j, v[1])
@@ -562,6 +608,7 @@ class SkeletonAnimation:
                         f"joint {name!r}: non-finite or zero transform at time {value}"
                     )
                 r[j] /= norm
+        s[sampler.matrix_rows] = half_scales(s[sampler.matrix_rows])
         return t, r, s
 
     def sample_timeline(self, timeline: Timeline) -> dict[str, np.ndarray]:

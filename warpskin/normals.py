@@ -51,7 +51,11 @@ __all__ = [
 ]
 
 #: The vertex-normal weightings, by name, and the kernel's code for each.
-WEIGHTINGS = {"uniform": 0, "area": 1, "angle": 2}
+WEIGHTINGS = {
+    "uniform": kn.WEIGHTING_UNIFORM,
+    "area": kn.WEIGHTING_AREA,
+    "angle": kn.WEIGHTING_ANGLE,
+}
 
 
 def weighting_code(weighting: str) -> int:
@@ -209,7 +213,9 @@ def resolve_device_points(
         return device_mesh, device_mesh.points, host
     if isinstance(points, wp.array):
         if points.dtype != wp.vec3 or points.shape != (v,):
-            raise MeshError(f"points must be a ({v},) wp.vec3 array, got {points.shape} {points.dtype}")
+            raise MeshError(
+                f"points must be a ({v},) wp.vec3 array, got {points.shape} {points.dtype}"
+            )
         if points.device != device_mesh.device:
             raise MeshError(f"points live on {points.device}, the mesh on {device_mesh.device}")
         return device_mesh, points, host

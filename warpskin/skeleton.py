@@ -39,11 +39,36 @@ __all__ = [
     "SkeletonBuilder",
     "compute_joint_world",
     "decompose_local",
+    "matrix_shear",
 ]
 
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 #: Smallest ``|det|`` of a rest transform's 3×3 block accepted as invertible.
 MIN_DETERMINANT = 1e-12
+#: Largest :func:`matrix_shear` of a rest transform (UsdSkel stores joints as T · R · S).
+SHEAR_TOLERANCE = 1e-5
+
+
+def matrix_shear(m: Any) -> float:
+    """Shear of a transform: the largest ``|cos|`` of the angle between two of its axes.
+
+    A ``T · R · S`` transform (translation, rotation, per-axis scale) has orthogonal columns
+    in its 3×3 block, hence shear 0; UsdSkel stores joint transforms that way, so a sheared
+    one cannot be written faithfully.
+
+    Args:
+        m: ``(4, 4)`` (or ``(3, 3)``) transform, column-vector convention.
+
+    Returns:
+        The shear in ``[0, 1]`` (dimensionless); 0 for a degenerate axis.
+    """
+    linear = np.asarray(m, dtype=np.float64)[:3, :3]
+    norms = np.linalg.norm(linear, axis=0)
+    if not (norms > 0).all():
+        return 0.0
+    unit = linear / norms
+    gram = unit.T @ unit
+    return float(np.abs(gram - np.diag(np.diag(gram))).max())
 
 
 def _joint_matrix(
@@ -89,11 +114,22 @@ def _check_matrix(name: str, m: np.ndarray, what: str = "rest transform") -> Non
         raise SkeletonError(f"joint {name!r}: {what} has non-finite entries")
     if not np.allclose(m[3], [0.0, 0.0, 0.0, 1.0], atol=1e-9):
         raise SkeletonError(
-            f"joint {name!r}: {what} is not affine (last row {m[3].tolist()}, expected [0, 0, 0, 1])"
+            f"joint {name!r}: {what} is not affine (last row {m[3].tolist()}, "
+            "expected [0, 0, 0, 1])"
         )
     det = float(np.linalg.det(m[:3, :3]))
     if abs(det) < MIN_DETERMINANT:
         raise SkeletonError(f"joint {name!r}: {what} is not invertible (det = {det:.3g})")
+
+
+def _check_shear(name: str, m: np.ndarray, what: str = "rest transform") -> None:
+    shear = matrix_shear(m)
+    if shear > SHEAR_TOLERANCE:
+        raise SkeletonError(
+            f"joint {name!r}: {what} has shear {shear:.3g} (> {SHEAR_TOLERANCE:g}, the largest "
+            "|cos| between two of its axes); UsdSkel stores joints as translation, rotation "
+            "and scale, so a sheared joint cannot be exported faithfully"
+        )
 
 
 def _parent_index(parents: Sequence[Any], names: Sequence[str]) -> np.ndarray:
@@ -164,7 +200,8 @@ class Skeleton:
 
     Raises:
         SkeletonError: On duplicate or invalid names, unknown or self parents, cycles, several
-            roots when ``single_root``, non-finite, non-affine or non-invertible transforms.
+            roots when ``single_root``, non-finite, non-affine, non-invertible or sheared
+            (:func:`matrix_shear` above :data:`SHEAR_TOLERANCE`) rest transforms.
     """
 
     def __init__(
@@ -196,6 +233,7 @@ class Skeleton:
             )
         for name, m in zip(names, rest, strict=True):
             _check_matrix(name, m)
+            _check_shear(name, m)
         parent_in = _parent_index(parents, names)
         roots = [names[k] for k in np.flatnonzero(parent_in < 0)]
         order = _parent_first_order(parent_in, names)
@@ -297,7 +335,11 @@ class Skeleton:
         return self.bind_world[:, :3, 3].copy()
 
     def rest_trs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Rest local transforms as translations ``(J, 3)``, quaternions ``(J, 4)``, scales ``(J, 3)``."""
+        """Rest local transforms as translations, quaternions and scales.
+
+        Returns:
+            ``(translations (J, 3), quaternions (J, 4) (x, y, z, w), scales (J, 3))`` float64.
+        """
         return decompose_local(self.rest_local)
 
     # -- kinematics on the host (float64) -----------------------------------------------------

@@ -209,7 +209,8 @@ def check_lambda(method: str, lam: float, mu: float | None = None, *, stacklevel
             if 0.0 < lam < 1.0 / TAUBIN_PASS_BAND:
                 suggested = taubin_mu(lam)
                 if taubin_max_gain(lam, suggested)[0] <= TAUBIN_GAIN_TOLERANCE:
-                    advice = f"try μ = {suggested:.4g} (taubin_mu(λ), pass band {TAUBIN_PASS_BAND:g})"
+                    advice = (f"try μ = {suggested:.4g} (taubin_mu(λ), pass band "
+                              f"{TAUBIN_PASS_BAND:g})")
             problems.append(
                 f"the gain |(1 − λk)(1 − μk)| per iteration reaches {gain:.4g} at k = {peak:.3g} "
                 f"(more than {TAUBIN_GAIN_TOLERANCE:g}), so that frequency grows; {advice}"
@@ -261,7 +262,9 @@ class LaplacianSmoother:
             weights = method
         weights = weights or "uniform"
         if weights not in ("uniform", "cotan"):
-            raise SmoothingError(f"unknown smoothing weights {weights!r}; expected uniform or cotan")
+            raise SmoothingError(
+                f"unknown smoothing weights {weights!r}; expected uniform or cotan"
+            )
         self.device_mesh = mesh.to_device(device) if isinstance(mesh, Mesh) else mesh
         self.device = self.device_mesh.device
         self.method = method
@@ -428,7 +431,7 @@ class LaplacianSmoother:
                 f"(relative {self._tolerance:g}); the points are only approximately smoothed. "
                 f"Raise max_cg_iterations (now {self._max_cg_iterations}) or the tolerance",
                 StabilityWarning,
-                stacklevel=4,
+                stacklevel=3,
             )
 
     def smooth(

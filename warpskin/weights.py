@@ -241,7 +241,8 @@ def compute_skin_weights(
         :class:`SkinWeights` with ``(V, K)`` arrays.
 
     Raises:
-        SkeletonError: On a bad option (unknown falloff, K out of range, missing radius ...).
+        SkeletonError: On a bad option (unknown falloff, K out of range, missing radius ...)
+            or ``points`` that are not finite ``(V, 3)`` positions of the mesh's ``V`` vertices.
     """
     if falloff not in _FALLOFFS:
         raise SkeletonError(f"unknown falloff {falloff!r}; expected one of {sorted(_FALLOFFS)}")
@@ -260,7 +261,7 @@ def compute_skin_weights(
         raise SkeletonError(f"joint {skeleton.names[j]!r}: the compact falloff needs a radius")
     offsets, starts, ends = bone_segments(skeleton, leaf_length=leaf_length, deforming=deforming)
     device = wp.get_device(device)
-    pts = mesh.points if points is None else np.asarray(points, dtype=np.float64)
+    pts = mesh.points if points is None else _check_points(points, mesh)
     count = pts.shape[0]
     k = int(influences)
     joint_indices = wp.empty((count, k), dtype=wp.int32, device=device)
@@ -288,6 +289,24 @@ def compute_skin_weights(
     if warn:
         _warn_about(mesh, skeleton, weights, offsets)
     return weights
+
+
+def _check_points(points: Any, mesh: Mesh) -> np.ndarray:
+    """``points`` as ``(V, 3)`` float64, or SkeletonError naming the shape the mesh needs."""
+    try:
+        pts = np.asarray(points, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise SkeletonError(f"points must be a (V, 3) array of numbers: {exc}") from None
+    expected = (mesh.vertex_count, 3)
+    if pts.shape != expected:
+        raise SkeletonError(
+            f"points must have the mesh's shape {expected} ({mesh.vertex_count} vertices), "
+            f"got {pts.shape}"
+        )
+    if not np.isfinite(pts).all():
+        v = int(np.argmin(np.isfinite(pts).all(axis=1)))
+        raise SkeletonError(f"points[{v}] is not finite: {pts[v].tolist()}")
+    return pts
 
 
 def _warn_about(mesh: Mesh, skeleton: Skeleton, weights: SkinWeights, offsets: np.ndarray) -> None:

@@ -4,14 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-from ..errors import WarpskinError
 from ._common import resolve_device
 
 ORDER = 40
-
-
-class SurfaceCommandError(WarpskinError, ValueError):
-    """A ``smooth`` / ``offset`` option is invalid."""
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -29,9 +24,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--lambda", dest="lam", type=float, default=0.5,
                         help="step size lambda (default: 0.5)")
     parser.add_argument("--mu", type=float, default=None,
-                        help="Taubin's second step (default: -0.53)")
+                        help="Taubin's second step (default: 1 / (0.1 - 1/lambda), pass band "
+                        "0.1; -0.526 for lambda 0.5)")
     parser.add_argument("--iterations", type=int, default=10,
-                        help="number of steps (default: 10)")
+                        help="number of steps (default: 10, for a visible effect from the "
+                        "command line; the Python API smooth_points / Smooth default to 1)")
     parser.add_argument("--weights", choices=("uniform", "cotan"), default=None,
                         help="edge weights of taubin and implicit (default: uniform)")
     parser.add_argument("--device", default="cpu", help="Warp device: cpu (default) or cuda:0")
@@ -44,14 +41,15 @@ def run(args: argparse.Namespace) -> int:
     from ..smoothing import smooth_mesh
 
     device = resolve_device(args.device)
-    if args.iterations < 0:
-        raise SurfaceCommandError(f"--iterations must be >= 0, got {args.iterations}")
     mesh = load_mesh(args.input)
     smoothed = smooth_mesh(mesh, method=args.method, lam=args.lam, iterations=args.iterations,
                            mu=args.mu, weights=args.weights, device=device)
     save_mesh(smoothed, args.output)
-    before, after = enclosed_volume(mesh), enclosed_volume(smoothed)
-    change = f" (volume {100 * (after / before - 1):+.2f} %)" if before else ""
+    if mesh.topology.is_closed:
+        before, after = enclosed_volume(mesh), enclosed_volume(smoothed)
+        change = f" (volume {100 * (after / before - 1):+.2f} %)" if before else ""
+    else:  # the "enclosed" volume of an open mesh depends on the origin: not reported
+        change = " (open mesh: no volume change reported)"
     print(f"{args.output}: {args.method} smoothing, lambda {args.lam:g}, "
           f"{args.iterations} iteration(s), {mesh.vertex_count} vertices{change}")
     return 0

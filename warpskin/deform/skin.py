@@ -12,13 +12,25 @@ Four influences per vertex run the ``wp.vec4i`` / ``wp.vec4`` kernels
 is rigid and then runs the pure dual quaternion kernel (no stretch blend): on the CPU from the
 per-joint flags the conversion kernel writes (read in place), on CUDA from the host-side local
 and inverse bind transforms (all rigid ⇒ every product rigid), so no device → host copy is
-needed (a CUDA graph captured from :meth:`apply` replays the choice made at capture time). On
-the CPU, four-influence DQS also skips the pivot search when no two joints' quaternions have a
-negative dot product (:func:`warpskin.skinning.quats_aligned`; the result is the same).
+needed. On the CPU, four-influence DQS also skips the pivot search when no two joints'
+quaternions have a negative dot product (:func:`warpskin.skinning.quats_aligned`; the result
+is the same).
+
+Under a ``wp.ScopedCapture`` (CPU or CUDA) neither shortcut is taken: a capture only records
+the kernels (the flags read on the host would be the previous frame's) and the kernel chosen
+is frozen into the graph, which may later replay any pose. A captured :meth:`apply` therefore
+always records the general DQS kernel (stretch blend and pivot search), which is correct for
+every pose; :attr:`Skinning.last_rigid` is then False.
+
+DQS of mirrored skinning matrices (negative determinant, e.g. a negative scale) blends
+differently from OpenUSD's ``dualQuaternion`` skinning wherever a vertex mixes a mirrored and
+an unmirrored joint (a vertex bound to one joint is exact in both): :meth:`Skinning.apply`
+warns once (:class:`MirroredJointWarning`) when a DQS pose has one; use LBS for such rigs.
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping
 from typing import Any
 
@@ -44,7 +56,11 @@ from ..timeline import FrameTime
 from ..weights import SkinWeights, compute_skin_weights
 from .base import Deformer, SphereHelper
 
-__all__ = ["Skinning"]
+__all__ = ["MirroredJointWarning", "Skinning"]
+
+
+class MirroredJointWarning(UserWarning):
+    """DQS of a pose with mirrored skinning matrices (they blend unlike OpenUSD's DQS)."""
 
 
 class Skinning(Deformer):
@@ -111,6 +127,15 @@ class Skinning(Deformer):
         #: Whether the last :meth:`apply` with DQS ran the rigid (no stretch) kernel.
         self.last_rigid: bool | None = None
         self._local64 = np.empty((count, 4, 4))
+        parents = np.asarray(self.skeleton.parents)
+        ancestry = np.eye(count, dtype=np.int64)  # [j, a] = 1 where a is j or an ancestor of j
+        for j in range(count):  # parents before children
+            if parents[j] >= 0:
+                ancestry[j] += ancestry[parents[j]]
+        self._ancestry = ancestry
+        bind_negative = np.linalg.det(np.asarray(self.skeleton.bind_world)[:, :3, :3]) < 0
+        self._bind_parity = bind_negative.astype(np.int64)
+        self._mirror_warned = False
         self._copy_done: wp.Event | None = None
         if self.device.is_cpu:
             self._staging = self.device_skeleton.local
@@ -120,7 +145,7 @@ class Skinning(Deformer):
         self._staging_view = self._staging.numpy()
 
     def pose(self, time: FrameTime) -> None:
-        """Sample the animation at ``time`` and run FK into :attr:`device_skeleton` (no allocation)."""
+        """Sample the animation at ``time``; run FK into :attr:`device_skeleton` (no allocation)."""
         if self.device_skeleton is None:
             raise SkeletonError("Skinning.bind must be called before apply")
         self.animation.sample_local(time, out=self._local64)
@@ -141,11 +166,30 @@ class Skinning(Deformer):
             return bool(self._rigid_view.all())
         return self._bind_rigid and matrices_are_rigid(self._local64)
 
+    def _warn_mirrored(self) -> None:
+        """Warn once when a skinning matrix of the current pose is mirrored (DQS only)."""
+        if self._mirror_warned:
+            return
+        local_negative = np.linalg.det(self._local64[:, :3, :3]) < 0
+        parity = (self._ancestry @ local_negative.astype(np.int64)) % 2  # world det < 0
+        mirrored = np.flatnonzero(parity != self._bind_parity)
+        if len(mirrored):
+            self._mirror_warned = True
+            names = ", ".join(repr(self.skeleton.names[j]) for j in mirrored[:5])
+            warnings.warn(
+                f"DQS of mirrored joints ({names}: skinning matrix with a negative determinant) "
+                "differs from OpenUSD's dualQuaternion skinning where a vertex blends mirrored "
+                "and unmirrored joints; use method='lbs' for mirrored rigs",
+                MirroredJointWarning,
+                stacklevel=3,
+            )
+
     def apply(self, points_in: wp.array, points_out: wp.array, time: FrameTime) -> None:
         self.pose(time)
         skin = self.device_skeleton.skin
         dq = None
         rigid = aligned = False
+        capturing = self.device.is_capturing
         if self.method == "dqs":
             dq = self._dual_quats
             launch_elements(
@@ -155,10 +199,15 @@ class Skinning(Deformer):
                 outputs=[dq.real, dq.dual, dq.stretch, dq.rigid, dq.packed],
                 device=self.device,
             )
-            rigid = self.last_rigid = self._skin_is_rigid()
+            self._warn_mirrored()
+            # Under capture the kernels have not run yet and the choice would be frozen into
+            # the graph: always record the general kernel (see the module docstring).
+            rigid = self.last_rigid = not capturing and self._skin_is_rigid()
             # On the CPU the pivot search is skipped when no joint can be flipped (host check
             # of the J quaternions in place); on CUDA it always runs (no device → host copy).
-            aligned = self._real_view is not None and quats_aligned(self._real_view)
+            aligned = (
+                not capturing and self._real_view is not None and quats_aligned(self._real_view)
+            )
         launch_skin(
             points_in,
             self._indices_view,

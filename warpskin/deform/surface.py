@@ -10,25 +10,33 @@ All three bind once (upload, allocate) and apply per frame without allocating.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 
 import numpy as np
 import warp as wp
 
-from ..errors import DeformerError
+from ..errors import DeformerError, MeshWarning
 from ..kernels import normals as kn
 from ..launch import launch_elements
 from ..mesh import Mesh
 from ..normals import launch_vertex_normals, vertex_fans, weighting_code
 from ..params import Param, evaluate
-from ..smoothing import DEFAULT_MU, METHODS, LaplacianSmoother, SmoothingError, check_lambda
+from ..smoothing import LaplacianSmoother, SmoothingError, check_lambda, check_method
 from ..timeline import FrameTime
 from .base import Deformer
 
 __all__ = ["DeformerError", "NormalOffset", "Smooth", "WAVEFORMS", "Wave"]
 
-#: Wave shapes, each of period 2π in the phase and values in [−1, 1], in phase with ``sin``.
-WAVEFORMS = {"sin": 0, "cos": 1, "square": 2, "triangle": 3, "sawtooth": 4}
+#: Wave shapes, each of period 2π in the phase and values in [−1, 1], in phase with ``sin``,
+#: and their codes in :func:`~warpskin.kernels.normals.waveform_value` (the kernel constants).
+WAVEFORMS = {
+    "sin": kn.WAVE_SIN,
+    "cos": kn.WAVE_COS,
+    "square": kn.WAVE_SQUARE,
+    "triangle": kn.WAVE_TRIANGLE,
+    "sawtooth": kn.WAVE_SAWTOOTH,
+}
 _NORMAL_SOURCES = ("current", "rest")
 
 
@@ -38,12 +46,26 @@ def _check_normals_source(normals: str) -> str:
     return normals
 
 
+def _warn_isolated(deformer: Deformer, mesh: Mesh) -> None:
+    """Warn once, at bind time, that isolated vertices get the zero normal (so do not move)."""
+    count = int(np.count_nonzero(mesh.topology.isolated_vertices))
+    if count:
+        warnings.warn(
+            f"{deformer.name}: {count} isolated vertex(es) (in no face) get a zero normal "
+            f"and are not moved along it",
+            MeshWarning,
+            stacklevel=3,
+        )
+
+
 def _scalar(name: str, value, t: float) -> float:
     value = evaluate(value, t)
     try:
         value = float(value)
     except (TypeError, ValueError):
-        raise DeformerError(f"{name} must evaluate to a number at t = {t}, got {value!r}") from None
+        raise DeformerError(
+            f"{name} must evaluate to a number at t = {t}, got {value!r}"
+        ) from None
     if not np.isfinite(value):
         raise DeformerError(f"{name} is not finite at t = {t}: {value}")
     return value
@@ -52,7 +74,9 @@ def _scalar(name: str, value, t: float) -> float:
 def _vector(name: str, value, t: float, *, normalize: bool) -> wp.vec3:
     array = np.asarray(evaluate(value, t), dtype=np.float64)
     if array.shape != (3,) or not np.isfinite(array).all():
-        raise DeformerError(f"{name} must evaluate to 3 finite numbers at t = {t}, got {value!r}")
+        raise DeformerError(
+            f"{name} must evaluate to 3 finite numbers at t = {t}, got {value!r}"
+        )
     if normalize:
         length = float(np.linalg.norm(array))
         if length == 0.0:
@@ -70,13 +94,18 @@ class NormalOffset(Deformer):
             the bound mesh, computed once).
         weighting: Vertex-normal weighting, ``"uniform"``, ``"area"`` or ``"angle"``.
 
+    Warns:
+        MeshWarning: At bind time, with the number of isolated vertices (zero normal), if any.
+
     Raises:
         DeformerError: For an unknown normals source; MeshError for an unknown weighting.
     """
 
     name = "normal_offset"
 
-    def __init__(self, distance: Param = 0.1, *, normals: str = "current", weighting: str = "area"):
+    def __init__(
+        self, distance: Param = 0.1, *, normals: str = "current", weighting: str = "area"
+    ):
         self.distance = distance
         self.normals = _check_normals_source(normals)
         weighting_code(weighting)
@@ -86,6 +115,7 @@ class NormalOffset(Deformer):
         super().bind(mesh, device)
         dm = self.device_mesh
         self._normals = wp.empty(dm.vertex_count, dtype=wp.vec3, device=self.device)
+        _warn_isolated(self, mesh)
         vertex_fans(dm)  # built (and allocated) here, not in a frame that may be captured
         if self.normals == "rest":
             launch_vertex_normals(dm, dm.points, self._normals, weighting=self.weighting)
@@ -105,18 +135,22 @@ class NormalOffset(Deformer):
 
 
 class Wave(Deformer):
-    """Periodic displacement ``y = x + w·A(t)·f(2π·ν(t)·τ + φ(t) + k(t)·(x_rest · u))·d``.
+    """Periodic displacement ``y = x + w·A(t)·f(2π·ν(t)·τ + φ(t) − k(t)·(x_rest · u))·d``.
 
     ``f`` is the waveform, ``τ`` the time (normalized ``t`` or seconds), ``u`` the unit
     direction of travel, ``d`` the unit displacement direction or the vertex normal, ``w`` the
-    vertex's weight (1 for selected vertices, 0 for the others).
+    vertex's weight (1 for selected vertices, 0 for the others). The phase is
+    ``θ = ωτ − k·(x·u)`` (the physics convention): a crest where ``θ`` is constant sits at
+    ``x·u = (ωτ + φ − θ) / k``, which grows with τ for ``ν, k > 0``, so the wave travels
+    towards ``+u``.
 
     Args:
         amplitude: ``A`` in metres.
         frequency: ``ν`` in cycles per unit of ``τ``.
         phase: ``φ`` in radians.
         wavenumber: ``k`` in radians per metre; 0 moves all vertices in phase, otherwise the
-            wave travels along ``travel_direction`` at ``2πν / k`` metres per unit of ``τ``.
+            wave travels along ``travel_direction`` (towards ``+u`` for ``k > 0``, ``−u`` for
+            ``k < 0``) at ``2πν / k`` metres per unit of ``τ``.
         direction: Displacement direction (normalized), or ``"normal"``.
         travel_direction: ``u``, normalized; defaults to ``direction`` (or +Y with normals).
         waveform: ``"sin"``, ``"cos"``, ``"square"``, ``"triangle"`` or ``"sawtooth"``.
@@ -125,6 +159,10 @@ class Wave(Deformer):
         time_unit: ``"t"`` (normalized, default) or ``"seconds"``.
         normals: With ``direction="normal"``: ``"current"`` or ``"rest"`` normals.
         weighting: Vertex-normal weighting.
+
+    Warns:
+        MeshWarning: At bind time with ``direction="normal"``, with the number of isolated
+            vertices (zero normal), if any.
 
     Raises:
         DeformerError: For an unknown waveform, time unit or normals source, or a bad selection.
@@ -148,7 +186,9 @@ class Wave(Deformer):
         weighting: str = "area",
     ):
         if waveform not in WAVEFORMS:
-            raise DeformerError(f"unknown waveform {waveform!r}; expected one of {', '.join(WAVEFORMS)}")
+            raise DeformerError(
+                f"unknown waveform {waveform!r}; expected one of {', '.join(WAVEFORMS)}"
+            )
         if time_unit not in ("t", "seconds"):
             raise DeformerError(f"time_unit must be 't' or 'seconds', got {time_unit!r}")
         if isinstance(direction, str) and direction != "normal":
@@ -183,7 +223,9 @@ class Wave(Deformer):
             array = array.ravel()
             bad = array[(array < -count) | (array >= count)]
             if bad.size:
-                raise DeformerError(f"wave vertex {int(bad[0])} out of range for {count} vertices")
+                raise DeformerError(
+                    f"wave vertex {int(bad[0])} out of range for {count} vertices"
+                )
             weights = np.zeros(count, dtype=np.float32)
             weights[array] = 1.0
             return weights
@@ -202,6 +244,7 @@ class Wave(Deformer):
         self._vertex_weights = wp.array(self._weights(v), dtype=wp.float32, device=self.device)
         self._normals = wp.zeros(v, dtype=wp.vec3, device=self.device)
         if self.along_normal:
+            _warn_isolated(self, mesh)
             vertex_fans(dm)  # built here, not in a frame that may be captured
         if self.along_normal and self.normals == "rest":
             launch_vertex_normals(dm, dm.points, self._normals, weighting=self.weighting)
@@ -244,7 +287,8 @@ class Smooth(Deformer):
         lam: λ: a number, a function of normalized ``t`` or keyframes.
         method: ``"uniform"``, ``"cotan"``, ``"taubin"`` or ``"implicit"``.
         iterations: Steps per frame (Taubin: λ|μ pairs; implicit: solves).
-        mu: Taubin's μ.
+        mu: Taubin's μ; None (default): :func:`~warpskin.smoothing.taubin_mu` of the frame's
+            λ, re-evaluated every frame (pass band 0.1).
         weights: ``"uniform"`` or ``"cotan"`` edge weights for Taubin and implicit.
 
     A :class:`~warpskin.errors.StabilityWarning` is given the first frame λ leaves the
@@ -262,23 +306,23 @@ class Smooth(Deformer):
         *,
         method: str = "uniform",
         iterations: int = 1,
-        mu: float = DEFAULT_MU,
+        mu: float | None = None,
         weights: str | None = None,
     ):
-        if method not in METHODS:
-            raise SmoothingError(f"unknown smoothing method {method!r}; expected one of {', '.join(METHODS)}")
+        check_method(method)
         if int(iterations) < 0:
             raise SmoothingError(f"iterations must be >= 0, got {iterations}")
         self.lam = lam
         self.method = method
         self.iterations = int(iterations)
-        self.mu = float(mu)
+        self.mu = None if mu is None else float(mu)
         self.weights = weights
         self._warned = False
 
     def bind(self, mesh: Mesh, device: wp.context.Device | str | None = None) -> None:
         super().bind(mesh, device)
-        self.smoother = LaplacianSmoother(self.device_mesh, method=self.method, weights=self.weights)
+        self.smoother = LaplacianSmoother(self.device_mesh, method=self.method,
+                                          weights=self.weights)
 
     def apply(self, points_in: wp.array, points_out: wp.array, time: FrameTime) -> None:
         lam = _scalar("lam", self.lam, time.t)

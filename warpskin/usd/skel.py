@@ -7,7 +7,9 @@ What is written (all under the object's ``SkelRoot``, which carries its placemen
   ``restTransforms`` (local rest), with ``skel:animationSource`` → ``animation``;
 * ``animation`` (``UsdSkel.Animation``): ``translations``, ``rotations`` and ``scales`` of every
   joint time-sampled at every frame (a missing ``scales`` makes UsdSkel fall back to the rest
-  pose, so all three are always written);
+  pose, so all three are always written). ``scales`` is ``half3[]`` in the schema: warpskin
+  samples every scale already rounded through float16
+  (:func:`warpskin.animation.half_scales`), so the written value is exactly the one skinned;
 * ``mesh`` (``UsdGeom.Mesh`` + ``UsdSkel.BindingAPI``): rest points and normals without time
   samples, ``primvars:skel:jointIndices`` / ``jointWeights`` (vertex interpolation, elementSize
   K, weights normalized), ``primvars:skel:geomBindTransform`` (identity: the mesh is in the
