@@ -1,4 +1,4 @@
-"""Any mesh skinned by a chain of N joints along its longest side (a snake-like wave); for timings."""
+"""Any mesh skinned by a chain of N joints along its longest side (a snake-like wave); timings."""
 
 from __future__ import annotations
 
@@ -57,7 +57,8 @@ def build_scene(frames: int = 240, fps: float = 24.0, mesh: str = "cow.off",
     }
     animation = SkeletonAnimation(skeleton, tracks)
     scene = Scene("chain_skinning", timeline=Timeline(frames, fps),
-                  description=f"{model.vertex_count}-vertex mesh skinned by a {joints}-joint chain.")
+                  description=f"{model.vertex_count}-vertex mesh skinned by a "
+                              f"{joints}-joint chain.")
     scene.add(model, name=model.name or "mesh",
               skinning=Skinning(skeleton, animation, method=method,
                                 weight_options={"influences": influences, "warn": False}))

@@ -1,4 +1,4 @@
-"""The default scene: the pig with a 5-level skeleton, automatic weights, LBS and DQS side by side."""
+"""The default scene: the pig with a 5-level skeleton, automatic weights, LBS beside DQS."""
 
 from __future__ import annotations
 
@@ -15,7 +15,8 @@ from warpskin.weights import compute_skin_weights
 def weight_colors(weights, joint: int) -> np.ndarray:
     """``(V, 3)`` colours: blue where ``joint`` has no weight, red where it has all of it."""
     w = np.where(weights.joint_indices == joint, weights.joint_weights, 0.0).sum(axis=1)
-    return np.column_stack([0.25 + 0.7 * w, 0.3 + 0.2 * (1.0 - np.abs(2.0 * w - 1.0)), 0.95 - 0.7 * w])
+    middle = 1.0 - np.abs(2.0 * w - 1.0)
+    return np.column_stack([0.25 + 0.7 * w, 0.3 + 0.2 * middle, 0.95 - 0.7 * w])
 
 
 def build_scene(frames: int = 96, fps: float = 24.0, method: str = "both", influences: int = 4,
@@ -35,7 +36,8 @@ def build_scene(frames: int = 96, fps: float = 24.0, method: str = "both", influ
         pig = load_pig()
         skeleton, animation = make_pig_rig(amplitude=amplitude)
         weights = compute_skin_weights(pig, skeleton, influences=influences, device="cpu")
-        colors = None if color_joint is None else weight_colors(weights, skeleton.index(color_joint))
+        colors = (None if color_joint is None
+                  else weight_colors(weights, skeleton.index(color_joint)))
         placement = PIG_UPRIGHT if len(methods) == 1 else beside((k - 0.5) * 0.8)
         scene.add(pig, skinning=Skinning(skeleton, animation, weights, method=name),
                   name=f"pig_{name}", transform=placement, display_color=colors)

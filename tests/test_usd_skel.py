@@ -47,7 +47,8 @@ def tube(rings: int = 13, segments: int = 16, radius: float = 0.2, length: float
     """An open tube along +y from y = 0 to ``length``, counter-clockwise seen from outside."""
     angles = 2 * np.pi * np.arange(segments) / segments
     heights = np.linspace(0.0, length, rings)
-    points = np.array([[radius * np.cos(a), h, -radius * np.sin(a)] for h in heights for a in angles])
+    points = np.array([[radius * np.cos(a), h, -radius * np.sin(a)]
+                       for h in heights for a in angles])
     faces = []
     for r in range(rings - 1):
         for s in range(segments):
@@ -97,7 +98,8 @@ def usd_skinned_points(path, frames: int) -> np.ndarray:
     cache.Populate(root, Usd.PrimDefaultPredicate)
     mesh = stage.GetPrimAtPath(root.GetPath().AppendChild("mesh"))
     query = cache.GetSkinningQuery(mesh)
-    skel_query = cache.GetSkelQuery(UsdSkel.Skeleton(stage.GetPrimAtPath(root.GetPath().AppendChild("skeleton"))))
+    skeleton_prim = stage.GetPrimAtPath(root.GetPath().AppendChild("skeleton"))
+    skel_query = cache.GetSkelQuery(UsdSkel.Skeleton(skeleton_prim))
     rest = UsdGeom.Mesh(mesh).GetPointsAttr().Get()
     out = []
     for frame in range(frames):
@@ -169,7 +171,8 @@ def test_skeleton_and_animation_prims(tmp_path):
     rest = np.array([np.array(m).T for m in skel.GetRestTransformsAttr().Get()])
     np.testing.assert_allclose(rest, skeleton.rest_local, atol=1e-12)
     anim = UsdSkel.Animation(stage.GetPrimAtPath("/skel_lbs/tube/animation"))
-    assert UsdSkel.BindingAPI(skel.GetPrim()).GetAnimationSourceRel().GetTargets() == [anim.GetPath()]
+    binding = UsdSkel.BindingAPI(skel.GetPrim())
+    assert binding.GetAnimationSourceRel().GetTargets() == [anim.GetPath()]
     for attr in (anim.GetTranslationsAttr(), anim.GetRotationsAttr(), anim.GetScalesAttr()):
         assert attr.GetTimeSamples() == [float(f) for f in range(FRAMES)]
     # the neck turns by 2 t about +y on top of its (identity) rest rotation
