@@ -76,6 +76,12 @@ def smooth_points_kernel(
         points_out[i] = x
 
 
+#: ANDed into array indices known to be non-negative: Warp wraps a negative index Python-style
+#: (three extra instructions per access on the CPU), and the mask lets the compiler see that no
+#: index needs it. On valid CSR indices (all in ``[0, 2^31)``) it changes nothing.
+NON_NEGATIVE = wp.constant(0x7FFFFFFF)
+
+
 @wp.kernel
 def smooth_points_uniform_kernel(
     element_offset: int,
@@ -83,27 +89,34 @@ def smooth_points_uniform_kernel(
     ring_offsets: wp.array(dtype=wp.int32),
     ring_vertices: wp.array(dtype=wp.int32),
     lam: float,
+    vertices_per_thread: int,
+    vertex_count: int,
     points_out: wp.array(dtype=wp.vec3),
 ):
-    """One thread per vertex: ``y_i = (1 − λ)·x_i + λ·mean_j x_j`` over the 1-ring.
+    """One thread per run of ``vertices_per_thread`` vertices: ``y_i = (1 − λ)·x_i + λ·mean_j x_j``.
 
     :func:`smooth_points_kernel` with every weight 1, without reading the weights; the same
-    arithmetic (``1·x`` and sums of ones are exact), so the same bits. An isolated vertex
-    keeps its position.
+    arithmetic (``1·x`` and sums of ones are exact), so the same bits, whatever the run length.
+    A run reads each ring offset once (the end of a row is the start of the next). An isolated
+    vertex keeps its position.
     """
-    i = element_offset + wp.tid()
-    x = points[i]
-    total = wp.vec3(0.0)
-    start = ring_offsets[i]
-    stop = ring_offsets[i + 1]
-    r = start
-    while r < stop:
-        total += points[ring_vertices[r]]
-        r += 1
-    if stop > start:
-        points_out[i] = (1.0 - lam) * x + (lam / float(stop - start)) * total
-    else:
-        points_out[i] = x
+    i = (element_offset + wp.tid()) * vertices_per_thread
+    end = wp.min(i + vertices_per_thread, vertex_count)
+    keep = 1.0 - lam
+    start = ring_offsets[i] & NON_NEGATIVE
+    while i < end:  # while loops compile to tighter CPU loops than range()
+        stop = ring_offsets[i + 1] & NON_NEGATIVE
+        total = wp.vec3(0.0)
+        r = start
+        while r < stop:
+            total += points[ring_vertices[r] & NON_NEGATIVE]
+            r += 1
+        if stop > start:
+            points_out[i] = keep * points[i] + (lam / float(stop - start)) * total
+        else:
+            points_out[i] = points[i]
+        start = stop
+        i += 1
 
 
 @wp.kernel

@@ -28,6 +28,11 @@ wp.set_module_options({"enable_backward": False})
 #: Six int32 values: the neighbours of a vertex of the usual valence, sorted in registers.
 vec6i = wp.types.vector(length=6, dtype=wp.int32)
 
+#: ANDed into indices known to be non-negative (vertex, face and CSR positions): Warp wraps a
+#: negative array index Python-style, three extra instructions per access on the CPU, and the
+#: mask shows the compiler that no index needs it. On valid indices it changes nothing.
+NON_NEGATIVE = wp.constant(0x7FFFFFFF)
+
 #: Rows up to this length are insertion-sorted; longer ones are heap-sorted.
 INSERTION_SORT_MAX = wp.constant(32)
 
@@ -104,10 +109,10 @@ def count_vertex_faces_kernel(
     counts_out: wp.array(dtype=wp.int32),
 ):
     """One thread per face ``face_base + i``: add 1 to the count of each distinct corner."""
-    f = face_base + element_offset + wp.tid()
+    f = (face_base + element_offset + wp.tid()) & NON_NEGATIVE
     for k in range(3):
         if is_new_corner(faces, f, k):
-            wp.atomic_add(counts_out, faces[3 * f + k], 1)
+            wp.atomic_add(counts_out, faces[3 * f + k] & NON_NEGATIVE, 1)
 
 
 @wp.kernel
@@ -122,11 +127,11 @@ def scatter_vertex_faces_kernel(
 
     ``cursor_out[v]`` starts where the face's rows receive faces and moves past each one.
     """
-    f = face_base + element_offset + wp.tid()
+    f = (face_base + element_offset + wp.tid()) & NON_NEGATIVE
     for k in range(3):
         if is_new_corner(faces, f, k):
-            v = faces[3 * f + k]
-            star_faces_out[wp.atomic_add(cursor_out, v, 1)] = f
+            v = faces[3 * f + k] & NON_NEGATIVE
+            star_faces_out[wp.atomic_add(cursor_out, v, 1) & NON_NEGATIVE] = f
 
 
 @wp.kernel
@@ -255,16 +260,16 @@ def count_vertex_neighbors_kernel(
     the same set, that set is the 1-ring and the row becomes each value twice. Otherwise the
     whole row is sorted.
     """
-    v = element_offset + wp.tid()
-    lo = star_offsets[v]
-    d = star_offsets[v + 1] - lo
+    v = (element_offset + wp.tid()) & NON_NEGATIVE
+    lo = star_offsets[v] & NON_NEGATIVE
+    d = (star_offsets[v + 1] & NON_NEGATIVE) - lo
     start = 2 * lo
     if d == 6:  # the usual valence: sort in registers
         after = vec6i()
         before = vec6i()
         degenerate = int(0)  # noqa: UP018 (a dynamic Warp variable)
         for i in range(6):
-            around = corners_around(faces, star_faces[lo + i], v)
+            around = corners_around(faces, star_faces[lo + i] & NON_NEGATIVE, v)
             after[i] = around[0]
             before[i] = around[1]
             degenerate = degenerate + around[2]
@@ -290,7 +295,7 @@ def count_vertex_neighbors_kernel(
                 return
     general = bool(False)  # noqa: UP018 (a dynamic Warp variable)
     for i in range(d):
-        around = corners_around(faces, star_faces[lo + i], v)
+        around = corners_around(faces, star_faces[lo + i] & NON_NEGATIVE, v)
         candidates_out[start + i] = around[0]
         candidates_out[start + d + i] = around[1]
         if around[2] != 0:
@@ -345,11 +350,11 @@ def write_vertex_neighbors_kernel(
     ``edges_out[2 * e]``, ``edges_out[2 * e + 1]`` are the ends of edge ``e`` and
     ``edge_face_counts_out[e]`` the number of faces that use it (how often ``u`` is a candidate).
     """
-    v = element_offset + wp.tid()
-    r = int(ring_offsets[v])
-    e = int(edge_offsets[v])
-    end = 2 * star_offsets[v + 1]
-    s = int(2 * star_offsets[v])
+    v = (element_offset + wp.tid()) & NON_NEGATIVE
+    r = int(ring_offsets[v] & NON_NEGATIVE)
+    e = int(edge_offsets[v] & NON_NEGATIVE)
+    end = 2 * (star_offsets[v + 1] & NON_NEGATIVE)
+    s = int(2 * (star_offsets[v] & NON_NEGATIVE))
     while s < end:
         u = candidates[s]
         run = int(s + 1)

@@ -286,6 +286,28 @@ def test_uniform_kernel_equals_weighted_kernel_with_unit_weights(device, noisy):
                                atol=1e-5)
 
 
+@pytest.mark.parametrize("run", [1, 4, 16, 1000])
+def test_uniform_kernel_runs_of_vertices_give_the_same_bits(device, noisy, run):
+    # one thread per run of vertices, the last run partial (V = 162: no multiple of 4 or 16)
+    from warpskin.kernels import smoothing as ks
+
+    dm = noisy.to_device(device)
+    assert dm.vertex_count % 4 and dm.vertex_count % 16
+    ones = wp.ones(dm.ring_vertices.shape[0], dtype=wp.float32, device=device)
+    weighted = wp.empty_like(dm.points)
+    wp.launch(ks.smooth_points_kernel, dim=dm.vertex_count,
+              inputs=[0, dm.points, dm.ring_offsets, dm.ring_vertices, ones, 0.35],
+              outputs=[weighted], device=device)
+    uniform = wp.zeros_like(dm.points)
+    wp.launch(ks.smooth_points_uniform_kernel, dim=-(-dm.vertex_count // run),
+              inputs=[0, dm.points, dm.ring_offsets, dm.ring_vertices, 0.35, run,
+                      dm.vertex_count],
+              outputs=[uniform], device=device)
+    np.testing.assert_array_equal(uniform.numpy(), weighted.numpy())
+    np.testing.assert_allclose(uniform.numpy(),
+                               reference_step(noisy.points, adjacency(noisy), 0.35), atol=1e-5)
+
+
 def test_dot_blocks_match_numpy_block_sums(device, rng):
     from warpskin.kernels import smoothing as ks
 

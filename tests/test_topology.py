@@ -135,6 +135,37 @@ def test_star_scatter_split_over_threads_matches_one_thread(monkeypatch, rng):
     assert_matches(split, Reference(faces, 60))
 
 
+def test_int32_faces_copied_and_checked_in_slices(monkeypatch, rng):
+    # int32 faces are copied and range-checked one slice per thread: same copy, same errors
+    import warpskin.topology as topology_module
+
+    faces = random_faces(rng, 60, 500).astype(np.int32)
+    single = build_topology(faces, 60)
+    monkeypatch.setattr(topology_module, "MIN_FACES_PER_THREAD", 16)
+    monkeypatch.setattr(topology_module, "cpu_thread_count", lambda: 3)
+    split = build_topology(faces, 60)
+    assert np.array_equal(split.faces, faces) and not np.shares_memory(split.faces, faces)
+    assert np.array_equal(split.ring_vertices, single.ring_vertices)
+    for row, value in ((0, -1), (250, 60), (499, 61)):  # in the first, middle and last slice
+        bad = faces.copy()
+        bad[row, 2] = value
+        with pytest.raises(MeshError, match=rf"face {row} has vertex index out of range"):
+            build_topology(bad, 60)
+
+
+def test_offsets_of_many_counts_match_cumsum(rng):
+    # long int32 counts take Warp's scan; short and int64 ones numpy's
+    from warpskin.topology import _SCAN_MIN, _offsets
+
+    for size, dtype in ((_SCAN_MIN + 17, np.int32), (100, np.int32), (_SCAN_MIN, np.int64)):
+        counts = rng.integers(0, 9, size).astype(dtype)
+        expected = np.concatenate([[0], np.cumsum(counts)])
+        got = _offsets(counts)
+        assert got.dtype == np.int32 and np.array_equal(got, expected)
+    with pytest.raises(MeshError, match="too large"):
+        _offsets(np.full(_SCAN_MIN, 2**20, dtype=np.int32))
+
+
 @pytest.mark.parametrize("variant", ["disc", "flipped", "degenerate", "repeated", "open"])
 def test_valence_six_vertex(device, variant):
     # vertex 0 with six faces takes a register fast path when its fan is an oriented disc

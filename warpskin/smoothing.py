@@ -44,7 +44,7 @@ import warp as wp
 
 from .errors import StabilityWarning, WarpskinError
 from .kernels import smoothing as ks
-from .launch import launch_elements
+from .launch import SPLIT_THRESHOLD, launch_elements
 from .mesh import DeviceMesh, Mesh
 from .params import Param, evaluate
 
@@ -72,6 +72,8 @@ TAUBIN_PASS_BAND = 0.1
 #: :func:`check_lambda` accepts: 1 plus room for the pass-band bump (at most ~1.0008 for the
 #: usual pairs) and for rounding; a gain of 1.01 doubles a mode only after ~70 iterations.
 TAUBIN_GAIN_TOLERANCE = 1.01
+#: Most vertices one CPU thread of the uniform step handles (measured best at 2.6M vertices).
+_UNIFORM_RUN_MAX = 16
 #: Largest frequency ``k`` of ``I − D⁻¹W`` (non-negative weights: its eigenvalues lie in [0, 2]).
 _K_MAX = 2.0
 
@@ -277,6 +279,11 @@ class LaplacianSmoother:
         self._ring_weights = wp.ones(dm.ring_vertices.shape[0] if needs_weights else 0,
                                      dtype=wp.float32, device=self.device)
         self._buffers = [wp.empty(v, dtype=wp.vec3, device=self.device) for _ in range(2)]
+        # vertices per thread of the uniform step: runs on the CPU (fewer offset reads and
+        # per-thread overhead), yet enough threads for launch_elements to split the launch
+        self._uniform_run = (
+            max(1, min(_UNIFORM_RUN_MAX, v // SPLIT_THRESHOLD)) if self.device.is_cpu else 1
+        )
         #: (iterations, residual norm, absolute tolerance) of the last conjugate-gradient solve.
         self.last_solve: tuple[int, float, float] | None = None
         if method == "implicit":
@@ -393,10 +400,12 @@ class LaplacianSmoother:
     def _explicit_step(self, source: wp.array, target: wp.array, lam: float) -> None:
         dm = self.device_mesh
         if self.weights == "uniform":  # every weight is 1: a kernel that does not read them
+            run = self._uniform_run
             launch_elements(
                 ks.smooth_points_uniform_kernel,
-                dm.vertex_count,
-                inputs=[source, dm.ring_offsets, dm.ring_vertices, float(lam)],
+                -(-dm.vertex_count // run),
+                inputs=[source, dm.ring_offsets, dm.ring_vertices, float(lam), run,
+                        dm.vertex_count],
                 outputs=[target],
                 device=self.device,
             )

@@ -42,6 +42,9 @@ __all__ = [
 #: Fewest faces worth one CPU thread of the 1-star scatter.
 MIN_FACES_PER_THREAD = 65536
 
+#: Fewest counts whose prefix sum goes to Warp's scan rather than numpy's.
+_SCAN_MIN = 65536
+
 #: Largest face count whose candidate array (6 F entries) still fits int32 offsets.
 MAX_FACES = (2**31 - 1) // 6
 
@@ -259,12 +262,49 @@ def _validated_faces(faces: np.ndarray, vertex_count: int) -> np.ndarray:
         raise MeshError(f"too many faces for int32 adjacency: {array.shape[0]} > {MAX_FACES}")
     if vertex_count < 0 or vertex_count > 2**31 - 1:
         raise MeshError(f"vertex count {vertex_count} out of range [0, 2^31)")
-    if array.size and (array.min() < 0 or array.max() >= vertex_count):
+    if array.dtype == np.int32:  # no cast: copy first, check the copy (one pass per thread)
+        copy, low, high = _copy_with_range(array)
+    else:
+        copy = None
+        low, high = (int(array.min()), int(array.max())) if array.size else (0, 0)
+    if array.size and (low < 0 or high >= vertex_count):
         bad = int(np.argmax(((array < 0) | (array >= vertex_count)).any(axis=1)))
         raise MeshError(
             f"face {bad} has vertex index out of range [0, {vertex_count}): {array[bad].tolist()}"
         )
-    return _readonly(np.array(array, dtype=np.int32, order="C"))
+    if copy is None:
+        copy = np.array(array, dtype=np.int32, order="C")
+    return _readonly(copy)
+
+
+def _copy_with_range(array: np.ndarray) -> tuple[np.ndarray, int, int]:
+    """A C-ordered copy of an int32 array and its minimum and maximum (0, 0 when empty).
+
+    Large arrays are copied in one slice per CPU thread (numpy releases the GIL, and the new
+    pages are faulted in by both threads).
+    """
+    copy = np.empty(array.shape, dtype=np.int32)
+    rows = array.shape[0]
+    chunks = max(1, min(cpu_thread_count(), rows // MIN_FACES_PER_THREAD))
+    bounds = [rows * c // chunks for c in range(chunks + 1)]
+    ranges = [(0, 0)] * chunks
+
+    def run(c: int) -> None:
+        part = copy[bounds[c]:bounds[c + 1]]
+        np.copyto(part, array[bounds[c]:bounds[c + 1]])
+        if part.size:
+            ranges[c] = (int(part.min()), int(part.max()))
+
+    threads = [threading.Thread(target=run, args=(c,)) for c in range(1, chunks)]
+    for thread in threads:
+        thread.start()
+    run(0)
+    for thread in threads:
+        thread.join()
+    if not copy.size:
+        return copy, 0, 0
+    filled = [r for c, r in enumerate(ranges) if bounds[c + 1] > bounds[c]]
+    return copy, min(r[0] for r in filled), max(r[1] for r in filled)
 
 
 def build_topology(
@@ -398,15 +438,17 @@ def _build_star(kt, flat: wp.array, face_count: int, vertex_count: int, device, 
 
     in_parallel(count)
     per_chunk = [arrays.host(c) for c in counts]
-    total = per_chunk[0]
-    for more in per_chunk[1:]:  # at most 3F in all: no int32 overflow (MAX_FACES)
-        total = total + more
+    total = per_chunk[-1]  # the last chunk's counts are not needed for any cursor: sum there
+    for more in per_chunk[:-1]:  # at most 3F in all: no int32 overflow (MAX_FACES)
+        np.add(total, more, out=total)
     star_offsets = _offsets(total)
-    cursors = []
+    # chunk c writes after the faces of earlier chunks in each row; the cursor of chunk c + 1
+    # takes the place of chunk c's counts (no longer needed)
     start = star_offsets[:-1].copy()
-    for c in range(chunks):  # chunk c writes after the faces of earlier chunks in each row
+    cursors = [arrays.upload(start)]
+    for c in range(chunks - 1):
+        start = np.add(start, per_chunk[c], out=per_chunk[c])
         cursors.append(arrays.upload(start))
-        start = start + per_chunk[c]
     star_faces = arrays.empty(int(star_offsets[-1]))
 
     def scatter(c):
@@ -426,7 +468,13 @@ def _offsets(counts: np.ndarray) -> np.ndarray:
         raise MeshError(f"adjacency too large for int32 offsets ({total} entries)")
     offsets = np.empty(counts.shape[0] + 1, dtype=np.int32)
     offsets[0] = 0
-    np.cumsum(counts, dtype=np.int32, out=offsets[1:])
+    if counts.dtype == np.int32 and counts.flags.c_contiguous and counts.shape[0] >= _SCAN_MIN:
+        # Warp's CPU scan runs ~4× faster than np.cumsum; both sum int32 exactly
+        wp.utils.array_scan(wp.array(counts, dtype=wp.int32, device="cpu", copy=False),
+                            wp.array(offsets[1:], dtype=wp.int32, device="cpu", copy=False),
+                            inclusive=True)
+    else:
+        np.cumsum(counts, dtype=np.int32, out=offsets[1:])
     return offsets
 
 
