@@ -235,13 +235,13 @@ class WarpskinOps:
             box["t"] = build_topology(faces, v, device=device)
 
         label = "warpskin build_topology" + ("" if self.cpu else f" ({device})")
-        threads = f"{self.threads} (atomics 1)" if self.cpu else "GPU"
+        threads = str(self.threads) if self.cpu else "GPU"
         return [Case(label, threads, run,
                      lambda: (box["t"].ring_offsets, box["t"].ring_vertices), is_warpskin=True,
                      note="adjacency: warpskin build_topology builds the 1-star, edges and 1-ring "
-                     "together (Warp kernels; the two counting kernels use integer atomics and "
-                     "run on one CPU thread) and returns host arrays; faces host → device and "
-                     "CSR device → host copies included")]
+                     "together (Warp kernels; each CPU thread counts its own range of faces "
+                     "with integer atomics, merged in a fixed order) and returns host arrays; "
+                     "faces host → device and CSR device → host copies included")]
 
     def normals(self) -> list[Case]:
         from warpskin.normals import launch_vertex_normals
