@@ -27,6 +27,10 @@ wp.set_module_options({"enable_backward": False})  # forward only: halves the co
 dual_quat8 = wp.types.vector(length=8, dtype=wp.float32)
 
 
+#: ``i & NON_NEGATIVE`` is ``i`` for valid indices and tells the CPU compiler ``i ≥ 0``.
+NON_NEGATIVE = wp.constant(0x7FFFFFFF)
+
+
 @wp.func
 def linear_part(m: wp.mat44) -> wp.mat33:
     """Upper-left 3×3 block of a 4×4 matrix."""
@@ -155,11 +159,14 @@ def skin_points_lbs4_kernel(
         joint_skin: ``(J,)`` skinning matrices ``world · inverse_bind``.
         points_out: ``(V,)`` skinned positions.
     """
-    i = element_offset + wp.tid()
+    # Masks: indices here are never negative; saying so drops Warp's negative-index wrap.
+    i = (element_offset + wp.tid()) & NON_NEGATIVE
     idx = joint_indices[i]
     w = joint_weights[i]
-    blend = (w[0] * joint_skin[idx[0]] + w[1] * joint_skin[idx[1]]) + (
-        w[2] * joint_skin[idx[2]] + w[3] * joint_skin[idx[3]]
+    blend = (
+        w[0] * joint_skin[idx[0] & NON_NEGATIVE] + w[1] * joint_skin[idx[1] & NON_NEGATIVE]
+    ) + (
+        w[2] * joint_skin[idx[2] & NON_NEGATIVE] + w[3] * joint_skin[idx[3] & NON_NEGATIVE]
     )  # a tree: two short dependency chains
     points_out[i] = affine_point(blend, points[i])
 
