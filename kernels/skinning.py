@@ -20,6 +20,8 @@ then.
 
 import warp as wp
 
+from .indexing import NON_NEGATIVE
+
 wp.set_module_options({"enable_backward": False})  # forward only: halves the compile time
 
 #: A joint's unit dual quaternion packed as ``(q_x, q_y, q_z, q_w, d_x, d_y, d_z, d_w)``: the
@@ -27,8 +29,6 @@ wp.set_module_options({"enable_backward": False})  # forward only: halves the co
 dual_quat8 = wp.types.vector(length=8, dtype=wp.float32)
 
 
-#: ``i & NON_NEGATIVE`` is ``i`` for valid indices and tells the CPU compiler ``i ≥ 0``.
-NON_NEGATIVE = wp.constant(0x7FFFFFFF)
 
 
 @wp.func

@@ -7,6 +7,7 @@ Weights live on the 1-ring CSR (one per directed edge ``i → j``, entry ``k`` o
 import warp as wp
 
 from .curvature import cotangent
+from .indexing import NON_NEGATIVE
 
 
 @wp.kernel
@@ -76,10 +77,6 @@ def smooth_points_kernel(
         points_out[i] = x
 
 
-#: ANDed into array indices known to be non-negative: Warp wraps a negative index Python-style
-#: (three extra instructions per access on the CPU), and the mask lets the compiler see that no
-#: index needs it. On valid CSR indices (all in ``[0, 2^31)``) it changes nothing.
-NON_NEGATIVE = wp.constant(0x7FFFFFFF)
 
 
 @wp.kernel

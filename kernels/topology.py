@@ -23,15 +23,13 @@ corner is counted once per distinct corner, and two equal corners give one neigh
 
 import warp as wp
 
+from .indexing import NON_NEGATIVE
+
 wp.set_module_options({"enable_backward": False})
 
 #: Six int32 values: the neighbours of a vertex of the usual valence, sorted in registers.
 vec6i = wp.types.vector(length=6, dtype=wp.int32)
 
-#: ANDed into indices known to be non-negative (vertex, face and CSR positions): Warp wraps a
-#: negative array index Python-style, three extra instructions per access on the CPU, and the
-#: mask shows the compiler that no index needs it. On valid indices it changes nothing.
-NON_NEGATIVE = wp.constant(0x7FFFFFFF)
 
 #: Rows up to this length are insertion-sorted; longer ones are heap-sorted.
 INSERTION_SORT_MAX = wp.constant(32)
