@@ -1,5 +1,6 @@
 """warpskin: deform and animate triangle meshes with NVIDIA Warp; export time-sampled USD."""
 
+from .character import Character, load_character
 from .errors import (
     DeformerError,
     MeshError,
@@ -19,6 +20,7 @@ from .weights import SkinWeights, compute_skin_weights
 __version__ = "0.1.0"
 
 __all__ = [
+    "Character",
     "DeformerError",
     "DeviceMesh",
     "FrameTime",
@@ -35,5 +37,6 @@ __all__ = [
     "TransformError",
     "WarpskinError",
     "build_topology",
+    "load_character",
     "compute_skin_weights",
 ]

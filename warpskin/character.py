@@ -1,0 +1,249 @@
+"""One model of a rigged character, whatever file it came from.
+
+A :class:`Character` is meshes + one skeleton + a skin binding per mesh + named clips. The
+importers (glTF 2.0, UsdSkel, BVH in :mod:`warpskin.importers`) all return one, and
+:meth:`Character.scene` turns it into a :class:`~warpskin.scene.Scene` for a clip at an fps,
+so that Python users and ``warpskin bake RIG`` run the same code.
+
+Conventions:
+    - Clip time is in seconds from the clip's start: an imported clip whose keys start at
+      ``t0`` is stored with its keys shifted by ``−t0`` (``Clip.start`` keeps ``t0``), and
+      frame ``k`` of a bake at ``fps`` samples clip time ``k / fps``.
+    - The file's coordinates and units are kept (glTF: Y-up, metres); ``up_axis`` and
+      ``meters_per_unit`` go to the USD stage.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import WarpskinError
+from .mesh import Mesh
+from .animation import SkeletonAnimation
+from .skeleton import Skeleton
+from .weights import SkinWeights
+
+__all__ = ["Character", "CharacterError", "Clip", "SkinBinding", "load_character"]
+
+#: Weight sources a bake can use: the file's own, or warpskin's automatic ones.
+WEIGHT_SOURCES = ("file", "distance")
+
+
+class CharacterError(WarpskinError, ValueError):
+    """A rig file that cannot be imported, or a request it cannot serve (unknown clip ...)."""
+
+
+@dataclass(eq=False)
+class SkinBinding:
+    """One mesh of a character and how it is bound to the skeleton.
+
+    Attributes:
+        name: Prim name of the mesh.
+        mesh: The mesh in bind pose, in skeleton space.
+        weights: The file's skin weights (``(V, K)``, stored joint indices), or None when the
+            file has none (automatic weights are then computed at bind time).
+        transform: ``(4, 4)`` placement of the mesh prim (identity for glTF skinned meshes:
+            the spec ignores a skinned mesh node's own transform).
+    """
+
+    name: str
+    mesh: Mesh
+    weights: SkinWeights | None = None
+    transform: np.ndarray = field(default_factory=lambda: np.eye(4))
+
+
+@dataclass(eq=False)
+class Clip:
+    """A named animation of the character's skeleton.
+
+    Attributes:
+        name: Clip name (unique within the character).
+        animation: Joint tracks with ``time_unit="seconds"``, time from the clip's start.
+        duration: Length in seconds (the last key's time from the start; 0 for a pose).
+        start: Time of the clip's first key in the source file (seconds).
+        frame_rate: The source's own sample rate (frames per second), when it has one.
+    """
+
+    name: str
+    animation: SkeletonAnimation
+    duration: float
+    start: float = 0.0
+    frame_rate: float | None = None
+
+    def default_frames(self, fps: float) -> int:
+        """Frames ``0 .. round(duration · fps)``: that count plus one."""
+        return int(round(self.duration * fps)) + 1
+
+
+@dataclass(eq=False)
+class Character:
+    """Meshes on one skeleton with named clips.
+
+    Attributes:
+        name: Character name (the USD default prim).
+        skeleton: The skeleton (bind pose = rest pose of its joints).
+        meshes: One :class:`SkinBinding` per mesh (empty for motion capture: BVH).
+        clips: Named clips in file order.
+        source: The file it came from.
+        up_axis: ``"Y"`` or ``"Z"``.
+        meters_per_unit: Units of the file, in metres.
+    """
+
+    name: str
+    skeleton: Skeleton
+    meshes: list[SkinBinding] = field(default_factory=list)
+    clips: list[Clip] = field(default_factory=list)
+    source: Path | None = None
+    up_axis: str = "Y"
+    meters_per_unit: float = 1.0
+
+    @property
+    def joint_count(self) -> int:
+        return self.skeleton.joint_count
+
+    @property
+    def vertex_count(self) -> int:
+        return sum(b.mesh.vertex_count for b in self.meshes)
+
+    @property
+    def max_influences(self) -> int:
+        """Largest number of non-zero influences on one vertex over all meshes (0 if none)."""
+        best = 0
+        for binding in self.meshes:
+            if binding.weights is not None and binding.weights.vertex_count:
+                best = max(best, int((binding.weights.joint_weights > 0).sum(axis=1).max()))
+        return best
+
+    def _where(self) -> str:
+        return str(self.source) if self.source is not None else self.name
+
+    def clip(self, name: str | None = None) -> Clip:
+        """The clip called ``name`` (the first clip when None).
+
+        Raises:
+            CharacterError: If there is no such clip; the message lists the clips.
+        """
+        if not self.clips:
+            if name is None:
+                return Clip("rest", SkeletonAnimation(self.skeleton, time_unit="seconds"), 0.0)
+            raise CharacterError(f"{self._where()}: has no animation clip (asked for {name!r})")
+        if name is None:
+            return self.clips[0]
+        for clip in self.clips:
+            if clip.name == name:
+                return clip
+        names = ", ".join(repr(c.name) for c in self.clips)
+        raise CharacterError(f"{self._where()}: no clip named {name!r}; clips: {names}")
+
+    def info(self) -> dict:
+        """The ``"rig"`` block of ``warpskin info --json``."""
+        return {
+            "joints": self.joint_count,
+            "max_influences": self.max_influences,
+            "clips": [{"name": c.name, "duration": c.duration} for c in self.clips],
+        }
+
+    def scene(
+        self,
+        clip: str | None = None,
+        *,
+        fps: float | None = None,
+        frames: int | None = None,
+        method: str = "lbs",
+        weights: str = "file",
+        weight_options: dict | None = None,
+    ):
+        """A :class:`~warpskin.scene.Scene` playing ``clip`` at ``fps``.
+
+        Args:
+            clip: Clip name (first clip by default).
+            fps: Frames per second (the clip's own rate, else 24).
+            frames: Frame count (default ``round(duration · fps) + 1``).
+            method: ``"lbs"`` or ``"dqs"``.
+            weights: ``"file"`` (the file's weights) or an automatic method (``"distance"``).
+            weight_options: Extra keyword arguments for the automatic weights.
+
+        Raises:
+            CharacterError: For an unknown clip or weight source, or a character without mesh.
+        """
+        from .deform.skin import Skinning
+        from .scene import Scene
+        from .timeline import Timeline
+
+        if not self.meshes:
+            raise CharacterError(
+                f"{self._where()}: has no mesh (motion only): write it with --format skel"
+            )
+        chosen = self.clip(clip)
+        if fps is None:
+            fps = chosen.frame_rate or 24.0
+        if not (isinstance(fps, (int, float)) and math.isfinite(fps) and fps > 0):
+            raise CharacterError(f"fps must be a finite number > 0, got {fps!r}")
+        if frames is None:
+            frames = chosen.default_frames(fps)
+        if weights not in WEIGHT_SOURCES:
+            raise CharacterError(
+                f"unknown weight source {weights!r}; expected one of {list(WEIGHT_SOURCES)}"
+            )
+        try:
+            timeline = Timeline(int(frames), float(fps))
+        except ValueError as exc:
+            raise CharacterError(str(exc)) from None
+        scene = Scene(
+            f"{self.name}_{chosen.name}" if self.clips else self.name,
+            timeline=timeline,
+            description=f"{self.name}: clip {chosen.name!r} imported from {self._where()}",
+            up_axis=self.up_axis,
+            meters_per_unit=self.meters_per_unit,
+        )
+        for binding in self.meshes:
+            use_file = weights == "file" and binding.weights is not None
+            options = dict(weight_options or {})
+            if not use_file and weights != "distance":
+                options["method"] = weights
+            skinning = Skinning(
+                self.skeleton,
+                chosen.animation,
+                binding.weights if use_file else None,
+                method=method,
+                weight_options=options,
+            )
+            scene.add(binding.mesh, skinning=skinning, name=binding.name,
+                      transform=binding.transform)
+        return scene
+
+
+RIG_SUFFIXES = (".gltf", ".glb", ".bvh", ".usd", ".usda", ".usdc", ".usdz")
+
+
+def is_rig_path(path: str | os.PathLike) -> bool:
+    """True when ``path`` names a file :func:`load_character` reads (by suffix)."""
+    return Path(path).suffix.lower() in RIG_SUFFIXES
+
+
+def load_character(path: str | os.PathLike, **options) -> Character:
+    """Import a rigged character or motion capture: ``.gltf``/``.glb``, ``.bvh``, ``.usd*``.
+
+    Raises:
+        CharacterError: For a missing, unreadable or invalid file (one line naming the file).
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in RIG_SUFFIXES:
+        raise CharacterError(
+            f"{path}: not a rig file (expected one of {', '.join(RIG_SUFFIXES)})"
+        )
+    if not path.is_file():
+        raise CharacterError(f"{path}: no such file")
+    if suffix in (".gltf", ".glb"):
+        from .importers.gltf import load_gltf as loader
+    elif suffix == ".bvh":
+        from .importers.bvh import load_bvh as loader
+    else:
+        from .importers.usdskel import load_usdskel as loader
+    return loader(path, **options)
