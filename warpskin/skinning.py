@@ -27,6 +27,7 @@ influence can be flipped and the kernel skips the pivot search (same result).
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -202,6 +203,68 @@ def convert_skin_dual_quats(
     return out
 
 
+#: Joint-index arrays already checked, with the matrix count they were checked against (once
+#: per binding: an array is checked again only against another matrix count).
+_checked_indices: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+_KINDS = {
+    "values": (wp.vec3, 3),
+    "joint_indices": (wp.int32, None),
+    "joint_weights": (wp.float32, None),
+    "joint_skin": (wp.mat44, 4),
+}
+
+
+def _as_array(name: str, value, device) -> wp.array:
+    """``value`` as the ``wp.array`` the kernels expect; numpy arrays are uploaded to ``device``.
+
+    Raises:
+        SkeletonError: For anything else, or numpy arrays of the wrong shape, naming ``name``.
+    """
+    if isinstance(value, wp.array):
+        return value
+    dtype, width = _KINDS[name]
+    shapes = {"values": "(V, 3)", "joint_indices": "(V, K)", "joint_weights": "(V, K)",
+              "joint_skin": "(J, 4, 4)"}
+    if not isinstance(value, (np.ndarray, list, tuple)):
+        raise SkeletonError(f"{name} must be a wp.array or a numpy {shapes[name]} array, got "
+                            f"{type(value).__name__}")
+    try:
+        array = np.asarray(value, dtype=np.int32 if dtype is wp.int32 else np.float32)
+    except (TypeError, ValueError) as exc:
+        raise SkeletonError(f"{name} must be numeric {shapes[name]}: {exc}") from None
+    expected_ndim = 3 if name == "joint_skin" else 2
+    if (array.ndim != expected_ndim or (width is not None and array.shape[-1] != width)
+            or (name == "joint_skin" and array.shape[1] != 4)):
+        raise SkeletonError(f"{name} must have shape {shapes[name]}, got {array.shape}")
+    return wp.array(array, dtype=dtype, device=device)
+
+
+def _check_joint_skin(joint_skin: wp.array) -> None:
+    """Raise :class:`SkeletonError` when a skinning matrix is not finite (host copy of J)."""
+    if joint_skin.ndim != 1 or joint_skin.dtype != wp.mat44:
+        raise SkeletonError(f"joint_skin must be a (J,) wp.mat44 array, got {joint_skin.ndim}-D "
+                            f"{getattr(joint_skin.dtype, '__name__', joint_skin.dtype)}")
+    if joint_skin.shape[0] == 0:
+        raise SkeletonError("no skinning matrices (joint_skin is empty)")
+    finite = np.isfinite(joint_skin.numpy().reshape(joint_skin.shape[0], 16)).all(axis=1)
+    if not finite.all():
+        raise SkeletonError(f"skinning matrix {int(np.argmin(finite))} has a non-finite entry")
+
+
+def _check_joint_indices(joint_indices: wp.array, joint_count: int) -> None:
+    """Raise unless every joint index is in ``[0, joint_count)``; once per array and count."""
+    if _checked_indices.get(joint_indices) == joint_count:
+        return
+    idx = joint_indices.numpy()
+    bad = (idx < 0) | (idx >= joint_count)
+    if bad.any():
+        v, k = np.argwhere(bad)[0]
+        raise SkeletonError(f"vertex {v} influence {k}: joint index {idx[v, k]} out of range for "
+                            f"{joint_count} skinning matrices")
+    _checked_indices[joint_indices] = joint_count
+
+
 def _check_influences(values: wp.array, joint_indices: wp.array, joint_weights: wp.array) -> None:
     v = values.shape[0]
     if joint_indices.ndim != 2 or joint_indices.shape != joint_weights.shape:
@@ -287,7 +350,17 @@ def _skin(
     out: wp.array | None,
 ) -> wp.array:
     check_method(method)
+    device = values.device if isinstance(values, wp.array) else None
+    for candidate in (joint_indices, joint_weights, joint_skin):
+        if device is None and isinstance(candidate, wp.array):
+            device = candidate.device
+    values = _as_array("values", values, device)
+    joint_indices = _as_array("joint_indices", joint_indices, values.device)
+    joint_weights = _as_array("joint_weights", joint_weights, values.device)
+    joint_skin = _as_array("joint_skin", joint_skin, values.device)
     _check_influences(values, joint_indices, joint_weights)
+    _check_joint_skin(joint_skin)
+    _check_joint_indices(joint_indices, joint_skin.shape[0])
     if out is None:
         out = wp.empty_like(values)
     aligned = False
@@ -340,8 +413,17 @@ def skin_points(
             for scaled joints drops their stretch.
         out: Optional ``(V,)`` ``wp.vec3`` output (must not alias ``points``).
 
+    Numpy arrays of those shapes are accepted too (uploaded to the device of the first
+    ``wp.array`` argument, else Warp's default device; allocating). Every joint index is
+    checked against the number of matrices once per index array (and matrix count), the
+    matrices for finiteness on every call (a host copy of ``J`` matrices).
+
     Returns:
         ``(V,)`` skinned positions (``out`` when given).
+
+    Raises:
+        SkeletonError: For a joint index outside ``[0, J)``, a non-finite skinning matrix,
+            mismatched shapes, or an argument that is neither a ``wp.array`` nor a numpy array.
     """
     return _skin(
         points,
@@ -407,6 +489,9 @@ def skin_mesh(
         raise SkeletonError(
             f"expected local transforms of shape ({skeleton.joint_count}, 4, 4), got {local.shape}"
         )
+    finite = np.isfinite(local.reshape(len(local), 16)).all(axis=1)
+    if not finite.all():
+        raise SkeletonError(f"local transform {int(np.argmin(finite))} has a non-finite entry")
     dev.local.assign(local.astype(np.float32))
     dev.update()
     indices, values = weights.to_device(device)
