@@ -2,8 +2,10 @@
 
 A :class:`Skeleton` holds ``J`` joints stored parent-before-child (as UsdSkel requires), each
 with a name, a parent index (``-1`` for a root) and a rest transform local to its parent
-(``(4, 4)`` float64, column vectors: ``p_parent = L · [p_joint, 1]``). The bind pose is the rest
-pose: ``bind_world = FK(rest_local)`` and skinning matrices are ``world · inverse(bind_world)``.
+(``(4, 4)`` float64, column vectors: ``p_parent = L · [p_joint, 1]``). By default the bind pose is
+the rest pose: ``bind_world = FK(rest_local)``; an explicit ``bind_world`` (glTF inverse bind
+matrices, UsdSkel ``bindTransforms``) may differ from it. Skinning matrices are
+``world · inverse(bind_world)``.
 
 Build one with :meth:`Skeleton.builder`::
 
@@ -187,13 +189,19 @@ class Skeleton:
         rest_local: ``(J, 4, 4)`` rest transforms relative to the parent (root: to the
             skeleton space), in input order.
         single_root: Require exactly one root joint.
+        bind_world: Optional ``(J, 4, 4)`` world bind transforms in input order (the pose the
+            mesh was bound in; glTF: inverses of the inverse bind matrices). Default: the rest
+            pose's world transforms ``FK(rest_local)``. UsdSkel writes it as
+            ``bindTransforms`` while ``restTransforms`` stay ``rest_local``.
 
     Attributes:
         names: Joint names in stored order.
         parents: ``(J,)`` int32 parent index in stored order (``-1`` for roots); every parent
             index is smaller than its child's.
         rest_local: ``(J, 4, 4)`` float64 rest local transforms (stored order).
-        bind_world: ``(J, 4, 4)`` float64 world rest transforms ``FK(rest_local)``.
+        bind_world: ``(J, 4, 4)`` float64 world bind transforms (``FK(rest_local)`` unless
+            given).
+        explicit_bind: True when ``bind_world`` was given (it may differ from the rest pose).
         inverse_bind: ``(J, 4, 4)`` float64 inverses of ``bind_world``.
         source_index: ``(J,)`` input index of each stored joint.
         stored_index: ``(J,)`` stored index of each input joint (``source_index`` inverted).
@@ -211,6 +219,7 @@ class Skeleton:
         rest_local: Any,
         *,
         single_root: bool = True,
+        bind_world: Any = None,
     ):
         names = [str(n) for n in names]
         if not names:
@@ -252,7 +261,16 @@ class Skeleton:
         )
         self.rest_local = np.ascontiguousarray(rest[order])
         self.rest_local.flags.writeable = False
-        self.bind_world = self.world_transforms(self.rest_local)
+        self.explicit_bind = bind_world is not None
+        if bind_world is None:
+            self.bind_world = self.world_transforms(self.rest_local)
+        else:
+            bind = np.asarray(bind_world, dtype=np.float64)
+            if bind.shape != (len(names), 4, 4):
+                raise SkeletonError(
+                    f"bind_world must have shape ({len(names)}, 4, 4), got {bind.shape}"
+                )
+            self.bind_world = np.ascontiguousarray(bind[order])
         self.bind_world.flags.writeable = False
         for name, m in zip(self.names, self.bind_world, strict=True):
             _check_matrix(name, m, "bind (world rest) transform")
