@@ -92,6 +92,8 @@ class Character:
         source: The file it came from.
         up_axis: ``"Y"`` or ``"Z"``.
         meters_per_unit: Units of the file, in metres.
+        end_sites: ``{joint name: (3,) offset}`` of bone ends that are not joints (BVH
+            ``End Site``), in the joint's frame; drawn as bone curves only.
     """
 
     name: str
@@ -101,6 +103,7 @@ class Character:
     source: Path | None = None
     up_axis: str = "Y"
     meters_per_unit: float = 1.0
+    end_sites: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def joint_count(self) -> int:
