@@ -31,7 +31,7 @@ from .weights import SkinWeights
 __all__ = ["Character", "CharacterError", "Clip", "SkinBinding", "load_character"]
 
 #: Weight sources a bake can use: the file's own, or warpskin's automatic ones.
-WEIGHT_SOURCES = ("file", "distance")
+WEIGHT_SOURCES = ("file", "distance", "heat")
 
 
 class CharacterError(WarpskinError, ValueError):
@@ -168,7 +168,8 @@ class Character:
             fps: Frames per second (the clip's own rate, else 24).
             frames: Frame count (default ``round(duration · fps) + 1``).
             method: ``"lbs"`` or ``"dqs"``.
-            weights: ``"file"`` (the file's weights) or an automatic method (``"distance"``).
+            weights: ``"file"`` (the file's weights) or an automatic method (``"distance"``,
+                ``"heat"``: bone heat, :func:`warpskin.heat.compute_heat_weights`).
             weight_options: Extra keyword arguments for the automatic weights.
 
         Raises:

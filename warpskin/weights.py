@@ -40,6 +40,7 @@ from .skeleton import Skeleton
 
 __all__ = [
     "MAX_INFLUENCES",
+    "WEIGHT_METHODS",
     "SkinWeights",
     "WeightsWarning",
     "bone_segments",
@@ -206,10 +207,15 @@ def bone_segments(
     return np.asarray(offsets, dtype=np.int32), np.asarray(starts), np.asarray(ends)
 
 
+#: The automatic weight methods of :func:`compute_skin_weights`.
+WEIGHT_METHODS = ("distance", "heat")
+
+
 def compute_skin_weights(
     mesh: Mesh,
     skeleton: Skeleton,
     *,
+    method: str = "distance",
     influences: int = 4,
     falloff: str = "inverse_power",
     power: float = 2.0,
@@ -219,12 +225,16 @@ def compute_skin_weights(
     points: np.ndarray | None = None,
     device: wp.context.Device | str | None = None,
     warn: bool = True,
+    **heat_options: Any,
 ) -> SkinWeights:
     """Automatic weights from distances to the bones (see the module docstring for the maths).
 
     Args:
         mesh: The mesh in bind pose.
         skeleton: Its skeleton (bind pose = rest pose).
+        method: ``"distance"`` (default: the falloffs below) or ``"heat"`` (bone heat
+            diffused over the surface, :func:`warpskin.heat.compute_heat_weights`; ``falloff``,
+            ``power`` and ``radius`` then apply only to vertices heat cannot reach).
         influences: ``K`` influences kept per vertex, 1 to 8.
         falloff: ``"inverse_power"`` or ``"compact"``.
         power: Exponent ``p`` of the inverse-power falloff (> 0).
@@ -236,14 +246,34 @@ def compute_skin_weights(
         device: Warp device for the kernel.
         warn: Warn (:class:`WeightsWarning`) about a mesh of several pieces and deforming
             joints that influence no vertex.
+        **heat_options: Options of the heat method only (``heat_c``, ``prune``,
+            ``weld_tolerance``, ``ray_offset``, ``solver``, ``report``).
 
     Returns:
         :class:`SkinWeights` with ``(V, K)`` arrays.
 
     Raises:
-        SkeletonError: On a bad option (unknown falloff, K out of range, missing radius ...)
-            or ``points`` that are not finite ``(V, 3)`` positions of the mesh's ``V`` vertices.
+        SkeletonError: On a bad option (unknown method or falloff, K out of range, missing
+            radius ...) or ``points`` that are not finite ``(V, 3)`` positions of the mesh's
+            ``V`` vertices.
     """
+    if method not in WEIGHT_METHODS:
+        raise SkeletonError(
+            f"unknown weight method {method!r}; expected one of {list(WEIGHT_METHODS)}"
+        )
+    if method == "heat":
+        from .heat import compute_heat_weights
+
+        fallback = {"falloff": falloff, "power": power, "radius": radius}
+        return compute_heat_weights(
+            mesh, skeleton, influences=influences, leaf_length=leaf_length,
+            deforming=deforming, points=None if points is None else _check_points(points, mesh),
+            device=device, warn=warn, fallback=fallback, **heat_options,
+        )
+    if heat_options:
+        raise SkeletonError(
+            f"options {sorted(heat_options)} apply only to method='heat' (got method={method!r})"
+        )
     if falloff not in _FALLOFFS:
         raise SkeletonError(f"unknown falloff {falloff!r}; expected one of {sorted(_FALLOFFS)}")
     if not 1 <= int(influences) <= MAX_INFLUENCES:
