@@ -28,7 +28,15 @@ from .animation import SkeletonAnimation
 from .skeleton import Skeleton
 from .weights import SkinWeights
 
-__all__ = ["Character", "CharacterError", "Clip", "SkinBinding", "load_character"]
+__all__ = [
+    "Character",
+    "CharacterError",
+    "CharacterWarning",
+    "Clip",
+    "NoRigError",
+    "SkinBinding",
+    "load_character",
+]
 
 #: Weight sources a bake can use: the file's own, or warpskin's automatic ones.
 WEIGHT_SOURCES = ("file", "distance", "heat")
@@ -36,6 +44,14 @@ WEIGHT_SOURCES = ("file", "distance", "heat")
 
 class CharacterError(WarpskinError, ValueError):
     """A rig file that cannot be imported, or a request it cannot serve (unknown clip ...)."""
+
+
+class NoRigError(CharacterError):
+    """A valid file that holds no rig (a glTF without skins): read it as a plain mesh."""
+
+
+class CharacterWarning(UserWarning):
+    """An import that goes on without part of the file (morph targets, materials ...)."""
 
 
 @dataclass(eq=False)
@@ -94,6 +110,9 @@ class Character:
         meters_per_unit: Units of the file, in metres.
         end_sites: ``{joint name: (3,) offset}`` of bone ends that are not joints (BVH
             ``End Site``), in the joint's frame; drawn as bone curves only.
+        source_names: ``{joint name: name in the file}`` where the file's names were not
+            unique identifiers (glTF node names may be anything; unnamed nodes are
+            ``"node <index>"``).
     """
 
     name: str
@@ -104,6 +123,7 @@ class Character:
     up_axis: str = "Y"
     meters_per_unit: float = 1.0
     end_sites: dict[str, np.ndarray] = field(default_factory=dict)
+    source_names: dict[str, str] = field(default_factory=dict)
 
     @property
     def joint_count(self) -> int:

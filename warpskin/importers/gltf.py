@@ -1,0 +1,813 @@
+"""glTF 2.0 import (``.gltf`` with external or data-URI buffers, ``.glb``) → :class:`Character`.
+
+What is read, following the glTF 2.0 specification where engines disagree:
+
+* **Document**: parsed by pygltflib; the GLB container (magic, version, chunk lengths) is
+  checked here first so a truncated or foreign file gets a one-line error. Accessors are
+  decoded with numpy views (:mod:`warpskin.importers._gltf_accessors`).
+* **Nodes**: ``matrix`` (column-major, 16 numbers) or ``translation``/``rotation`` (x, y, z,
+  w)/``scale``. The default scene (``scene``, else scene 0, else every root node) is imported.
+* **Skeleton**: the joints of every skin used by a skinned mesh node, plus their non-joint
+  ancestors that are animated or not the identity (they become joints too, so their transform
+  and animation apply exactly; identity, unanimated ancestors are dropped). Joint names are
+  made unique identifiers (``Character.source_names`` maps them back). The bind pose is given
+  by ``inverseBindMatrices`` (identity when absent, as the spec says) and may differ from the
+  rest pose of the nodes: :class:`~warpskin.skeleton.Skeleton` keeps both (``bind_world``,
+  written as UsdSkel ``bindTransforms``; ``rest_local``, written as ``restTransforms``). Skins
+  disagreeing on a shared joint's inverse bind matrix are refused.
+* **Meshes**: every primitive (``TRIANGLES``, ``TRIANGLE_STRIP``, ``TRIANGLE_FAN``) of a node
+  with ``mesh`` and ``skin`` becomes a :class:`~warpskin.character.SkinBinding` with its
+  vertices as stored (skeleton space): the skinned mesh node's own transform is ignored, per
+  spec. All ``JOINTS_n``/``WEIGHTS_n`` sets are read; zero weights are dropped, influences are
+  sorted by weight, more than :data:`~warpskin.weights.MAX_INFLUENCES` keep the largest ones
+  (warning), rows are normalized (warning when a sum is off by more than 1e-3, or the
+  quantization step of normalized integer weights). An unskinned mesh whose node is in the
+  skeleton or below it (through unanimated nodes) is bound rigidly to that joint; any other
+  unskinned mesh is skipped with a warning. Points/lines primitives are skipped (warning).
+* **Animations**: every animation is a :class:`~warpskin.character.Clip` (keys shifted so the
+  clip starts at 0 s); ``translation``/``rotation``/``scale`` channels on skeleton nodes with
+  ``LINEAR`` (slerp for rotations), ``STEP`` and ``CUBICSPLINE`` samplers (Hermite, tangents
+  scaled by the key interval, quaternions normalized after), values held outside the keys.
+  ``weights`` (morph) channels are ignored with a warning.
+* **Not read**: morph targets, materials, textures, cameras, lights (warned once where they
+  would change the result: morph targets, materials); files requiring extensions other than
+  ``KHR_mesh_quantization`` and ``KHR_materials_*``/``KHR_texture_*`` are refused.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import struct
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .. import transforms
+from ..animation import JointTrack, SkeletonAnimation
+from ..character import Character, CharacterError, CharacterWarning, Clip, NoRigError, SkinBinding
+from ..errors import WarpskinError
+from ..mesh import Mesh
+from ..skeleton import Skeleton
+from ..weights import MAX_INFLUENCES, SkinWeights
+from ._gltf_accessors import AccessorReader
+
+__all__ = ["load_gltf", "read_gltf_document", "sample_channel"]
+
+_GLB_MAGIC = b"glTF"
+_CHUNK_JSON = 0x4E4F534A
+_CHUNK_BIN = 0x004E4942
+_SUPPORTED_REQUIRED = ("KHR_mesh_quantization",)
+_SUPPORTED_PREFIXES = ("KHR_materials_", "KHR_texture_")
+#: Relative tolerance for skins agreeing on a joint's inverse bind matrix.
+_BIND_TOLERANCE = 1e-6
+_WEIGHT_SUM_TOLERANCE = 1e-3
+_PATH_WIDTH = {"translation": 3, "rotation": 4, "scale": 3}
+
+
+# -- the container ---------------------------------------------------------------------------
+
+
+def read_gltf_document(path: str | Path) -> tuple[Any, bytes | None]:
+    """Parse a ``.gltf`` or ``.glb`` file.
+
+    Returns:
+        ``(pygltflib.GLTF2, BIN chunk bytes or None)``.
+
+    Raises:
+        CharacterError: Truncated or wrong-magic GLB, invalid JSON, not glTF 2.0, or a
+            required extension warpskin cannot honour.
+    """
+    import pygltflib
+
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise CharacterError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    glb_bin = None
+    if path.suffix.lower() == ".glb" or data[:4] == _GLB_MAGIC:
+        text, glb_bin = _split_glb(path, data)
+    else:
+        try:
+            text = data.decode("utf-8-sig")
+        except UnicodeDecodeError:
+            raise CharacterError(f"{path}: not a glTF JSON file (not UTF-8 text)") from None
+    try:
+        raw = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise CharacterError(f"{path}: invalid glTF JSON: {exc}") from None
+    if not isinstance(raw, dict):
+        raise CharacterError(f"{path}: invalid glTF JSON: the top level is not an object")
+    version = str((raw.get("asset") or {}).get("version", ""))
+    if not version.startswith("2."):
+        raise CharacterError(f"{path}: glTF version {version or '?'!s}; only glTF 2.0 is read")
+    required = raw.get("extensionsRequired") or []
+    unsupported = [e for e in required if e not in _SUPPORTED_REQUIRED
+                   and not e.startswith(_SUPPORTED_PREFIXES)]
+    if unsupported:
+        raise CharacterError(f"{path}: requires unsupported glTF extensions: {unsupported}")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            doc = pygltflib.GLTF2.gltf_from_json(text)
+    except Exception as exc:  # noqa: BLE001 - pygltflib raises anything on odd JSON
+        raise CharacterError(f"{path}: invalid glTF document: {exc}") from None
+    return doc, glb_bin
+
+
+def _split_glb(path: Path, data: bytes) -> tuple[str, bytes | None]:
+    """JSON text and BIN chunk of a GLB container, with its header and chunks checked."""
+    if len(data) < 12:
+        raise CharacterError(f"{path}: truncated GLB: {len(data)} bytes, the header needs 12")
+    magic, version, length = struct.unpack_from("<4sII", data)
+    if magic != _GLB_MAGIC:
+        raise CharacterError(f"{path}: not a GLB file (magic {magic!r}, expected b'glTF')")
+    if version != 2:
+        raise CharacterError(f"{path}: GLB container version {version}; only 2 is read")
+    if length > len(data):
+        raise CharacterError(
+            f"{path}: truncated GLB: the header says {length} bytes, the file has {len(data)}"
+        )
+    offset = 12
+    text = None
+    binary = None
+    chunk = 0
+    while offset < length:
+        if offset + 8 > length:
+            raise CharacterError(f"{path}: truncated GLB: chunk {chunk} header cut off")
+        size, kind = struct.unpack_from("<II", data, offset)
+        offset += 8
+        if offset + size > length:
+            raise CharacterError(
+                f"{path}: truncated GLB: chunk {chunk} needs {size} bytes, "
+                f"{length - offset} are left"
+            )
+        body = data[offset : offset + size]
+        if chunk == 0 and kind != _CHUNK_JSON:
+            raise CharacterError(f"{path}: GLB's first chunk is not JSON")
+        if kind == _CHUNK_JSON and text is None:
+            try:
+                text = body.decode("utf-8")
+            except UnicodeDecodeError:
+                raise CharacterError(f"{path}: GLB JSON chunk is not UTF-8") from None
+        elif kind == _CHUNK_BIN and binary is None:
+            binary = body
+        offset += size
+        chunk += 1
+    if text is None:
+        raise CharacterError(f"{path}: GLB has no JSON chunk")
+    return text, binary
+
+
+# -- small helpers ------------------------------------------------------------------------------
+
+
+def _identifier(text: str | None, fallback: str) -> str:
+    name = re.sub(r"[^A-Za-z0-9_]", "_", text or "") or fallback
+    return "_" + name if name[0].isdigit() else name
+
+
+def _unique(names: list[str]) -> list[str]:
+    seen: set[str] = set()
+    out = []
+    for name in names:
+        candidate, k = name, 2
+        while candidate in seen:
+            candidate, k = f"{name}_{k}", k + 1
+        seen.add(candidate)
+        out.append(candidate)
+    return out
+
+
+def _column_major(values: Any) -> np.ndarray:
+    """The 16 column-major numbers of glTF as a ``(4, 4)`` (column-vector) matrix."""
+    return np.asarray(values, dtype=np.float64).reshape(4, 4).T.copy()
+
+
+class _Warner:
+    """Each kind of warning once per file."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.seen: set[str] = set()
+
+    def __call__(self, key: str, message: str) -> None:
+        if key not in self.seen:
+            self.seen.add(key)
+            warnings.warn(f"{self.path}: {message}", CharacterWarning, stacklevel=3)
+
+
+# -- the importer --------------------------------------------------------------------------------
+
+
+class _Importer:
+    def __init__(self, path: Path):
+        self.path = path
+        self.doc, glb_bin = read_gltf_document(path)
+        self.reader = AccessorReader(self.doc, path, glb_bin)
+        self.warn = _Warner(path)
+        self.nodes = self.doc.nodes or []
+
+    def error(self, message: str) -> CharacterError:
+        return CharacterError(f"{self.path}: {message}")
+
+    # nodes
+    def node_hierarchy(self) -> None:
+        count = len(self.nodes)
+        parent = np.full(count, -1, dtype=np.int64)
+        for i, node in enumerate(self.nodes):
+            for c in node.children or []:
+                if not 0 <= c < count:
+                    raise self.error(f"node {i}: child {c} does not exist ({count} nodes)")
+                if parent[c] >= 0:
+                    raise self.error(f"node {c} has two parents ({int(parent[c])} and {i})")
+                parent[c] = i
+        self.parent = parent
+        self.local = np.empty((count, 4, 4))
+        for i, node in enumerate(self.nodes):
+            self.local[i] = self._node_matrix(i, node)
+        order: list[int] = []  # parents before children, cycles reported
+        state = np.zeros(count, dtype=np.int8)
+        for start in range(count):
+            chain = []
+            j = start
+            while j >= 0 and state[j] == 0:
+                state[j] = 1
+                chain.append(j)
+                j = int(parent[j])
+            if j >= 0 and state[j] == 1:
+                raise self.error(f"node hierarchy has a cycle through node {j}")
+            for c in reversed(chain):
+                state[c] = 2
+                order.append(c)
+        self.world = np.empty_like(self.local)
+        for i in order:
+            p = parent[i]
+            self.world[i] = self.local[i] if p < 0 else self.world[p] @ self.local[i]
+        self.order = order
+        self.names = [n.name for n in self.nodes]
+
+    def _node_matrix(self, i: int, node: Any) -> np.ndarray:
+        if node.matrix is not None:
+            m = np.asarray(node.matrix, dtype=np.float64)
+            if m.shape != (16,) or not np.isfinite(m).all():
+                raise self.error(f"node {i}: matrix must be 16 finite numbers")
+            return _column_major(m)
+        t = np.asarray(node.translation if node.translation is not None else [0, 0, 0], float)
+        r = np.asarray(node.rotation if node.rotation is not None else [0, 0, 0, 1], float)
+        s = np.asarray(node.scale if node.scale is not None else [1, 1, 1], float)
+        if t.shape != (3,) or r.shape != (4,) or s.shape != (3,):
+            raise self.error(f"node {i}: translation/rotation/scale need 3/4/3 numbers")
+        if not (np.isfinite(t).all() and np.isfinite(r).all() and np.isfinite(s).all()):
+            raise self.error(f"node {i}: translation/rotation/scale must be finite")
+        norm = np.linalg.norm(r)
+        if norm < 1e-12:
+            raise self.error(f"node {i}: rotation quaternion is zero")
+        return transforms.trs_matrix(t, r / norm, s)
+
+    def scene_nodes(self) -> set[int]:
+        scenes = self.doc.scenes or []
+        if not scenes:
+            roots = [i for i in range(len(self.nodes)) if self.parent[i] < 0]
+        else:
+            index = self.doc.scene if self.doc.scene is not None else 0
+            if not 0 <= index < len(scenes):
+                raise self.error(f"scene {index} does not exist ({len(scenes)} scenes)")
+            roots = scenes[index].nodes or []
+        out: set[int] = set()
+        stack = list(roots)
+        while stack:
+            i = stack.pop()
+            if not 0 <= i < len(self.nodes):
+                raise self.error(f"scene node {i} does not exist ({len(self.nodes)} nodes)")
+            if i not in out:
+                out.add(i)
+                stack.extend(self.nodes[i].children or [])
+        return out
+
+    # skeleton
+    def animated_nodes(self) -> set[int]:
+        out = set()
+        for anim in self.doc.animations or []:
+            for ch in anim.channels or []:
+                if ch.target is not None and ch.target.node is not None \
+                        and ch.target.path in _PATH_WIDTH:
+                    out.add(int(ch.target.node))
+        return out
+
+    def build_skeleton(self, skins: list[int]) -> None:
+        doc_skins = self.doc.skins or []
+        animated = self.animated_nodes()
+        bind_inverse: dict[int, tuple[int, np.ndarray]] = {}
+        joint_nodes: set[int] = set()
+        self.skin_joints: dict[int, list[int]] = {}
+        for s in skins:
+            skin = doc_skins[s]
+            joints = [int(j) for j in (skin.joints or [])]
+            if not joints:
+                raise self.error(f"skin {s} has no joints")
+            for j in joints:
+                if not 0 <= j < len(self.nodes):
+                    raise self.error(f"skin {s}: joint node {j} does not exist")
+            if len(set(joints)) != len(joints):
+                raise self.error(f"skin {s}: a joint node is listed twice")
+            if skin.inverseBindMatrices is None:
+                ibm = np.repeat(np.eye(4)[None], len(joints), axis=0)
+            else:
+                flat = self.reader.read(skin.inverseBindMatrices)
+                if flat.shape != (len(joints), 16):
+                    raise self.error(
+                        f"skin {s}: inverseBindMatrices accessor {skin.inverseBindMatrices} "
+                        f"has {flat.shape[0]} elements of {flat.shape[1]} values; "
+                        f"{len(joints)} MAT4 expected"
+                    )
+                ibm = flat.reshape(-1, 4, 4).transpose(0, 2, 1)
+            for k, (j, m) in enumerate(zip(joints, ibm, strict=True)):
+                det = np.linalg.det(m[:3, :3]) if np.isfinite(m).all() else 0.0
+                if abs(det) < 1e-12 or not np.allclose(m[3], [0, 0, 0, 1], atol=1e-6):
+                    raise self.error(
+                        f"skin {s}: inverse bind matrix {k} (joint node {j}) is singular or "
+                        f"not affine (det {det:.3g})"
+                    )
+                if j in bind_inverse:
+                    other, previous = bind_inverse[j]
+                    scale = max(1.0, float(np.abs(previous).max()))
+                    if not np.allclose(previous, m, atol=_BIND_TOLERANCE * scale):
+                        raise self.error(
+                            f"joint node {j} has different inverse bind matrices in skins "
+                            f"{other} and {s}; warpskin reads one skeleton per file"
+                        )
+                else:
+                    bind_inverse[j] = (s, m)
+            joint_nodes.update(joints)
+            self.skin_joints[s] = joints
+        # non-joint ancestors: kept when animated or not the identity
+        members = set(joint_nodes)
+        for j in joint_nodes:
+            p = int(self.parent[j])
+            while p >= 0 and p not in joint_nodes:
+                if p in animated or not np.allclose(self.local[p], np.eye(4), atol=1e-12):
+                    members.add(p)
+                p = int(self.parent[p])
+        nodes = [i for i in self.order if i in members]
+        parents = []
+        for i in nodes:
+            p = int(self.parent[i])
+            while p >= 0 and p not in members:
+                p = int(self.parent[p])
+            parents.append(p)
+        names = _unique([_identifier(self.names[i], f"node{i}") for i in nodes])
+        self.source_names = {
+            n: (self.names[i] if self.names[i] is not None else f"node {i}")
+            for n, i in zip(names, nodes, strict=True)
+            if self.names[i] != n
+        }
+        index = {node: k for k, node in enumerate(nodes)}
+        bind = np.empty((len(nodes), 4, 4))
+        for k, i in enumerate(nodes):
+            bind[k] = np.linalg.inv(bind_inverse[i][1]) if i in bind_inverse else self.world[i]
+        try:
+            self.skeleton = Skeleton(
+                names,
+                [index[p] if p >= 0 else -1 for p in parents],
+                self.local[nodes],
+                single_root=False,
+                bind_world=bind,
+            )
+        except WarpskinError as exc:
+            raise self.error(f"skeleton: {exc}") from None
+        self.skeleton_nodes = nodes
+        self.joint_of_node = {i: int(self.skeleton.stored_index[k]) for i, k in index.items()}
+
+    # meshes
+    def primitive_mesh(self, m: int, p: int, prim: Any, name: str) -> Mesh | None:
+        what = f"mesh {m} primitive {p}"
+        mode = 4 if prim.mode is None else prim.mode
+        if mode not in (4, 5, 6):
+            self.warn(f"mode{mode}", f"{what}: mode {mode} (points or lines) skipped; "
+                      "only triangles are imported")
+            return None
+        position = getattr(prim.attributes, "POSITION", None)
+        if position is None:
+            raise self.error(f"{what}: no POSITION attribute")
+        points = self.reader.read(position)
+        if points.shape[1] != 3:
+            raise self.error(f"{what}: POSITION accessor {position} is not VEC3")
+        if prim.indices is not None:
+            idx = self.reader.read(prim.indices, raw=True)
+            if idx.shape[1] != 1:
+                raise self.error(f"{what}: indices accessor {prim.indices} is not SCALAR")
+            idx = idx[:, 0]
+        else:
+            idx = np.arange(points.shape[0], dtype=np.int64)
+        if mode == 4:
+            if len(idx) % 3:
+                raise self.error(f"{what}: {len(idx)} triangle indices, not a multiple of 3")
+            faces = idx.reshape(-1, 3)
+        elif mode == 5:  # strip: (i, i+1, i+2), every other one flipped
+            k = np.arange(max(len(idx) - 2, 0))
+            even = (k % 2) == 0
+            faces = np.stack([idx[k], np.where(even, idx[k + 1], idx[k + 2]),
+                              np.where(even, idx[k + 2], idx[k + 1])], axis=1)
+        else:  # fan: (0, i+1, i+2)
+            k = np.arange(max(len(idx) - 2, 0))
+            faces = np.stack([np.full(len(k), idx[0] if len(idx) else 0), idx[k + 1],
+                              idx[k + 2]], axis=1)
+        if prim.targets:
+            self.warn("morph", f"{what}: morph targets are not imported (the base shape is)")
+        try:
+            return Mesh(points, faces, name=name, source=self.path)
+        except WarpskinError as exc:
+            raise self.error(f"{what}: {exc}") from None
+
+    def primitive_weights(self, m: int, p: int, prim: Any, skin: int, count: int) -> SkinWeights:
+        what = f"mesh {m} primitive {p}"
+        attrs = vars(prim.attributes)
+        sets = []
+        n = 0
+        while f"JOINTS_{n}" in attrs and attrs[f"JOINTS_{n}"] is not None:
+            wi = attrs.get(f"WEIGHTS_{n}")
+            if wi is None:
+                raise self.error(f"{what}: JOINTS_{n} without WEIGHTS_{n}")
+            sets.append((n, attrs[f"JOINTS_{n}"], wi))
+            n += 1
+        if not sets:
+            raise self.error(f"{what}: skinned but has no JOINTS_0/WEIGHTS_0")
+        joints_skin = self.skin_joints[skin]
+        tolerance = _WEIGHT_SUM_TOLERANCE
+        columns_j, columns_w = [], []
+        for n, ji, wi in sets:
+            joints = self.reader.read(ji, raw=True)
+            weights = self.reader.read(wi)
+            if joints.shape != (count, 4) or weights.shape != (count, 4):
+                raise self.error(
+                    f"{what}: JOINTS_{n}/WEIGHTS_{n} must be VEC4 with {count} elements, got "
+                    f"{joints.shape} and {weights.shape}"
+                )
+            acc = self.doc.accessors[wi]
+            if acc.normalized and acc.componentType in (5121, 5123):
+                step = 1.0 / (255 if acc.componentType == 5121 else 65535)
+                tolerance = max(tolerance, 4 * len(sets) * step)
+            bad = ~np.isfinite(weights) | (weights < 0)
+            if bad.any():
+                v, c = np.argwhere(bad)[0]
+                raise self.error(
+                    f"{what}: vertex {v} has a negative or NaN weight in WEIGHTS_{n} "
+                    f"({weights[v, c]})"
+                )
+            out = (joints >= len(joints_skin)) & (weights > 0)
+            if out.any():
+                v, c = np.argwhere(out)[0]
+                raise self.error(
+                    f"{what}: vertex {v} JOINTS_{n} index {int(joints[v, c])} >= the skin's "
+                    f"joint count {len(joints_skin)}"
+                )
+            columns_j.append(joints)
+            columns_w.append(weights)
+        joints = np.concatenate(columns_j, axis=1)
+        weights = np.concatenate(columns_w, axis=1)
+        weights = np.where(joints < len(joints_skin), weights, 0.0)
+        joints = np.where(joints < len(joints_skin), joints, 0)
+        sums = weights.sum(axis=1)
+        zero = sums <= 0
+        if zero.any():
+            raise self.error(f"{what}: vertex {int(np.argmax(zero))} has weights summing to 0")
+        nonzero = (weights > 0).sum(axis=1)
+        most = int(nonzero.max())
+        order = np.argsort(-weights, axis=1, kind="stable")
+        rows = np.arange(count)[:, None]
+        weights = weights[rows, order]
+        joints = joints[rows, order]
+        if most > MAX_INFLUENCES:
+            over = int((nonzero > MAX_INFLUENCES).sum())
+            self.warn("influences", f"{what}: {over} vertices have more than "
+                      f"{MAX_INFLUENCES} influences (up to {most}); the {MAX_INFLUENCES} "
+                      "largest are kept and renormalized")
+            most = MAX_INFLUENCES
+        keep = 4 if most <= 4 else most
+        if weights.shape[1] < keep:
+            pad = keep - weights.shape[1]
+            weights = np.pad(weights, ((0, 0), (0, pad)))
+            joints = np.pad(joints, ((0, 0), (0, pad)))
+        weights = weights[:, :keep]
+        joints = joints[:, :keep]
+        off = np.abs(sums - 1.0)
+        if (off > tolerance).any():
+            v = int(np.argmax(off))
+            self.warn("sum", f"{what}: skin weights of {int((off > tolerance).sum())} vertices "
+                      f"do not sum to 1 (vertex {v}: {sums[v]:.6g}); normalized")
+        weights = weights / weights.sum(axis=1, keepdims=True)
+        # unused slots repeat the first joint with weight 0 (warpskin's layout)
+        joints = np.where(weights > 0, joints, joints[:, :1])
+        node_to_joint = np.array([self.joint_of_node[j] for j in joints_skin], dtype=np.int32)
+        return SkinWeights(node_to_joint[joints], weights)
+
+    def bindings(self, skinned: list[int], rigid: list[tuple[int, int]]) -> list[SkinBinding]:
+        out: list[SkinBinding] = []
+        names: list[str] = []
+        meshes = self.doc.meshes or []
+        entries = [(i, None) for i in skinned] + rigid
+        for i, joint in entries:
+            node = self.nodes[i]
+            m = node.mesh
+            if not 0 <= m < len(meshes):
+                raise self.error(f"node {i}: mesh {m} does not exist")
+            mesh = meshes[m]
+            base = node.name or mesh.name or f"mesh{m}"
+            prims = mesh.primitives or []
+            for p, prim in enumerate(prims):
+                name = base if len(prims) == 1 else f"{base}_{p}"
+                geometry = self.primitive_mesh(m, p, prim, name)
+                if geometry is None:
+                    continue
+                if prim.material is not None:
+                    self.warn("material", "materials are not imported")
+                if joint is None:
+                    weights = self.primitive_weights(m, p, prim, node.skin, geometry.vertex_count)
+                else:
+                    geometry = self._rigid_points(geometry, i, joint)
+                    weights = SkinWeights.rigid(np.full(geometry.vertex_count, joint))
+                out.append(SkinBinding(name, geometry, weights))
+                names.append(_identifier(name, "mesh"))
+        for binding, name in zip(out, _unique(names), strict=True):
+            binding.name = name
+            binding.mesh.name = name
+        return out
+
+    def _rigid_points(self, mesh: Mesh, node: int, joint: int) -> Mesh:
+        """Vertices of an unskinned mesh on node ``node`` carried by ``joint``, in bind space."""
+        joint_node = self.skeleton_nodes[int(self.skeleton.source_index[joint])]
+        m = self.skeleton.bind_world[joint] @ np.linalg.inv(self.world[joint_node]) @ \
+            self.world[node]
+        return mesh.with_points(transforms.transform_points(m, mesh.points))
+
+    # animations
+    def clips(self) -> list[Clip]:
+        out = []
+        names = []
+        for a, anim in enumerate(self.doc.animations or []):
+            out.append(self.clip(a, anim))
+            names.append(anim.name or f"animation{a}")
+        for clip, name in zip(out, _unique(names), strict=True):
+            clip.name = name
+        return out
+
+    def clip(self, a: int, anim: Any) -> Clip:
+        samplers = anim.samplers or []
+        channels: dict[tuple[int, str], tuple[str, np.ndarray, np.ndarray]] = {}
+        all_times = []
+        for c, ch in enumerate(anim.channels or []):
+            what = f"animation {a} channel {c}"
+            target = ch.target
+            if target is None or target.node is None:
+                continue
+            if target.path == "weights":
+                self.warn("weights", "morph target weight channels are not imported")
+                continue
+            if target.path not in _PATH_WIDTH:
+                continue
+            if not 0 <= ch.sampler < len(samplers):
+                raise self.error(f"{what}: sampler {ch.sampler} does not exist")
+            sampler = samplers[ch.sampler]
+            interpolation = sampler.interpolation or "LINEAR"
+            if interpolation not in ("LINEAR", "STEP", "CUBICSPLINE"):
+                raise self.error(f"{what}: unknown interpolation {interpolation!r}")
+            times = self.reader.read(sampler.input)
+            values = self.reader.read(sampler.output)
+            if times.shape[1] != 1 or len(times) == 0:
+                raise self.error(f"{what}: input accessor {sampler.input} must be SCALAR keys")
+            times = times[:, 0]
+            if not np.isfinite(times).all() or (np.diff(times) <= 0).any():
+                raise self.error(f"{what}: key times must be finite and strictly increasing")
+            width = _PATH_WIDTH[target.path]
+            per_key = 3 if interpolation == "CUBICSPLINE" else 1
+            if values.shape != (len(times) * per_key, width) or not np.isfinite(values).all():
+                raise self.error(
+                    f"{what}: output accessor {sampler.output} has shape {values.shape}; "
+                    f"{len(times) * per_key} finite {target.path} values of {width} expected"
+                )
+            all_times.append(times)
+            node = int(target.node)
+            if node not in self.joint_of_node:
+                continue  # a node that does not move the skeleton (e.g. a mesh node)
+            key = (self.joint_of_node[node], target.path)
+            if key in channels:
+                self.warn(f"twice{a}", f"{what}: a second channel for the same node and path "
+                          "(the last one is used)")
+            channels[key] = (interpolation, times, values)
+        start = float(min(t[0] for t in all_times)) if all_times else 0.0
+        end = float(max(t[-1] for t in all_times)) if all_times else 0.0
+        sampler = _ClipSampler(
+            [(path, interp, times - start, values)
+             for (_, path), (interp, times, values) in channels.items()]
+        )
+        tracks: dict[int, dict[str, Any]] = {}
+        for k, (joint, path) in enumerate(channels):
+            tracks.setdefault(joint, {})[path] = _ChannelValue(sampler, k)
+        names = self.skeleton.names
+        animation = SkeletonAnimation(
+            self.skeleton,
+            {names[j]: JointTrack(**components) for j, components in tracks.items()},
+            time_unit="seconds",
+        )
+        rate = _frame_rate(np.concatenate(all_times) - start) if all_times else None
+        return Clip(anim.name or f"animation{a}", animation, end - start, start=start,
+                    frame_rate=rate)
+
+    def run(self) -> Character:
+        self.node_hierarchy()
+        in_scene = self.scene_nodes()
+        doc_skins = self.doc.skins or []
+        skinned = []
+        unskinned = []
+        for i in sorted(in_scene):
+            node = self.nodes[i]
+            if node.mesh is None:
+                continue
+            if node.skin is not None:
+                if not 0 <= node.skin < len(doc_skins):
+                    raise self.error(f"node {i}: skin {node.skin} does not exist")
+                skinned.append(i)
+            else:
+                unskinned.append(i)
+        skins = sorted({self.nodes[i].skin for i in skinned})
+        if not skins:
+            skins = list(range(len(doc_skins)))
+        if not skins:
+            raise NoRigError(f"{self.path}: has no skin (not a rigged character)")
+        self.build_skeleton(skins)
+        rigid = []
+        animated = self.animated_nodes()
+        for i in unskinned:
+            j = i
+            while j >= 0 and j not in self.joint_of_node and j not in animated:
+                j = int(self.parent[j])
+            if j >= 0 and j in self.joint_of_node:
+                rigid.append((i, self.joint_of_node[j]))
+            else:
+                self.warn(f"unskinned{i}", f"node {i} ({self.names[i] or 'unnamed'}): "
+                          "unskinned mesh not attached to the skeleton; skipped")
+        meshes = self.bindings(skinned, rigid)
+        clips = self.clips()
+        scenes = self.doc.scenes or []
+        scene_name = None
+        if scenes:
+            scene_name = scenes[self.doc.scene if self.doc.scene is not None else 0].name
+        return Character(
+            name=_identifier(scene_name or self.path.stem, "character"),
+            skeleton=self.skeleton,
+            meshes=meshes,
+            clips=clips,
+            source=self.path,
+            up_axis="Y",
+            meters_per_unit=1.0,
+            source_names=self.source_names,
+        )
+
+
+def _frame_rate(times: np.ndarray) -> float | None:
+    """The video rate (24, 25, 30 ... 240 per second) of keys sampled on its grid, else None."""
+    unique = np.unique(times)
+    if len(unique) < 2:
+        return None
+    dt = float(np.min(np.diff(unique)))
+    if dt <= 0:
+        return None
+    steps = unique / dt
+    if np.abs(steps - np.round(steps)).max() > 1e-3:
+        return None
+    rate = 1.0 / dt
+    for nominal in (24.0, 25.0, 30.0, 48.0, 50.0, 60.0, 120.0, 240.0):
+        if abs(rate - nominal) < 1e-3 * nominal:
+            return nominal
+    return None
+
+
+# -- sampling ---------------------------------------------------------------------------------
+
+
+def sample_channel(interpolation: str, path: str, times: np.ndarray, values: np.ndarray,
+                   time: float) -> np.ndarray:
+    """One glTF animation channel at ``time`` (seconds), per the spec's Appendix C.
+
+    Args:
+        interpolation: ``"LINEAR"``, ``"STEP"`` or ``"CUBICSPLINE"``.
+        path: ``"translation"``, ``"rotation"`` or ``"scale"`` (rotations slerp / normalize).
+        times: ``(K,)`` increasing key times.
+        values: ``(K, D)`` key values, or ``(3K, D)`` (in-tangent, value, out-tangent per key)
+            for CUBICSPLINE.
+        time: Sample time; values are held before the first and after the last key.
+
+    Returns:
+        ``(D,)`` float64 value.
+    """
+    sampler = _ClipSampler([(path, interpolation, np.asarray(times, float),
+                             np.asarray(values, float))])
+    return sampler.sample(float(time))[0].copy()
+
+
+class _ClipSampler:
+    """Every channel of a clip, sampled at once per time (padded key tables, numpy)."""
+
+    def __init__(self, channels: list[tuple[str, str, np.ndarray, np.ndarray]]):
+        self.count = len(channels)
+        self.out = np.zeros((self.count, 4))
+        self.time: float | None = None
+        self.groups = []
+        keyed: dict[tuple[str, bool], list[int]] = {}
+        for k, (path, interp, _, _) in enumerate(channels):
+            keyed.setdefault((interp, path == "rotation"), []).append(k)
+        for (interp, rotation), rows in keyed.items():
+            width = 4 if rotation else 3
+            kmax = max(len(channels[k][2]) for k in rows) + 1
+            times = np.full((len(rows), kmax), np.inf)
+            values = np.zeros((len(rows), kmax, 3, width))  # in-tangent, value, out-tangent
+            counts = np.empty(len(rows), dtype=np.int64)
+            for r, k in enumerate(rows):
+                t, v = channels[k][2], channels[k][3]
+                n = len(t)
+                times[r, :n] = t
+                counts[r] = n
+                if interp == "CUBICSPLINE":
+                    values[r, :n] = v.reshape(n, 3, width)
+                else:
+                    values[r, :n, 1] = v
+                values[r, n:] = values[r, n - 1]
+            self.groups.append((interp, rotation, np.array(rows), times, values, counts, width))
+
+    def sample(self, time: float) -> np.ndarray:
+        """``(channels, 4)`` values at ``time`` (rows of 3-wide channels use 3 columns)."""
+        if time == self.time:
+            return self.out
+        for interp, rotation, rows, times, values, counts, width in self.groups:
+            n = len(rows)
+            r = np.arange(n)
+            k = np.count_nonzero(times <= time, axis=1) - 1
+            before = k < 0
+            after = k >= counts - 1
+            k = np.clip(k, 0, np.maximum(counts - 2, 0))
+            t0 = times[r, k]
+            t1 = times[r, k + 1]
+            inside = ~(before | after)
+            dt = np.where(inside, t1 - t0, 1.0)
+            u = np.where(inside, (time - t0) / dt, 0.0)[:, None]
+            v0 = values[r, k, 1]
+            v1 = values[r, k + 1, 1]
+            if interp == "STEP":
+                result = v0.copy()
+            elif interp == "LINEAR":
+                result = _slerp(v0, v1, u[:, 0]) if rotation else v0 + u * (v1 - v0)
+            else:
+                m0 = dt[:, None] * values[r, k, 2]
+                m1 = dt[:, None] * values[r, k + 1, 0]
+                u2, u3 = u * u, u * u * u
+                result = ((2 * u3 - 3 * u2 + 1) * v0 + (u3 - 2 * u2 + u) * m0
+                          + (-2 * u3 + 3 * u2) * v1 + (u3 - u2) * m1)
+            result = np.where(before[:, None], values[:, 0, 1], result)
+            last = values[r, counts - 1, 1]
+            result = np.where(after[:, None] & ~before[:, None], last, result)
+            if rotation:
+                norm = np.linalg.norm(result, axis=1, keepdims=True)
+                result = result / np.where(norm > 0, norm, 1.0)
+            self.out[rows, :width] = result
+        self.time = time
+        return self.out
+
+
+def _slerp(a: np.ndarray, b: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """The glTF spec's slerp of unit quaternion rows (shortest arc)."""
+    dot = np.einsum("ij,ij->i", a, b)
+    sign = np.where(dot < 0, -1.0, 1.0)
+    d = np.minimum(np.abs(dot), 1.0)
+    angle = np.arccos(d)
+    s = np.sin(angle)
+    near = s < 1e-6
+    safe = np.where(near, 1.0, s)
+    wa = np.where(near, 1.0 - u, np.sin((1.0 - u) * angle) / safe)
+    wb = np.where(near, u, np.sin(u * angle) / safe) * sign
+    return wa[:, None] * a + wb[:, None] * b
+
+
+class _ChannelValue:
+    """One channel of a :class:`_ClipSampler` as a function of time (a JointTrack component)."""
+
+    def __init__(self, sampler: _ClipSampler, row: int):
+        self.sampler = sampler
+        self.row = row
+        self.width = 4 if any(g[1] and row in g[2] for g in sampler.groups) else 3
+
+    def __call__(self, time: float) -> np.ndarray:
+        return self.sampler.sample(float(time))[self.row, : self.width]
+
+
+def load_gltf(path: str | Path) -> Character:
+    """Import a glTF 2.0 character (``.gltf`` or ``.glb``); see the module docstring.
+
+    Raises:
+        CharacterError: For a file that cannot be read as a rigged glTF character (one line
+            naming the file and the problem).
+    """
+    return _Importer(Path(path)).run()
