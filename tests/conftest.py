@@ -10,7 +10,10 @@ import pytest
 import warp as wp
 
 ROOT = Path(__file__).resolve().parents[1]
-SHARED_MESHES = ROOT.parent / "shared" / "data" / "meshes"
+#: ``../shared/data`` beside the checkout, or ``WARPSKIN_SHARED_DATA`` (a device machine, where
+#: ``tools/device.sh`` carries a copy)
+SHARED_DATA = Path(os.environ.get("WARPSKIN_SHARED_DATA") or ROOT.parent / "shared" / "data")
+SHARED_MESHES = SHARED_DATA / "meshes"
 PROJECT_DATA = ROOT / "data"
 
 wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)  # no banner, no load lines
