@@ -390,6 +390,8 @@ def test_round_trip_keeps_vertex_order(tmp_path, pig, suffix):
     assert np.array_equal(back.faces, pig.faces)
     if suffix == ".obj":  # 8 decimals
         assert np.abs(back.points - pig.points).max() <= 5e-9
+    elif suffix == ".ply":  # float64 storage (issue 15: far-from-origin meshes)
+        assert np.array_equal(back.points, pig.points)
     else:  # float32 storage
         assert np.array_equal(back.points, pig.points.astype(np.float32).astype(np.float64))
 

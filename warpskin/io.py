@@ -377,7 +377,8 @@ def save_mesh(mesh: Mesh, path: str | os.PathLike) -> None:
     """Write ``mesh`` to ``path``; the format follows the extension.
 
     OFF (``COFF`` when the mesh has colours) is written with 17 significant digits, so it loads
-    back bit-identical. OBJ (8 decimals), PLY and GLB (float32) keep the vertex order; STL
+    back bit-identical; so is PLY (binary, float64 vertices). OBJ (8 decimals) and GLB
+    (float32) keep the vertex order; STL
     stores float32 triangles, so vertices come back in order of first use by the faces, and
     unreferenced ones are lost. The file is written to a temporary file in the same folder
     and renamed, so a failed write never leaves a truncated file nor replaces an existing one.
@@ -394,6 +395,8 @@ def save_mesh(mesh: Mesh, path: str | os.PathLike) -> None:
     with atomic_write_path(path) as tmp:
         if suffix == ".off":
             _write_off(mesh, tmp)
+        elif suffix == ".ply":
+            _write_ply(mesh, tmp)
         else:
             import trimesh
 
@@ -419,6 +422,40 @@ def _write_off(mesh: Mesh, path: Path) -> None:
         else:
             np.savetxt(out, mesh.points, fmt="%.17g")
         np.savetxt(out, np.hstack([np.full((mesh.face_count, 1), 3), mesh.faces]), fmt="%d")
+
+
+def _write_ply(mesh: Mesh, path: Path) -> None:
+    """Write binary little-endian PLY: float64 vertices, 8-bit RGBA colours if any.
+
+    Float64 keeps the round trip bit-identical, even far from the origin.
+    """
+    colors = mesh.vertex_colors
+    fields = [("x", "<f8"), ("y", "<f8"), ("z", "<f8")]
+    header = ["ply", "format binary_little_endian 1.0", "comment written by warpskin",
+              f"element vertex {mesh.vertex_count}", "property double x", "property double y",
+              "property double z"]
+    if colors is not None:
+        fields += [("red", "u1"), ("green", "u1"), ("blue", "u1"), ("alpha", "u1")]
+        header += ["property uchar red", "property uchar green", "property uchar blue",
+                   "property uchar alpha"]
+    header += [f"element face {mesh.face_count}", "property list uchar int vertex_indices",
+               "end_header"]
+    vertices = np.zeros(mesh.vertex_count, dtype=fields)
+    for axis, name in enumerate("xyz"):
+        vertices[name] = mesh.points[:, axis]
+    if colors is not None:
+        rgba = np.ones((mesh.vertex_count, 4))
+        rgba[:, : colors.shape[1]] = colors
+        rgba = np.clip(np.round(rgba * 255), 0, 255).astype(np.uint8)
+        for axis, name in enumerate(("red", "green", "blue", "alpha")):
+            vertices[name] = rgba[:, axis]
+    faces = np.zeros(mesh.face_count, dtype=[("n", "u1"), ("i", "<i4", (3,))])
+    faces["n"] = 3
+    faces["i"] = mesh.faces
+    with open(path, "wb") as out:
+        out.write(("\n".join(header) + "\n").encode("ascii"))
+        out.write(vertices.tobytes())
+        out.write(faces.tobytes())
 
 
 def _prim_name(stem: str) -> str:

@@ -163,6 +163,22 @@ class Mesh:
         return np.stack([self._points.min(axis=0), self._points.max(axis=0)])
 
     @property
+    def centre(self) -> np.ndarray:
+        """``(3,)`` float64 centre of the bounding box.
+
+        Work far from the origin (UTM-like coordinates, 10⁵–10⁶) subtracts it in float64 before
+        the float32 upload and adds it back in float64, so float32 rounding is relative to the
+        mesh's size, not to its distance from the origin.
+        """
+        lo, hi = self.bounds
+        return 0.5 * (lo + hi)
+
+    def centred(self) -> tuple[Mesh, np.ndarray]:
+        """``(mesh, centre)``: a copy moved by ``−centre`` (in float64) and the :attr:`centre`."""
+        centre = self.centre
+        return self.with_points(self._points - centre), centre
+
+    @property
     def diagonal(self) -> float:
         """Length of the bounding-box diagonal (the mesh's size, in metres)."""
         lo, hi = self.bounds

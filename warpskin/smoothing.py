@@ -541,5 +541,29 @@ def smooth_points(
 
 
 def smooth_mesh(mesh: Mesh, **kwargs) -> Mesh:
-    """A new mesh with the points of :func:`smooth_points` (same faces and vertex order)."""
-    return mesh.with_points(smooth_points(mesh, **kwargs).astype(np.float64))
+    """A new mesh with the points of :func:`smooth_points` (same faces and vertex order).
+
+    The work is done relative to the mesh's :attr:`~warpskin.mesh.Mesh.centre` (subtracted in
+    float64 before the float32 upload, added back in float64), so a mesh far from the origin
+    keeps float32 precision relative to its size: zero iterations return the points to within
+    float32 of the mesh's size.
+
+    Raises:
+        SmoothingError: As :func:`smooth_points`, and when the result is not finite (the
+            smoothing diverged: an explicit λ outside its stable range); the message names the
+            first non-finite vertex and the settings.
+    """
+    local, centre = mesh.centred()
+    if kwargs.get("points") is not None:
+        kwargs["points"] = np.asarray(kwargs["points"], dtype=np.float64) - centre
+    points = smooth_points(local, **kwargs).astype(np.float64)
+    finite = np.isfinite(points).all(axis=1)
+    if not finite.all():
+        lam = evaluate(kwargs.get("lam", 0.5), kwargs.get("t", 0.0))
+        raise SmoothingError(
+            f"smoothing diverged: the result has non-finite coordinates (vertex "
+            f"{int(np.argmin(finite))}) after {kwargs.get('iterations', 1)} iteration(s) of "
+            f"{kwargs.get('method', 'uniform')} smoothing with λ {lam}; use a stable λ "
+            "(0..1 for uniform/cotan) or the implicit method"
+        )
+    return mesh.with_points(points + centre)

@@ -34,8 +34,10 @@ def run(args: argparse.Namespace) -> int:
 
     device = resolve_device(args.device)
     mesh = load_mesh(args.input)
-    moved = NormalOffset(args.distance, weighting=args.weighting).deform(mesh, device=device)
-    save_mesh(mesh.with_points(moved.astype(np.float64)), args.output)
+    # relative to the centre (float64), so float32 rounds to the mesh's size, not its position
+    local, centre = mesh.centred()
+    moved = NormalOffset(args.distance, weighting=args.weighting).deform(local, device=device)
+    save_mesh(mesh.with_points(moved.astype(np.float64) + centre), args.output)
     print(f"{args.output}: offset {args.distance:g} along {args.weighting}-weighted normals, "
           f"{mesh.vertex_count} vertices")
     return 0

@@ -3,10 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import warnings
 
+from ..errors import StabilityWarning
 from ._common import resolve_device
 
 ORDER = 40
+
+#: A smoothed mesh more than this many times the input's size (bounding-box diagonal) is
+#: reported as diverged: smoothing shrinks a mesh (Taubin's inflating step by a few percent).
+DIVERGED_GROWTH = 2.0
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -44,8 +50,16 @@ def run(args: argparse.Namespace) -> int:
     mesh = load_mesh(args.input)
     smoothed = smooth_mesh(mesh, method=args.method, lam=args.lam, iterations=args.iterations,
                            mu=args.mu, weights=args.weights, device=device)
+    growth = smoothed.diagonal / mesh.diagonal if mesh.diagonal > 0 else 1.0
+    diverged = not growth <= DIVERGED_GROWTH
+    if diverged:  # smoothing shrinks: a result this much larger is an unstable λ's blow-up
+        warnings.warn(f"smoothing diverged: the result is {growth:.3g} times the size of "
+                      f"{args.input} (λ {args.lam:g} outside the stable range?); written as "
+                      "computed", StabilityWarning, stacklevel=1)
     save_mesh(smoothed, args.output)
-    if mesh.topology.is_closed:
+    if diverged:
+        change = f" (diverged: {growth:.3g} times the input's size; no volume change reported)"
+    elif mesh.topology.is_closed:
         before, after = enclosed_volume(mesh), enclosed_volume(smoothed)
         change = f" (volume {100 * (after / before - 1):+.2f} %)" if before else ""
     else:  # the "enclosed" volume of an open mesh depends on the origin: not reported

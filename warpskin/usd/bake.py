@@ -29,12 +29,20 @@ import warp as wp
 
 from ..atomic import atomic_write_path
 from ..errors import OutputError, SceneError
+from ..kernels.finite import find_non_finite_points_kernel
 from ..scene import Evaluator, Model, ObjectState, Scene, SceneObject
 from .helpers import BoneCurvesWriter, SphereHelperWriter, bone_curve_points
 from .points import PointCacheWriter
 from .stage import check_usd_path, create_stage, set_transform
 
-__all__ = ["FORMATS", "BakeResult", "bake_scene", "baked_points", "choose_format"]
+__all__ = [
+    "FORMATS",
+    "BakeResult",
+    "bake_scene",
+    "baked_points",
+    "choose_format",
+    "first_non_finite",
+]
 
 #: The output formats of :func:`bake_scene`.
 FORMATS = ("points", "skel", "both")
@@ -100,6 +108,64 @@ def choose_format(scene: Scene, requested: str | None) -> str:
     return requested
 
 
+#: Runs (threads) of the finiteness reduction: the host reads this many ints per check.
+_FINITE_BLOCKS = 256
+
+
+def first_non_finite(points: wp.array, flags: wp.array | None = None) -> int:
+    """Index of the first point with a NaN or infinite coordinate, or −1 when all are finite.
+
+    A device reduction (``kernels/finite.py``): each of up to :data:`_FINITE_BLOCKS` threads
+    scans a run of points; the host reads one int per run.
+
+    Args:
+        points: ``(V,)`` ``wp.vec3`` points on any device.
+        flags: Optional ``(B,)`` int32 scratch on the same device, ``B = min(256, V)``
+            (allocated when None or of another size).
+    """
+    n = points.shape[0]
+    blocks = min(_FINITE_BLOCKS, max(n, 1))
+    if flags is None or flags.shape[0] != blocks or flags.device != points.device:
+        flags = wp.empty(blocks, dtype=wp.int32, device=points.device)
+    wp.launch(find_non_finite_points_kernel, dim=blocks, inputs=[points, -(-n // blocks)],
+              outputs=[flags], device=points.device)
+    found = flags.numpy()
+    bad = found[found >= 0]
+    return int(bad[0]) if bad.size else -1
+
+
+def _blame(model_object, time) -> tuple[str, int]:
+    """The first step of an object's evaluation at ``time`` giving non-finite points.
+
+    Only called once a frame failed the check: it evaluates the skinning and each deformer
+    again into fresh buffers (allocating) and checks after each.
+    """
+    obj = model_object.object
+    steps = [("skinning", obj.skinning)] if obj.skinning is not None else []
+    steps += [(f"deformer {k} ({getattr(d, 'name', type(d).__name__)})", d)
+              for k, d in enumerate(model_object.stack.deformers)]
+    source = model_object.device_mesh.points
+    for label, deformer in steps:
+        target = wp.empty_like(source)
+        deformer.apply(source, target, time)
+        bad = first_non_finite(target)
+        if bad >= 0:
+            return label, bad
+        source = target
+    return "the evaluation", first_non_finite(source)
+
+
+#: A mesh whose centre is farther from the origin than this many times its size is written
+#: relative to its centre (a double-precision translate on the prim; see PointCacheWriter).
+FAR_FROM_ORIGIN = 100.0
+
+
+def far_origin(mesh) -> np.ndarray | None:
+    """The mesh's centre when it lies far from the origin (:data:`FAR_FROM_ORIGIN`), else None."""
+    centre = mesh.centre
+    return centre if np.abs(centre).max() > FAR_FROM_ORIGIN * mesh.diagonal else None
+
+
 class _ObjectWriter:
     """Everything written for one scene object."""
 
@@ -126,19 +192,21 @@ class _ObjectWriter:
             self.rig = SkelRigWriter(stage, path, obj)
             if fmt == "both":
                 self.baked = PointCacheWriter(stage, path.AppendChild("baked"), obj.mesh,
-                                              invisible=True)
+                                              invisible=True, origin=far_origin(obj.mesh))
         else:
             from pxr import UsdGeom
 
             xform = UsdGeom.Xform.Define(stage, path)
             set_transform(xform, obj.transform)
             self.cache = PointCacheWriter(stage, path.AppendChild("mesh"), obj.mesh,
-                                          display_color=obj.display_color)
+                                          display_color=obj.display_color,
+                                          origin=far_origin(obj.mesh))
         self.helpers_path = path.AppendChild("helpers")
         self.spheres: SphereHelperWriter | None = None
         self.bones: BoneCurvesWriter | None = None
         self.stage = stage
         self._staging: dict[int, wp.array] = {}
+        self._flags: wp.array | None = None
 
     def _host(self, array: wp.array, slot: int) -> np.ndarray:
         """A host view of a device array: zero-copy on the CPU, else a reused pinned buffer."""
@@ -151,6 +219,20 @@ class _ObjectWriter:
         wp.copy(staging, array)
         wp.synchronize_device(array.device)
         return staging.numpy()
+
+    def _check_finite(self, frame: int, buffers: ObjectState, model_object, time) -> None:
+        """Raise :class:`SceneError` naming the frame and the step when points are not finite."""
+        if self._flags is None:
+            self._flags = wp.empty(min(_FINITE_BLOCKS, max(buffers.points.shape[0], 1)),
+                                   dtype=wp.int32, device=buffers.points.device)
+        if first_non_finite(buffers.points, self._flags) >= 0:
+            label, vertex = _blame(model_object, time)
+            raise SceneError(f"frame {frame}: object {self.object.name!r}: {label} produced "
+                             f"non-finite points (vertex {vertex}); nothing was written")
+        if first_non_finite(buffers.normals, self._flags) >= 0:
+            raise SceneError(f"frame {frame}: object {self.object.name!r}: non-finite vertex "
+                             "normals (points too large for float32 products?); nothing was "
+                             "written")
 
     def _helpers_root(self):
         from pxr import UsdGeom
@@ -165,6 +247,7 @@ class _ObjectWriter:
                     evaluated: bool = True) -> None:
         needs_points = self.cache is not None or self.baked is not None
         if needs_points:
+            self._check_finite(frame, buffers, model_object, time)
             points = self._host(buffers.points, 0)
             normals = self._host(buffers.normals, 1)
             for writer in (self.cache, self.baked):
@@ -225,7 +308,9 @@ def bake_scene(
 
     Raises:
         OutputError: If the output cannot be written.
-        SceneError: For an unknown format or an empty scene.
+        SceneError: For an unknown format or an empty scene; or when a frame's points (or
+            normals) are not finite: the message names the frame, the object and the step
+            that produced them, and no file is written.
     """
     start = _time.perf_counter()
     path = check_usd_path(path)
