@@ -292,6 +292,7 @@ def bake_scene(
     format: str | None = None,  # noqa: A002 - the CLI's name
     progress: Callable[[int, int], None] | None = None,
     model: Model | None = None,
+    frame_range: tuple[int, int] | None = None,
 ) -> BakeResult:
     """Evaluate every frame of ``scene`` and write it to ``path`` (.usda or .usdc).
 
@@ -302,19 +303,23 @@ def bake_scene(
         format: ``"points"``, ``"skel"``, ``"both"`` or None for :func:`choose_format`.
         progress: Called as ``progress(frames_done, frame_count)`` after each frame.
         model: An already finalized model of ``scene`` on ``device`` (skips binding).
+        frame_range: ``(start, stop)``: bake only frames ``start .. stop − 1`` of the scene's
+            timeline, at their absolute time codes (the stage's start and end time codes are
+            ``start`` and ``stop − 1``); a chunk of a longer take. None: every frame.
 
     Returns:
         A :class:`BakeResult`.
 
     Raises:
         OutputError: If the output cannot be written.
-        SceneError: For an unknown format or an empty scene; or when a frame's points (or
-            normals) are not finite: the message names the frame, the object and the step
-            that produced them, and no file is written.
+        SceneError: For an unknown format, an empty scene or a frame range outside the
+            timeline; or when a frame's points (or normals) are not finite: the message names
+            the frame, the object and the step that produced them, and no file is written.
     """
     start = _time.perf_counter()
     path = check_usd_path(path)
     fmt = choose_format(scene, format)
+    frames = _frame_range(scene, frame_range)
     model = model if model is not None else scene.finalize(device)
     state = model.state()
     evaluator = Evaluator(model)
@@ -324,13 +329,14 @@ def bake_scene(
     result = BakeResult(
         path=path,
         format=fmt,
-        frames=timeline.frame_count,
+        frames=len(frames),
         vertices=scene.vertex_count,
         device=str(model.device),
         setup_seconds=_time.perf_counter() - start,
     )
     try:
-        _bake_into(scene, path, fmt, model, state, evaluator, result, progress, format is not None)
+        _bake_into(scene, path, fmt, model, state, evaluator, result, progress, format is not None,
+                   frames)
     except OSError as exc:
         raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
     result.file_size = path.stat().st_size
@@ -338,15 +344,30 @@ def bake_scene(
     return result
 
 
-def _bake_into(scene, path, fmt, model, state, evaluator, result, progress, explicit) -> None:
+def _frame_range(scene: Scene, frame_range: tuple[int, int] | None) -> range:
+    """The frames to bake: all of the timeline, or ``frame_range`` checked against it."""
+    count = scene.timeline.frame_count
+    if frame_range is None:
+        return range(count)
+    first, stop = (int(v) for v in frame_range)
+    if not 0 <= first < stop <= count:
+        raise SceneError(
+            f"{scene.name}: frame range {first}..{stop - 1} is outside the timeline's "
+            f"frames 0..{count - 1} (or empty)"
+        )
+    return range(first, stop)
+
+
+def _bake_into(scene, path, fmt, model, state, evaluator, result, progress, explicit,
+               frames) -> None:
     timeline = scene.timeline
     with atomic_write_path(path) as tmp:
         stage, root = create_stage(
             tmp,
             default_prim=scene.name,
             fps=timeline.fps,
-            start=0,
-            end=timeline.frame_count - 1,
+            start=frames.start,
+            end=frames.stop - 1,
             up_axis=scene.up_axis,
             meters_per_unit=scene.meters_per_unit,
         )
@@ -357,7 +378,7 @@ def _bake_into(scene, path, fmt, model, state, evaluator, result, progress, expl
         # A rig alone needs no evaluated points: USD skins it at playback.
         evaluate = any(w.cache is not None or w.baked is not None for w in writers)
         result.evaluated = evaluate
-        for frame_time in timeline:
+        for frame_time in map(timeline.at, frames):
             t0 = _time.perf_counter()
             if evaluate:
                 evaluator.step(state, frame_time)
@@ -369,7 +390,7 @@ def _bake_into(scene, path, fmt, model, state, evaluator, result, progress, expl
             result.evaluate_seconds += t1 - t0
             result.write_seconds += t2 - t1
             if progress is not None:
-                progress(frame_time.frame + 1, timeline.frame_count)
+                progress(frame_time.frame - frames.start + 1, len(frames))
         t3 = _time.perf_counter()
         _save(stage, path)
         result.save_seconds = _time.perf_counter() - t3

@@ -1,0 +1,355 @@
+"""Run a batch on Dask distributed: an embedded LocalCluster or an existing scheduler.
+
+The client plans each job on a worker (the worker builds the scene and reports its frames and
+size), expands it into chunks, submits one task per chunk that is not already done, records
+each finished chunk in the job's resume record, and stitches a job once all its chunks are
+there. Workers bake; the client only assembles. A worker that dies mid-chunk makes Dask run that
+chunk again elsewhere (``distributed.scheduler.allowed-failures`` times); the summary counts it
+as retried. A job whose scene raises is reported with its error; the other jobs go on.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.util
+import logging
+import os
+import shutil
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from ..errors import WarpskinError
+from .jobs import Chunk, Job, default_chunk_frames, expand_chunks
+from .resume import JobRecord, chunk_hash, job_hash
+from .stitch import chunk_folder, chunk_path, flatten_take, remove_stale, stitch_take
+from .tasks import JobPlan, WarpSetup, bake_chunk, plan_job
+
+__all__ = ["BatchSummary", "JobSummary", "open_client", "run_batch"]
+
+
+@dataclass
+class JobSummary:
+    """What happened to one job.
+
+    Attributes:
+        name: Job name.
+        output: Output path.
+        status: ``"done"`` (baked or finished now), ``"skipped"`` (already done: nothing to
+            bake) or ``"failed"``.
+        error: The first error, for a failed job.
+        chunks: Chunks of the job (0 when it failed before planning or was skipped whole).
+        baked: Chunks baked in this run.
+        skipped: Chunks already done from the same inputs.
+        retried: Chunks Dask ran again because a worker died while baking them.
+        failed: Chunks that failed.
+        frames: Frames of the take.
+        seconds: Wall time from submitting the job to its output.
+        files: Files the output reads (chunked jobs).
+    """
+
+    name: str
+    output: str
+    status: str = "pending"
+    error: str | None = None
+    chunks: int = 0
+    baked: int = 0
+    skipped: int = 0
+    retried: int = 0
+    failed: int = 0
+    frames: int = 0
+    seconds: float = 0.0
+    files: list[str] = field(default_factory=list)
+
+
+@dataclass
+class BatchSummary:
+    """A batch run: per-job summaries and totals over chunks."""
+
+    jobs: list[JobSummary]
+    workers: int
+    seconds: float
+    dashboard: str | None = None
+
+    def totals(self) -> dict[str, int]:
+        """Chunks baked, retried, failed, skipped, and jobs done, skipped, failed."""
+        return {
+            "chunks_done": sum(j.baked for j in self.jobs),
+            "chunks_retried": sum(j.retried for j in self.jobs),
+            "chunks_failed": sum(j.failed for j in self.jobs),
+            "chunks_skipped": sum(j.skipped for j in self.jobs),
+            "jobs_done": sum(j.status == "done" for j in self.jobs),
+            "jobs_skipped": sum(j.status == "skipped" for j in self.jobs),
+            "jobs_failed": sum(j.status == "failed" for j in self.jobs),
+        }
+
+    @property
+    def ok(self) -> bool:
+        return not any(j.status == "failed" for j in self.jobs)
+
+    def to_json(self) -> dict:
+        return {"workers": self.workers, "seconds": round(self.seconds, 3),
+                "dashboard": self.dashboard, **self.totals(),
+                "jobs": [asdict(j) for j in self.jobs]}
+
+
+def _warp_cache_path() -> str | None:
+    path = os.environ.get("WARP_CACHE_PATH")
+    if path:
+        return path
+    try:
+        import warp as wp
+
+        return wp.config.kernel_cache_dir
+    except (ImportError, AttributeError):
+        return None
+
+
+@contextlib.contextmanager
+def open_client(*, workers: int | None = None, scheduler: str | None = None) -> Iterator:
+    """A Dask ``Client``: to ``scheduler`` if given, else to an embedded ``LocalCluster``.
+
+    The local cluster has ``workers`` worker processes (default: one per core) of one thread
+    each, sharing this process's Warp kernel cache; each worker splits its CPU launches over
+    ``cores // workers`` threads. On an existing cluster the workers keep their own cache
+    (set ``WARP_CACHE_PATH`` there) and thread settings.
+
+    Raises:
+        WarpskinError: If the scheduler cannot be reached or ``workers`` is below 1.
+    """
+    from distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        try:
+            client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError) as exc:
+            raise WarpskinError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+        try:
+            client.register_plugin(WarpSetup())
+            yield client
+        finally:
+            client.close()
+        return
+    cores = os.cpu_count() or 1
+    count = cores if workers is None else int(workers)
+    if count < 1:
+        raise WarpskinError(f"--workers must be at least 1, got {count}")
+    cache = _warp_cache_path()
+    if cache:
+        os.environ.setdefault("WARP_CACHE_PATH", cache)  # inherited by the spawned workers
+    dashboard = ":0" if importlib.util.find_spec("bokeh") is not None else None
+    cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True,
+                           dashboard_address=dashboard, silence_logs=logging.CRITICAL)
+    try:
+        client = Client(cluster)
+        try:
+            client.register_plugin(WarpSetup(cache, max(1, cores // count)))
+            yield client
+        finally:
+            client.close()
+    finally:
+        cluster.close()
+
+
+def _message(exc: BaseException) -> str:
+    from distributed import KilledWorker
+
+    if isinstance(exc, KilledWorker):
+        return f"workers died while running it too many times ({exc})"
+    if isinstance(exc, WarpskinError):
+        return str(exc)
+    return f"{type(exc).__name__}: {exc}"
+
+
+def _suspicious(keys: list[str], dask_scheduler=None) -> dict[str, int]:
+    """On the scheduler: how many times a worker died while running each task."""
+    tasks = dask_scheduler.tasks
+    return {k: tasks[k].suspicious for k in keys if k in tasks}
+
+
+def _free_bytes(folder: Path) -> int | None:
+    try:
+        return shutil.disk_usage(folder).free
+    except OSError:
+        return None
+
+
+@dataclass
+class _JobRun:
+    job: Job
+    summary: JobSummary
+    digest: str
+    record: JobRecord
+    start: float
+    plan: JobPlan | None = None
+    chunks: list[Chunk] = field(default_factory=list)
+    pending: int = 0
+    files: dict[Chunk, Path] = field(default_factory=dict)
+
+
+def run_batch(
+    jobs: list[Job],
+    client,
+    *,
+    flatten: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+) -> BatchSummary:
+    """Bake ``jobs`` on the Dask ``client``'s workers, resuming from finished chunks.
+
+    Args:
+        jobs: Jobs from :func:`~warpskin.batch.jobs.load_jobs`.
+        client: A ``distributed.Client`` (see :func:`open_client`).
+        flatten: Write each chunked job as one flattened file instead of a value-clip stage.
+        progress: Called as ``progress(chunks_finished, chunks_known)`` as chunks finish.
+
+    Returns:
+        A :class:`BatchSummary`; failed jobs are in it, never raised.
+    """
+    from distributed import as_completed
+
+    start = time.perf_counter()
+    info = client.scheduler_info()
+    workers = max(1, sum(w.get("nthreads", 1) for w in info.get("workers", {}).values()))
+    runs: list[_JobRun] = []
+    tasks: dict[str, tuple[str, _JobRun, Chunk | None]] = {}
+    queue = as_completed()
+    counts = {"finished": 0, "known": 0}
+
+    def report() -> None:
+        if progress is not None:
+            progress(counts["finished"], counts["known"])
+
+    def fail(run: _JobRun, message: str) -> None:
+        if run.summary.status != "failed":
+            run.summary.status = "failed"
+            run.summary.error = message
+
+    for job in jobs:
+        summary = JobSummary(job.name, str(job.output))
+        try:
+            digest = job_hash(job)
+        except (OSError, WarpskinError) as exc:
+            summary.status, summary.error = "failed", f"cannot read its inputs: {exc}"
+            runs.append(_JobRun(job, summary, "", JobRecord(job.output), time.perf_counter()))
+            continue
+        run = _JobRun(job, summary, digest, JobRecord(job.output), time.perf_counter())
+        runs.append(run)
+        if run.record.assembled(digest, flatten):
+            summary.status = "skipped"
+            summary.chunks = summary.skipped = len(run.record.data["chunks"])
+            summary.frames = int(run.record.data["assembled"].get("frames", 0))
+            continue
+        future = client.submit(plan_job, job, digest, key=f"plan-{job.index}-{digest[:12]}",
+                               pure=False)
+        tasks[future.key] = ("plan", run, None)
+        queue.add(future)
+
+    for future in queue:
+        kind, run, chunk = tasks.pop(future.key)
+        if kind == "plan":
+            if future.status != "finished":
+                fail(run, _message(future.exception()))
+                continue
+            _submit_chunks(client, run, future.result(), workers, tasks, queue, counts, fail)
+        else:
+            run.pending -= 1
+            counts["finished"] += 1
+            retried = client.run_on_scheduler(_suspicious, [future.key]).get(future.key, 0)
+            if retried:
+                run.summary.retried += 1
+            if future.status != "finished":
+                run.summary.failed += 1
+                fail(run, f"frames {chunk.label}: {_message(future.exception())}")
+            else:
+                run.summary.baked += 1
+                path = Path(future.result().path)
+                run.files[chunk] = path
+                run.record.mark_chunk(chunk, chunk_hash(run.digest, chunk), path)
+        report()
+        if run.plan is not None and run.pending == 0 and run.summary.status == "pending":
+            _assemble(run, flatten, fail)
+    dashboard = client.dashboard_link if _has_dashboard(client) else None
+    return BatchSummary([r.summary for r in runs], workers, time.perf_counter() - start,
+                        dashboard)
+
+
+def _has_dashboard(client) -> bool:
+    return importlib.util.find_spec("bokeh") is not None and bool(
+        client.scheduler_info().get("services", {}).get("dashboard"))
+
+
+def _submit_chunks(client, run: _JobRun, plan: JobPlan, workers, tasks, queue, counts,
+                   fail) -> None:
+    job = run.job
+    run.plan = plan
+    run.summary.frames = plan.last - plan.first + 1
+    frames = run.summary.frames
+    size = plan.bytes_per_frame * frames
+    free = _free_bytes(job.output.parent if job.output.parent.is_dir() else Path("."))
+    if free is not None and size > free:
+        from ..cli.bake import _size
+
+        fail(run, f"needs about {_size(size)} for {frames} frames but {job.output.parent} has "
+                  f"{_size(free)} free")
+        return
+    per_chunk = job.chunk_frames or default_chunk_frames(frames, plan.bytes_per_frame, workers)
+    run.chunks = expand_chunks(plan.first, plan.last, per_chunk)
+    run.summary.chunks = len(run.chunks)
+    single = len(run.chunks) == 1
+    try:
+        job.output.parent.mkdir(parents=True, exist_ok=True)
+        if not single:
+            chunk_folder(job.output).mkdir(exist_ok=True)
+    except OSError as exc:
+        fail(run, f"cannot create the output folder: {exc}")
+        return
+    counts["known"] += len(run.chunks)
+    for chunk in run.chunks:
+        digest = chunk_hash(run.digest, chunk)
+        if run.record.chunk_done(chunk, digest):
+            run.summary.skipped += 1
+            run.files[chunk] = run.record.chunk_file(chunk)
+            counts["finished"] += 1
+            continue
+        path = job.output if single else chunk_path(job.output, chunk, digest)
+        future = client.submit(bake_chunk, job, run.digest, chunk, str(path),
+                               key=f"bake-{job.index}-{chunk.label}-{digest[:12]}", pure=False)
+        tasks[future.key] = ("chunk", run, chunk)
+        queue.add(future)
+        run.pending += 1
+
+
+def _assemble(run: _JobRun, flatten: bool, fail) -> None:
+    job, plan = run.job, run.plan
+    try:
+        if len(run.chunks) == 1:
+            files: list[Path] = []
+        else:
+            ordered = [(c, run.files[c]) for c in run.chunks]
+            folder = chunk_folder(job.output)
+            if flatten:
+                take = folder / f"{job.output.stem}.take.{run.digest[:12]}.usda"
+                files = stitch_take(take, ordered, digest=run.digest, scene_name=plan.scene_name,
+                                    fps=plan.fps, first=plan.first, last=plan.last,
+                                    folder=folder, stem=job.output.stem)
+                flatten_take(job.output, take)
+                keep = [take, *files]
+            else:
+                files = stitch_take(job.output, ordered, digest=run.digest,
+                                    scene_name=plan.scene_name, fps=plan.fps, first=plan.first,
+                                    last=plan.last)
+                keep = files
+            remove_stale(job.output, keep)
+            if flatten:
+                files = []
+        recorded = run.record.data["chunks"]  # forget chunks of an earlier chunking
+        run.record.data["chunks"] = {c.label: recorded[c.label] for c in run.chunks
+                                     if c.label in recorded}
+        run.record.mark_assembled(run.digest, flatten, files, run.summary.frames)
+    except Exception as exc:  # noqa: BLE001 - one job's failure must not stop the batch
+        fail(run, f"stitching: {_message(exc)}")
+        return
+    run.summary.status = "done"
+    run.summary.files = [str(f) for f in files]
+    run.summary.seconds = time.perf_counter() - run.start

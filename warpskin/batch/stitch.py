@@ -1,0 +1,168 @@
+"""Stitch a job's chunk files into one take: a value-clip manifest stage, or one flat file.
+
+Layout of a chunked job writing ``out/walk.usda``::
+
+    out/walk.usda                          the stage to open: metadata, sublayers the topology,
+                                           value clips (clip set "default") on the root prim
+    out/walk.chunks/walk.topology.<h>.usda every time-independent opinion of the chunks
+                                           (mesh topology, rest points, rig, helpers)
+    out/walk.chunks/walk.manifest.<h>.usda the clip manifest: which attributes the clips serve
+    out/walk.chunks/walk.<first>-<last>.<h>.usdc   one chunk: frames first .. last (+ the next
+                                           chunk's first frame, for interpolation) at their own
+                                           time codes
+
+The clips' ``times`` map stage time to the same clip time (identity), ``active`` switches to
+chunk ``i`` at its first frame. ``<h>`` is a prefix of the chunk's (or job's) input hash, so a
+re-bake from changed inputs writes new files and the old take stays readable until the new
+manifest replaces it. Every file is written through :func:`~warpskin.atomic.atomic_write_path`.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from ..atomic import atomic_write_path
+from ..errors import OutputError
+from .jobs import Chunk
+
+__all__ = ["CLIP_SET", "chunk_folder", "chunk_path", "flatten_take", "stitch_take",
+           "remove_stale"]
+
+#: Name of the clip set the manifest authors.
+CLIP_SET = "default"
+_HASH = 12
+
+
+def chunk_folder(output: Path) -> Path:
+    """The folder holding the chunks of the job writing ``output``."""
+    return output.parent / f"{output.stem}.chunks"
+
+
+def chunk_path(output: Path, chunk: Chunk, digest: str) -> Path:
+    """The chunk file of ``chunk`` (always binary .usdc: compact and fast to write)."""
+    return chunk_folder(output) / f"{output.stem}.{chunk.first:06d}-{chunk.last:06d}." \
+        f"{digest[:_HASH]}.usdc"
+
+
+def _relative(path: Path, start: Path) -> str:
+    return "./" + os.path.relpath(path, start).replace(os.sep, "/")
+
+
+def _export(layer, path: Path) -> None:
+    with atomic_write_path(path) as tmp:
+        if not layer.Export(str(tmp)):
+            raise OutputError(f"{path}: USD could not write the file")
+
+
+def stitch_take(
+    output: Path,
+    chunk_files: list[tuple[Chunk, Path]],
+    *,
+    digest: str,
+    scene_name: str,
+    fps: float,
+    first: int,
+    last: int,
+    folder: Path | None = None,
+    stem: str | None = None,
+) -> list[Path]:
+    """Write the topology layer, the clip manifest and the stage ``output`` over the chunks.
+
+    Args:
+        output: The stage to write (.usda, .usdc or .usd).
+        chunk_files: ``(chunk, file)`` in frame order.
+        digest: The job's input hash (names the topology and manifest layers).
+        scene_name: The default prim (the root prim of every chunk).
+        fps: Frames (time codes) per second.
+        first: First frame of the take.
+        last: Last frame of the take.
+        folder: Where the topology and manifest layers go (default: the chunk folder).
+        stem: Their name's start (default: ``output``'s stem).
+
+    Returns:
+        The files ``output`` reads (topology, manifest, chunks).
+
+    Raises:
+        OutputError: If a file cannot be written.
+    """
+    from pxr import Sdf, Usd, UsdGeom, UsdUtils
+
+    folder = folder if folder is not None else chunk_folder(output)
+    stem = stem if stem is not None else output.stem
+    tag = digest[:_HASH]
+    topology_path = folder / f"{stem}.topology.{tag}.usda"
+    manifest_path = folder / f"{stem}.manifest.{tag}.usda"
+    files = [str(path) for _, path in chunk_files]
+    root = Sdf.Path.absoluteRootPath.AppendChild(scene_name)
+
+    with atomic_write_path(topology_path) as tmp:
+        topology = Sdf.Layer.CreateNew(str(tmp))
+        if topology is None or not UsdUtils.StitchClipsTopology(topology, files):
+            raise OutputError(f"{topology_path}: USD could not gather the chunks' topology")
+        del topology
+    clip_layers = [Sdf.Layer.FindOrOpen(f) for f in files]
+    manifest = Usd.ClipsAPI.GenerateClipManifestFromLayers(clip_layers, root)
+    _export(manifest, manifest_path)
+
+    first_chunk = Sdf.Layer.FindOrOpen(files[0])
+    with atomic_write_path(output) as tmp:
+        # The stage is created beside the output, so its relative asset paths resolve alike.
+        stage = Usd.Stage.CreateNew(str(tmp))
+        stage.GetRootLayer().subLayerPaths.append(_relative(topology_path, output.parent))
+        up = first_chunk.pseudoRoot.GetInfo("upAxis") if first_chunk.pseudoRoot.HasInfo(
+            "upAxis") else "Y"
+        UsdGeom.SetStageUpAxis(stage, up)
+        meters = first_chunk.pseudoRoot.GetInfo("metersPerUnit") if \
+            first_chunk.pseudoRoot.HasInfo("metersPerUnit") else 1.0
+        UsdGeom.SetStageMetersPerUnit(stage, meters)
+        stage.SetTimeCodesPerSecond(fps)
+        stage.SetFramesPerSecond(fps)
+        stage.SetStartTimeCode(first)
+        stage.SetEndTimeCode(last)
+        prim = stage.OverridePrim(root)
+        stage.SetDefaultPrim(prim)
+        clips = Usd.ClipsAPI(prim)
+        clips.SetClipSets(Sdf.StringListOp.CreateExplicit([CLIP_SET]))
+        clips.SetClipPrimPath(str(root), CLIP_SET)
+        clips.SetClipAssetPaths([_relative(p, output.parent) for _, p in chunk_files], CLIP_SET)
+        clips.SetClipManifestAssetPath(_relative(manifest_path, output.parent), CLIP_SET)
+        clips.SetClipActive([(c.first, i) for i, (c, _) in enumerate(chunk_files)], CLIP_SET)
+        times = []
+        for chunk, _ in chunk_files:
+            times += [(chunk.first, chunk.first), (chunk.stop - 1, chunk.stop - 1)]
+        clips.SetClipTimes(times, CLIP_SET)
+        if not stage.GetRootLayer().Save():
+            raise OutputError(f"{output}: USD could not write the file")
+        del stage
+    return [topology_path, manifest_path, *(p for _, p in chunk_files)]
+
+
+def flatten_take(output: Path, stage_path: Path) -> None:
+    """Write the stage at ``stage_path`` (a stitched take) flattened into one file ``output``."""
+    from pxr import Usd
+
+    stage = Usd.Stage.Open(str(stage_path))
+    if stage is None:
+        raise OutputError(f"{stage_path}: USD cannot open the stitched take")
+    _export(stage.Flatten(), output)
+
+
+def remove_stale(output: Path, keep: list[Path]) -> list[Path]:
+    """Delete files in ``output``'s chunk folder that ``keep`` does not list.
+
+    Those are chunks of earlier inputs and temporary files a killed worker left. Returns what
+    was removed.
+    """
+    folder = chunk_folder(output)
+    keep_set = {p.resolve() for p in keep}
+    removed = []
+    if not folder.is_dir():
+        return removed
+    for path in folder.iterdir():
+        if path.is_file() and path.resolve() not in keep_set and (
+                path.name.startswith(f"{output.stem}.") or path.name.startswith(
+                    f".{output.stem}.")):
+            path.unlink(missing_ok=True)
+            removed.append(path)
+    return removed

@@ -1,0 +1,225 @@
+"""What runs on the Dask workers: set up Warp, plan a job, bake a chunk with the usual writers.
+
+Workers keep the last scenes they built (and their finalized models) so that the chunks of one
+job that land on the same worker bind the mesh once.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections import OrderedDict
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from distributed import WorkerPlugin
+
+from ..errors import WarpskinError
+from .jobs import Chunk, Job
+
+__all__ = ["ChunkResult", "JobPlan", "WarpSetup", "bake_chunk", "bake_bytes_per_frame",
+           "plan_job"]
+
+#: Bytes one vertex adds to a frame of a point cache (points + normals, 3 float32 each) in a
+#: binary file, and in a text one (about 13 characters a number); measured on the pig.
+POINT_BYTES = {"usdc": 25, "usda": 82}
+#: Bytes one joint adds to a frame of a UsdSkel animation (translation float3, rotation quatf,
+#: scale half3), binary and text.
+JOINT_BYTES = {"usdc": 34, "usda": 120}
+
+
+def bake_bytes_per_frame(scene, fmt: str, suffix: str) -> int:
+    """Estimated bytes one frame of ``scene`` adds to a file of ``suffix`` in format ``fmt``."""
+    kind = "usda" if suffix.lower() == ".usda" else "usdc"
+    total = 0
+    for obj in scene.objects:
+        rig = fmt in ("skel", "both") and obj.skinning is not None and obj.skin_only
+        if not rig or fmt == "both":
+            total += POINT_BYTES[kind] * obj.mesh.vertex_count
+        if rig:
+            skeleton = getattr(obj.skinning, "skeleton", None)
+            joints = getattr(skeleton, "joint_count", 0) or 0
+            total += JOINT_BYTES[kind] * joints
+    return max(total, 1)
+
+
+class WarpSetup(WorkerPlugin):
+    """Dask worker plugin: Warp's kernel cache, quiet log level, CPU device, CPU threads.
+
+    Args:
+        cache_path: Warp kernel cache folder shared by the workers (None: Warp's default or
+            ``WARP_CACHE_PATH``).
+        cpu_threads: Threads a large CPU launch is split over in each worker (None: keep).
+    """
+
+    name = "warpskin-warp-setup"
+
+    def __init__(self, cache_path: str | None = None, cpu_threads: int | None = None):
+        self.cache_path = cache_path
+        self.cpu_threads = cpu_threads
+
+    def setup(self, worker=None) -> None:
+        if self.cache_path:
+            os.environ["WARP_CACHE_PATH"] = self.cache_path
+        import warp as wp
+
+        if self.cache_path:
+            wp.config.kernel_cache_dir = self.cache_path
+        wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
+        wp.config.quiet = True
+        from ..cli import _init_warp_without_driver_notice
+
+        _init_warp_without_driver_notice()
+        wp.set_device("cpu")
+        if self.cpu_threads:
+            from ..launch import set_cpu_thread_count
+
+            set_cpu_thread_count(self.cpu_threads)
+
+
+@dataclass(frozen=True)
+class JobPlan:
+    """What a worker learned by building a job's scene.
+
+    Attributes:
+        frame_count: Timeline length.
+        fps: Frames per second.
+        first: First frame to bake.
+        last: Last frame to bake (inclusive).
+        format: The format the job bakes.
+        vertices: Vertices over all objects.
+        bytes_per_frame: Estimated bytes of one frame in a chunk file (.usdc).
+        scene_name: The scene's name (the stage's default prim).
+    """
+
+    frame_count: int
+    fps: float
+    first: int
+    last: int
+    format: str
+    vertices: int
+    bytes_per_frame: int
+    scene_name: str
+
+
+@dataclass(frozen=True)
+class ChunkResult:
+    """A baked chunk: its file and where and how fast it was made."""
+
+    path: str
+    frames: int
+    seconds: float
+    setup_seconds: float
+    worker_pid: int
+    notes: tuple[str, ...] = ()
+
+
+_scenes: OrderedDict[str, Any] = OrderedDict()
+_models: OrderedDict[tuple[str, str], Any] = OrderedDict()
+_KEEP = 2
+
+
+def build_job_scene(job: Job):
+    """The job's :class:`~warpskin.scene.Scene` (its timeline set from the job).
+
+    Raises:
+        WarpskinError: If the scene or rig cannot be built as the job asks.
+    """
+    from ..scenes import load_scene, scene_options
+    from ..timeline import Timeline
+
+    if job.kind == "rig":
+        from ..character import load_character
+
+        return load_character(job.scene).scene(
+            job.clip, fps=job.fps, frames=job.frames, method=job.method or "lbs",
+            weights=job.weights,
+        )
+    options = dict(job.options)
+    if job.method is not None:
+        if "method" not in scene_options(job.scene):
+            raise WarpskinError(f"scene {job.scene!r} has no skinning method option; drop method")
+        options["method"] = job.method
+    scene = load_scene(job.scene, **options)
+    if job.frames is not None or job.fps is not None:
+        scene.timeline = Timeline(
+            job.frames if job.frames is not None else scene.timeline.frame_count,
+            job.fps if job.fps is not None else scene.timeline.fps,
+        )
+    return scene
+
+
+def _cached_scene(job: Job, key: str):
+    scene = _scenes.get(key)
+    if scene is None:
+        scene = build_job_scene(job)
+        _scenes[key] = scene
+        while len(_scenes) > _KEEP:
+            _scenes.popitem(last=False)
+    _scenes.move_to_end(key)
+    return scene
+
+
+def plan_job(job: Job, key: str) -> JobPlan:
+    """Build ``job``'s scene on a worker and report its size and frames.
+
+    Args:
+        job: The job.
+        key: The job's input hash (the worker's scene cache key).
+
+    Raises:
+        WarpskinError: If the scene cannot be built, or the job's range is outside its timeline.
+    """
+    from ..usd.bake import choose_format
+
+    scene = _cached_scene(job, key)
+    count = scene.timeline.frame_count
+    last = job.last if job.last is not None else count - 1
+    if not job.first <= last < count:
+        raise WarpskinError(
+            f"range [{job.first}, {last}] is outside the timeline's frames 0..{count - 1}")
+    fmt = choose_format(scene, job.format)
+    return JobPlan(
+        frame_count=count,
+        fps=float(scene.timeline.fps),
+        first=job.first,
+        last=last,
+        format=fmt,
+        vertices=scene.vertex_count,
+        bytes_per_frame=bake_bytes_per_frame(scene, fmt, ".usdc"),
+        scene_name=scene.name,
+    )
+
+
+def bake_chunk(job: Job, key: str, chunk: Chunk, path: str) -> ChunkResult:
+    """Bake frames ``chunk.first .. chunk.stop − 1`` of ``job`` into ``path`` (atomically).
+
+    Raises:
+        WarpskinError: If the scene cannot be built or the file cannot be written.
+    """
+    from ..usd.bake import bake_scene
+
+    start = time.perf_counter()
+    scene = _cached_scene(job, key)
+    model_key = (key, job.device)
+    model = _models.get(model_key)
+    if model is None:
+        from ..cli._common import resolve_device
+
+        model = scene.finalize(resolve_device(job.device))
+        _models[model_key] = model
+        while len(_models) > _KEEP:
+            _models.popitem(last=False)
+    _models.move_to_end(model_key)
+    setup = time.perf_counter() - start
+    result = bake_scene(scene, Path(path), device=model.device, format=job.format, model=model,
+                        frame_range=(chunk.first, chunk.stop))
+    return ChunkResult(
+        path=str(result.path),
+        frames=result.frames,
+        seconds=time.perf_counter() - start,
+        setup_seconds=setup + result.setup_seconds,
+        worker_pid=os.getpid(),
+        notes=tuple(result.notes),
+    )
