@@ -400,9 +400,14 @@ def test_scales_are_sampled_as_the_half_floats_usd_stores(skel):
         SkeletonAnimation(rest, {"root": JointTrack(matrix=lambda t: ((0, 0, 0), quat_z(0), 1.3))}),
     ):
         _, _, scales = anim.sample_trs(0.5)
-        np.testing.assert_array_equal(scales, half)  # the animated root and the rest arm
+        np.testing.assert_array_equal(scales[0], half)  # the animated root
+        # the rest arm's constant uniform 1.3 is exact: the rig writer folds it (fixed_scales)
+        np.testing.assert_array_equal(scales[1], 1.3)
+        np.testing.assert_array_equal(anim.fixed_scales()[1], 1.3)
+        assert np.isnan(anim.fixed_scales()[0]).all()
         local = anim.sample_local(0.5)
-        np.testing.assert_allclose(local[:, :3, :3], [np.eye(3) * half] * 2, atol=1e-15)
+        np.testing.assert_allclose(local[0, :3, :3], np.eye(3) * half, atol=1e-15)
+        np.testing.assert_allclose(local[1, :3, :3], np.eye(3) * 1.3, atol=1e-15)
         np.testing.assert_array_equal(local[1, :3, 3], [1, 0, 0])
 
 

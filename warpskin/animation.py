@@ -20,13 +20,17 @@ once and composes all matrices at once. Only Python-function components are call
 joint. Changing :attr:`SkeletonAnimation.tracks` after construction is picked up at the next
 sample.
 
-Every sampled scale (also a rest joint's, and a procedural track's) is rounded through float16
-(:func:`half_scales`) before it is used, because a UsdSkel ``SkelAnimation`` stores scales as
-``half3[]``: the points warpskin skins then equal what USD plays from the exported rig (a
-scale of 1.3 is 1.2998046875 in both). A procedural ``(4, 4)`` matrix must be shear-free
-(:func:`warpskin.skeleton.matrix_shear` at most :data:`~warpskin.skeleton.SHEAR_TOLERANCE`):
-it is decomposed into translation, rotation and scale like UsdSkel stores it, and a sheared
-one raises :class:`~warpskin.errors.SkeletonError` at sample time.
+A UsdSkel ``SkelAnimation`` stores scales as ``half3[]``. A joint whose scale never changes
+and has one magnitude on its three axes (``1.4547``, a mirror ``(-1, 1, 1)``, both together:
+:meth:`SkeletonAnimation.fixed_scales`) is sampled exactly: the rig writer folds that scale
+into the written translations and bind transforms (``warpskin.usd.skel``), so USD plays it to
+float precision. Every other sampled scale (animated, non-uniform, or a procedural track's) is
+rounded through float16 (:func:`half_scales`) before it is used: the points warpskin skins then
+equal what USD plays from the exported rig (a scale of 1.3 is 1.2998046875 in both). A
+procedural ``(4, 4)`` matrix must be shear-free (:func:`warpskin.skeleton.matrix_shear` at
+most :data:`~warpskin.skeleton.SHEAR_TOLERANCE`): it is decomposed into translation, rotation
+and scale like UsdSkel stores it, and a sheared one raises
+:class:`~warpskin.errors.SkeletonError` at sample time.
 """
 
 from __future__ import annotations
@@ -186,6 +190,10 @@ def _trs_from_value(
             f"(translation, rotation, scale) tuple, got shape {m.shape}"
         )
     return m
+
+
+#: Relative difference under which a scale's three magnitudes count as one (uniform scale).
+UNIFORM_SCALE_TOLERANCE = 1e-12
 
 
 def half_scales(scales: np.ndarray) -> np.ndarray:
@@ -411,12 +419,31 @@ class _TrackSampler:
         self._matrices = np.empty((len(self.rows), 4, 4))
         self._rotation = np.empty_like(self.rotation.values)
         self._scale = np.empty_like(self.scale.values)
-        # rest joints: their rest matrix, recomposed where USD's half scale differs
+        self._find_fixed_scales()
+        # rounded rest joints: their rest matrix, recomposed where USD's half scale differs
+        rounded = set(self.round_rows.tolist())
         self._rest_half = [
             (j, transforms.trs_matrix(rest_t[j], rest_r[j], half_scales(rest_s[j])))
             for j in self.rest_set
-            if not np.array_equal(half_scales(rest_s[j]), rest_s[j])
+            if j in rounded and not np.array_equal(half_scales(rest_s[j]), rest_s[j])
         ]
+
+    def _find_fixed_scales(self) -> None:
+        """Set :attr:`fixed_scales` (NaN rows: not fixed) and :attr:`round_rows`."""
+        fixed = np.array(self.scale.values)  # constants: the rest scale or a track's constant
+        varying = {row for row, _ in self.scale.calls} | set(self.matrix_rows)
+        for row, _, values in self.scale._lerp:
+            if (values == values[0]).all():  # keys that all hold one value (exporters do that)
+                fixed[row] = values[0]
+            else:
+                varying.add(row)
+        size = np.abs(fixed)
+        uniform = np.abs(size - size[:, :1]) <= UNIFORM_SCALE_TOLERANCE * size[:, :1]
+        exact = uniform.all(axis=1) & (size[:, 0] > 0)
+        exact[sorted(varying)] = False
+        fixed[~exact] = np.nan
+        self.fixed_scales = fixed
+        self.round_rows = np.flatnonzero(~exact)
 
     def _check(self, time: float) -> None:
         t = self.translation.values[self.rows]
@@ -439,7 +466,8 @@ class _TrackSampler:
         """
         t = self.translation.sample(time)
         s = self._scale
-        s[...] = half_scales(self.scale.sample(time))  # what UsdSkel stores and plays
+        s[...] = self.scale.sample(time)
+        s[self.round_rows] = half_scales(s[self.round_rows])  # what UsdSkel stores and plays
         r = self._rotation
         r[...] = self.rotation.sample(time)  # constant rows are kept unchanged in the channel
         if len(self.axis_rows):
@@ -582,14 +610,27 @@ class SkeletonAnimation:
         self._sampler().sample_local(self.time_value(time), out, self.skeleton.rest_local)
         return out
 
+    def fixed_scales(self) -> np.ndarray:
+        """Scales sampled exactly: constant in time, one magnitude on the three axes.
+
+        The UsdSkel rig writer folds them into translations and bind transforms instead of
+        storing them as ``half3`` (see the module docstring); every other scale is sampled
+        rounded through float16.
+
+        Returns:
+            ``(J, 3)`` float64: the joint's constant scale, or a row of NaN where the scale is
+            animated, non-uniform or procedural (sampled through :func:`half_scales`).
+        """
+        return self._sampler().fixed_scales.copy()
+
     def sample_trs(self, time: FrameTime | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Local transforms at ``time`` as UsdSkel needs them.
 
         Returns:
             ``(translations (J, 3), rotations (J, 4) unit quaternions (x, y, z, w),
             scales (J, 3))`` float64 (new arrays). Scales are rounded through float16
-            (:func:`half_scales`), as UsdSkel stores them. A procedural ``(4, 4)`` is
-            decomposed (SkeletonError if it is sheared).
+            (:func:`half_scales`), as UsdSkel stores them, except :meth:`fixed_scales`. A
+            procedural ``(4, 4)`` is decomposed (SkeletonError if it is sheared).
         """
         sampler = self._sampler()
         value = self.time_value(time)

@@ -8,8 +8,16 @@ What is written (all under the object's ``SkelRoot``, which carries its placemen
 * ``animation`` (``UsdSkel.Animation``): ``translations``, ``rotations`` and ``scales`` of every
   joint time-sampled at every frame (a missing ``scales`` makes UsdSkel fall back to the rest
   pose, so all three are always written). ``scales`` is ``half3[]`` in the schema: warpskin
-  samples every scale already rounded through float16
-  (:func:`warpskin.animation.half_scales`), so the written value is exactly the one skinned;
+  samples animated and non-uniform scales already rounded through float16
+  (:func:`warpskin.animation.half_scales`), so the written value is exactly the one skinned.
+  A constant uniform scale that float16 cannot hold (``1.4547``, its reciprocal, with or
+  without mirrored axes: :meth:`~warpskin.animation.SkeletonAnimation.fixed_scales`) is
+  sampled exactly and *folded* (:func:`scale_folds`): joint ``j`` gets a uniform factor ``E_j``
+  (its scale over the float16 written, times its parent's factor), the skeleton is written
+  with world transforms ``W_j · E_j⁻¹``: translations ``E_parent · t``, scales
+  ``E_parent · s / E_j`` (exactly the float16 value), rest ``E_parent · L_j · E_j⁻¹`` and
+  bind ``B_j · E_j⁻¹``. The skinning matrices ``W_j · E_j⁻¹ · (B_j · E_j⁻¹)⁻¹ = W_j · B_j⁻¹``
+  are unchanged, so USD plays the source's own skinning to float precision (LBS and DQS);
 * ``mesh`` (``UsdGeom.Mesh`` + ``UsdSkel.BindingAPI``): rest points and normals without time
   samples, ``primvars:skel:jointIndices`` / ``jointWeights`` (vertex interpolation, elementSize
   K, weights normalized), ``primvars:skel:geomBindTransform`` (identity: the mesh is in the
@@ -27,6 +35,7 @@ from typing import Any
 import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 
+from ..animation import half_scales
 from ..errors import SceneError
 from ..scene import SceneObject
 from ..timeline import FrameTime
@@ -34,7 +43,8 @@ from ..transforms import quat_sign_continuous
 from .helpers import BoneCurvesWriter, bone_curve_points
 from .stage import define_mesh, gf_matrix_array, set_transform, vec3f_array
 
-__all__ = ["SKINNING_METHOD_TOKENS", "SkelRigWriter", "rig_parts"]
+__all__ = ["SKINNING_METHOD_TOKENS", "SkelRigWriter", "folded_skeleton", "rig_parts",
+           "scale_folds"]
 
 #: warpskin skinning method → UsdSkel ``skel:skinningMethod`` token.
 SKINNING_METHOD_TOKENS = {"lbs": "classicLinear", "dqs": "dualQuaternion"}
@@ -63,6 +73,51 @@ def rig_parts(skinning: Any) -> tuple[Any, Any, Any, str]:
     return tuple(parts)  # type: ignore[return-value]
 
 
+def scale_folds(skeleton: Any, animation: Any) -> np.ndarray:
+    """Per-joint uniform factors ``E`` that fold exact scales out of the ``half3`` scales.
+
+    ``E_j = E_parent · |s_j| / |h_j|`` for a joint whose scale ``s_j`` is fixed (constant,
+    uniform magnitude: :meth:`~warpskin.animation.SkeletonAnimation.fixed_scales`) and not a
+    float16 value, where ``h_j`` is its float16 rounding (or ``±1`` where float16 overflows or
+    underflows); ``E_j = E_parent`` otherwise (roots: 1). See the module docstring.
+
+    Returns:
+        ``(J,)`` float64 factors, all 1 when nothing needs folding.
+    """
+    fixed = animation.fixed_scales()
+    parents = np.asarray(skeleton.parents)
+    folds = np.ones(len(parents))
+    for j, p in enumerate(parents):
+        inherited = folds[p] if p >= 0 else 1.0
+        folds[j] = inherited
+        s = fixed[j]
+        if not np.isfinite(s).all():
+            continue
+        h = half_scales(s)
+        if np.array_equal(h, s):
+            continue
+        if not (np.isfinite(h).all() and (h != 0).all()):
+            h = np.sign(s)
+        folds[j] = inherited * abs(s[0]) / abs(h[0])
+    return folds
+
+
+def folded_skeleton(skeleton: Any, folds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(bind (J, 4, 4), rest (J, 4, 4))`` to write for ``folds`` (:func:`scale_folds`).
+
+    ``bind_j · E_j⁻¹`` and ``E_parent · rest_j · E_j⁻¹`` (uniform ``E`` on the 3×3 block).
+    """
+    folds = np.asarray(folds, dtype=np.float64)
+    parents = np.asarray(skeleton.parents)
+    inherited = np.where(parents >= 0, folds[np.maximum(parents, 0)], 1.0)
+    bind = np.array(skeleton.bind_world, dtype=np.float64)
+    bind[:, :3, :3] /= folds[:, None, None]
+    rest = np.array(skeleton.rest_local, dtype=np.float64)
+    rest[:, :3, :3] *= (inherited / folds)[:, None, None]
+    rest[:, :3, 3] *= inherited[:, None]
+    return bind, rest
+
+
 class SkelRigWriter:
     """Writes a skinned :class:`~warpskin.scene.SceneObject` as a UsdSkel rig.
 
@@ -88,8 +143,14 @@ class SkelRigWriter:
         skel = UsdSkel.Skeleton.Define(stage, path.AppendChild("skeleton"))
         skel.CreateJointsAttr(joints)
         skel.CreateJointNamesAttr(Vt.TokenArray(list(skeleton.names)))
-        skel.CreateBindTransformsAttr(gf_matrix_array(skeleton.bind_world))
-        skel.CreateRestTransformsAttr(gf_matrix_array(skeleton.rest_local))
+        # exact constant scales folded into translations and bind transforms (module doc)
+        self._folds = scale_folds(skeleton, animation)
+        self._folded = bool((self._folds != 1.0).any())
+        parents = np.asarray(skeleton.parents)
+        self._inherited = np.where(parents >= 0, self._folds[np.maximum(parents, 0)], 1.0)
+        bind, rest = folded_skeleton(skeleton, self._folds)
+        skel.CreateBindTransformsAttr(gf_matrix_array(bind))
+        skel.CreateRestTransformsAttr(gf_matrix_array(rest))
         # No guide purpose on the Skeleton: some importers (older Blender) drop guide prims and
         # would lose the armature. Only the bone curves under ``helpers`` are guides.
 
@@ -139,6 +200,9 @@ class SkelRigWriter:
         if self._previous_rotations is not None:  # keep quaternion signs continuous
             rotations = quat_sign_continuous(np.stack([self._previous_rotations, rotations]))[1]
         self._previous_rotations = rotations
+        if self._folded:  # see the module docstring: E_parent · t, E_parent · s / E_j
+            translations = translations * self._inherited[:, None]
+            scales = scales * (self._inherited / self._folds)[:, None]
         code = Usd.TimeCode(frame)
         self._translations.Set(vec3f_array(translations), code)
         # Gf.Quatf's memory layout is (x, y, z, w) (imaginary first), the same as warpskin's.
