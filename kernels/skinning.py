@@ -586,3 +586,140 @@ def skin_normals_dqs4_kernel(
     normals_out[i] = wp.quat_rotate(
         real, transform_normal(blend_stretch4(idx, w, joint_stretch), normals[i])
     )
+
+
+# -- LBS layout variants (measured in tools/lbs_layouts.py; see docs/BENCHMARKS.md) ----------------
+
+#: A skinning matrix's top three rows (the last row of an affine 4×4 is never read): 48 bytes
+#: per joint instead of 64, so each gathered matrix is 12 loads instead of 16.
+mat34 = wp.types.matrix(shape=(3, 4), dtype=wp.float32)
+
+#: Four joint indices as uint16 (8 bytes per vertex instead of 16), for rigs of up to 65,536
+#: joints.
+vec4us = wp.types.vector(length=4, dtype=wp.uint16)
+
+
+@wp.kernel
+def pack_skin_rows_kernel(
+    element_offset: int,
+    joint_skin: wp.array(dtype=wp.mat44),
+    joint_rows_out: wp.array(dtype=mat34),
+):
+    """One thread per joint: the top three rows of each skinning matrix.
+
+    Args:
+        element_offset: First joint of this launch.
+        joint_skin: ``(J,)`` skinning matrices.
+        joint_rows_out: ``(J,)`` their rows 0–2.
+    """
+    j = element_offset + wp.tid()
+    m = joint_skin[j]
+    joint_rows_out[j] = mat34(
+        m[0, 0], m[0, 1], m[0, 2], m[0, 3],
+        m[1, 0], m[1, 1], m[1, 2], m[1, 3],
+        m[2, 0], m[2, 1], m[2, 2], m[2, 3],
+    )  # fmt: skip
+
+
+@wp.func
+def rows_point(m: mat34, p: wp.vec3) -> wp.vec3:
+    """``L p + t`` of a 3×4 affine block."""
+    return wp.vec3(
+        m[0, 0] * p[0] + m[0, 1] * p[1] + m[0, 2] * p[2] + m[0, 3],
+        m[1, 0] * p[0] + m[1, 1] * p[1] + m[1, 2] * p[2] + m[1, 3],
+        m[2, 0] * p[0] + m[2, 1] * p[1] + m[2, 2] * p[2] + m[2, 3],
+    )
+
+
+@wp.kernel
+def skin_points_lbs4_rows_kernel(
+    element_offset: int,
+    points: wp.array(dtype=wp.vec3),
+    joint_indices: wp.array(dtype=wp.vec4i),
+    joint_weights: wp.array(dtype=wp.vec4),
+    joint_rows: wp.array(dtype=mat34),
+    points_out: wp.array(dtype=wp.vec3),
+):
+    """:func:`skin_points_lbs4_kernel` gathering 3×4 rows (:func:`pack_skin_rows_kernel`).
+
+    Args:
+        element_offset: First vertex of this launch.
+        points: ``(V,)`` bind-pose positions (metres).
+        joint_indices: ``(V,)`` the four joints of each vertex.
+        joint_weights: ``(V,)`` their weights (rows sum to 1).
+        joint_rows: ``(J,)`` top three rows of the skinning matrices.
+        points_out: ``(V,)`` skinned positions.
+    """
+    i = (element_offset + wp.tid()) & NON_NEGATIVE
+    idx = joint_indices[i]
+    w = joint_weights[i]
+    blend = (
+        w[0] * joint_rows[idx[0] & NON_NEGATIVE] + w[1] * joint_rows[idx[1] & NON_NEGATIVE]
+    ) + (w[2] * joint_rows[idx[2] & NON_NEGATIVE] + w[3] * joint_rows[idx[3] & NON_NEGATIVE])
+    points_out[i] = rows_point(blend, points[i])
+
+
+@wp.kernel
+def skin_points_lbs4_rows_u16_kernel(
+    element_offset: int,
+    points: wp.array(dtype=wp.vec3),
+    joint_indices: wp.array(dtype=vec4us),
+    joint_weights: wp.array(dtype=wp.vec4),
+    joint_rows: wp.array(dtype=mat34),
+    points_out: wp.array(dtype=wp.vec3),
+):
+    """:func:`skin_points_lbs4_rows_kernel` with uint16 joint indices (8 bytes per vertex).
+
+    Args:
+        element_offset: First vertex of this launch.
+        points: ``(V,)`` bind-pose positions (metres).
+        joint_indices: ``(V,)`` the four joints of each vertex as uint16.
+        joint_weights: ``(V,)`` their weights (rows sum to 1).
+        joint_rows: ``(J,)`` top three rows of the skinning matrices.
+        points_out: ``(V,)`` skinned positions.
+    """
+    i = (element_offset + wp.tid()) & NON_NEGATIVE
+    idx = joint_indices[i]
+    w = joint_weights[i]
+    blend = (w[0] * joint_rows[int(idx[0])] + w[1] * joint_rows[int(idx[1])]) + (
+        w[2] * joint_rows[int(idx[2])] + w[3] * joint_rows[int(idx[3])]
+    )
+    points_out[i] = rows_point(blend, points[i])
+
+
+@wp.kernel
+def skin_points_lbs4_rows_block_kernel(
+    element_offset: int,
+    run: int,
+    count: int,
+    points: wp.array(dtype=wp.vec3),
+    joint_indices: wp.array(dtype=wp.vec4i),
+    joint_weights: wp.array(dtype=wp.vec4),
+    joint_rows: wp.array(dtype=mat34),
+    points_out: wp.array(dtype=wp.vec3),
+):
+    """:func:`skin_points_lbs4_rows_kernel` over a run of ``run`` vertices per thread (CPU).
+
+    Thread ``k`` skins vertices ``element_offset + k · run`` up to ``count`` (exclusive).
+
+    Args:
+        element_offset: First vertex of this launch.
+        run: Vertices per thread.
+        count: One past the last vertex of the whole launch.
+        points: ``(V,)`` bind-pose positions (metres).
+        joint_indices: ``(V,)`` the four joints of each vertex.
+        joint_weights: ``(V,)`` their weights (rows sum to 1).
+        joint_rows: ``(J,)`` top three rows of the skinning matrices.
+        points_out: ``(V,)`` skinned positions.
+    """
+    first = (element_offset + wp.tid() * run) & NON_NEGATIVE
+    last = wp.min(first + run, count)
+    for i in range(first, last):
+        idx = joint_indices[i]
+        w = joint_weights[i]
+        blend = (
+            w[0] * joint_rows[idx[0] & NON_NEGATIVE] + w[1] * joint_rows[idx[1] & NON_NEGATIVE]
+        ) + (
+            w[2] * joint_rows[idx[2] & NON_NEGATIVE] + w[3] * joint_rows[idx[3] & NON_NEGATIVE]
+        )
+        points_out[i] = rows_point(blend, points[i])

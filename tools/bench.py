@@ -320,7 +320,20 @@ def _warpskin_skinning_cases(ops: WarpskinOps, skin: bp.SkinData, method: str) -
             convert_skin_dual_quats(matrices, out=dual)
             skin_points(points, indices, weights, matrices, method="dqs", dual_quats=dual, out=out)
 
-    return ops._pair(run, lambda: out.numpy())
+    cases = ops._pair(run, lambda: out.numpy())
+    if ops.cpu:
+        return cases
+    # CUDA graph of the same launch(es): replay costs one graph launch, no Python per kernel
+    run()
+    wp.synchronize_device(device)
+    with wp.ScopedCapture(device=device) as capture:
+        run()
+    graph = capture.graph
+    cases.append(Case(f"warpskin graph ({device})", "GPU", lambda: wp.capture_launch(graph),
+                      lambda: out.numpy(), sync=_sync_of(device), is_warpskin=True,
+                      note=f"{method} (graph): the same launch captured as a CUDA graph and "
+                      "replayed"))
+    return cases
 
 
 def _warpskin_frame_cases(ops: WarpskinOps, skin: bp.SkinData) -> list[Case]:
@@ -375,6 +388,19 @@ def _warpskin_frame_cases(ops: WarpskinOps, skin: bp.SkinData) -> list[Case]:
                       result, sync=_sync_of(device), is_warpskin=True,
                       note="frame (graph): pose upload + FK + LBS + normals replayed as one CUDA "
                       "graph (host animation sampling not included)"))
+    # the whole frame on the device (warpskin.device_frame): clock, track sampling, FK, LBS and
+    # normals in one graph; frame_step=0 recomputes frame 37 at every replay
+    from warpskin.device_frame import DeviceFrame
+
+    frame = DeviceFrame(ops.mesh, skeleton, animation, weights, timeline=Timeline(100),
+                        device=device, frame_step=0)
+    frame.seek(37)
+    cases.append(Case(f"warpskin device frame ({device})", "GPU", frame.step,
+                      lambda: (frame.points.numpy(), frame.normals.numpy()),
+                      sync=_sync_of(device), is_warpskin=True,
+                      note="frame (device frame): device clock + joint-track sampling kernel + "
+                      "FK + LBS + normals as one CUDA graph, no host work per frame "
+                      "(warpskin.device_frame)"))
     return cases
 
 

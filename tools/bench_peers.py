@@ -221,6 +221,7 @@ def make_frame_rig(joint_count: int):
     ``0.4 sin(2π t + j)`` radians. Returns ``(Skeleton, SkeletonAnimation)`` (warpskin types).
     """
     from warpskin.animation import JointTrack, SkeletonAnimation, axis_angle_rotation
+    from warpskin.device_frame import Oscillation
     from warpskin.skeleton import Skeleton
 
     rng = np.random.default_rng(joint_count)
@@ -232,10 +233,8 @@ def make_frame_rig(joint_count: int):
     tracks = {}
     for j, name in enumerate(names):
         axis = rng.normal(size=3)
-
-        def angle(t, j=j):
-            return 0.4 * np.sin(2 * np.pi * t + j)
-
+        # 0.4 sin(2π t + j): a Python callable on the host, evaluated in a kernel on the device
+        angle = Oscillation(0.4, omega=2 * np.pi, phase=float(j))
         tracks[name] = JointTrack(rotation=axis_angle_rotation(axis, angle))
     return skeleton, SkeletonAnimation(skeleton, tracks)
 

@@ -6,8 +6,9 @@ rotation keys (slerp), constants, axis-angle rotations with constant, keyed or
 :class:`Oscillation` angles and relative rotations compile exactly; a component given as any
 other Python function (and a ``matrix=`` track) cannot run on the device, so that joint is
 *baked*: sampled on the host once per frame of the timeline into keys, which the kernel then
-reproduces exactly at every frame (in between, it interpolates the baked keys). Imported
-clips (glTF, BVH) are keyframes and compile exactly.
+reproduces exactly at every frame (in between, it interpolates the baked keys). Clips of
+:mod:`warpskin.importers.gltf` sample their channels through Python functions (LINEAR, STEP and
+CUBICSPLINE samplers), so they are baked: exact at every frame of the timeline.
 
 :class:`DeviceFrame` owns every buffer of a frame and records, in order: the clock kernel
 (frame counter → time value, then the counter steps), track sampling, forward kinematics,
@@ -309,6 +310,8 @@ class DeviceFrame:
             skip them.
         device: Warp device.
         graph: On CUDA, capture the frame as a CUDA graph (False: launch kernel by kernel).
+        frame_step: Frames the clock advances per :meth:`step` (0 holds the frame: each step
+            recomputes it, as a benchmark wants).
 
     Attributes:
         points: ``(V,)`` ``wp.vec3`` skinned positions of the last frame stepped.
@@ -331,6 +334,7 @@ class DeviceFrame:
         normals: str | None = "area",
         device: wp.context.Device | str | None = None,
         graph: bool = True,
+        frame_step: int = 1,
     ):
         if animation.skeleton is not skeleton:
             raise SkeletonError("the animation belongs to another skeleton")
@@ -340,6 +344,7 @@ class DeviceFrame:
         weights.check(mesh.vertex_count, skeleton.joint_count)
         self.device = device = wp.get_device(device)
         self.timeline = timeline
+        self._frame_step = int(frame_step)
         self.clip = compile_clip(animation, timeline=timeline, device=device)
         self.skeleton_buffers = skeleton.to_device(device)
         self._mesh = mesh.to_device(device)
@@ -383,7 +388,9 @@ class DeviceFrame:
         wp.launch(
             tk.advance_clock_kernel,
             dim=1,
-            inputs=[self.timeline.frame_count, self._time_per_frame, 1, self.clock_frame],
+            inputs=[
+                self.timeline.frame_count, self._time_per_frame, self._frame_step, self.clock_frame
+            ],
             outputs=[self.clock_time],
             device=device,
         )
