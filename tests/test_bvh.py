@@ -8,9 +8,12 @@ import re
 import numpy as np
 import pytest
 from conftest import SHARED_DATA, require_shared_data
+from pxr import Usd, UsdGeom, UsdSkel
 
 from warpskin.character import CharacterError, load_character
 from warpskin.importers.bvh import load_bvh, sanitize_names
+from warpskin.usd import validate_file
+from warpskin.usd.skel_only import write_skeleton_animation
 
 CMU = SHARED_DATA / "rigged" / "cmu_01_01.bvh"
 ORDERS = ["".join(p) for p in itertools.permutations("XYZ")]
@@ -269,3 +272,52 @@ def test_errors_name_the_file_and_line(tmp_path, text, line, message):
     with pytest.raises(CharacterError, match=re.escape(f"{path}:{line}: ") + ".*"
                        + re.escape(message)):
         load_bvh(path)
+
+
+def usd_joint_world(path, frame: int) -> np.ndarray:
+    """``(J, 4, 4)`` column-vector world transforms OpenUSD computes from the written rig."""
+    stage = Usd.Stage.Open(str(path))
+    cache = UsdSkel.Cache()
+    prim = stage.GetDefaultPrim().GetChild("rig")
+    cache.Populate(UsdSkel.Root(prim), Usd.PrimDefaultPredicate)
+    query = cache.GetSkelQuery(UsdSkel.Skeleton(prim.GetChild("skeleton")))
+    return np.array([np.array(m).T for m in query.ComputeJointSkelTransforms(frame)])
+
+
+def test_skeleton_only_usd_plays_the_bvh(tmp_path):
+    order = "ZXY"
+    data = arm_frames(4, seed=11)
+    bvh = tmp_path / "arm.bvh"
+    bvh.write_text(arm_text(order, data))
+    character = load_character(bvh)
+    out = tmp_path / "arm.usda"
+    result = write_skeleton_animation(character, out, meters_per_unit=0.01)
+    assert (result.format, result.frames, result.vertices, result.evaluated) == (
+        "skel", 4, 0, False)
+    assert out.is_file() and result.file_size == out.stat().st_size
+    assert [i for i in validate_file(out) if i.severity == "error"] == []
+    stage = Usd.Stage.Open(str(out))
+    assert UsdGeom.GetStageMetersPerUnit(stage) == 0.01
+    assert stage.GetTimeCodesPerSecond() == 30.0 and stage.GetEndTimeCode() == 3.0
+    assert stage.GetDefaultPrim().GetName() == "arm"
+    bones = UsdGeom.BasisCurves(stage.GetPrimAtPath("/arm/rig/helpers/bones"))
+    for frame in range(4):
+        expected = reference_world(order, data[frame])
+        world = usd_joint_world(out, frame)
+        for k, name in enumerate(character.skeleton.names):
+            np.testing.assert_allclose(world[k], expected[name], atol=2e-5)
+        segments = np.asarray(bones.GetPointsAttr().Get(frame)).reshape(-1, 2, 3)
+        assert len(segments) == 3  # root → elbow, elbow → hand, hand → End Site
+        tip = expected["hand"] @ np.array([*END, 1.0])
+        np.testing.assert_allclose(segments[-1], [expected["hand"][:3, 3], tip[:3]], atol=1e-5)
+    # the same clip resampled at 60 fps: frame 2k is the file's frame k
+    fast = write_skeleton_animation(character, tmp_path / "arm60.usdc", fps=60.0, bones=False)
+    assert fast.frames == 7
+    np.testing.assert_allclose(usd_joint_world(tmp_path / "arm60.usdc", 4),
+                               np.stack(list(reference_world(order, data[2]).values())),
+                               atol=2e-5)
+    with pytest.raises(CharacterError, match="meters_per_unit must be a finite number > 0"):
+        write_skeleton_animation(character, tmp_path / "x.usda", meters_per_unit=0)
+    with pytest.raises(CharacterError, match="no clip named 'walk'; clips: 'arm'"):
+        write_skeleton_animation(character, tmp_path / "x.usda", clip="walk")
+    assert not (tmp_path / "x.usda").exists()

@@ -1,0 +1,188 @@
+"""A skeleton and its clip without a mesh (motion capture): ``Skeleton`` + ``SkelAnimation``.
+
+``warpskin bake x.bvh --format skel`` writes this. Layout (``/<character>`` is the default
+prim)::
+
+    /<character>            Xform
+        /rig                SkelRoot
+            /skeleton       Skeleton: joints, bind (= rest world) and rest transforms,
+                            skel:animationSource → animation
+            /animation      SkelAnimation: translations, rotations, scales at every frame
+            /helpers        Xform, purpose guide
+                /bones      BasisCurves: one 2-point curve per bone (parent → child joint)
+                            and per BVH End Site (joint → site), time-sampled
+
+Frame ``k`` samples clip time ``k / fps`` from the clip's start. Scales follow the rig writer
+(:mod:`warpskin.usd.skel`): constant uniform scales float16 cannot hold are folded into the
+translations and bind transforms, so the written skeleton poses exactly as warpskin's.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time as _time
+
+import numpy as np
+from pxr import Sdf, Usd, UsdGeom, UsdSkel, Vt
+
+from ..atomic import atomic_write_path
+from ..character import Character, CharacterError
+from ..errors import OutputError
+from ..scene import prim_name
+from ..timeline import Timeline
+from ..transforms import quat_sign_continuous
+from .bake import BakeResult, _save
+from .helpers import BoneCurvesWriter, bone_curve_points
+from .skel import folded_skeleton, scale_folds
+from .stage import check_usd_path, create_stage, gf_matrix_array, vec3f_array
+
+__all__ = ["write_skeleton_animation"]
+
+
+def _positive(name: str, value, *, integer: bool = False):
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+    if ok:
+        ok = math.isfinite(float(value)) and value > 0 and (not integer or value == int(value))
+    if not ok:
+        kind = "an integer >= 1" if integer else "a finite number > 0"
+        raise CharacterError(f"{name} must be {kind}, got {value!r}")
+    return int(value) if integer else float(value)
+
+
+def _end_site_points(character: Character, world: np.ndarray) -> np.ndarray:
+    """``(E, 2, 3)`` segments joint → End Site for ``world`` ``(J, 4, 4)`` transforms."""
+    sites = character.end_sites
+    if not sites:
+        return np.zeros((0, 2, 3))
+    joints = np.array([character.skeleton.index(name) for name in sites])
+    offsets = np.array([np.append(np.asarray(v, float), 1.0) for v in sites.values()])
+    tips = np.einsum("eab,eb->ea", world[joints], offsets)[:, :3]
+    return np.stack([world[joints, :3, 3], tips], axis=1)
+
+
+def write_skeleton_animation(
+    character: Character,
+    path: str | os.PathLike,
+    *,
+    clip: str | None = None,
+    fps: float | None = None,
+    frames: int | None = None,
+    meters_per_unit: float | None = None,
+    bones: bool = True,
+) -> BakeResult:
+    """Write ``character``'s skeleton and one clip as UsdSkel, atomically (no mesh).
+
+    Args:
+        character: The character (a BVH import has no mesh; meshes, if any, are not written).
+        path: Output ``.usda`` / ``.usdc``.
+        clip: Clip name (the first clip by default).
+        fps: Frames per second (the clip's own rate, else 24).
+        frames: Frame count (default ``round(duration · fps) + 1``).
+        meters_per_unit: Stage ``metersPerUnit`` (default the character's; BVH files are often
+            in centimetres, 0.01, or inches, 0.0254).
+        bones: Also write the bones as guide curves (with BVH End Sites).
+
+    Returns:
+        A :class:`~warpskin.usd.bake.BakeResult` (``format="skel"``, ``vertices=0``,
+        ``evaluated=False``: nothing runs on a device).
+
+    Raises:
+        CharacterError: For an unknown clip or a bad fps, frame count or unit.
+        OutputError: If the file cannot be written.
+    """
+    start = _time.perf_counter()
+    path = check_usd_path(path)
+    chosen = character.clip(clip)
+    if fps is None:
+        fps = chosen.frame_rate or 24.0
+    fps = _positive("fps", fps)
+    frames = _positive("frames", chosen.default_frames(fps) if frames is None else frames,
+                       integer=True)
+    units = _positive("meters_per_unit",
+                      character.meters_per_unit if meters_per_unit is None else meters_per_unit)
+    animation = chosen.animation
+    timeline = Timeline(frames, fps)
+    result = BakeResult(path=path, format="skel", frames=frames, vertices=0, device="cpu",
+                        evaluated=False, setup_seconds=_time.perf_counter() - start)
+    if not character.meshes:
+        result.notes.append(f"{character.name}: no mesh; skeleton and animation only")
+    try:
+        with atomic_write_path(path) as tmp:
+            name = prim_name(character.name)
+            stage, root = create_stage(tmp, default_prim=name, fps=fps, start=0, end=frames - 1,
+                                       up_axis=character.up_axis, meters_per_unit=units)
+            root.SetDocumentation(f"{character.name}: clip {chosen.name!r} from "
+                                  f"{character.source or character.name}")
+            _write(stage, root.GetPath().AppendChild("rig"), character, animation, timeline,
+                   bones, result)
+            t0 = _time.perf_counter()
+            _save(stage, path)
+            result.save_seconds = _time.perf_counter() - t0
+            del stage
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
+    result.file_size = path.stat().st_size
+    result.total_seconds = _time.perf_counter() - start
+    return result
+
+
+def _write(stage, path: Sdf.Path, character, animation, timeline, bones, result) -> None:
+    skeleton = character.skeleton
+    UsdSkel.Root.Define(stage, path)
+    joints = Vt.TokenArray(list(skeleton.joint_paths))
+    skel = UsdSkel.Skeleton.Define(stage, path.AppendChild("skeleton"))
+    skel.CreateJointsAttr(joints)
+    skel.CreateJointNamesAttr(Vt.TokenArray(list(skeleton.names)))
+    folds = scale_folds(skeleton, animation)
+    parents = np.asarray(skeleton.parents)
+    inherited = np.where(parents >= 0, folds[np.maximum(parents, 0)], 1.0)
+    bind, rest = folded_skeleton(skeleton, folds)
+    skel.CreateBindTransformsAttr(gf_matrix_array(bind))
+    skel.CreateRestTransformsAttr(gf_matrix_array(rest))
+    anim = UsdSkel.Animation.Define(stage, path.AppendChild("animation"))
+    anim.CreateJointsAttr(joints)
+    translations_attr = anim.CreateTranslationsAttr()
+    rotations_attr = anim.CreateRotationsAttr()
+    scales_attr = anim.CreateScalesAttr()
+    UsdSkel.BindingAPI.Apply(skel.GetPrim()).CreateAnimationSourceRel().SetTargets(
+        [anim.GetPath()]
+    )
+
+    curves = None
+    bone_count = int(np.count_nonzero(parents >= 0)) + len(character.end_sites)
+    if bones and bone_count:
+        helpers = UsdGeom.Xform.Define(stage, path.AppendChild("helpers"))
+        helpers.CreatePurposeAttr(UsdGeom.Tokens.guide)
+        rest_points = np.concatenate([
+            bone_curve_points(skeleton.bind_world, parents).reshape(-1, 3),
+            _end_site_points(character, skeleton.bind_world).reshape(-1, 3),
+            skeleton.bind_positions,
+        ])
+        diagonal = float(np.linalg.norm(rest_points.max(axis=0) - rest_points.min(axis=0)))
+        curves = BoneCurvesWriter(stage, helpers.GetPath().AppendChild("bones"), bone_count,
+                                  width=0.004 * diagonal if diagonal > 0 else 0.01)
+
+    previous = None
+    folded = bool((folds != 1.0).any())
+    for time in timeline:
+        t0 = _time.perf_counter()
+        translations, rotations, scales = animation.sample_trs(time)
+        if previous is not None:  # keep quaternion signs continuous
+            rotations = quat_sign_continuous(np.stack([previous, rotations]))[1]
+        previous = rotations
+        if folded:
+            translations = translations * inherited[:, None]
+            scales = scales * (inherited / folds)[:, None]
+        code = Usd.TimeCode(time.frame)
+        translations_attr.Set(vec3f_array(translations), code)
+        # Gf.Quatf's memory layout is (x, y, z, w), the same as warpskin's
+        rotations_attr.Set(Vt.QuatfArray.FromNumpy(np.ascontiguousarray(rotations, np.float32)),
+                           code)
+        scales_attr.Set(Vt.Vec3hArray.FromNumpy(np.ascontiguousarray(scales, np.float16)), code)
+        if curves is not None:
+            world = skeleton.world_transforms(animation.sample_local(time))
+            segments = np.concatenate([bone_curve_points(world, parents),
+                                       _end_site_points(character, world)])
+            curves.write_frame(time.frame, segments)
+        result.write_seconds += _time.perf_counter() - t0
