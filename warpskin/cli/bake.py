@@ -1,9 +1,15 @@
-"""``warpskin bake SCENE -o OUT.usda|.usdc``: evaluate a scene and write time-sampled USD."""
+"""``warpskin bake SCENE|RIG -o OUT.usda|.usdc``: evaluate a scene and write time-sampled USD.
+
+RIG is a rigged character or motion capture (``.glb``/``.gltf``, ``.bvh``, ``.usd*``): it is
+imported by :func:`warpskin.character.load_character` and one of its clips is baked through
+:meth:`warpskin.character.Character.scene`, the same code as in Python.
+"""
 
 from __future__ import annotations
 
 import argparse
 import ast
+import math
 import sys
 import time
 
@@ -14,14 +20,18 @@ ORDER = 1
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    from ..character import WEIGHT_SOURCES
+
     parser = subparsers.add_parser(
         "bake",
         help="evaluate a scene and write it as time-sampled USD",
         description="Evaluate every frame of a scene on a Warp device and write a USD point cache, "
         "a UsdSkel rig, or both. SCENE is a path to a scene file or the name of a bundled scene "
-        "(see `warpskin scenes`).",
+        "(see `warpskin scenes`), or a rig file (.glb, .gltf, .bvh, .usd, .usda, .usdc) whose "
+        "clip is baked: frame k at clip time k/FPS from the clip's start, frames "
+        "0..round(duration*FPS) by default, the file's coordinates and units kept.",
     )
-    parser.add_argument("scene", help="scene file (.py) or bundled scene name")
+    parser.add_argument("scene", help="scene file (.py), bundled scene name or rig file")
     parser.add_argument("-o", "--output", required=True, help="output file, .usda or .usdc")
     parser.add_argument("--frames", type=int, help="number of frames (default: the scene's)")
     parser.add_argument("--fps", type=float, help="frames per second (default: the scene's)")
@@ -34,6 +44,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "points otherwise)")
     parser.add_argument("--set", dest="options", action="append", default=[], metavar="KEY=VALUE",
                         help="option passed to the scene's build_scene (repeatable)")
+    parser.add_argument("--clip", help="rig files: the clip to bake (default: the first)")
+    parser.add_argument("--weights", choices=WEIGHT_SOURCES,
+                        help="rig files: skinning weights, the file's own (default) or computed")
+    parser.add_argument("--meters-per-unit", type=float,
+                        help="the stage's metersPerUnit (default: the scene's or the file's "
+                        "units; BVH files are often in centimetres: 0.01)")
     parser.add_argument("--preview", action="store_true",
                         help="also render a PNG preview next to the output")
     parser.add_argument("--no-progress", action="store_true", help="never show a progress bar")
@@ -92,13 +108,56 @@ def _size(n: int) -> str:
     return f"{value:.1f} GB"
 
 
+def _check_frames_and_fps(frames: int | None, fps: float | None) -> None:
+    """Refuse a non-finite or non-positive ``--fps`` and an absurd ``--frames``."""
+    from ..batch.jobs import MAX_FRAMES
+
+    if fps is not None and not (math.isfinite(fps) and fps > 0):
+        raise WarpskinError(f"--fps must be a finite number > 0, got {fps}")
+    if frames is not None and not 1 <= frames <= MAX_FRAMES:
+        raise WarpskinError(f"--frames must be in 1..{MAX_FRAMES}, got {frames}")
+
+
+def _check_disk_space(scene, output, fmt: str | None) -> None:
+    """Refuse a bake whose estimated output does not fit the output folder's free space."""
+    import shutil
+    from pathlib import Path
+
+    from ..errors import OutputError
+    from ..usd.bake import choose_format, estimate_frame_bytes
+
+    path = Path(output)
+    frames = scene.timeline.frame_count
+    need = estimate_frame_bytes(scene, choose_format(scene, fmt), path.suffix) * frames
+    folder = path.parent if str(path.parent) else Path(".")
+    try:
+        free = shutil.disk_usage(folder).free
+    except OSError:
+        return
+    if need > free:
+        raise OutputError(f"{path}: {frames} frames of {scene.vertex_count} vertices need about "
+                          f"{_size(need)}, but {folder} has only {_size(free)} free")
+
+
 def run(args: argparse.Namespace) -> int:
     from ..scenes import load_scene, scene_options
     from ..timeline import Timeline
-    from ..usd import bake_scene, check_usd_path
+    from ..usd import check_usd_path
 
     check_usd_path(args.output)
+    _check_frames_and_fps(args.frames, args.fps)
     device = resolve_device(args.device)
+    meters = getattr(args, "meters_per_unit", None)
+    if meters is not None and not (math.isfinite(meters) and meters > 0):
+        raise WarpskinError(f"--meters-per-unit must be a finite number > 0, got {meters}")
+    from ..character import is_rig_path
+
+    if is_rig_path(args.scene):
+        return _run_rig(args, device, meters)
+    for option in ("clip", "weights"):
+        if getattr(args, option, None) is not None:
+            raise WarpskinError(f"--{option} applies to rig files (.glb, .gltf, .bvh, .usd*), "
+                                f"not to scene {args.scene!r}")
     options = parse_options(args.options)
     if args.method is not None:
         if "method" not in scene_options(args.scene):
@@ -114,6 +173,56 @@ def run(args: argparse.Namespace) -> int:
             )
         except ValueError as exc:
             raise WarpskinError(str(exc)) from None
+    if meters is not None:
+        scene.meters_per_unit = meters
+    return _bake_and_report(args, scene, device)
+
+
+def _run_rig(args: argparse.Namespace, device, meters: float | None) -> int:
+    """Bake a clip of a rig file (see the module docstring)."""
+    from ..character import load_character
+
+    if args.options:
+        raise WarpskinError("--set applies to scene files, not to rig files")
+    character = load_character(args.scene)
+    if not character.meshes:
+        if args.format not in (None, "skel"):
+            raise WarpskinError(
+                f"{args.scene}: has no mesh (motion only); --format {args.format} needs one: "
+                "use --format skel"
+            )
+        return _write_motion(args, character, meters)
+    scene = character.scene(
+        args.clip,
+        fps=args.fps,
+        frames=args.frames,
+        method=args.method or "lbs",
+        weights=args.weights or "file",
+    )
+    if meters is not None:
+        scene.meters_per_unit = meters
+    return _bake_and_report(args, scene, device)
+
+
+def _write_motion(args: argparse.Namespace, character, meters: float | None) -> int:
+    """``--format skel`` of a character without mesh: Skeleton + SkelAnimation (+ bones)."""
+    try:
+        from ..usd.skel_only import write_skeleton_animation
+    except ImportError as exc:
+        raise WarpskinError(f"writing a skeleton without mesh is unavailable: {exc}") from None
+    clip = character.clip(args.clip)
+    fps = args.fps if args.fps is not None else (clip.frame_rate or 24.0)
+    result = write_skeleton_animation(character, args.output, clip=clip.name, fps=fps,
+                                      frames=args.frames, meters_per_unit=meters)
+    print(f"wrote {getattr(result, 'path', args.output)} (skel, clip {clip.name!r}, "
+          f"{character.joint_count} joints, no mesh)")
+    return 0
+
+
+def _bake_and_report(args: argparse.Namespace, scene, device) -> int:
+    from ..usd import bake_scene
+
+    _check_disk_space(scene, args.output, args.format)
     progress = ProgressBar(f"baking {scene.name}", enabled=not args.no_progress)
     result = bake_scene(scene, args.output, device=device, format=args.format, progress=progress)
     frames = result.frames

@@ -1,16 +1,24 @@
-"""``warpskin info MESH [--json]``: counts and topology of a mesh file."""
+"""``warpskin info MESH|RIG [--json]``: counts and topology of a mesh file.
+
+For a rig file (``.glb``/``.gltf`` with a skin, ``.bvh``, ``.usd*``) the counts are those of
+its meshes together, plus a ``rig`` block: ``{"joints", "max_influences", "clips": [{"name",
+"duration"}]}`` (durations in seconds).
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
 
+import numpy as np
+
 ORDER = 10
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("info", help="print counts and topology of a mesh file")
-    parser.add_argument("mesh", help="mesh file (.off, .obj, .ply, .stl, .glb)")
+    parser.add_argument("mesh", help="mesh file (.off, .obj, .ply, .stl, .glb) or rig file "
+                        "(.glb, .gltf, .bvh, .usd*)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--curvature", action="store_true",
                         help="add Gaussian and mean curvature statistics and the total "
@@ -22,7 +30,10 @@ def mesh_summary(mesh) -> dict:
     """The ``info`` keys for a mesh: counts, topology and bounds.
 
     ``components`` counts the pieces of the vertex graph of face edges (an unreferenced vertex
-    is a piece of its own); ``manifold`` means no edge has more than two faces; the Euler
+    is a piece of its own); ``manifold`` means no edge has more than two faces and no vertex
+    joins several fans of faces (``nonmanifold_vertices`` counts those); ``oriented`` means
+    no two faces run an edge the same way (consistent winding); ``coincident_vertices``
+    counts vertices at the position of another (an unwelded mesh: ``--weld``); the Euler
     characteristic is ``V - E + F`` over the triangulated faces.
     """
     topo = mesh.topology
@@ -33,17 +44,46 @@ def mesh_summary(mesh) -> dict:
         "boundary_edges": int(topo.boundary_edges.shape[0]),
         "components": topo.component_count,
         "manifold": topo.is_manifold,
+        "nonmanifold_vertices": int(topo.nonmanifold_vertices.sum()),
+        "oriented": topo.is_consistently_oriented,
+        "coincident_vertices": mesh.coincident_vertex_count(),
         "euler_characteristic": topo.euler_characteristic,
         "bounds": mesh.bounds.tolist(),
     }
 
 
+def _rig_summary(path: str):
+    """``(merged mesh or None, rig block)`` of a rig file; None, None for a glTF without skin."""
+    from ..character import NoRigError, load_character
+    from ..mesh import Mesh
+
+    try:
+        character = load_character(path)
+    except NoRigError:
+        return None, None
+    mesh = None
+    if character.meshes:
+        points, faces, offset = [], [], 0
+        for binding in character.meshes:
+            points.append(binding.mesh.points)
+            faces.append(binding.mesh.faces + offset)
+            offset += binding.mesh.vertex_count
+        mesh = Mesh(np.concatenate(points), np.concatenate(faces), name=character.name,
+                    source=path)
+    return mesh, character.info()
+
+
 def run(args: argparse.Namespace) -> int:
+    from ..character import is_rig_path
     from ..io import load_mesh
 
-    mesh = load_mesh(args.mesh)
-    summary = mesh_summary(mesh)
-    if getattr(args, "curvature", False):
+    rig = mesh = None
+    if is_rig_path(args.mesh):
+        mesh, rig = _rig_summary(args.mesh)
+    if rig is None:
+        mesh = load_mesh(args.mesh)
+    summary = mesh_summary(mesh) if mesh is not None else {}  # no mesh: motion capture
+    if getattr(args, "curvature", False) and mesh is not None:
         from ..curvature import compute_curvature, curvature_statistics
 
         stats = curvature_statistics(compute_curvature(mesh, device="cpu"))
@@ -51,6 +91,8 @@ def run(args: argparse.Namespace) -> int:
             stats = {key: "  ".join(f"{k} {v:.6g}" for k, v in value.items())
                      if isinstance(value, dict) else value for key, value in stats.items()}
         summary.update(stats)
+    if rig is not None:
+        summary["rig"] = rig
     if args.json:
         print(json.dumps(summary))
         return 0
@@ -63,5 +105,9 @@ def run(args: argparse.Namespace) -> int:
             )
         elif isinstance(value, bool):
             value = "yes" if value else "no"
+        elif key == "rig":
+            clips = ", ".join(f"{c['name']} ({c['duration']:.3g} s)" for c in value["clips"])
+            value = (f"{value['joints']} joints, up to {value['max_influences']} influences, "
+                     f"clips: {clips or 'none'}")
         print(f"  {key.replace('_', ' '):<{width}}  {value}")
     return 0

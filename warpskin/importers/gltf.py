@@ -706,7 +706,8 @@ def sample_channel(interpolation: str, path: str, times: np.ndarray, values: np.
     """
     sampler = _ClipSampler([(path, interpolation, np.asarray(times, float),
                              np.asarray(values, float))])
-    return sampler.sample(float(time))[0].copy()
+    width = 4 if path == "rotation" else 3
+    return sampler.sample(float(time))[0, :width].copy()
 
 
 class _ClipSampler:
