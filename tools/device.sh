@@ -15,6 +15,9 @@
 #   tools/device.sh setup    (last staging call) check every piece arrived, unpack Warp and the
 #                            wheels into /tmp/site, link the data, write /tmp/devenv.sh
 #   . /tmp/devenv.sh         exports PYTHONPATH, WARP_CACHE_PATH, WARPSKIN_SHARED_DATA ...
+#   tools/device.sh suite | profile | layouts | bench
+#                            the CUDA test suite, ncu over the LBS layouts, their timings, the
+#                            GPU benchmark section (logs and results under $OUT)
 #
 # The machine stays warm only ~30 s between calls, so the plan's calls go back to back; each
 # call carries at most 64 MiB with the working tree, so the pieces are spread over the calls.
@@ -100,7 +103,7 @@ plan() {  # first-fit-decreasing of the items into calls of BUDGET_MB each
     echo "  command: $cmd"
   done
   echo "later calls on the same warm machine: carry=[] command: . /tmp/devenv.sh && <WORK>"
-  echo "<WORK> e.g.: set -o pipefail; WARPSKIN_TEST_DEVICE=cuda:0 python -m pytest tests -q -x 2>&1 | tee \$OUT/log"
+  echo "<WORK> e.g.: bash tools/device.sh suite; bash tools/device.sh layouts; bash tools/device.sh profile; bash tools/device.sh bench"
 }
 
 stage() {
@@ -144,10 +147,41 @@ warp.init(); print("warp", warp.__version__, "torch", torch.__version__,
   nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader || true
 }
 
+# -- work on the device (after . /tmp/devenv.sh); logs and results go to $OUT -------------------
+
+suite() {  # the whole test suite on cuda:0 (pytest-xdist is in the image: one file per worker)
+  local jobs=${JOBS:-8}
+  WARPSKIN_TEST_DEVICE=cuda:0 timeout "${SUITE_TIMEOUT:-500}" python3 -m pytest tests -q -ra \
+    -n "$jobs" --dist loadfile -p no:cacheprovider "$@" 2>&1 | tee "$OUT/tests.log" | tail -40
+}
+
+profile() {  # Nsight Compute over the LBS/DQS layouts at 10M vertices (few launches each)
+  ncu --target-processes all -k regex:skin_points --section SpeedOfLight \
+    --section MemoryWorkloadAnalysis --section Occupancy --section LaunchStats \
+    --section WarpStateStats --csv --page details \
+    python3 tools/lbs_layouts.py --device cuda:0 --profile --vertices "${VERTICES:-10000000}" \
+    "$@" > "$OUT/ncu.csv" 2> "$OUT/ncu.err"
+  echo "ncu: $(grep -c '"Duration"' "$OUT/ncu.csv") kernels profiled"
+  tail -3 "$OUT/ncu.err"
+}
+
+layouts() {  # timings of the layouts against the copy bandwidth
+  python3 tools/lbs_layouts.py --device cuda:0 --json "$OUT/layouts.json" "$@" | tee "$OUT/layouts.log"
+}
+
+bench() {  # the GPU section of docs/BENCHMARKS.md
+  python3 tools/bench.py --device cuda:0 --write-docs --docs "$OUT/bench_gpu.md" --repeat 7 "$@" \
+    2>&1 | tee "$OUT/bench.log" | tail -40
+}
+
 case "${1:-}" in
   pack) pack ;;
   plan) plan ;;
   stage) stage ;;
   setup) shift; setup "$@" ;;
-  *) sed -n '2,22p' "$0"; exit 2 ;;
+  suite) shift; suite "$@" ;;
+  profile) shift; profile "$@" ;;
+  layouts) shift; layouts "$@" ;;
+  bench) shift; bench "$@" ;;
+  *) sed -n '2,25p' "$0"; exit 2 ;;
 esac
