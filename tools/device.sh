@@ -156,7 +156,7 @@ suite() {  # the whole test suite on cuda:0 (pytest-xdist is in the image: one f
 }
 
 profile() {  # Nsight Compute over the LBS/DQS layouts at 10M vertices (few launches each)
-  ncu --target-processes all -k regex:skin_points --section SpeedOfLight \
+  ncu --target-processes all --clock-control none -k regex:skin_points --section SpeedOfLight \
     --section MemoryWorkloadAnalysis --section Occupancy --section LaunchStats \
     --section WarpStateStats --csv --page details \
     python3 tools/lbs_layouts.py --device cuda:0 --profile --vertices "${VERTICES:-10000000}" \
