@@ -51,8 +51,8 @@ import numpy as np
 import scipy.sparse as sp
 import warp as wp
 
-from .curvature import compute_curvature
 from .errors import SkeletonError
+from .kernels import curvature as curvature_kernels
 from .kernels import smoothing as smoothing_kernels
 from .kernels import visibility as visibility_kernels
 from .launch import launch_elements
@@ -214,7 +214,19 @@ def heat_system(
         device=device,
     )
     weights = ring.numpy().astype(np.float64)
-    area = compute_curvature(mesh, device=device).area
+    # the mixed Voronoi areas of the curvature kernel (its other outputs are not needed; the
+    # kernel is launched directly: compute_curvature would warn about orientation, which
+    # does not matter here)
+    curvature_out = [wp.empty(count, dtype=wp.float32, device=device) for _ in range(4)]
+    launch_elements(
+        curvature_kernels.compute_vertex_curvature_kernel,
+        count,
+        inputs=[dm.points, dm.faces, dm.star_offsets, dm.star_faces,
+                wp.zeros(count, dtype=wp.int32, device=device)],
+        outputs=curvature_out,
+        device=device,
+    )
+    area = curvature_out[2].numpy().astype(np.float64)
     with np.errstate(divide="ignore"):
         h = np.where(np.isfinite(distance), heat_c / np.maximum(distance, 1e-300) ** 2, 0.0)
     # a vertex on a bone (d = 0) gets a huge but finite H: w = p there to rounding
