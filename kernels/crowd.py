@@ -1,0 +1,224 @@
+"""Crowds: many skinned characters evaluated by one launch per stage for all of them.
+
+Every instance's joints are laid end to end in one global joint array (instance ``i`` owns
+joints ``instance_joint_start[i] ..``) and every instance's vertices in one global vertex
+array (instance ``i`` owns vertices ``instance_vertex_start[i] .. instance_vertex_start[i +
+1]``). The rigs' static data (bind points, influences) is stored once per rig and shared by
+its instances; joint indices in the influences are the rig's own, offset per instance.
+
+A frame is three launches over all instances:
+
+1. :func:`sample_crowd_pose_kernel` (one thread per global joint): the instance's clip time
+   ``offset + speed · time`` (looped or clamped), sampled from the clip's table of joint
+   poses (``S`` samples evenly spaced over the clip's duration: translations and scales
+   lerped, rotations slerped, scales rounded to float16 as UsdSkel stores them) into a local
+   matrix ``T · R · S``;
+2. :func:`compute_crowd_joint_world_kernel` (one thread per global joint): forward kinematics
+   up the instance's own parent chain, then the instance's root transform;
+3. :func:`skin_crowd_lbs4_kernel` (one thread per global vertex): four-influence linear
+   blend skinning with the instance's skinning matrices.
+
+Each thread writes only its own element; no atomics: results are deterministic.
+"""
+
+import warp as wp
+
+from .indexing import NON_NEGATIVE
+from .skinning import affine_point, linear_part, transform_normal
+
+wp.set_module_options({"enable_backward": False})  # forward only: halves the compile time
+
+
+@wp.func
+def half_round(x: float) -> float:
+    """``x`` rounded to the nearest float16 (UsdSkel stores scales as ``half3``)."""
+    return wp.float32(wp.float16(x))
+
+
+@wp.func
+def trs_matrix(t: wp.vec3, r: wp.quat, s: wp.vec3) -> wp.mat44:
+    """Column-vector ``T · R · S``: scale, then rotate, then translate."""
+    m = wp.quat_to_matrix(r)
+    return wp.mat44(
+        m[0, 0] * s[0], m[0, 1] * s[1], m[0, 2] * s[2], t[0],
+        m[1, 0] * s[0], m[1, 1] * s[1], m[1, 2] * s[2], t[1],
+        m[2, 0] * s[0], m[2, 1] * s[1], m[2, 2] * s[2], t[2],
+        0.0, 0.0, 0.0, 1.0,
+    )
+
+
+@wp.kernel
+def sample_crowd_pose_kernel(
+    element_offset: int,
+    time: float,
+    joint_instance: wp.array(dtype=wp.int32),
+    instance_joint_start: wp.array(dtype=wp.int32),
+    instance_clip: wp.array(dtype=wp.int32),
+    instance_clip_offset: wp.array(dtype=wp.float32),
+    instance_speed: wp.array(dtype=wp.float32),
+    clip_sample_start: wp.array(dtype=wp.int32),
+    clip_sample_count: wp.array(dtype=wp.int32),
+    clip_joint_count: wp.array(dtype=wp.int32),
+    clip_duration: wp.array(dtype=wp.float32),
+    clip_loop: wp.array(dtype=wp.int32),
+    sample_translation: wp.array(dtype=wp.vec3),
+    sample_rotation: wp.array(dtype=wp.quat),
+    sample_scale: wp.array(dtype=wp.vec3),
+    joint_local_out: wp.array(dtype=wp.mat44),
+    joint_translation_out: wp.array(dtype=wp.vec3),
+    joint_rotation_out: wp.array(dtype=wp.quat),
+    joint_scale_out: wp.array(dtype=wp.vec3),
+):
+    """One thread per global joint: its instance's clip sampled at the instance's clip time.
+
+    Args:
+        element_offset: First global joint of this launch.
+        time: Crowd time (seconds).
+        joint_instance: ``(JN,)`` instance of each global joint.
+        instance_joint_start: ``(N,)`` first global joint of each instance.
+        instance_clip: ``(N,)`` clip of each instance.
+        instance_clip_offset: ``(N,)`` clip time at crowd time 0 (clip time units).
+        instance_speed: ``(N,)`` clip time units per second.
+        clip_sample_start: ``(C,)`` first row of each clip's table (row = sample · J + joint).
+        clip_sample_count: ``(C,)`` samples ``S ≥ 2``, at clip times ``k · duration / (S − 1)``.
+        clip_joint_count: ``(C,)`` joints ``J`` of each clip's rig.
+        clip_duration: ``(C,)`` clip length (clip time units; 0 for a pose).
+        clip_loop: ``(C,)`` 1 to wrap clip time into ``[0, duration)``, 0 to clamp it.
+        sample_translation: ``(R,)`` table translations.
+        sample_rotation: ``(R,)`` table unit quaternions, sign-continuous along each joint.
+        sample_scale: ``(R,)`` table scales.
+        joint_local_out: ``(JN,)`` local matrices ``T · R · S``.
+        joint_translation_out: ``(JN,)`` the sampled translations.
+        joint_rotation_out: ``(JN,)`` the sampled rotations.
+        joint_scale_out: ``(JN,)`` the sampled scales (float16-rounded values).
+    """
+    g = (element_offset + wp.tid()) & NON_NEGATIVE
+    i = joint_instance[g] & NON_NEGATIVE
+    j = g - instance_joint_start[i]
+    c = instance_clip[i] & NON_NEGATIVE
+    samples = clip_sample_count[c]
+    duration = clip_duration[c]
+    position = wp.float32(0.0)
+    if duration > 0.0:
+        u = (instance_clip_offset[i] + instance_speed[i] * time) / duration
+        if clip_loop[c] != 0:
+            u = u - wp.floor(u)
+        else:
+            u = wp.clamp(u, 0.0, 1.0)
+        position = u * float(samples - 1)
+    lo = wp.clamp(int(wp.floor(position)), 0, samples - 2)
+    w = wp.clamp(position - float(lo), 0.0, 1.0)
+    count = clip_joint_count[c]
+    a = (clip_sample_start[c] + lo * count + j) & NON_NEGATIVE
+    b = (a + count) & NON_NEGATIVE
+    t = wp.lerp(sample_translation[a], sample_translation[b], w)
+    r = wp.normalize(wp.quat_slerp(sample_rotation[a], sample_rotation[b], w))
+    s0 = wp.lerp(sample_scale[a], sample_scale[b], w)
+    s = wp.vec3(half_round(s0[0]), half_round(s0[1]), half_round(s0[2]))
+    joint_translation_out[g] = t
+    joint_rotation_out[g] = r
+    joint_scale_out[g] = s
+    joint_local_out[g] = trs_matrix(t, r, s)
+
+
+@wp.kernel
+def compute_crowd_joint_world_kernel(
+    element_offset: int,
+    joint_parent: wp.array(dtype=wp.int32),
+    joint_instance: wp.array(dtype=wp.int32),
+    instance_root: wp.array(dtype=wp.mat44),
+    joint_local: wp.array(dtype=wp.mat44),
+    joint_inverse_bind: wp.array(dtype=wp.mat44),
+    joint_world_out: wp.array(dtype=wp.mat44),
+    joint_skin_out: wp.array(dtype=wp.mat44),
+):
+    """One thread per global joint: ``world = root_i · local_root ⋯ local_j``, skin matrix.
+
+    Args:
+        element_offset: First global joint of this launch.
+        joint_parent: ``(JN,)`` global parent index (``-1`` for an instance's root joints).
+        joint_instance: ``(JN,)`` instance of each global joint.
+        instance_root: ``(N,)`` placement of each instance (column vectors).
+        joint_local: ``(JN,)`` local transforms.
+        joint_inverse_bind: ``(JN,)`` inverse bind transforms (the rig's, per instance).
+        joint_world_out: ``(JN,)`` world transforms, placement included.
+        joint_skin_out: ``(JN,)`` skinning matrices ``world · inverse_bind``.
+    """
+    g = (element_offset + wp.tid()) & NON_NEGATIVE
+    m = joint_local[g]
+    p = joint_parent[g]
+    while p >= 0:
+        m = joint_local[p] @ m
+        p = joint_parent[p]
+    m = instance_root[joint_instance[g] & NON_NEGATIVE] @ m
+    joint_world_out[g] = m
+    joint_skin_out[g] = m @ joint_inverse_bind[g]
+
+
+@wp.func
+def find_instance(starts: wp.array(dtype=wp.int32), count: int, g: int) -> int:
+    """The instance ``i`` with ``starts[i] ≤ g < starts[i + 1]`` (binary search, ``count`` ≥ 1)."""
+    lo = wp.int32(0)
+    hi = count  # invariant: starts[lo] <= g < starts[hi]
+    while hi - lo > 1:
+        mid = (lo + hi) >> 1
+        if starts[mid] <= g:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+@wp.kernel
+def skin_crowd_lbs4_kernel(
+    element_offset: int,
+    instance_vertex_start: wp.array(dtype=wp.int32),
+    instance_count: int,
+    instance_rig_vertex_start: wp.array(dtype=wp.int32),
+    instance_joint_start: wp.array(dtype=wp.int32),
+    rig_points: wp.array(dtype=wp.vec3),
+    rig_normals: wp.array(dtype=wp.vec3),
+    rig_joint_indices: wp.array(dtype=wp.vec4i),
+    rig_joint_weights: wp.array(dtype=wp.vec4),
+    joint_skin: wp.array(dtype=wp.mat44),
+    with_normals: int,
+    points_out: wp.array(dtype=wp.vec3),
+    normals_out: wp.array(dtype=wp.vec3),
+):
+    """One thread per global vertex: LBS with its instance's skinning matrices.
+
+    ``p' = (Σ_k w_k M_k) p`` and, when ``with_normals`` is 1, ``n' = normalize((Σ_k w_k
+    L_k)⁻ᵀ n)`` (``L_k`` the 3×3 blocks), as :mod:`warpskin.kernels.skinning`'s
+    four-influence kernels.
+
+    Args:
+        element_offset: First global vertex of this launch.
+        instance_vertex_start: ``(N + 1,)`` first global vertex of each instance, then the total.
+        instance_count: ``N``.
+        instance_rig_vertex_start: ``(N,)`` first row of the instance's rig in the rig arrays.
+        instance_joint_start: ``(N,)`` first global joint of each instance.
+        rig_points: ``(VR,)`` bind-pose points of every rig, end to end.
+        rig_normals: ``(VR,)`` bind-pose unit normals (read only with normals).
+        rig_joint_indices: ``(VR,)`` four joints per vertex, indices into the rig's joints.
+        rig_joint_weights: ``(VR,)`` their weights (rows sum to 1; padding weights are 0).
+        joint_skin: ``(JN,)`` skinning matrices of every instance.
+        with_normals: 1 to also write ``normals_out``.
+        points_out: ``(VN,)`` skinned points.
+        normals_out: ``(VN,)`` skinned unit normals (not written when ``with_normals`` is 0).
+    """
+    g = (element_offset + wp.tid()) & NON_NEGATIVE
+    i = find_instance(instance_vertex_start, instance_count, g) & NON_NEGATIVE
+    v = (instance_rig_vertex_start[i] + g - instance_vertex_start[i]) & NON_NEGATIVE
+    base = instance_joint_start[i]
+    idx = rig_joint_indices[v]
+    w = rig_joint_weights[v]
+    blend = (
+        w[0] * joint_skin[(base + idx[0]) & NON_NEGATIVE]
+        + w[1] * joint_skin[(base + idx[1]) & NON_NEGATIVE]
+    ) + (
+        w[2] * joint_skin[(base + idx[2]) & NON_NEGATIVE]
+        + w[3] * joint_skin[(base + idx[3]) & NON_NEGATIVE]
+    )
+    points_out[g] = affine_point(blend, rig_points[v])
+    if with_normals != 0:
+        normals_out[g] = transform_normal(linear_part(blend), rig_normals[v])
