@@ -214,7 +214,7 @@ def _write_motion(args: argparse.Namespace, character, meters: float | None) -> 
     fps = args.fps if args.fps is not None else (clip.frame_rate or 24.0)
     result = write_skeleton_animation(character, args.output, clip=clip.name, fps=fps,
                                       frames=args.frames, meters_per_unit=meters)
-    print(f"wrote {getattr(result, 'path', args.output)} (skel, clip {clip.name!r}, "
+    print(f"wrote {result.path} (skel, clip {clip.name!r}, {result.frames} frames at {fps:g} fps, "
           f"{character.joint_count} joints, no mesh)")
     return 0
 
