@@ -13,7 +13,8 @@ from conftest import PROJECT_DATA, ROOT, shared_mesh
 from warpskin.cli import main
 
 KEYS = ["vertices", "faces", "edges", "boundary_edges", "components", "manifold",
-        "euler_characteristic", "bounds"]
+        "nonmanifold_vertices", "oriented", "coincident_vertices", "euler_characteristic",
+        "bounds"]
 
 
 def pig_bounds():

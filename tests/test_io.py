@@ -59,9 +59,13 @@ def test_every_shared_mesh_is_covered():
 def test_off_counts_match_header(name):
     path = shared_mesh(name)
     vertices, triangles, sizes = off_header_counts(path)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", MeshWarning)  # none of these has a problem
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always", MeshWarning)  # only the duplicates of two files
         mesh = load_mesh(path)
+    coincident = {"cow.off": 1, "elephant-with-holes.off": 65}.get(name)
+    expected = [] if coincident is None else [f"{coincident} coincident vertex(es)"]
+    assert [str(w.message).split(": ", 1)[1][: len(e)] for w, e in zip(record, expected)] \
+        == expected and len(record) == len(expected)
     assert mesh.vertex_count == vertices
     assert mesh.face_count == triangles
     assert np.bincount(mesh.polygon_of_face).tolist() == [n - 2 for n in sizes]

@@ -45,7 +45,18 @@ class Reference:
                     self.edge_faces.setdefault((min(p, q), max(p, q)), set()).add(j)
         self.edges = sorted(self.edge_faces)
         self.boundary = [e for e in self.edges if len(self.edge_faces[e]) == 1]
-        self.manifold = all(len(s) <= 2 for s in self.edge_faces.values())
+        # fans: faces around a vertex joined when they share an edge at it (another corner)
+        self.fans = []
+        for i in range(vertex_count):
+            groups = []
+            for j in sorted(self.star[i]):
+                others = set(faces[j]) - {i}
+                joined = [g for g in groups if any(others & (set(faces[k]) - {i}) for k in g)]
+                merged = {j}.union(*joined)
+                groups = [g for g in groups if g not in joined] + [merged]
+            self.fans.append(len(groups))
+        self.manifold = (all(len(s) <= 2 for s in self.edge_faces.values())
+                         and all(n <= 1 for n in self.fans))
         self.euler = vertex_count - len(self.edges) + len(faces)
         # components by breadth-first search over the ring, in order of smallest vertex
         self.component = [-1] * vertex_count
@@ -93,6 +104,7 @@ def assert_matches(topology, ref):
     on_boundary = {x for e in ref.boundary for x in e}
     assert np.flatnonzero(topology.boundary_vertices).tolist() == sorted(on_boundary)
     assert topology.is_manifold == ref.manifold
+    assert topology.vertex_fan_counts.tolist() == ref.fans
     assert topology.euler_characteristic == ref.euler
     assert topology.component_count == ref.component_count
     assert topology.component_labels.tolist() == ref.component
@@ -216,7 +228,9 @@ def test_pig_cartoon_pieces_touch_at_vertices():
     labels = topology.face_component_labels
     pieces_at_vertex = [len(set(labels[topology.star(i)].tolist())) for i in range(8642)]
     assert max(pieces_at_vertex) > 1  # some vertices are corners of several pieces
-    assert topology.is_manifold and topology.boundary_edges.shape[0] == 1296
+    assert topology.boundary_edges.shape[0] == 1296 and topology.nonmanifold_edges.size == 0
+    # pieces meeting only at a vertex give it several fans: not manifold (issue 15)
+    assert not topology.is_manifold and topology.nonmanifold_vertices.any()
 
 
 def test_closed_genus(device):

@@ -13,8 +13,10 @@ triangulated 2-manifolds", 2003), for vertex ``i`` with interior angles ``θ_f``
   cotangent Laplacian along the area-weighted normal ``n_i``; with counter-clockwise faces
   (outward normals) a convex surface has ``H > 0`` (a sphere of radius r: ``H = 1/r``).
 
-Discrete Gauss–Bonnet: ``Σ_i δ_i = 2π χ`` for every triangle mesh whose boundary vertices use
-``π − Σθ`` — for a closed mesh it is the sum of the interior defects alone. On a boundary ``K``
+Discrete Gauss–Bonnet: ``Σ_i δ_i = 2π χ`` for every *manifold* triangle mesh (no edge in
+more than two faces, one fan of faces around each vertex) whose boundary vertices use
+``π − Σθ`` — for a closed mesh it is the sum of the interior defects alone. On a non-manifold
+mesh the sum is meaningless (:func:`curvature_statistics` says so). On a boundary ``K``
 mixes surface and boundary curvature and ``H`` misses the boundary term: both are reported but
 flagged in :attr:`Curvature.boundary`. A vertex in no face gets zeros.
 """
@@ -28,8 +30,8 @@ import warp as wp
 
 from .kernels import curvature as kc
 from .launch import launch_elements
-from .mesh import Mesh
-from .normals import resolve_device_points
+from .mesh import Mesh, warn_unwelded
+from .normals import check_orientation, resolve_device_points
 
 __all__ = ["Curvature", "compute_curvature", "curvature_statistics"]
 
@@ -44,6 +46,8 @@ class Curvature:
         area: ``(V,)`` mixed Voronoi area (m²).
         angle_defect: ``(V,)`` angle defect (radians), boundary vertices ``π − Σθ``.
         boundary: ``(V,)`` bool, True on a boundary (K there includes the boundary's turning).
+        nonmanifold_edges: Edges in more than two faces.
+        nonmanifold_vertices: Vertices with more than one fan (pieces touching at a point).
     """
 
     gaussian: np.ndarray
@@ -51,6 +55,13 @@ class Curvature:
     area: np.ndarray
     angle_defect: np.ndarray
     boundary: np.ndarray
+    nonmanifold_edges: int = 0
+    nonmanifold_vertices: int = 0
+
+    @property
+    def manifold(self) -> bool:
+        """True when Gauss–Bonnet applies (no non-manifold edge or vertex)."""
+        return self.nonmanifold_edges == 0 and self.nonmanifold_vertices == 0
 
     @property
     def total_gaussian(self) -> float:
@@ -86,6 +97,8 @@ def compute_curvature(
     Raises:
         MeshError: If ``points`` has the wrong shape or device.
     """
+    check_orientation(mesh, "mean curvature signs", stacklevel=3)
+    warn_unwelded(mesh, "curvature", stacklevel=3)
     device_mesh, device_points, _ = resolve_device_points(mesh, points, device)
     dev = device_mesh.device
     v = device_mesh.vertex_count
@@ -99,8 +112,11 @@ def compute_curvature(
         device=dev,
     )
     gaussian, mean, area, defect = (a.numpy().astype(np.float64) for a in outputs)
+    topo = mesh.topology
     return Curvature(gaussian=gaussian, mean=mean, area=area, angle_defect=defect,
-                     boundary=mesh.topology.boundary_vertices.copy())
+                     boundary=topo.boundary_vertices.copy(),
+                     nonmanifold_edges=int(topo.nonmanifold_edges.shape[0]),
+                     nonmanifold_vertices=int(np.count_nonzero(topo.nonmanifold_vertices)))
 
 
 def curvature_statistics(curvature: Curvature) -> dict:
@@ -110,7 +126,8 @@ def curvature_statistics(curvature: Curvature) -> dict:
         ``{"gaussian_curvature": {min, mean, max}, "mean_curvature": {min, mean, max},
         "total_gaussian_curvature": Σδ, "boundary_vertices": n}``; the min/mean/max are over
         interior vertices in at least one face (all such vertices when every one is on a
-        boundary).
+        boundary). A non-manifold mesh adds ``"total_gaussian_curvature_note"``: the sum is
+        meaningless there (Gauss–Bonnet holds for manifold meshes).
     """
     used = curvature.area > 0
     interior = used & ~curvature.boundary
@@ -121,9 +138,16 @@ def curvature_statistics(curvature: Curvature) -> dict:
         return {"min": float(chosen.min()), "mean": float(chosen.mean()),
                 "max": float(chosen.max())}
 
-    return {
+    result = {
         "gaussian_curvature": stats(curvature.gaussian),
         "mean_curvature": stats(curvature.mean),
         "total_gaussian_curvature": curvature.total_gaussian,
         "boundary_vertices": int(np.count_nonzero(curvature.boundary)),
     }
+    if not curvature.manifold:
+        result["total_gaussian_curvature_note"] = (
+            f"meaningless: the mesh is not manifold ({curvature.nonmanifold_edges} edge(s) in "
+            f"more than two faces, {curvature.nonmanifold_vertices} vertex(es) with several "
+            "fans); Gauss–Bonnet holds for manifold meshes"
+        )
+    return result

@@ -14,7 +14,7 @@ import warp as wp
 from .errors import MeshError, MeshWarning
 from .topology import MeshIndexError, Topology, build_topology
 
-__all__ = ["Mesh", "DeviceMesh", "MeshIndexError"]
+__all__ = ["Mesh", "DeviceMesh", "MeshIndexError", "warn_unwelded"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -270,8 +270,51 @@ class Mesh:
             ring_vertices=wp.array(topo.ring_vertices, dtype=wp.int32, device=device),
         )
 
+    def coincident_vertex_count(self) -> int:
+        """Vertices at exactly the position of an earlier vertex (``V`` − distinct positions).
+
+        Cached until a vertex changes. Many of them mean an unwelded mesh (each face with its
+        own corners): smoothing and curvature then see no neighbours; see :meth:`weld`.
+        """
+        def count() -> int:
+            return self.vertex_count - int(np.unique(self._points + 0.0, axis=0).shape[0])
+
+        return self.cached("coincident_vertex_count", count)
+
+    def weld(self, tolerance: float = 0.0) -> Mesh:
+        """A copy with coincident vertices merged into one (the first in vertex order).
+
+        Vertices are numbered by first appearance; faces keep their order and winding
+        (``polygon_of_face`` too); colours are the first merged vertex's.
+
+        Args:
+            tolerance: Merge positions equal after rounding to multiples of ``tolerance``
+                (metres); 0 (default) merges exactly equal positions only.
+
+        Raises:
+            MeshError: For a negative or non-finite tolerance.
+        """
+        tolerance = float(tolerance)
+        if not (np.isfinite(tolerance) and tolerance >= 0):
+            raise MeshError(f"weld tolerance must be a finite number >= 0, got {tolerance}")
+        keys = self._points + 0.0  # -0.0 and 0.0 are the same point
+        if tolerance > 0:
+            keys = np.round(keys / tolerance)
+        _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+        order = np.argsort(first, kind="stable")
+        rank = np.empty_like(order)
+        rank[order] = np.arange(order.size)
+        keep = first[order]
+        remap = rank[inverse.ravel()]
+        colors = None if self.vertex_colors is None else self.vertex_colors[keep]
+        return Mesh(self._points[keep], remap[self._faces], vertex_colors=colors, name=self.name,
+                    source=self.source, polygon_of_face=self.polygon_of_face)
+
     def check(self) -> dict[str, int]:
-        """Count degenerate faces and unreferenced vertices, warning about each kind found.
+        """Count degenerate faces, unreferenced and coincident vertices, warning about each.
+
+        Coincident vertices (:meth:`coincident_vertex_count`; :meth:`weld` merges them) are
+        warned about with their count too.
 
         Returns:
             ``{"degenerate_faces": n, "unreferenced_vertices": m}``.
@@ -299,10 +342,47 @@ class Mesh:
                 MeshWarning,
                 stacklevel=2,
             )
+        coincident = self.coincident_vertex_count()
+        if coincident:
+            warnings.warn(
+                f"{where}{coincident} coincident vertex(es) (at the position of another "
+                f"vertex: {self.vertex_count - coincident} distinct positions for "
+                f"{self.vertex_count} vertices); weld them (Mesh.weld, --weld) if the faces "
+                "should be connected",
+                MeshWarning,
+                stacklevel=2,
+            )
         return {"degenerate_faces": degenerate, "unreferenced_vertices": unreferenced}
 
     def __repr__(self) -> str:
         return f"Mesh(name={self.name!r}, vertices={self.vertex_count}, faces={self.face_count})"
+
+
+#: A mesh is reported unwelded when at least this fraction of its vertices are coincident.
+UNWELDED_FRACTION = 0.5
+
+
+def warn_unwelded(mesh: Mesh, what: str, *, stacklevel: int = 3) -> bool:
+    """Warn (:class:`MeshWarning`) when most vertices of ``mesh`` are coincident (unshared).
+
+    An unwelded mesh (each face with its own corners) has no neighbours across its faces:
+    smoothing collapses every face to a point, curvature sees only single faces.
+
+    Returns:
+        True when the warning was given.
+    """
+    coincident = mesh.coincident_vertex_count()
+    if coincident < UNWELDED_FRACTION * mesh.vertex_count or coincident == 0:
+        return False
+    where = f"{mesh.source}: " if mesh.source else ""
+    warnings.warn(
+        f"{where}{coincident} of {mesh.vertex_count} vertices are coincident (the faces share "
+        f"few vertices): {what} sees no neighbours across faces; weld the mesh first "
+        "(Mesh.weld, --weld)",
+        MeshWarning,
+        stacklevel=stacklevel,
+    )
+    return True
 
 
 def _validated_points(points: Any, source: str | None) -> np.ndarray:

@@ -41,6 +41,7 @@ __all__ = [
     "NormalsError",
     "VertexFans",
     "build_vertex_fans",
+    "check_orientation",
     "resolve_device_points",
     "compute_face_normals",
     "compute_vertex_normals",
@@ -268,12 +269,16 @@ def compute_vertex_normals(
         ``(V,)`` ``wp.vec3`` unit normals; zero for isolated vertices.
 
     Warns:
-        MeshWarning: With the number of isolated vertices, when there are any.
+        MeshWarning: With the number of isolated vertices, when there are any; and for a
+            :class:`Mesh`, from :func:`check_orientation` (inconsistent winding, cancelling
+            face normals).
 
     Raises:
         MeshError: For an unknown weighting or points / out of the wrong shape or device.
     """
     weighting_code(weighting)
+    if isinstance(mesh, Mesh):
+        check_orientation(mesh, "normals", stacklevel=3)
     device_mesh, device_points, host = resolve_device_points(mesh, points, device)
     out = _check_out(out, device_mesh.vertex_count, device_mesh.device)
     isolated = _isolated_count(host, device_mesh)
@@ -284,6 +289,65 @@ def compute_vertex_normals(
             stacklevel=2,
         )
     return launch_vertex_normals(device_mesh, device_points, out, weighting=weighting)
+
+
+def check_orientation(mesh: Mesh, what: str = "normals", *, stacklevel: int = 3) -> dict:
+    """Warn when a mesh's faces are not consistently oriented or its face normals cancel.
+
+    Both make vertex normals (and what uses them: offsets, mean curvature's sign) point in
+    and out arbitrarily. Computed from the faces and points on the host once per mesh
+    geometry (cached on the mesh), without building the mesh's topology.
+
+    Args:
+        mesh: The mesh.
+        what: What the warning says is affected (``"normals"``, ``"offset directions"`` ...).
+        stacklevel: Passed to :func:`warnings.warn`.
+
+    Returns:
+        ``{"misoriented_edges": m, "cancelled_normals": c}``.
+
+    Warns:
+        MeshWarning: ``m`` edges run the same way by two faces (inconsistent winding); ``c``
+            vertices whose face normals cancel (a double-sided mesh, each face repeated with
+            reverse winding: their unit normals are arbitrary).
+    """
+    from .topology import misoriented_edges
+
+    report = mesh.cached("orientation_report", lambda: {
+        "misoriented_edges": int(misoriented_edges(mesh.faces, mesh.vertex_count).shape[0]),
+        "cancelled_normals": _cancelled_normal_count(mesh),
+    })
+    where = f"{mesh.source}: " if mesh.source else ""
+    if report["misoriented_edges"]:
+        warnings.warn(
+            f"{where}faces are not consistently oriented ({report['misoriented_edges']} "
+            f"edge(s) run the same way by two faces); {what} may point inwards on some faces",
+            MeshWarning, stacklevel=stacklevel)
+    if report["cancelled_normals"]:
+        warnings.warn(
+            f"{where}{report['cancelled_normals']} vertex(es) whose face normals cancel (a "
+            f"double-sided mesh, every face repeated in reverse winding?); their {what} are "
+            "arbitrary", MeshWarning, stacklevel=stacklevel)
+    return report
+
+
+#: A vertex's face normals cancel when their (area-weighted) sum is this small relative to the
+#: sum of their lengths.
+CANCELLED_NORMALS = 1e-6
+
+
+def _cancelled_normal_count(mesh: Mesh) -> int:
+    """Vertices in a face of non-zero area whose area-weighted face normals sum to ~0."""
+    p, f = mesh.points, mesh.faces
+    cross = np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]])
+    length = np.linalg.norm(cross, axis=1)
+    corners = f.ravel()
+    v = mesh.vertex_count
+    total = np.bincount(corners, weights=np.repeat(length, 3), minlength=v)
+    summed = np.stack([np.bincount(corners, weights=np.repeat(cross[:, k], 3), minlength=v)
+                       for k in range(3)], axis=1)
+    cancelled = (total > 0) & (np.linalg.norm(summed, axis=1) <= CANCELLED_NORMALS * total)
+    return int(np.count_nonzero(cancelled))
 
 
 def vertex_normals(

@@ -143,10 +143,39 @@ class Topology:
         """``(N, 2)`` int32 edges shared by more than two faces."""
         return _readonly(self.edges[self.edge_face_counts > 2])
 
+    @cached_property
+    def vertex_fan_counts(self) -> np.ndarray:
+        """``(V,)`` int32 number of fans (edge-connected pieces of the 1-star) per vertex.
+
+        Faces around a vertex are joined across the edges through it: 1 fan inside a surface
+        or on a simple boundary, 2 for two cones touching at a point, 0 for an unreferenced
+        vertex.
+        """
+        return _readonly(_vertex_fan_counts(self.faces, self.vertex_count))
+
+    @cached_property
+    def nonmanifold_vertices(self) -> np.ndarray:
+        """``(V,)`` bool, True for vertices with more than one fan (pieces touching at a point)."""
+        return _readonly(self.vertex_fan_counts > 1)
+
     @property
     def is_manifold(self) -> bool:
-        """True when no edge is shared by more than two faces."""
-        return self.nonmanifold_edges.shape[0] == 0
+        """True when no edge is shared by more than two faces and every vertex has one fan."""
+        return self.nonmanifold_edges.shape[0] == 0 and not self.nonmanifold_vertices.any()
+
+    @cached_property
+    def misoriented_edges(self) -> np.ndarray:
+        """``(M, 2)`` int32 directed edges ``(a, b)`` that more than one face runs from a to b.
+
+        Consistently oriented faces run each shared edge in opposite directions; every edge
+        listed here has two faces of opposite winding (or belongs to a non-manifold fin).
+        """
+        return _readonly(misoriented_edges(self.faces, self.vertex_count))
+
+    @property
+    def is_consistently_oriented(self) -> bool:
+        """True when no two faces run an edge in the same direction (see misoriented_edges)."""
+        return self.misoriented_edges.shape[0] == 0
 
     @property
     def is_closed(self) -> bool:
@@ -234,6 +263,59 @@ class Topology:
         """Neighbours of ``vertex``, increasing (a view into :attr:`ring_vertices`)."""
         vertex = _vertex_index(self, vertex)
         return self.ring_vertices[self.ring_offsets[vertex] : self.ring_offsets[vertex + 1]]
+
+
+def misoriented_edges(faces: np.ndarray, vertex_count: int) -> np.ndarray:
+    """``(M, 2)`` int32 directed edges that more than one of ``faces`` runs the same way.
+
+    Needs no :class:`Topology` (one sort of the ``3F`` directed edges); empty when the faces
+    are consistently oriented.
+    """
+    f = np.asarray(faces).astype(np.int64)
+    v = max(int(vertex_count), 1)
+    a, b = f.ravel(), np.roll(f, -1, axis=1).ravel()
+    keep = a != b
+    keys, counts = np.unique(a[keep] * v + b[keep], return_counts=True)
+    repeated = keys[counts > 1]
+    return np.stack([repeated // v, repeated % v], axis=1).astype(np.int32)
+
+
+def _vertex_fan_counts(faces: np.ndarray, vertex_count: int) -> np.ndarray:
+    """Fans per vertex: corners of a vertex joined when their faces share an edge at it."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    f = faces.astype(np.int64)
+    corners = f.size
+    if corners == 0:
+        return np.zeros(vertex_count, dtype=np.int32)
+    # one node per (face, vertex): a face repeating a corner has it once
+    canonical = np.tile(np.arange(3), (f.shape[0], 1))
+    canonical[f[:, 1] == f[:, 0], 1] = 0
+    canonical[f[:, 2] == f[:, 1], 2] = canonical[f[:, 2] == f[:, 1], 1]
+    canonical[f[:, 2] == f[:, 0], 2] = 0
+    node = 3 * np.arange(f.shape[0])[:, None] + canonical
+    vertex = f.ravel()
+    records_v, records_w, records_node = [], [], []
+    for shift in (1, 2):  # the two edges of each corner: towards the next and previous corner
+        other = np.roll(f, -shift, axis=1).ravel()
+        records_v.append(vertex)
+        records_w.append(other)
+        records_node.append(node.ravel())
+    v = np.concatenate(records_v)
+    w = np.concatenate(records_w)
+    n = np.concatenate(records_node)
+    keep = v != w
+    keys = v[keep] * max(vertex_count, 1) + w[keep]
+    n = n[keep]
+    order = np.argsort(keys, kind="stable")
+    keys, n = keys[order], n[order]
+    same = keys[1:] == keys[:-1]  # two corners of one vertex whose faces share the edge (v, w)
+    graph = coo_matrix((np.ones(int(same.sum()), dtype=np.int8), (n[:-1][same], n[1:][same])),
+                       shape=(corners, corners))
+    _, labels = connected_components(graph, directed=False)
+    pairs = np.unique(vertex * corners + labels[node.ravel()])  # distinct (vertex, fan) pairs
+    return np.bincount(pairs // corners, minlength=vertex_count).astype(np.int32)
 
 
 def _vertex_index(topology: Topology, vertex: int) -> int:

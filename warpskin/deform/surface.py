@@ -20,7 +20,7 @@ from ..errors import DeformerError, MeshWarning
 from ..kernels import normals as kn
 from ..launch import launch_elements
 from ..mesh import Mesh
-from ..normals import launch_vertex_normals, vertex_fans, weighting_code
+from ..normals import check_orientation, launch_vertex_normals, vertex_fans, weighting_code
 from ..params import Param, evaluate
 from ..smoothing import LaplacianSmoother, SmoothingError, check_lambda, check_method
 from ..timeline import FrameTime
@@ -116,6 +116,7 @@ class NormalOffset(Deformer):
         dm = self.device_mesh
         self._normals = wp.empty(dm.vertex_count, dtype=wp.vec3, device=self.device)
         _warn_isolated(self, mesh)
+        check_orientation(mesh, "offset directions", stacklevel=3)
         vertex_fans(dm)  # built (and allocated) here, not in a frame that may be captured
         if self.normals == "rest":
             launch_vertex_normals(dm, dm.points, self._normals, weighting=self.weighting)
