@@ -65,12 +65,15 @@ class SkinBinding:
             file has none (automatic weights are then computed at bind time).
         transform: ``(4, 4)`` placement of the mesh prim (identity for glTF skinned meshes:
             the spec ignores a skinned mesh node's own transform).
+        method: The file's skinning method (``"lbs"``/``"dqs"``: UsdSkel
+            ``skel:skinningMethod``), or None when the file does not say (glTF: LBS).
     """
 
     name: str
     mesh: Mesh
     weights: SkinWeights | None = None
     transform: np.ndarray = field(default_factory=lambda: np.eye(4))
+    method: str | None = None
 
 
 @dataclass(eq=False)
@@ -177,7 +180,7 @@ class Character:
         *,
         fps: float | None = None,
         frames: int | None = None,
-        method: str = "lbs",
+        method: str | None = None,
         weights: str = "file",
         weight_options: dict | None = None,
     ):
@@ -187,7 +190,7 @@ class Character:
             clip: Clip name (first clip by default).
             fps: Frames per second (the clip's own rate, else 24).
             frames: Frame count (default ``round(duration · fps) + 1``).
-            method: ``"lbs"`` or ``"dqs"``.
+            method: ``"lbs"`` or ``"dqs"``; None: each mesh's file method, else ``"lbs"``.
             weights: ``"file"`` (the file's weights) or an automatic method (``"distance"``,
                 ``"heat"``: bone heat, :func:`warpskin.heat.compute_heat_weights`).
             weight_options: Extra keyword arguments for the automatic weights.
@@ -234,7 +237,7 @@ class Character:
                 self.skeleton,
                 chosen.animation,
                 binding.weights if use_file else None,
-                method=method,
+                method=method or binding.method or "lbs",
                 weight_options=options,
             )
             scene.add(binding.mesh, skinning=skinning, name=binding.name,
