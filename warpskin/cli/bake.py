@@ -196,7 +196,7 @@ def _run_rig(args: argparse.Namespace, device, meters: float | None) -> int:
         args.clip,
         fps=args.fps,
         frames=args.frames,
-        method=args.method or "lbs",
+        method=args.method,  # None: the file's skel:skinningMethod, else LBS
         weights=args.weights or "file",
     )
     if meters is not None:
