@@ -228,7 +228,14 @@ class Character:
             up_axis=self.up_axis,
             meters_per_unit=self.meters_per_unit,
         )
-        for binding in self.meshes:
+        shared = [None] * len(self.meshes)
+        if weights == "heat":  # one surface: seams between the meshes welded for the solve
+            from .heat import compute_shared_heat_weights
+
+            shared = compute_shared_heat_weights(
+                [b.mesh for b in self.meshes], self.skeleton, **dict(weight_options or {})
+            )
+        for binding, computed in zip(self.meshes, shared, strict=True):
             use_file = weights == "file" and binding.weights is not None
             options = dict(weight_options or {})
             if not use_file and weights != "distance":
@@ -236,7 +243,7 @@ class Character:
             skinning = Skinning(
                 self.skeleton,
                 chosen.animation,
-                binding.weights if use_file else None,
+                binding.weights if use_file else computed,
                 method=method or binding.method or "lbs",
                 weight_options=options,
             )

@@ -64,6 +64,7 @@ __all__ = [
     "HEAT_SOLVERS",
     "HeatReport",
     "compute_heat_weights",
+    "compute_shared_heat_weights",
     "find_visible_bones",
     "heat_system",
     "weld_points",
@@ -507,3 +508,33 @@ def _warn_about(where: str, skeleton: Skeleton, weights: SkinWeights, offsets: n
     if idle:
         warnings.warn(f"{where}{len(idle)} joint(s) influence no vertex: {idle}",
                       WeightsWarning, stacklevel=3)
+
+
+def compute_shared_heat_weights(
+    meshes: Sequence[Mesh], skeleton: Skeleton, **options
+) -> list[SkinWeights]:
+    """Bone heat over several meshes bound to one skeleton, solved as one surface.
+
+    A character exported as separate meshes (body, head, legs) has coincident vertices where
+    the meshes meet; stacking them lets :func:`compute_heat_weights` weld those seams, so heat
+    flows across them and every ray sees the whole character.
+
+    Args:
+        meshes: The meshes in bind pose, in skeleton space.
+        skeleton: Their skeleton.
+        **options: Keyword options of :func:`compute_heat_weights` (``points`` excluded).
+
+    Returns:
+        One :class:`SkinWeights` per mesh, in order.
+    """
+    if "points" in options:
+        raise SkeletonError("compute_shared_heat_weights takes each mesh's own points")
+    sizes = [m.vertex_count for m in meshes]
+    starts = np.concatenate([[0], np.cumsum(sizes)])
+    faces = np.vstack([m.faces + s for m, s in zip(meshes, starts[:-1], strict=True)])
+    sources = sorted({m.source for m in meshes if m.source})
+    stacked = Mesh(np.vstack([m.points for m in meshes]), faces.astype(np.int32),
+                   source=sources[0] if len(sources) == 1 else None)
+    weights = compute_heat_weights(stacked, skeleton, **options)
+    return [SkinWeights(weights.joint_indices[a:b], weights.joint_weights[a:b])
+            for a, b in zip(starts[:-1], starts[1:], strict=True)]
