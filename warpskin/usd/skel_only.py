@@ -61,6 +61,19 @@ def _end_site_points(character: Character, world: np.ndarray) -> np.ndarray:
     return np.stack([world[joints, :3, 3], tips], axis=1)
 
 
+def _trs_matrices(t: np.ndarray, q: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """``(J, 4, 4)`` ``T · R · S`` from translations, unit quaternions ``(x, y, z, w)``, scales."""
+    x, y, z, w = q.T
+    out = np.zeros((len(t), 4, 4))
+    out[:, 0, :3] = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], 1)
+    out[:, 1, :3] = np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], 1)
+    out[:, 2, :3] = np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], 1)
+    out[:, :3, :3] *= s[:, None, :]
+    out[:, :3, 3] = t
+    out[:, 3, 3] = 1.0
+    return out
+
+
 def write_skeleton_animation(
     character: Character,
     path: str | os.PathLike,
@@ -167,7 +180,7 @@ def _write(stage, path: Sdf.Path, character, animation, timeline, bones, result)
     folded = bool((folds != 1.0).any())
     for time in timeline:
         t0 = _time.perf_counter()
-        translations, rotations, scales = animation.sample_trs(time)
+        translations, rotations, scales = raw = animation.sample_trs(time)
         if previous is not None:  # keep quaternion signs continuous
             rotations = quat_sign_continuous(np.stack([previous, rotations]))[1]
         previous = rotations
@@ -180,8 +193,8 @@ def _write(stage, path: Sdf.Path, character, animation, timeline, bones, result)
         rotations_attr.Set(Vt.QuatfArray.FromNumpy(np.ascontiguousarray(rotations, np.float32)),
                            code)
         scales_attr.Set(Vt.Vec3hArray.FromNumpy(np.ascontiguousarray(scales, np.float16)), code)
-        if curves is not None:
-            world = skeleton.world_transforms(animation.sample_local(time))
+        if curves is not None:  # from the sampled (t, r, s): one sampling per frame
+            world = skeleton.world_transforms(_trs_matrices(*raw))
             segments = np.concatenate([bone_curve_points(world, parents),
                                        _end_site_points(character, world)])
             curves.write_frame(time.frame, segments)
