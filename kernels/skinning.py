@@ -700,10 +700,11 @@ def skin_points_lbs4_rows_block_kernel(
 ):
     """:func:`skin_points_lbs4_rows_kernel` over a run of ``run`` vertices per thread (CPU).
 
-    Thread ``k`` skins vertices ``element_offset + k · run`` up to ``count`` (exclusive).
+    Thread ``k`` (counting from ``element_offset``) skins vertices ``k · run`` to
+    ``(k + 1) · run`` (exclusive, capped at ``count``).
 
     Args:
-        element_offset: First vertex of this launch.
+        element_offset: First thread (run) of this launch.
         run: Vertices per thread.
         count: One past the last vertex of the whole launch.
         points: ``(V,)`` bind-pose positions (metres).
@@ -712,7 +713,7 @@ def skin_points_lbs4_rows_block_kernel(
         joint_rows: ``(J,)`` top three rows of the skinning matrices.
         points_out: ``(V,)`` skinned positions.
     """
-    first = (element_offset + wp.tid() * run) & NON_NEGATIVE
+    first = ((element_offset + wp.tid()) * run) & NON_NEGATIVE
     last = wp.min(first + run, count)
     for i in range(first, last):
         idx = joint_indices[i]
