@@ -104,7 +104,7 @@ def test_matrices_column_major_and_padded_columns(tmp_path, rng):
     m[:, 3] = [0, 0, 0, 1]
     b = GltfBuilder()
     a = b.matrices(m)
-    # MAT2 of bytes: each 2-byte column padded to 4 bytes (spec §3.6.2.4)
+    # MAT2 of bytes: each 2-byte column padded to 4 bytes (the spec's data alignment rules)
     mat2 = np.array([[[1, 2], [3, 4]], [[5, 6], [7, 8]]], dtype=np.uint8)  # [element, col, row]
     raw = np.zeros((2, 2, 4), dtype=np.uint8)
     raw[:, :, :2] = mat2
