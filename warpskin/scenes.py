@@ -11,6 +11,7 @@ Bundled scenes read their meshes from the repository's ``data/`` folder with :fu
 from __future__ import annotations
 
 import ast
+import contextlib
 import importlib.util
 import inspect
 import os
@@ -19,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .errors import SceneError
+from .errors import SceneError, WarpskinError
 from .scene import Scene
 
 __all__ = [
@@ -30,6 +31,8 @@ __all__ = [
     "find_scene",
     "list_scenes",
     "load_scene",
+    "scene_error",
+    "scene_errors",
     "scene_options",
 ]
 
@@ -101,6 +104,56 @@ def find_scene(scene: str | os.PathLike) -> Path:
     raise SceneError(f"no scene named {text!r}; bundled scenes: {names}")
 
 
+def _scene_line(path: Path, exc: BaseException) -> int | None:
+    """Line of the innermost traceback frame of ``exc`` in the scene file ``path``, if any."""
+    target = path.resolve()
+    line = None
+    if isinstance(exc, SyntaxError) and exc.filename and Path(exc.filename).resolve() == target:
+        line = exc.lineno
+    tb = exc.__traceback__
+    while tb is not None:
+        if Path(tb.tb_frame.f_code.co_filename).resolve() == target:
+            line = tb.tb_lineno
+        tb = tb.tb_next
+    return line
+
+
+def scene_error(path: str | os.PathLike, exc: BaseException, doing: str) -> SceneError:
+    """A one-line :class:`SceneError` for ``exc`` raised by the scene file ``path``.
+
+    The message is ``"<path>:<line>: <doing>: <Type>: <message>"``, the line being the scene
+    file's innermost line in the traceback (omitted when the scene file is not in it); a
+    ``sys.exit`` called by the scene is reported as such.
+    """
+    path = Path(path)
+    line = _scene_line(path, exc)
+    where = f"{path}:{line}" if line is not None else str(path)
+    if isinstance(exc, SystemExit):
+        return SceneError(f"{where}: {doing}: the scene called sys.exit({exc.code!r})")
+    return SceneError(f"{where}: {doing}: {exc.__class__.__name__}: {exc}")
+
+
+@contextlib.contextmanager
+def scene_errors(scene: str | os.PathLike, doing: str = "error during the bake"):
+    """Turn an exception raised by the code of scene file ``scene`` into a :class:`SceneError`.
+
+    Wrap the evaluation of a loaded scene (a bake) in it: an exception whose traceback passes
+    through the scene file (a deformer's callback, a parameter function) or a ``sys.exit``
+    becomes one line naming the file and the line; other exceptions pass unchanged.
+    """
+    path = find_scene(scene)
+    try:
+        yield path
+    except WarpskinError:
+        raise
+    except SystemExit as exc:
+        raise scene_error(path, exc, doing) from None
+    except Exception as exc:
+        if _scene_line(path, exc) is None:
+            raise
+        raise scene_error(path, exc, doing) from None
+
+
 _modules: dict[tuple[str, int], Any] = {}
 
 
@@ -127,9 +180,9 @@ def _import_file(path: Path) -> Any:
         spec.loader.exec_module(module)
     except SceneError:
         raise
-    except Exception as exc:
+    except (Exception, SystemExit) as exc:
         sys.modules.pop(module_name, None)
-        raise SceneError(f"{path}: error while loading: {exc.__class__.__name__}: {exc}") from exc
+        raise scene_error(path, exc, "error while loading") from None
     finally:
         sys.path.remove(folder)
     return module
@@ -175,8 +228,8 @@ def load_scene(scene: str | os.PathLike, **options: Any) -> Scene:
         result = build(**options)
     except SceneError:
         raise
-    except Exception as exc:
-        raise SceneError(f"{path}: build_scene failed: {exc.__class__.__name__}: {exc}") from exc
+    except (Exception, SystemExit) as exc:
+        raise scene_error(path, exc, "build_scene failed") from None
     if not isinstance(result, Scene):
         raise SceneError(f"{path}: build_scene returned {type(result).__name__}, not a Scene")
     return result

@@ -31,8 +31,17 @@ is accepted while that maximum is at most :data:`TAUBIN_GAIN_TOLERANCE` (a littl
 pass band of every Taubin pair bumps slightly above 1, e.g. 1.0008 for λ = 0.5, μ = −0.53).
 :func:`check_lambda` warns with :class:`~warpskin.errors.StabilityWarning`.
 
+**Open boundaries shrink.** A boundary vertex averages its neighbours like any other, so an
+open boundary curve is smoothed (and pulled inwards) too: a flat disc's rim contracts. With
+``pin_boundary=True`` (uniform method) every boundary vertex keeps its position (its row of the
+operator is the identity). On a closed mesh the uniform step equals trimesh's
+``filter_laplacian(lamb=λ, volume_constraint=False)``; on an open mesh trimesh's operator
+differs at the boundary (pig, 3 steps of λ = 0.5: up to 0.022 at boundary vertices, 0.006
+inside), so that equality holds for closed meshes only.
+
 :class:`LaplacianSmoother` is the per-frame API (buffers allocated once); :func:`smooth_points`
-and :func:`smooth_mesh` are one-shot conveniences.
+and :func:`smooth_mesh` are one-shot conveniences. Smoothing warns (``MeshWarning``) when most
+of a mesh's vertices are coincident (an unwelded mesh: every face collapses to a point).
 """
 
 from __future__ import annotations
@@ -45,7 +54,7 @@ import warp as wp
 from .errors import StabilityWarning, WarpskinError
 from .kernels import smoothing as ks
 from .launch import SPLIT_THRESHOLD, launch_elements
-from .mesh import DeviceMesh, Mesh
+from .mesh import DeviceMesh, Mesh, warn_unwelded
 from .params import Param, evaluate
 
 __all__ = [
@@ -240,10 +249,16 @@ class LaplacianSmoother:
             combination and a positive-definite implicit system).
         tolerance: Relative residual at which conjugate gradient stops (implicit).
         max_cg_iterations: Cap on conjugate-gradient iterations per solve (implicit).
+        pin_boundary: Keep every boundary vertex (on an edge of one face) where it is; uniform
+            method and a host :class:`Mesh` only. Without it an open boundary shrinks.
         device: Warp device for a host :class:`Mesh`.
 
     Raises:
-        SmoothingError: For an unknown method or weights.
+        SmoothingError: For an unknown method or weights, or ``pin_boundary`` with another
+            method or a :class:`DeviceMesh`.
+
+    Warns:
+        MeshWarning: When most vertices of a host :class:`Mesh` are coincident (unwelded).
     """
 
     def __init__(
@@ -255,9 +270,17 @@ class LaplacianSmoother:
         clamp_negative: bool = True,
         tolerance: float = 1e-6,
         max_cg_iterations: int = 500,
+        pin_boundary: bool = False,
         device: wp.context.Device | str | None = None,
     ):
         check_method(method)
+        self.pin_boundary = bool(pin_boundary)
+        if self.pin_boundary and method != "uniform":
+            raise SmoothingError(f"pin_boundary is offered for the uniform method, not {method!r}")
+        if self.pin_boundary and not isinstance(mesh, Mesh):
+            raise SmoothingError("pin_boundary needs a host Mesh (its boundary), not a DeviceMesh")
+        if isinstance(mesh, Mesh):
+            warn_unwelded(mesh, "smoothing", stacklevel=3)
         if method in ("uniform", "cotan"):
             if weights not in (None, method):
                 raise SmoothingError(f"method {method!r} fixes weights={method!r}, got {weights!r}")
@@ -278,6 +301,11 @@ class LaplacianSmoother:
         needs_weights = weights == "cotan" or method == "implicit"
         self._ring_weights = wp.ones(dm.ring_vertices.shape[0] if needs_weights else 0,
                                      dtype=wp.float32, device=self.device)
+        if self.pin_boundary:  # weight rows of boundary vertices 0: the general kernel keeps them
+            topo = mesh.topology
+            pinned = np.repeat(topo.boundary_vertices, np.diff(topo.ring_offsets))
+            self._ring_weights = wp.array((~pinned).astype(np.float32), dtype=wp.float32,
+                                          device=self.device)
         self._buffers = [wp.empty(v, dtype=wp.vec3, device=self.device) for _ in range(2)]
         # vertices per thread of the uniform step: runs on the CPU (fewer offset reads and
         # per-thread overhead), yet enough threads for launch_elements to split the launch
@@ -399,7 +427,7 @@ class LaplacianSmoother:
 
     def _explicit_step(self, source: wp.array, target: wp.array, lam: float) -> None:
         dm = self.device_mesh
-        if self.weights == "uniform":  # every weight is 1: a kernel that does not read them
+        if self.weights == "uniform" and not self.pin_boundary:  # weights 1: not read
             run = self._uniform_run
             launch_elements(
                 ks.smooth_points_uniform_kernel,
@@ -507,6 +535,7 @@ def smooth_points(
     mu: float | None = None,
     weights: str | None = None,
     t: float = 0.0,
+    pin_boundary: bool = False,
     device: wp.context.Device | str | None = None,
 ) -> np.ndarray:
     """Smoothed copy of a mesh's points (one-shot convenience of :class:`LaplacianSmoother`).
@@ -520,6 +549,8 @@ def smooth_points(
         mu: Taubin's μ; :func:`taubin_mu` of the evaluated λ when None.
         weights: Weights of taubin / implicit (``"uniform"`` or ``"cotan"``).
         t: Normalized time at which ``lam`` is evaluated.
+        pin_boundary: Keep boundary vertices fixed (uniform method; see
+            :class:`LaplacianSmoother`).
         device: Warp device.
 
     Returns:
@@ -529,7 +560,8 @@ def smooth_points(
         SmoothingError: For an unknown method or weights, a bad λ or iteration count, or
             points of the wrong shape.
     """
-    smoother = LaplacianSmoother(mesh, method=method, weights=weights, device=device)
+    smoother = LaplacianSmoother(mesh, method=method, weights=weights, device=device,
+                                 pin_boundary=pin_boundary)
     source = mesh.points if points is None else np.asarray(points)
     if source.shape != (mesh.vertex_count, 3):
         raise SmoothingError(f"points must have shape ({mesh.vertex_count}, 3), got {source.shape}")

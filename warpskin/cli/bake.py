@@ -140,7 +140,7 @@ def _check_disk_space(scene, output, fmt: str | None) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..scenes import load_scene, scene_options
+    from ..scenes import load_scene, scene_errors, scene_options
     from ..timeline import Timeline
     from ..usd import check_usd_path
 
@@ -175,7 +175,8 @@ def run(args: argparse.Namespace) -> int:
             raise WarpskinError(str(exc)) from None
     if meters is not None:
         scene.meters_per_unit = meters
-    return _bake_and_report(args, scene, device)
+    with scene_errors(args.scene):  # the scene's own code failing mid-bake: file:line, exit 2
+        return _bake_and_report(args, scene, device)
 
 
 def _run_rig(args: argparse.Namespace, device, meters: float | None) -> int:

@@ -12,6 +12,8 @@ import json
 
 import numpy as np
 
+from ._common import add_weld_option
+
 ORDER = 10
 
 
@@ -20,6 +22,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("mesh", help="mesh file (.off, .obj, .ply, .stl, .glb) or rig file "
                         "(.glb, .gltf, .bvh, .usd*)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    add_weld_option(parser)
     parser.add_argument("--curvature", action="store_true",
                         help="add Gaussian and mean curvature statistics and the total "
                         "angle defect")
@@ -75,13 +78,13 @@ def _rig_summary(path: str):
 
 def run(args: argparse.Namespace) -> int:
     from ..character import is_rig_path
-    from ..io import load_mesh
+    from ._common import read_mesh
 
     rig = mesh = None
     if is_rig_path(args.mesh):
         mesh, rig = _rig_summary(args.mesh)
     if rig is None:
-        mesh = load_mesh(args.mesh)
+        mesh, _ = read_mesh(args.mesh, weld=getattr(args, "weld", False))
     summary = mesh_summary(mesh) if mesh is not None else {}  # no mesh: motion capture
     if getattr(args, "curvature", False) and mesh is not None:
         from ..curvature import compute_curvature, curvature_statistics

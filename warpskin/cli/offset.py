@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._common import resolve_device
+from ._common import add_weld_option, read_mesh, resolve_device
 
 ORDER = 41
 
@@ -22,6 +22,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="offset D in the mesh's units (metres)")
     parser.add_argument("--weighting", choices=("uniform", "area", "angle"), default="area",
                         help="vertex-normal weighting (default: area)")
+    add_weld_option(parser)
     parser.add_argument("--device", default="cpu", help="Warp device: cpu (default) or cuda:0")
     parser.set_defaults(func=run)
 
@@ -30,14 +31,15 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from ..deform.surface import NormalOffset
-    from ..io import load_mesh, save_mesh
+    from ..io import save_mesh
 
     device = resolve_device(args.device)
-    mesh = load_mesh(args.input)
+    mesh, merged = read_mesh(args.input, weld=args.weld)
     # relative to the centre (float64), so float32 rounds to the mesh's size, not its position
     local, centre = mesh.centred()
     moved = NormalOffset(args.distance, weighting=args.weighting).deform(local, device=device)
     save_mesh(mesh.with_points(moved.astype(np.float64) + centre), args.output)
     print(f"{args.output}: offset {args.distance:g} along {args.weighting}-weighted normals, "
-          f"{mesh.vertex_count} vertices")
+          f"{mesh.vertex_count} vertices" + (f", welded {merged} coincident vertices"
+                                             if args.weld else ""))
     return 0

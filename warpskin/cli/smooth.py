@@ -6,7 +6,7 @@ import argparse
 import warnings
 
 from ..errors import StabilityWarning
-from ._common import resolve_device
+from ._common import add_weld_option, read_mesh, resolve_device
 
 ORDER = 40
 
@@ -37,19 +37,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "command line; the Python API smooth_points / Smooth default to 1)")
     parser.add_argument("--weights", choices=("uniform", "cotan"), default=None,
                         help="edge weights of taubin and implicit (default: uniform)")
+    parser.add_argument("--pin-boundary", action="store_true",
+                        help="keep boundary vertices in place (uniform method); without it an "
+                        "open boundary shrinks")
+    add_weld_option(parser)
     parser.add_argument("--device", default="cpu", help="Warp device: cpu (default) or cuda:0")
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..io import load_mesh, save_mesh
+    from ..io import save_mesh
     from ..measures import enclosed_volume
     from ..smoothing import smooth_mesh
 
     device = resolve_device(args.device)
-    mesh = load_mesh(args.input)
+    mesh, merged = read_mesh(args.input, weld=args.weld)
+    options = {"pin_boundary": True} if args.pin_boundary else {}
     smoothed = smooth_mesh(mesh, method=args.method, lam=args.lam, iterations=args.iterations,
-                           mu=args.mu, weights=args.weights, device=device)
+                           mu=args.mu, weights=args.weights, device=device, **options)
     growth = smoothed.diagonal / mesh.diagonal if mesh.diagonal > 0 else 1.0
     diverged = not growth <= DIVERGED_GROWTH
     if diverged:  # smoothing shrinks: a result this much larger is an unstable λ's blow-up
@@ -64,6 +69,9 @@ def run(args: argparse.Namespace) -> int:
         change = f" (volume {100 * (after / before - 1):+.2f} %)" if before else ""
     else:  # the "enclosed" volume of an open mesh depends on the origin: not reported
         change = " (open mesh: no volume change reported)"
+    welded = f", welded {merged} coincident vertices" if args.weld else ""
+    pinned = ", boundary pinned" if args.pin_boundary else ""
     print(f"{args.output}: {args.method} smoothing, lambda {args.lam:g}, "
-          f"{args.iterations} iteration(s), {mesh.vertex_count} vertices{change}")
+          f"{args.iterations} iteration(s), {mesh.vertex_count} vertices{welded}{pinned}"
+          f"{change}")
     return 0
