@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from pxr import Usd, UsdGeom
 
+from warpskin.crowd import Crowd
 from warpskin.errors import SceneError
 from warpskin.scene import Scene
 from warpskin.scenes import SCENES_DIR, find_scene, list_scenes, load_scene, scene_options
@@ -96,6 +97,8 @@ def test_scene_step_allocates_nothing_under_cpu_capture(name, monkeypatch):
     from warpskin.scene import Evaluator
 
     scene = load_scene(name)
+    if isinstance(scene, Crowd):
+        pytest.skip("a Crowd steps by CrowdModel.step: tests/test_crowd.py checks its capture")
     scene.timeline = Timeline(FRAMES, scene.timeline.fps)
     model = scene.finalize("cpu")
     state = model.state()

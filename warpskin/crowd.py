@@ -602,8 +602,8 @@ class CrowdModel:
 
     def instance_points(self, index: int) -> np.ndarray:
         """``(V_i, 3)`` float32 host copy of instance ``index``'s points (crowd space)."""
-        return self.points[self.instance_slice(index)].numpy()
+        return np.array(self.points[self.instance_slice(index)].numpy())  # CPU: a view otherwise
 
     def all_points(self) -> np.ndarray:
         """``(VN, 3)`` float32 host copy of every instance's points."""
-        return self.points.numpy()
+        return np.array(self.points.numpy())

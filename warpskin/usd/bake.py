@@ -316,6 +316,13 @@ def bake_scene(
             timeline; or when a frame's points (or normals) are not finite: the message names
             the frame, the object and the step that produced them, and no file is written.
     """
+    from ..crowd import Crowd
+
+    if isinstance(scene, Crowd):  # shared rigs and one launch per stage: warpskin.usd.crowd
+        from .crowd import bake_crowd
+
+        return bake_crowd(scene, path, device=device, format=format, progress=progress,
+                          model=model)
     start = _time.perf_counter()
     path = check_usd_path(path)
     fmt = choose_format(scene, format)

@@ -1,0 +1,338 @@
+"""Crowds: the crowd kernels against numpy float64 and single characters; USD's own skinning."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import warp as wp
+from pxr import Gf, Usd, UsdGeom, UsdSkel
+from scipy.spatial.transform import Rotation
+
+import warpskin.crowd as crowd_module
+from warpskin.crowd import Crowd, CrowdClip, CrowdError, CrowdInstance, CrowdRig
+from warpskin.deform.skin import Skinning
+from warpskin.mesh import Mesh
+from warpskin.normals import vertex_normals
+from warpskin.rigs import make_candy_wrapper, make_pig_rig
+from warpskin.scenes import data_path
+from warpskin.timeline import FrameTime, Timeline
+from warpskin.usd import bake_scene, validate_file
+from warpskin.weights import SkinWeights
+
+PIG_SAMPLES = 41  # pose table of the pig's clip: clip times k / 40
+WRAP_SAMPLES = 11
+
+
+def placement(yaw: float, offset, scale: float = 1.0) -> np.ndarray:
+    """(4, 4) T(offset) · R_y(yaw) · S(scale), built with scipy."""
+    m = np.eye(4)
+    m[:3, :3] = Rotation.from_rotvec((0.0, yaw, 0.0)).as_matrix() * scale
+    m[:3, 3] = offset
+    return m
+
+
+@pytest.fixture(scope="module")
+def rigs():
+    pig = Mesh.load(data_path("pig.off"))
+    pig_skeleton, pig_animation = make_pig_rig()
+    pig_rig = CrowdRig("pig", pig_skeleton, [pig],
+                       clips=[CrowdClip("trot", pig_animation, 1.0, samples=PIG_SAMPLES)])
+    # twist 2 rad at most: at π a 50/50 LBS blend collapses to a line (no normal)
+    mesh, skeleton, animation = make_candy_wrapper(sides=8, rings=9, twist=2.0)
+    wrapper = CrowdRig("wrapper", skeleton, [mesh], weight_options={"influences": 2},
+                       clips=[CrowdClip("twist", animation, 1.0, loop=False,
+                                        samples=WRAP_SAMPLES)])
+    return pig_rig, wrapper
+
+
+def mixed_crowd(rigs, **options) -> Crowd:
+    """Three pigs and two candy wrappers, interleaved: offsets, speeds, turns, one scaled."""
+    pig, wrapper = rigs
+    instances = [
+        CrowdInstance("pig", "trot", 0.0, placement(0.0, (0, 0, 0))),
+        CrowdInstance("wrapper", "twist", 0.2, placement(0.5, (2, 0, 0)), speed=0.5),
+        CrowdInstance("pig", "trot", 0.35, placement(1.0, (0, 0, 3), 1.5), speed=2.0),
+        ("pig", "trot", 0.9, placement(-2.0, (-1, 1, 0))),
+        CrowdInstance("wrapper", "twist", 0.6, placement(-0.4, (3, 0, 2)), speed=1.0),
+    ]
+    return Crowd("mixed", [pig, wrapper], instances, timeline=Timeline(4, 8.0), **options)
+
+
+# -- numpy float64 reference -----------------------------------------------------------------
+
+
+def slerp(a: np.ndarray, b: np.ndarray, u: float) -> np.ndarray:
+    """Shortest-path slerp of (J, 4) unit quaternions (x, y, z, w), float64."""
+    dot = np.sum(a * b, axis=1, keepdims=True)
+    b = np.where(dot < 0, -b, b)
+    dot = np.abs(dot).clip(-1.0, 1.0)
+    theta = np.arccos(dot)
+    small = theta < 1e-8
+    s = np.where(small, 1.0, np.sin(theta))
+    wa = np.where(small, 1.0 - u, np.sin((1.0 - u) * theta) / s)
+    wb = np.where(small, u, np.sin(u * theta) / s)
+    q = wa * a + wb * b
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+def reference_local(clip: CrowdClip, clip_time: float) -> np.ndarray:
+    """(J, 4, 4) local matrices the crowd should use at ``clip_time`` (float64)."""
+    samples = clip.sample_count()
+    u = clip_time / clip.duration
+    u = u - np.floor(u) if clip.loop else min(max(u, 0.0), 1.0)
+    position = u * (samples - 1)
+    lo = min(int(np.floor(position)), samples - 2)
+    w = position - lo
+    times = np.linspace(0.0, clip.duration, samples)
+    ta, ra, sa = clip.animation.sample_trs(times[lo])
+    tb, rb, sb = clip.animation.sample_trs(times[lo + 1])
+    t = ta + w * (tb - ta)
+    r = slerp(ra, rb, w)
+    s = (sa + w * (sb - sa)).astype(np.float16).astype(np.float64)
+    local = np.repeat(np.eye(4)[None], len(t), axis=0)
+    local[:, :3, :3] = Rotation.from_quat(r).as_matrix() * s[:, None, :]
+    local[:, :3, 3] = t
+    return local
+
+
+def reference_instance(crowd: Crowd, index: int, seconds: float):
+    """(V, 3) points and (V, 3) normals of one instance by FK + LBS in float64."""
+    inst = crowd.instances[index]
+    rig = crowd.rigs[inst.rig]
+    clip = rig.clips[inst.clip]
+    local = reference_local(clip, inst.offset + inst.speed * seconds)
+    skeleton = rig.skeleton
+    world = np.empty_like(local)
+    for j, p in enumerate(skeleton.parents):
+        world[j] = local[j] if p < 0 else world[p] @ local[j]
+    skin = inst.transform @ world @ skeleton.inverse_bind
+    points, normals = [], []
+    for part in rig.parts:
+        w = part.weights.joint_weights.astype(np.float64)
+        w /= w.sum(axis=1, keepdims=True)
+        blend = np.einsum("vk,vkij->vij", w, skin[part.weights.joint_indices])
+        p = np.asarray(part.mesh.points, dtype=np.float32).astype(np.float64)
+        points.append(np.einsum("vij,vj->vi", blend[:, :3, :3], p) + blend[:, :3, 3])
+        n = vertex_normals(part.mesh, device="cpu").astype(np.float64)
+        n = np.einsum("vji,vj->vi", np.linalg.inv(blend[:, :3, :3]), n)  # (L⁻¹)ᵀ n
+        normals.append(n / np.linalg.norm(n, axis=1, keepdims=True))
+    return np.concatenate(points), np.concatenate(normals)
+
+
+def diagonal(crowd: Crowd) -> float:
+    return max(p.mesh.diagonal for rig in crowd.rigs.values() for p in rig.parts)
+
+
+# -- tests ---------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seconds", [0.0, 0.137, 0.71])
+def test_crowd_matches_a_numpy_float64_reference(device, rigs, seconds):
+    crowd = mixed_crowd(rigs)
+    model = crowd.finalize(device)
+    model.step(seconds)
+    points = model.points.numpy()
+    normals = model.normals.numpy()
+    tol = 1e-5 * diagonal(crowd) * 1.5  # the scaled instance
+    for k in range(len(crowd.instances)):
+        expected_points, expected_normals = reference_instance(crowd, k, seconds)
+        rows = model.instance_slice(k)
+        np.testing.assert_allclose(points[rows], expected_points, atol=tol)
+        np.testing.assert_allclose(normals[rows], expected_normals, atol=2e-5)
+    np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-5)
+
+
+def test_crowd_matches_single_character_skinning(device, rigs):
+    """At clip times on the table's samples, every instance is its rig's own Skinning result."""
+    crowd = mixed_crowd(rigs)
+    model = crowd.finalize(device)
+    seconds = 0.4  # clip times: 0.4, 0.4, 1.15, 1.3, 1.0 — all multiples of 1/40 and 1/10
+    model.step(FrameTime(frame=0, seconds=seconds, t=0.0))
+    for k, inst in enumerate(crowd.instances):
+        rig = crowd.rigs[inst.rig]
+        clip = rig.clips[inst.clip]
+        part = rig.parts[0]
+        clip_time = inst.offset + inst.speed * seconds
+        clip_time = clip_time % 1.0 if clip.loop else min(clip_time, 1.0)
+        single = Skinning(rig.skeleton, clip.animation, part.weights)
+        single.bind(part.mesh, device)
+        out = wp.empty(part.mesh.vertex_count, dtype=wp.vec3, device=device)
+        single.apply(part.mesh.to_device(device).points, out, FrameTime(0, 0.0, clip_time))
+        local = out.numpy().astype(np.float64)
+        expected = local @ inst.transform[:3, :3].T + inst.transform[:3, 3]
+        np.testing.assert_allclose(model.instance_points(k), expected,
+                                   atol=1.5e-5 * part.mesh.diagonal)
+
+
+def test_a_frame_is_three_launches_and_allocates_nothing(rigs, monkeypatch):
+    crowd = mixed_crowd(rigs)
+    model = crowd.finalize("cpu")
+    model.step(0.1)
+    launches = []
+    original_launch = crowd_module.launch_elements
+    monkeypatch.setattr(crowd_module, "launch_elements",
+                        lambda *a, **k: launches.append(a[0]) or original_launch(*a, **k))
+    allocations = []
+    original_init = wp.array._init_new
+    monkeypatch.setattr(wp.array, "_init_new",
+                        lambda self, *a, **k: allocations.append(1) or original_init(self, *a, **k))
+    model.step(0.2)
+    monkeypatch.undo()
+    assert allocations == []
+    assert len(launches) == 3  # pose sampling, FK, skinning: for all five instances at once
+
+
+def test_a_captured_frame_allocates_nothing_and_replays(rigs, monkeypatch):
+    from warpskin.launch import single_threaded
+
+    crowd = mixed_crowd(rigs)
+    model = crowd.finalize("cpu")
+    model.step(0.3)
+    expected = model.all_points()
+    model.step(0.0)
+    allocations = []
+    for method in ("_init_new", "_init_from_data"):
+        original = getattr(wp.array, method)
+        monkeypatch.setattr(wp.array, method, lambda self, *a, _o=original, **k:
+                            allocations.append(1) or _o(self, *a, **k))
+    with single_threaded(), wp.ScopedCapture(device="cpu") as capture:
+        model.step(0.3)
+    monkeypatch.undo()
+    assert allocations == []
+    wp.capture_launch(capture.graph)
+    np.testing.assert_array_equal(model.all_points(), expected)
+
+
+def test_instances_of_one_clip_differ_only_by_phase_and_placement(rigs):
+    pig = rigs[0]
+    offsets = [0.0, 0.25, 0.5]
+    crowd = Crowd("phases", [pig], [("pig", "trot", o, placement(0.0, (3 * k, 0, 0)))
+                                    for k, o in enumerate(offsets)])
+    model = crowd.finalize("cpu")
+    model.step(0.25)  # instance 0 at clip time 0.25 = instance 1 at time 0
+    first = model.instance_points(0)
+    model.step(0.0)
+    np.testing.assert_allclose(model.instance_points(1) - (3, 0, 0), first, atol=1e-6)
+    assert np.abs(model.instance_points(2) - (6, 0, 0) - first).max() > 1e-3
+
+
+def usd_instance_points(stage, prim_path: str, mesh_name: str, frame: int) -> np.ndarray:
+    """(V, 3) crowd-space points UsdSkel computes for one instanced mesh at ``frame``."""
+    prim = stage.GetPrimAtPath(prim_path)
+    cache = UsdSkel.Cache()
+    assert cache.Populate(UsdSkel.Root(prim), Usd.TraverseInstanceProxies())
+    skel_query = cache.GetSkelQuery(UsdSkel.Skeleton(prim.GetChild("skeleton")))
+    query = cache.GetSkinningQuery(prim.GetChild(mesh_name))
+    transforms = skel_query.ComputeSkinningTransforms(frame)
+    points = UsdGeom.Mesh(prim.GetChild(mesh_name)).GetPointsAttr().Get()
+    assert query.ComputeSkinnedPoints(transforms, points, frame)
+    local = np.asarray(points, dtype=np.float64)
+    m = np.array(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(frame)).T
+    return local @ m[:3, :3].T + m[:3, 3]
+
+
+def test_usd_skel_instancing_reproduces_the_crowd(tmp_path, rigs):
+    crowd = mixed_crowd(rigs)
+    path = tmp_path / "crowd.usdc"
+    result = bake_scene(crowd, path, device="cpu", format="skel")
+    assert result.frames == 4 and result.format == "skel"
+    assert [str(i) for i in validate_file(path) if i.severity == "error"] == []
+    stage = Usd.Stage.Open(str(path))
+    # one Skeleton and one Mesh per rig, in abstract (class) rig prims; every instance refers
+    skeletons = [p for p in Usd.PrimRange.Stage(stage, Usd.PrimAllPrimsPredicate)
+                 if p.IsA(UsdSkel.Skeleton) and not p.IsInstanceProxy()]
+    assert sorted(str(p.GetPath()) for p in skeletons) == [
+        "/mixed/rigs/pig/skeleton", "/mixed/rigs/wrapper/skeleton"]
+    assert stage.GetPrimAtPath("/mixed/rigs/pig").IsAbstract()
+    model = crowd.finalize("cpu")
+    for k in (0, 1, 2, 4):  # a sample of the instances: both rigs, scaled, clamped clip
+        inst = crowd.instances[k]
+        prim = stage.GetPrimAtPath(f"/mixed/instances/{inst.name}")
+        assert prim.IsInstance()
+        source = UsdSkel.BindingAPI(prim).GetAnimationSourceRel().GetTargets()
+        assert [str(t) for t in source] == [f"/mixed/animations/{inst.name}"]
+        mesh_name = crowd.rigs[inst.rig].parts[0].name
+        size = crowd.rigs[inst.rig].parts[0].mesh.diagonal * np.abs(inst.transform[:3, :3]).max()
+        for time in crowd.timeline:
+            model.step(time)
+            got = usd_instance_points(stage, str(prim.GetPath()), mesh_name, time.frame)
+            np.testing.assert_allclose(got, model.instance_points(k), atol=1e-5 * size)
+
+
+def test_usd_bake_skinning_of_a_deinstanced_sample(tmp_path, rigs):
+    """UsdSkel.BakeSkinning (it writes points, so the sampled instance is made editable)."""
+    crowd = mixed_crowd(rigs)
+    path = tmp_path / "crowd.usda"
+    bake_scene(crowd, path, device="cpu")
+    stage = Usd.Stage.Open(str(path))
+    k = 2  # the scaled, fast pig
+    prim = stage.GetPrimAtPath(f"/mixed/instances/{crowd.instances[k].name}")
+    prim.SetInstanceable(False)
+    assert UsdSkel.BakeSkinning(UsdSkel.Root(prim), Gf.Interval(0, 3))
+    mesh = UsdGeom.Mesh(prim.GetChild("pig"))
+    model = crowd.finalize("cpu")
+    m = np.array(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(0)).T
+    size = crowd.rigs["pig"].parts[0].mesh.diagonal * 1.5
+    for time in crowd.timeline:
+        model.step(time)
+        local = np.asarray(mesh.GetPointsAttr().Get(time.frame), dtype=np.float64)
+        got = local @ m[:3, :3].T + m[:3, 3]
+        np.testing.assert_allclose(got, model.instance_points(k), atol=1e-5 * size)
+
+
+def test_point_cache_format_writes_every_instance(tmp_path, rigs):
+    crowd = mixed_crowd(rigs)
+    path = tmp_path / "points.usdc"
+    result = bake_scene(crowd, path, device="cpu", format="points")
+    assert result.format == "points"
+    assert [str(i) for i in validate_file(path) if i.severity == "error"] == []
+    stage = Usd.Stage.Open(str(path))
+    model = crowd.finalize("cpu")
+    model.step(crowd.timeline.at(3))
+    for k, inst in enumerate(crowd.instances):
+        part = crowd.rigs[inst.rig].parts[0]
+        mesh = UsdGeom.Mesh(stage.GetPrimAtPath(f"/mixed/instances/{inst.name}/{part.name}"))
+        np.testing.assert_array_equal(np.asarray(mesh.GetFaceVertexIndicesAttr().Get()),
+                                      part.mesh.faces.ravel())
+        np.testing.assert_allclose(np.asarray(mesh.GetPointsAttr().Get(3)),
+                                   model.instance_points(k), atol=1e-6)
+        assert len(mesh.GetNormalsAttr().Get(3)) == part.mesh.vertex_count
+
+
+def test_bad_crowds_raise_one_line_errors(rigs):
+    pig, wrapper = rigs
+    with pytest.raises(CrowdError, match="unknown rig 'cow'; rigs: pig"):
+        Crowd("c", [pig], [("cow", "trot")])
+    with pytest.raises(CrowdError, match="rig 'pig' has no clip 'walk'; clips: trot"):
+        Crowd("c", [pig], [("pig", "walk")])
+    with pytest.raises(CrowdError, match="instance 1: offset must be a finite number"):
+        Crowd("c", [pig], [("pig", "trot"), ("pig", "trot", float("nan"))])
+    with pytest.raises(CrowdError, match="instance 0: transform must be a finite"):
+        Crowd("c", [pig], [("pig", "trot", 0.0, np.eye(3))])
+    with pytest.raises(CrowdError, match="has no instance"):
+        Crowd("c", [pig], [])
+    with pytest.raises(CrowdError, match="two rigs are named 'pig'"):
+        Crowd("c", [pig, pig], [("pig", "trot")])
+    mesh = Mesh.load(data_path("pig.off"))
+    five = SkinWeights(np.zeros((mesh.vertex_count, 5), np.int32),
+                       np.full((mesh.vertex_count, 5), 0.2, np.float32))
+    with pytest.raises(CrowdError, match="5 influences per vertex; crowds skin with at most 4"):
+        CrowdRig("p", pig.skeleton, [(mesh, five)], clips=list(pig.clips.values()))
+    other_skeleton = wrapper.skeleton
+    with pytest.raises(CrowdError, match="clip 'trot' animates another skeleton"):
+        CrowdRig("p", other_skeleton, [mesh], clips=list(pig.clips.values()))
+
+
+def test_bundled_crowd_scene_bakes_from_the_cli(tmp_path, capsys):
+    from warpskin.cli import main
+
+    out = tmp_path / "crowd.usda"
+    code = main(["bake", "crowd", "-o", str(out), "--frames", "2", "--set", "rows=2",
+                 "--set", "columns=3", "--no-progress"])
+    assert code == 0
+    assert "6 instances of 1 rig(s)" in capsys.readouterr().out
+    stage = Usd.Stage.Open(str(out))
+    assert len(stage.GetPrimAtPath("/crowd/animations").GetChildren()) == 6
+    code = main(["bake", "crowd", "-o", str(out), "--set", "rig='cow'"])
+    assert code == 2
+    assert "unknown rig 'cow'" in capsys.readouterr().err

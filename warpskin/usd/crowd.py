@@ -1,0 +1,262 @@
+"""Bake a :class:`~warpskin.crowd.Crowd` to USD: shared rigs, one SkelAnimation per instance.
+
+Layout of a baked crowd (``/<crowd>`` is the default prim)::
+
+    /<crowd>                        Xform
+        /rigs                       Scope
+            /<rig>                  class SkelRoot: the shared rig, abstract (never drawn)
+                /skeleton           Skeleton: joints, bind and rest transforms
+                /<mesh>             Mesh + SkelBindingAPI: rest points, joint indices and
+                                    weights, skel:skeleton -> the rig's skeleton
+        /animations                 Scope
+            /<instance>             SkelAnimation: the instance's joint poses, every frame
+        /instances                  Scope
+            /<instance>             SkelRoot referencing </<crowd>/rigs/<rig>>, instanceable,
+                                    its root transform, skel:animationSource -> its animation
+        /baked                      Scope, invisible (format "both"): warpskin's points
+            /<instance>/<mesh>      Mesh: points, normals and extent per frame (crowd space)
+
+This is how UsdSkel shares a rig among many characters: the rig's Skeleton and meshes are
+written once and referenced by every instance (instanceable, so a renderer shares the
+prototype too), and ``skel:animationSource`` on each instance's SkelRoot binds that
+instance's own animation to the skeleton below it. Format ``"points"`` instead writes a point
+cache per instance and mesh (``/instances/<instance>/<mesh>``, crowd-space points, normals
+and extent every frame, topology once).
+
+The SkelAnimations hold exactly the joint poses the crowd kernels sampled (copied back once
+per frame), so USD's own skinning (``UsdSkel.BakeSkinning`` / the skinning query, with the
+instance's transform) reproduces warpskin's points.
+"""
+
+from __future__ import annotations
+
+import os
+import time as _time
+from collections.abc import Callable
+
+import numpy as np
+import warp as wp
+from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
+
+from ..atomic import atomic_write_path
+from ..crowd import Crowd, CrowdModel
+from ..errors import OutputError, SceneError
+from .bake import BakeResult
+from .skel import SKINNING_METHOD_TOKENS
+from .stage import (
+    check_usd_path,
+    create_stage,
+    define_mesh,
+    gf_matrix_array,
+    set_transform,
+    vec3f_array,
+)
+
+__all__ = ["CROWD_FORMATS", "bake_crowd"]
+
+#: Formats of a crowd bake: UsdSkel instancing, point caches, or both.
+CROWD_FORMATS = ("skel", "points", "both")
+
+
+def _host(array: wp.array, staging: dict, key: str) -> np.ndarray:
+    """Host view of a device array: zero-copy on the CPU, a reused pinned buffer on CUDA."""
+    if array.device.is_cpu:
+        return array.numpy()
+    buffer = staging.get(key)
+    if buffer is None:
+        buffer = staging[key] = wp.empty(array.shape, dtype=array.dtype, device="cpu",
+                                         pinned=True)
+    wp.copy(buffer, array)
+    wp.synchronize_device(array.device)
+    return buffer.numpy()
+
+
+class _CrowdWriter:
+    """The prims of one crowd bake and their per-frame samples."""
+
+    def __init__(self, stage: Usd.Stage, root: Sdf.Path, model: CrowdModel, fmt: str):
+        from ..normals import vertex_normals
+
+        crowd = model.crowd
+        self.model = model
+        self.stage = stage
+        self.rig_prims: dict[str, Sdf.Path] = {}
+        self.animations: list[tuple[Usd.Attribute, Usd.Attribute, Usd.Attribute]] = []
+        self.caches: list[list[tuple[Usd.Attribute, Usd.Attribute, Usd.Attribute, slice]]] = []
+        self._previous: np.ndarray | None = None
+        rig_weights = {name: rig.part_weights() for name, rig in crowd.rigs.items()}
+        instances_path = root.AppendChild("instances")
+        UsdGeom.Scope.Define(stage, instances_path)
+        skel = fmt in ("skel", "both")
+        if skel:
+            rigs_path = root.AppendChild("rigs")
+            UsdGeom.Scope.Define(stage, rigs_path)
+            for name, rig in crowd.rigs.items():
+                self.rig_prims[name] = self._define_rig(rigs_path.AppendChild(name), rig,
+                                                        rig_weights[name], vertex_normals)
+            animations_path = root.AppendChild("animations")
+            UsdGeom.Scope.Define(stage, animations_path)
+        cache_root = None
+        if fmt == "points":
+            cache_root = instances_path
+        elif fmt == "both":
+            cache_root = root.AppendChild("baked")
+            UsdGeom.Scope.Define(stage, cache_root).CreateVisibilityAttr(UsdGeom.Tokens.invisible)
+        for k, inst in enumerate(crowd.instances):
+            rig = crowd.rigs[inst.rig]
+            if skel:
+                anim = UsdSkel.Animation.Define(stage, animations_path.AppendChild(inst.name))
+                anim.CreateJointsAttr(Vt.TokenArray(list(rig.skeleton.joint_paths)))
+                self.animations.append((anim.CreateTranslationsAttr(),
+                                        anim.CreateRotationsAttr(), anim.CreateScalesAttr()))
+                prim = stage.DefinePrim(instances_path.AppendChild(inst.name))
+                prim.GetReferences().AddInternalReference(self.rig_prims[inst.rig])
+                prim.SetInstanceable(True)
+                set_transform(UsdGeom.Xformable(prim), inst.transform)
+                UsdSkel.BindingAPI.Apply(prim).CreateAnimationSourceRel().SetTargets(
+                    [anim.GetPath()])
+            if cache_root is not None:
+                self.caches.append(self._define_caches(cache_root.AppendChild(inst.name), k,
+                                                       rig))
+
+    def _define_rig(self, path: Sdf.Path, rig, weights, vertex_normals) -> Sdf.Path:
+        stage = self.stage
+        prim = stage.CreateClassPrim(path)
+        prim.SetTypeName("SkelRoot")
+        skeleton = rig.skeleton
+        skel = UsdSkel.Skeleton.Define(stage, path.AppendChild("skeleton"))
+        skel.CreateJointsAttr(Vt.TokenArray(list(skeleton.joint_paths)))
+        skel.CreateJointNamesAttr(Vt.TokenArray(list(skeleton.names)))
+        skel.CreateBindTransformsAttr(gf_matrix_array(skeleton.bind_world))
+        skel.CreateRestTransformsAttr(gf_matrix_array(skeleton.rest_local))
+        for part, w in zip(rig.parts, weights, strict=True):
+            usd_mesh = define_mesh(stage, path.AppendChild(part.name), part.mesh,
+                                   normals=vertex_normals(part.mesh, device="cpu"))
+            binding = UsdSkel.BindingAPI.Apply(usd_mesh.GetPrim())
+            binding.CreateSkeletonRel().SetTargets([skel.GetPath()])
+            k = w.influence_count
+            values = np.asarray(w.joint_weights, dtype=np.float64)
+            sums = values.sum(axis=1, keepdims=True)
+            values = values / np.where(sums > 0, sums, 1.0)  # UsdSkel does not normalize
+            binding.CreateJointIndicesPrimvar(False, k).Set(
+                Vt.IntArray.FromNumpy(np.ascontiguousarray(w.joint_indices, np.int32).ravel()))
+            binding.CreateJointWeightsPrimvar(False, k).Set(
+                Vt.FloatArray.FromNumpy(np.ascontiguousarray(values, np.float32).ravel()))
+            binding.CreateGeomBindTransformAttr(Gf.Matrix4d(1.0))
+            binding.CreateSkinningMethodAttr(SKINNING_METHOD_TOKENS["lbs"])
+        return path
+
+    def _define_caches(self, path: Sdf.Path, index: int, rig) -> list:
+        stage = self.stage
+        UsdGeom.Xform.Define(stage, path)
+        start = int(self.model.vertex_start[index])
+        out = []
+        for part in rig.parts:
+            usd_mesh = define_mesh(stage, path.AppendChild(part.name), part.mesh)
+            usd_mesh.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
+            rows = slice(start, start + part.mesh.vertex_count)
+            start = rows.stop
+            out.append((usd_mesh.GetPointsAttr(), usd_mesh.GetNormalsAttr(),
+                        usd_mesh.GetExtentAttr(), rows))
+        return out
+
+    def write_frame(self, frame: int, staging: dict) -> None:
+        model = self.model
+        code = Usd.TimeCode(frame)
+        if self.animations:
+            translations = _host(model.joint_translations, staging, "t").astype(np.float32)
+            rotations = _host(model.joint_rotations, staging, "r").astype(np.float32)
+            scales = _host(model.joint_scales, staging, "s").astype(np.float16)
+            if self._previous is not None:  # sign-continuous from frame to frame, per joint
+                flip = np.einsum("ij,ij->i", rotations, self._previous) < 0
+                rotations[flip] *= -1.0
+            self._previous = rotations
+            for k, (t_attr, r_attr, s_attr) in enumerate(self.animations):
+                rows = model.joint_slice(k)
+                t_attr.Set(Vt.Vec3fArray.FromNumpy(translations[rows]), code)
+                # Gf.Quatf's memory layout is (x, y, z, w), the same as Warp's quaternions
+                r_attr.Set(Vt.QuatfArray.FromNumpy(rotations[rows]), code)
+                s_attr.Set(Vt.Vec3hArray.FromNumpy(scales[rows]), code)
+        if self.caches:
+            points = _host(model.points, staging, "p")
+            normals = _host(model.normals, staging, "n") if model.normals.shape[0] else None
+            for parts in self.caches:
+                for p_attr, n_attr, e_attr, rows in parts:
+                    values = vec3f_array(points[rows])
+                    p_attr.Set(values, code)
+                    if normals is not None:
+                        n_attr.Set(vec3f_array(normals[rows]), code)
+                    e_attr.Set(UsdGeom.PointBased.ComputeExtent(values), code)
+
+
+def bake_crowd(
+    crowd: Crowd,
+    path: str | os.PathLike,
+    *,
+    device: wp.context.Device | str | None = None,
+    format: str | None = None,  # noqa: A002 - the CLI's name
+    progress: Callable[[int, int], None] | None = None,
+    model: CrowdModel | None = None,
+) -> BakeResult:
+    """Evaluate every frame of ``crowd`` and write it to ``path`` (.usda or .usdc).
+
+    Args:
+        crowd: The crowd (its timeline sets the frames and fps).
+        path: Output file; written atomically.
+        device: Warp device to evaluate on.
+        format: ``"skel"`` (default: shared rigs, a SkelAnimation per instance), ``"points"``
+            (a point cache per instance) or ``"both"``.
+        progress: Called as ``progress(frames_done, frame_count)`` after each frame.
+        model: An already finalized model of ``crowd`` (skips binding).
+
+    Returns:
+        A :class:`~warpskin.usd.bake.BakeResult`.
+
+    Raises:
+        OutputError: If the output cannot be written.
+        SceneError: For an unknown format.
+    """
+    start = _time.perf_counter()
+    path = check_usd_path(path)
+    fmt = "skel" if format is None else format
+    if fmt not in CROWD_FORMATS:
+        raise SceneError(f"unknown format {fmt!r}; expected one of {', '.join(CROWD_FORMATS)}")
+    model = model if model is not None else crowd.finalize(device)
+    timeline = crowd.timeline
+    model.step(timeline.at(0))  # loads (maybe compiles) every kernel, untimed
+    wp.synchronize_device(model.device)
+    result = BakeResult(path=path, format=fmt, frames=timeline.frame_count,
+                        vertices=crowd.vertex_count, device=str(model.device),
+                        setup_seconds=_time.perf_counter() - start)
+    result.notes.append(f"{len(crowd.instances)} instances of {len(crowd.rigs)} rig(s), "
+                        f"{model.joint_count} joints")
+    try:
+        with atomic_write_path(path) as tmp:
+            stage, root = create_stage(tmp, default_prim=crowd.name, fps=timeline.fps, start=0,
+                                       end=timeline.frame_count - 1, up_axis=crowd.up_axis,
+                                       meters_per_unit=crowd.meters_per_unit)
+            if crowd.description:
+                root.SetDocumentation(crowd.description)
+            writer = _CrowdWriter(stage, root.GetPath(), model, fmt)
+            staging: dict = {}
+            for frame_time in timeline:
+                t0 = _time.perf_counter()
+                model.step(frame_time)
+                wp.synchronize_device(model.device)
+                t1 = _time.perf_counter()
+                writer.write_frame(frame_time.frame, staging)
+                result.evaluate_seconds += t1 - t0
+                result.write_seconds += _time.perf_counter() - t1
+                if progress is not None:
+                    progress(frame_time.frame + 1, timeline.frame_count)
+            t2 = _time.perf_counter()
+            from .bake import _save
+
+            _save(stage, path)
+            result.save_seconds = _time.perf_counter() - t2
+            del stage
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
+    result.file_size = path.stat().st_size
+    result.total_seconds = _time.perf_counter() - start
+    return result
