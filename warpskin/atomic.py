@@ -8,7 +8,37 @@ from pathlib import Path
 
 from .errors import OutputError
 
-__all__ = ["atomic_write_path"]
+__all__ = ["Terminated", "atomic_write_path", "raise_on_sigterm"]
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM arrived (see :func:`raise_on_sigterm`).
+
+    A ``KeyboardInterrupt``, so that everything cleaning up after Ctrl-C (``finally`` blocks,
+    :class:`atomic_write_path` removing its temporary file) does so after ``kill`` too.
+    """
+
+
+def _raise_terminated(signum, frame) -> None:
+    raise Terminated(f"terminated by signal {signum}")
+
+
+def raise_on_sigterm():
+    """Make SIGTERM raise :class:`Terminated` in the main thread instead of ending the process.
+
+    SIGTERM is what ``kill``, Dask and job schedulers send; by default it ends Python at once,
+    leaving the temporary file of a write in progress behind.
+
+    Returns:
+        The previous handler (to restore with ``signal.signal``), or None when called off the
+        main thread (handlers can only be set there; nothing is changed).
+    """
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGTERM, _raise_terminated)
 
 
 class atomic_write_path:  # noqa: N801 - used like open()

@@ -139,8 +139,13 @@ def open_client(*, workers: int | None = None, scheduler: str | None = None) -> 
     if cache:
         os.environ.setdefault("WARP_CACHE_PATH", cache)  # inherited by the spawned workers
     dashboard = ":0" if importlib.util.find_spec("bokeh") is not None else None
-    cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True,
-                           dashboard_address=dashboard, silence_logs=logging.CRITICAL)
+    import dask
+
+    # A worker holds only the chunk it bakes (no queue of its own): a worker that dies then
+    # takes only that chunk with it, and idle workers are never starved by a busy one.
+    with dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):
+        cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True,
+                               dashboard_address=dashboard, silence_logs=logging.CRITICAL)
     try:
         client = Client(cluster)
         try:
@@ -160,6 +165,18 @@ def _message(exc: BaseException) -> str:
     if isinstance(exc, WarpskinError):
         return str(exc)
     return f"{type(exc).__name__}: {exc}"
+
+
+def _error(result) -> BaseException | None:
+    """The exception of a task from ``as_completed(raise_errors=False)``'s result, if any.
+
+    A failed task yields its ``(type, exception, traceback)``; a cancelled one the exception.
+    """
+    if isinstance(result, BaseException):
+        return result
+    if isinstance(result, tuple) and len(result) == 3 and isinstance(result[1], BaseException):
+        return result[1]
+    return None
 
 
 def _suspicious(keys: list[str], dask_scheduler=None) -> dict[str, int]:
@@ -213,7 +230,9 @@ def run_batch(
     workers = max(1, sum(w.get("nthreads", 1) for w in info.get("workers", {}).values()))
     runs: list[_JobRun] = []
     tasks: dict[str, tuple[str, _JobRun, Chunk | None]] = {}
-    queue = as_completed()
+    # Results are fetched as tasks finish (with_results): a result left on a worker that dies
+    # later would otherwise be computed again.
+    queue = as_completed(with_results=True, raise_errors=False)
     counts = {"finished": 0, "known": 0}
 
     def report() -> None:
@@ -245,25 +264,26 @@ def run_batch(
         tasks[future.key] = ("plan", run, None)
         queue.add(future)
 
-    for future in queue:
+    for future, result in queue:
         kind, run, chunk = tasks.pop(future.key)
+        error = _error(result)
         if kind == "plan":
-            if future.status != "finished":
-                fail(run, _message(future.exception()))
+            if error is not None:
+                fail(run, _message(error))
                 continue
-            _submit_chunks(client, run, future.result(), workers, tasks, queue, counts, fail)
+            _submit_chunks(client, run, result, workers, tasks, queue, counts, fail)
         else:
             run.pending -= 1
             counts["finished"] += 1
             retried = client.run_on_scheduler(_suspicious, [future.key]).get(future.key, 0)
             if retried:
                 run.summary.retried += 1
-            if future.status != "finished":
+            if error is not None:
                 run.summary.failed += 1
-                fail(run, f"frames {chunk.label}: {_message(future.exception())}")
+                fail(run, f"frames {chunk.label}: {_message(error)}")
             else:
                 run.summary.baked += 1
-                path = Path(future.result().path)
+                path = Path(result.path)
                 run.files[chunk] = path
                 run.record.mark_chunk(chunk, chunk_hash(run.digest, chunk), path)
         report()

@@ -18,31 +18,7 @@ from distributed import WorkerPlugin
 from ..errors import WarpskinError
 from .jobs import Chunk, Job
 
-__all__ = ["ChunkResult", "JobPlan", "WarpSetup", "bake_chunk", "bake_bytes_per_frame",
-           "plan_job"]
-
-#: Bytes one vertex adds to a frame of a point cache (points + normals, 3 float32 each) in a
-#: binary file, and in a text one (about 13 characters a number); measured on the pig.
-POINT_BYTES = {"usdc": 25, "usda": 82}
-#: Bytes one joint adds to a frame of a UsdSkel animation (translation float3, rotation quatf,
-#: scale half3), binary and text.
-JOINT_BYTES = {"usdc": 34, "usda": 120}
-
-
-def bake_bytes_per_frame(scene, fmt: str, suffix: str) -> int:
-    """Estimated bytes one frame of ``scene`` adds to a file of ``suffix`` in format ``fmt``."""
-    kind = "usda" if suffix.lower() == ".usda" else "usdc"
-    total = 0
-    for obj in scene.objects:
-        rig = fmt in ("skel", "both") and obj.skinning is not None and obj.skin_only
-        if not rig or fmt == "both":
-            total += POINT_BYTES[kind] * obj.mesh.vertex_count
-        if rig:
-            skeleton = getattr(obj.skinning, "skeleton", None)
-            joints = getattr(skeleton, "joint_count", 0) or 0
-            total += JOINT_BYTES[kind] * joints
-    return max(total, 1)
-
+__all__ = ["ChunkResult", "JobPlan", "WarpSetup", "bake_chunk", "plan_job"]
 
 class WarpSetup(WorkerPlugin):
     """Dask worker plugin: Warp's kernel cache, quiet log level, CPU device, CPU threads.
@@ -171,7 +147,7 @@ def plan_job(job: Job, key: str) -> JobPlan:
     Raises:
         WarpskinError: If the scene cannot be built, or the job's range is outside its timeline.
     """
-    from ..usd.bake import choose_format
+    from ..usd.bake import choose_format, estimate_frame_bytes
 
     scene = _cached_scene(job, key)
     count = scene.timeline.frame_count
@@ -187,7 +163,7 @@ def plan_job(job: Job, key: str) -> JobPlan:
         last=last,
         format=fmt,
         vertices=scene.vertex_count,
-        bytes_per_frame=bake_bytes_per_frame(scene, fmt, ".usdc"),
+        bytes_per_frame=estimate_frame_bytes(scene, fmt, ".usdc"),
         scene_name=scene.name,
     )
 

@@ -83,14 +83,25 @@ def main(argv: list[str] | None = None) -> int:
     # stdout carries only the command's own output: no Warp banner or module-load lines.
     wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
     _init_warp_without_driver_notice()
+    from ..atomic import Terminated, raise_on_sigterm
+
+    previous = raise_on_sigterm()  # kill cleans up like Ctrl-C: no temporary files left
     try:
         return int(args.func(args) or EXIT_OK)
     except WarpskinError as exc:
         print(f"warpskin: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except Terminated:
+        print("warpskin: terminated", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print("warpskin: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if previous is not None:
+            import signal
+
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -41,6 +41,7 @@ __all__ = [
     "bake_scene",
     "baked_points",
     "choose_format",
+    "estimate_frame_bytes",
     "first_non_finite",
 ]
 
@@ -87,6 +88,37 @@ class BakeResult:
     def ms_per_frame(self) -> float:
         """Wall milliseconds per frame of the whole bake."""
         return 1000.0 * self.total_seconds / max(self.frames, 1)
+
+
+#: Bytes one vertex adds to a frame of a point cache (points + normals, 3 float32 each) in a
+#: binary (.usdc) and a text (.usda) file; measured on the pig (text: ~13 characters a number).
+POINT_FRAME_BYTES = {"usdc": 25, "usda": 82}
+#: Bytes one joint adds to a frame of a SkelAnimation (translation float3, rotation quatf,
+#: scale half3), binary and text.
+JOINT_FRAME_BYTES = {"usdc": 34, "usda": 120}
+
+
+def estimate_frame_bytes(scene: Scene, fmt: str, suffix: str) -> int:
+    """Estimated bytes one frame of ``scene`` adds to a ``suffix`` file baked in ``fmt``.
+
+    Args:
+        scene: The scene.
+        fmt: ``"points"``, ``"skel"`` or ``"both"`` (as :func:`choose_format` returns).
+        suffix: The output's extension (``.usda`` is text, anything else binary).
+
+    Returns:
+        Bytes per frame (at least 1); helpers and the time-independent data are not counted.
+    """
+    kind = "usda" if suffix.lower() == ".usda" else "usdc"
+    total = 0
+    for obj in scene.objects:
+        rig = fmt in ("skel", "both") and obj.skinning is not None and obj.skin_only
+        if not rig or fmt == "both":
+            total += POINT_FRAME_BYTES[kind] * obj.mesh.vertex_count
+        if rig:
+            skeleton = getattr(obj.skinning, "skeleton", None)
+            total += JOINT_FRAME_BYTES[kind] * int(getattr(skeleton, "joint_count", 0) or 0)
+    return max(total, 1)
 
 
 def choose_format(scene: Scene, requested: str | None) -> str:
