@@ -51,12 +51,12 @@ def make_indices(vertex_count: int, joint_count: int, pattern: str, seed: int = 
     if pattern == "coherent":
         return skin.indices, skin.weights, skin.matrices
     rng = np.random.default_rng(seed)
-    indices = np.empty((vertex_count, 4), np.int32)
-    for k in range(4):  # four distinct random joints per vertex
-        indices[:, k] = rng.integers(0, joint_count, vertex_count)
-    clash = (indices[:, :, None] == indices[:, None, :]).sum(axis=(1, 2)) > 4
-    indices[clash] = np.stack([rng.permutation(joint_count)[:4] for _ in range(int(clash.sum()))])
-    return indices, skin.weights, skin.matrices
+    indices = rng.integers(0, joint_count, (vertex_count, 4)).astype(np.int32)
+    while True:  # four distinct random joints per vertex: redraw rows with a repeat
+        clash = (indices[:, :, None] == indices[:, None, :]).sum(axis=(1, 2)) > 4
+        if not clash.any():
+            return indices, skin.weights, skin.matrices
+        indices[clash] = rng.integers(0, joint_count, (int(clash.sum()), 4))
 
 
 def sort_influences(indices: np.ndarray, weights: np.ndarray):
