@@ -125,7 +125,7 @@ def main(argv=None) -> int:
     parser.add_argument("--patterns", default="coherent,random")
     parser.add_argument("--repeat", type=int, default=7)
     parser.add_argument("--threads", type=int, default=os.cpu_count() or 1)
-    parser.add_argument("--profile", action="store_true", help="3 launches each, no timing")
+    parser.add_argument("--profile", action="store_true", help="one launch each (ncu)")
     parser.add_argument("--stat", choices=("median", "min"), default="median",
                         help="statistic of the repeats (min resists a loaded machine)")
     parser.add_argument("--json", type=Path, default=None)
@@ -212,9 +212,7 @@ def main(argv=None) -> int:
                     err = float(np.abs(got - ref).max() / scale) if name != "dqs" else None
                     if name == "dqs":
                         err = float(np.isfinite(got).all() == 0)  # DQS differs from LBS: finite
-                    if args.profile:
-                        for _ in range(2):
-                            run()
+                    if args.profile:  # the check launch above is the one ncu profiles
                         wp.synchronize_device(device)
                         row = dict(joints=joints, pattern=pattern, order=order, variant=name)
                         print(json.dumps(row), flush=True)
