@@ -192,3 +192,62 @@ def test_openusd_plays_the_exact_scales(tmp_path, method):
     bind = np.array([np.array(m).T for m in skel.GetBindTransformsAttr().Get()])
     np.testing.assert_allclose(bind[bone][:3, :3] * (BIG / HALF_BIG),
                                skin.skeleton.bind_world[bone][:3, :3], rtol=1e-12)
+
+
+def test_a_gltf_with_3ds_max_scales_plays_its_own_skinning_in_usd(tmp_path):
+    """Scale channels keyed with one value (1.4547, its reciprocal, a mirror): the rig written
+    by ``--format skel`` matches the glTF spec's skinning (float64, ``gltf_builder``)."""
+    from gltf_builder import GltfBuilder, reference_skinned_points
+
+    from warpskin.character import load_character
+
+    b = GltfBuilder()
+    scales = [(1.0, 1.0, 1.0), (BIG,) * 3, (1 / BIG,) * 3, (-1.0, 1.0, 1.0)]
+    nodes, parent = [], None
+    for k, s in enumerate(scales):
+        parent = b.node(f"j{k}", parent=parent, translation=(0, 0 if k == 0 else 0.45, 0),
+                        scale=s)
+        nodes.append(parent)
+    rest = np.eye(4)
+    inverse_bind = []
+    for k, s in enumerate(scales):
+        local = np.diag([*s, 1.0])
+        local[1, 3] = 0 if k == 0 else 0.45
+        rest = rest @ local
+        inverse_bind.append(np.linalg.inv(rest))
+    mesh = tube(rings=9, segments=8, length=1.6)
+    heights = mesh.points[:, 1] / 1.6 * 3.0  # a bone per 0.53: blend neighbouring joints
+    lo = np.clip(np.floor(heights).astype(int), 0, 2)
+    u = np.clip(heights - lo, 0.0, 1.0)
+    joints = np.stack([lo, lo + 1, np.zeros_like(lo), np.zeros_like(lo)], axis=1)
+    weights = np.stack([1 - u, u, 0 * u, 0 * u], axis=1)
+    skin = b.skin(nodes, np.stack(inverse_bind))
+    b.node("body", mesh=b.mesh(mesh.points, mesh.faces, joints=[joints], weights=[weights]),
+           skin=skin)
+    times = np.linspace(0.0, 1.0, 5)
+    channels = []
+    for k, s in enumerate(scales):
+        channels.append((nodes[k], "scale", times, np.tile(s, (5, 1)), "LINEAR"))
+        angle = 0.6 * (k + 1) * times
+        axis = np.eye(3)[k % 3]
+        q = np.concatenate([np.sin(angle / 2)[:, None] * axis, np.cos(angle / 2)[:, None]], 1)
+        channels.append((nodes[k], "rotation", times, q, "LINEAR"))
+    b.animation(channels, name="wave")
+    path = b.write(tmp_path / "max.glb")
+
+    character = load_character(path)
+    clip = character.clip()
+    folds = scale_folds(character.skeleton, clip.animation)
+    assert (folds != 1.0).sum() >= 3  # j1, j2 and j3 below them carry folds
+    scene = character.scene(fps=4.0, method="lbs")  # frames at the keys, 0 .. 1 s
+    out = tmp_path / "max.usdc"
+    bake_scene(scene, out, device="cpu", format="skel")
+    stage = Usd.Stage.Open(str(out))
+    root = [p for p in stage.Traverse() if p.IsA(UsdSkel.Root)][0].GetPath()
+    theirs = usd_points(out, str(root))
+    size = mesh.diagonal
+    for frame, t in enumerate(times):
+        expected = next(iter(reference_skinned_points(path, t).values()))
+        error = np.abs(theirs[frame] - expected).max()
+        assert error <= 1e-5 * size, f"t = {t}: {error / size:.2e} of the mesh size"
+    assert np.abs(theirs[-1] - theirs[0]).max() > 0.1 * size

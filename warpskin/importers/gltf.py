@@ -605,8 +605,13 @@ class _Importer:
              for (_, path), (interp, times, values) in channels.items()]
         )
         tracks: dict[int, dict[str, Any]] = {}
-        for k, (joint, path) in enumerate(channels):
-            tracks.setdefault(joint, {})[path] = _ChannelValue(sampler, k)
+        for k, ((joint, path), (interp, _, values)) in enumerate(channels.items()):
+            # a scale keyed with one value (3ds Max exports): a constant, so that the UsdSkel
+            # rig can fold it exactly instead of rounding it to half3 (warpskin.usd.skel)
+            constant = _constant_keys(interp, values) if path == "scale" else None
+            tracks.setdefault(joint, {})[path] = (
+                _ChannelValue(sampler, k) if constant is None else constant
+            )
         names = self.skeleton.names
         animation = SkeletonAnimation(
             self.skeleton,
@@ -666,6 +671,16 @@ class _Importer:
             meters_per_unit=1.0,
             source_names=self.source_names,
         )
+
+
+def _constant_keys(interpolation: str, values: np.ndarray) -> np.ndarray | None:
+    """The one value every key of a channel holds (zero tangents for CUBICSPLINE), or None."""
+    if interpolation == "CUBICSPLINE":
+        keys = values.reshape(-1, 3, values.shape[1])
+        if keys[:, 0].any() or keys[:, 2].any():
+            return None
+        values = keys[:, 1]
+    return values[0].astype(np.float64) if (values == values[0]).all() else None
 
 
 def _frame_rate(times: np.ndarray) -> float | None:
