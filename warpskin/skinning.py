@@ -497,3 +497,27 @@ def skin_mesh(
     indices, values = weights.to_device(device)
     points = mesh.to_device(device).points
     return skin_points(points, indices, values, dev.skin, method=method).numpy()
+
+
+def sort_influences(joint_indices: np.ndarray, joint_weights: np.ndarray):
+    """Each vertex's influences in increasing joint order (a bind-time layout for the GPU).
+
+    On a real rig neighbouring vertices share joints; sorted, the ``k``-th matrix gathered by
+    neighbouring GPU threads is then the same one, so a warp's loads coalesce into one
+    (``docs/BENCHMARKS.md``, LBS at 10M). LBS is unchanged but for the order of its four-term
+    sum (float rounding); DQS's pivot (the largest weight, the first on ties) can differ only
+    on exactly tied weights.
+
+    Args:
+        joint_indices: ``(V, K)`` joint indices.
+        joint_weights: ``(V, K)`` weights.
+
+    Returns:
+        ``(indices, weights)`` reordered copies (same dtypes).
+    """
+    indices = np.asarray(joint_indices)
+    order = np.argsort(indices, axis=1, kind="stable")
+    return (
+        np.take_along_axis(indices, order, axis=1),
+        np.take_along_axis(np.asarray(joint_weights), order, axis=1),
+    )
