@@ -15,7 +15,9 @@ CUBICSPLINE samplers), so they are baked: exact at every frame of the timeline.
 for DQS the dual quaternion conversion, skinning and vertex normals. On CUDA these launches
 are captured once as a CUDA graph; :meth:`DeviceFrame.step` replays it, so a frame costs one
 graph launch and no host work (no sampling, no upload, no allocation). On the CPU
-:meth:`DeviceFrame.step` launches the same kernels.
+:meth:`DeviceFrame.step` launches the same kernels. Each vertex's influences are stored in
+increasing joint order (:func:`warpskin.skinning.sort_influences`), so that neighbouring GPU
+threads gather the same matrices.
 
 Under capture the DQS shortcuts of :class:`warpskin.deform.skin.Skinning` (rigid, aligned)
 are not taken: the general kernel is recorded, correct for every pose.
@@ -38,7 +40,14 @@ from .launch import launch_elements
 from .mesh import Mesh
 from .normals import launch_vertex_normals, vertex_fans, weighting_code
 from .params import Keyframes
-from .skinning import RIGID_TOLERANCE, DualQuatBuffers, check_method, influence_views, launch_skin
+from .skinning import (
+    RIGID_TOLERANCE,
+    DualQuatBuffers,
+    check_method,
+    influence_views,
+    launch_skin,
+    sort_influences,
+)
 from .timeline import Timeline
 from .weights import SkinWeights
 
@@ -349,8 +358,12 @@ class DeviceFrame:
         self.skeleton_buffers = skeleton.to_device(device)
         self._mesh = mesh.to_device(device)
         self._rest = self._mesh.points
-        indices, values = weights.to_device(device)
-        self._indices, self._weights = influence_views(indices, values)
+        # influences sorted by joint: neighbouring GPU threads gather the same matrices
+        indices, values = sort_influences(weights.joint_indices, weights.joint_weights)
+        self._indices, self._weights = influence_views(
+            wp.array(indices, dtype=wp.int32, device=device),
+            wp.array(values, dtype=wp.float32, device=device),
+        )
         self._dual_quats = DualQuatBuffers.allocate(skeleton.joint_count, device)
         self.points = wp.empty_like(self._rest)
         self._weighting = normals
