@@ -591,6 +591,8 @@ class _Importer:
                 )
             all_times.append(times)
             node = int(target.node)
+            if not 0 <= node < len(self.nodes):
+                raise self.error(f"{what}: target node {node} does not exist")
             if node not in self.joint_of_node:
                 continue  # a node that does not move the skeleton (e.g. a mesh node)
             key = (self.joint_of_node[node], target.path)
