@@ -16,7 +16,7 @@ FRAMES = 6
 
 
 @pytest.mark.parametrize("method", ["lbs", "dqs"])
-def test_a_rig_warpskin_wrote_reads_back_and_bakes_the_same_points(tmp_path, method):
+def test_a_rig_warpskin_wrote_reads_back_and_bakes_the_same_points(tmp_path, method, device):
     scene = load_scene("skeleton_auto_weights", method=method, frames=FRAMES)
     (obj,) = scene.objects
     rig = tmp_path / "rig.usdc"
@@ -42,7 +42,7 @@ def test_a_rig_warpskin_wrote_reads_back_and_bakes_the_same_points(tmp_path, met
     again = character.scene(fps=24.0)  # the file's method, frames 0 .. 5
     assert again.timeline.frame_count == FRAMES
     out = tmp_path / "again.usdc"
-    bake_scene(again, out, device="cpu", format="points")
+    bake_scene(again, out, device=device, format="points")  # Warp's kernels, CPU and CUDA
     points = baked_points(out, f"/{again.name}/{obj.name}/mesh").astype(np.float64)
     size = obj.mesh.diagonal
     assert np.abs(original - original[0]).max() > 0.05 * size  # the pose really changes
@@ -160,7 +160,7 @@ def usd_skinned(path, mesh_path: str, code: float) -> np.ndarray:
     return np.asarray(points, dtype=np.float64)
 
 
-def test_a_hand_written_rig_bakes_as_openusd_skins_it(tmp_path):
+def test_a_hand_written_rig_bakes_as_openusd_skins_it(tmp_path, device):
     path = tmp_path / "hand.usda"
     write_hand_rig(path)
     character = load_character(path)
@@ -188,7 +188,7 @@ def test_a_hand_written_rig_bakes_as_openusd_skins_it(tmp_path):
     scene = character.scene()
     assert scene.timeline.frame_count == 4 and scene.timeline.fps == 30.0
     out = tmp_path / "hand_baked.usdc"
-    bake_scene(scene, out, device="cpu", format="points")
+    bake_scene(scene, out, device=device, format="points")
     for binding, prim in ((body, "Body"), (ring, "Ring")):
         ours = baked_points(out, f"/{scene.name}/{binding.name}/mesh").astype(np.float64)
         size = binding.mesh.diagonal
