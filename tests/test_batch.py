@@ -125,12 +125,12 @@ format = "both"
 scene = "twist"
 output = "out/twist.usda"
 frames = 9
-range = [2, 7]
+range = [2, 8]
 chunk_frames = 3
 """)
     summary = run_batch(load_jobs(batch), client)
     assert summary.ok, summary.to_json()
-    assert summary.totals()["chunks_done"] == 4 + 3 + 2
+    assert summary.totals()["chunks_done"] == 4 + 3 + 3  # twist's last chunk: one frame
     wave = tmp_path / "out" / "wave.usda"
     # frames between two chunks interpolate as in one file: chunks overlap by one frame
     assert_same_take(wave, single_bake(tmp_path, load_scene("vertex_wave", frames=23), "wave"),
@@ -140,7 +140,7 @@ chunk_frames = 3
                      single_bake(tmp_path, chain, "chain", format="both"), range(10), (3.5,))
     twist = load_scene("twist", frames=9)
     assert_same_take(tmp_path / "out" / "twist.usda",
-                     single_bake(tmp_path, twist, "twist", frame_range=(2, 8)), range(2, 8))
+                     single_bake(tmp_path, twist, "twist", frame_range=(2, 9)), range(2, 9))
     for take in ("wave.usda", "chain.usdc", "twist.usda"):
         assert validate_file(tmp_path / "out" / take) == []
     stage = Usd.Stage.Open(str(wave))

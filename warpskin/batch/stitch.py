@@ -130,12 +130,38 @@ def stitch_take(
         clips.SetClipActive([(c.first, i) for i, (c, _) in enumerate(chunk_files)], CLIP_SET)
         times = []
         for chunk, _ in chunk_files:
-            times += [(chunk.first, chunk.first), (chunk.stop - 1, chunk.stop - 1)]
+            # identity mapping over the chunk's frames; a one-frame chunk gets one entry (USD
+            # allows two entries at one stage time, a jump, but not three)
+            times.append((chunk.first, chunk.first))
+            if chunk.stop - 1 > chunk.first:
+                times.append((chunk.stop - 1, chunk.stop - 1))
         clips.SetClipTimes(times, CLIP_SET)
         if not stage.GetRootLayer().Save():
             raise OutputError(f"{output}: USD could not write the file")
         del stage
+        _check_clips(tmp, manifest, root, output)
     return [topology_path, manifest_path, *(p for _, p in chunk_files)]
+
+
+def _check_clips(path: Path, manifest, root, output: Path) -> None:
+    """USD ignores invalid clip metadata with a warning: make sure the clips serve samples."""
+    from pxr import Sdf, Usd
+
+    attribute = None
+
+    def first_attribute(spec_path):
+        nonlocal attribute
+        if attribute is None and spec_path.IsPropertyPath():
+            attribute = spec_path
+
+    manifest.Traverse(Sdf.Path.absoluteRootPath, first_attribute)
+    if attribute is None:
+        return  # nothing is time-sampled: no clip has anything to serve
+    stage = Usd.Stage.Open(str(path))
+    served = stage.GetAttributeAtPath(attribute) if stage is not None else None
+    if not served or not served.GetNumTimeSamples():
+        raise OutputError(f"{output}: USD does not read the chunks through the value clips "
+                          f"({attribute} has no samples)")
 
 
 def flatten_take(output: Path, stage_path: Path) -> None:
