@@ -133,18 +133,16 @@ def test_forward_kinematics_match_the_matrices_of_the_text(tmp_path, order):
                   - reference_world(order, data[1])["hand"]).max() > 1e-3
 
 
-def test_several_roots_and_joints_without_channels(tmp_path):
+def test_several_roots_joints_without_channels_and_braces_on_the_line(tmp_path):
     text = """HIERARCHY
 ROOT a
 {
 OFFSET 0 0 0
 CHANNELS 3 Zrotation Xrotation Yrotation
-JOINT still
-{
+JOINT still {
 OFFSET 1 0 0
 CHANNELS 0
-End Site
-{
+End Site {
 OFFSET 0 1 0
 }
 }
@@ -165,6 +163,7 @@ Frame Time: 0.1
     character = load_bvh(path)
     skel = character.skeleton
     assert skel.names == ("a", "still", "b") and skel.roots == [0, 2]
+    np.testing.assert_array_equal(character.end_sites["still"], [0, 1, 0])
     clip = character.clips[0]
     assert clip.frame_rate == 10.0 and clip.duration == pytest.approx(0.1)
     w0 = skel.world_transforms(clip.animation.sample_local(0.0))

@@ -125,10 +125,21 @@ def _parse_hierarchy(src: _Lines) -> list[_Joint]:
     stack: list[int] = []  # open joint blocks; -2 marks an End Site block
     pending: _Joint | None = None  # ROOT/JOINT/End Site seen, waiting for its "{"
     end_owner = -1  # the joint of the open End Site block
+
+    def open_block(joint: _Joint) -> None:
+        if joint.parent == -2:  # End Site
+            stack.append(-2)
+        else:
+            joints.append(joint)
+            stack.append(len(joints) - 1)
+
     while True:
         line, tokens = src.next("MOTION")
         word = tokens[0]
         key = word.upper()
+        opens = key in ("ROOT", "JOINT", "END") and len(tokens) > 1 and tokens[-1] == "{"
+        if opens:  # "JOINT name {" on one line
+            tokens = tokens[:-1]
         if key == "MOTION" and not stack and pending is None:
             if not joints:
                 raise src.error(line, "MOTION before any ROOT joint")
@@ -138,11 +149,7 @@ def _parse_hierarchy(src: _Lines) -> list[_Joint]:
         if word == "{":
             if pending is None:
                 raise src.error(line, "unexpected '{'")
-            if pending.parent == -2:  # End Site
-                stack.append(-2)
-            else:
-                joints.append(pending)
-                stack.append(len(joints) - 1)
+            open_block(pending)
             pending = None
             if len(tokens) > 1:
                 raise src.error(line, f"unexpected {tokens[1]!r} after '{{'")
@@ -159,11 +166,17 @@ def _parse_hierarchy(src: _Lines) -> list[_Joint]:
             if not name:
                 raise src.error(line, f"{word} without a name")
             pending = _Joint(name, stack[-1] if stack else -1, line)
+            if opens:
+                open_block(pending)
+                pending = None
         elif key == "END":
             if len(tokens) < 2 or tokens[1].upper() != "SITE" or not stack or stack[-1] == -2:
                 raise src.error(line, f"bad End Site line: {' '.join(tokens)!r}")
             pending = _Joint("End Site", -2, line)
             end_owner = stack[-1]
+            if opens:
+                open_block(pending)
+                pending = None
         elif key == "OFFSET":
             if not stack:
                 raise src.error(line, "OFFSET outside a joint block")
