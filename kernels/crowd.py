@@ -15,8 +15,8 @@ A frame is three launches over all instances:
    matrix ``T · R · S``;
 2. :func:`compute_crowd_joint_world_kernel` (one thread per global joint): forward kinematics
    up the instance's own parent chain, then the instance's root transform;
-3. :func:`skin_crowd_lbs4_kernel` (one thread per global vertex): four-influence linear
-   blend skinning with the instance's skinning matrices.
+3. :func:`skin_crowd_lbs4_kernel` (one thread per run of global vertices): four-influence
+   linear blend skinning with each vertex's instance's skinning matrices.
 
 Each thread writes only its own element; no atomics: results are deterministic.
 """
@@ -172,6 +172,8 @@ def find_instance(starts: wp.array(dtype=wp.int32), count: int, g: int) -> int:
 @wp.kernel
 def skin_crowd_lbs4_kernel(
     element_offset: int,
+    run: int,
+    vertex_count: int,
     instance_vertex_start: wp.array(dtype=wp.int32),
     instance_count: int,
     instance_rig_vertex_start: wp.array(dtype=wp.int32),
@@ -185,15 +187,19 @@ def skin_crowd_lbs4_kernel(
     points_out: wp.array(dtype=wp.vec3),
     normals_out: wp.array(dtype=wp.vec3),
 ):
-    """One thread per global vertex: LBS with its instance's skinning matrices.
+    """One thread per run of ``run`` global vertices: LBS with each one's instance's matrices.
 
     ``p' = (Σ_k w_k M_k) p`` and, when ``with_normals`` is 1, ``n' = normalize((Σ_k w_k
     L_k)⁻ᵀ n)`` (``L_k`` the 3×3 blocks), as :mod:`warpskin.kernels.skinning`'s
-    four-influence kernels.
+    four-influence kernels. The first vertex's instance is found by binary search, the next
+    ones by stepping on (``run`` 1 on CUDA keeps neighbouring threads on neighbouring
+    vertices; a longer run on the CPU pays one search per run).
 
     Args:
-        element_offset: First global vertex of this launch.
-        instance_vertex_start: ``(N + 1,)`` first global vertex of each instance, then the total.
+        element_offset: First run of this launch.
+        run: Vertices per thread (≥ 1); thread ``r`` skins ``r · run .. (r + 1) · run − 1``.
+        vertex_count: ``VN``, vertices over all instances.
+        instance_vertex_start: ``(N + 1,)`` first global vertex of each instance, then ``VN``.
         instance_count: ``N``.
         instance_rig_vertex_start: ``(N,)`` first row of the instance's rig in the rig arrays.
         instance_joint_start: ``(N,)`` first global joint of each instance.
@@ -206,19 +212,30 @@ def skin_crowd_lbs4_kernel(
         points_out: ``(VN,)`` skinned points.
         normals_out: ``(VN,)`` skinned unit normals (not written when ``with_normals`` is 0).
     """
-    g = (element_offset + wp.tid()) & NON_NEGATIVE
+    g = ((element_offset + wp.tid()) * run) & NON_NEGATIVE
+    stop = wp.min(g + run, vertex_count)
     i = find_instance(instance_vertex_start, instance_count, g) & NON_NEGATIVE
-    v = (instance_rig_vertex_start[i] + g - instance_vertex_start[i]) & NON_NEGATIVE
+    next_start = instance_vertex_start[i + 1]
+    shift = instance_rig_vertex_start[i] - instance_vertex_start[i]
     base = instance_joint_start[i]
-    idx = rig_joint_indices[v]
-    w = rig_joint_weights[v]
-    blend = (
-        w[0] * joint_skin[(base + idx[0]) & NON_NEGATIVE]
-        + w[1] * joint_skin[(base + idx[1]) & NON_NEGATIVE]
-    ) + (
-        w[2] * joint_skin[(base + idx[2]) & NON_NEGATIVE]
-        + w[3] * joint_skin[(base + idx[3]) & NON_NEGATIVE]
-    )
-    points_out[g] = affine_point(blend, rig_points[v])
-    if with_normals != 0:
-        normals_out[g] = transform_normal(linear_part(blend), rig_normals[v])
+    while g < stop:
+        if g >= next_start:  # the run enters the next instance(s)
+            while g >= next_start:
+                i += 1
+                next_start = instance_vertex_start[(i + 1) & NON_NEGATIVE]
+            shift = instance_rig_vertex_start[i] - instance_vertex_start[i]
+            base = instance_joint_start[i]
+        v = (g + shift) & NON_NEGATIVE
+        idx = rig_joint_indices[v]
+        w = rig_joint_weights[v]
+        blend = (
+            w[0] * joint_skin[(base + idx[0]) & NON_NEGATIVE]
+            + w[1] * joint_skin[(base + idx[1]) & NON_NEGATIVE]
+        ) + (
+            w[2] * joint_skin[(base + idx[2]) & NON_NEGATIVE]
+            + w[3] * joint_skin[(base + idx[3]) & NON_NEGATIVE]
+        )
+        points_out[g] = affine_point(blend, rig_points[v])
+        if with_normals != 0:
+            normals_out[g] = transform_normal(linear_part(blend), rig_normals[v])
+        g += 1

@@ -142,6 +142,25 @@ def test_crowd_matches_a_numpy_float64_reference(device, rigs, seconds):
     np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-5)
 
 
+def test_vertex_runs_give_bit_identical_results(device, rigs):
+    """Runs of 1 (CUDA's), 5 (crossing instance boundaries) and 64 (the CPU's) vertices."""
+    crowd = mixed_crowd(rigs)
+    model = crowd.finalize(device)
+    model.pose(0.3)
+    results = []
+    for run in (1, 5, 64):
+        model.vertex_run = run
+        model.points.zero_()
+        model.skin()
+        results.append((model.all_points(), model.normals.numpy().copy()))
+    for points, normals in results[1:]:
+        np.testing.assert_array_equal(points, results[0][0])
+        np.testing.assert_array_equal(normals, results[0][1])
+    expected, _ = reference_instance(crowd, 4, 0.3)
+    np.testing.assert_allclose(results[0][0][model.instance_slice(4)], expected,
+                               atol=1e-5 * diagonal(crowd))
+
+
 def test_crowd_matches_single_character_skinning(device, rigs):
     """At clip times on the table's samples, every instance is its rig's own Skinning result."""
     crowd = mixed_crowd(rigs)

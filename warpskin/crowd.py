@@ -65,6 +65,8 @@ __all__ = [
 
 #: Influences per vertex the crowd skinning kernel reads (fewer are padded with zero weights).
 MAX_CROWD_INFLUENCES = 4
+#: Vertices per thread of the CPU skinning launch (:attr:`CrowdModel.vertex_run`).
+VERTEX_RUN = 64
 #: Samples per clip time unit of a clip's pose table when :attr:`CrowdClip.samples` is None.
 DEFAULT_SAMPLE_RATE = 120.0
 
@@ -534,6 +536,9 @@ class CrowdModel:
         self.points = wp.empty(vertices, dtype=wp.vec3, device=device)
         self.normals = wp.empty(vertices if crowd.normals else 0, dtype=wp.vec3, device=device)
         self.time: float | None = None
+        #: Vertices per skinning thread: runs on the CPU (one instance search per run),
+        #: single vertices on CUDA (neighbouring threads write neighbouring vertices).
+        self.vertex_run = VERTEX_RUN if device.is_cpu else 1
 
     @property
     def instance_count(self) -> int:
@@ -577,9 +582,10 @@ class CrowdModel:
 
     def skin(self) -> None:
         """Skin every instance's vertices with the current pose (one launch)."""
+        run = self.vertex_run
         launch_elements(
-            crowd_kernels.skin_crowd_lbs4_kernel, self.vertex_count,
-            inputs=[self.instance_vertex_start, self.instance_count,
+            crowd_kernels.skin_crowd_lbs4_kernel, -(-self.vertex_count // run),
+            inputs=[run, self.vertex_count, self.instance_vertex_start, self.instance_count,
                     self.instance_rig_vertex_start, self.instance_joint_start, self.rig_points,
                     self.rig_normals, self.rig_joint_indices, self.rig_joint_weights,
                     self.joint_skin, int(self.crowd.normals)],

@@ -50,6 +50,10 @@ class SceneError(WarpskinError):
     """A scene file cannot be loaded or evaluated."""
 
 
+class DeviceError(WarpskinError, ValueError):
+    """The requested Warp device does not exist on this machine (``"cuda:7"``, ``"gpu"``)."""
+
+
 class OutputError(WarpskinError):
     """An output file cannot be written (missing folder, no permission, ...)."""
 

@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-from ..errors import WarpskinError
+from ..errors import DeviceError
 
-
-class DeviceError(WarpskinError, ValueError):
-    """The requested Warp device does not exist on this machine."""
+__all__ = ["DeviceError", "add_weld_option", "read_mesh", "resolve_device"]
 
 
 def resolve_device(name: str):
@@ -15,15 +13,29 @@ def resolve_device(name: str):
     Raises:
         DeviceError: If there is no such device here; the message lists the available ones.
     """
-    import warp as wp
+    from ..mesh import get_device
 
-    try:
-        return wp.get_device(name)
-    except (ValueError, RuntimeError):
-        available = ", ".join(str(d) for d in wp.get_devices())
-        raise DeviceError(
-            f"no Warp device {name!r} on this machine; available: {available}"
-        ) from None
+    return get_device(name)
+
+
+def add_weld_option(parser) -> None:
+    """The ``--weld`` flag of the subcommands that read a mesh file."""
+    parser.add_argument("--weld", action="store_true",
+                        help="merge coincident vertices after loading (an unwelded mesh, each "
+                        "face with its own corners, has no neighbours across faces); the "
+                        "output then has fewer vertices")
+
+
+def read_mesh(path: str, *, weld: bool = False):
+    """``(mesh, merged)``: the mesh file at ``path``, welded when ``weld`` (with the count)."""
+    from ..io import load_mesh
+
+    mesh = load_mesh(path, check=not weld)
+    if not weld:
+        return mesh, 0
+    welded = mesh.weld()
+    welded.check()
+    return welded, mesh.vertex_count - welded.vertex_count
 
 
 def add_weld_option(parser) -> None:
