@@ -174,9 +174,15 @@ Frame Time: 0.1
     np.testing.assert_allclose(w1[2][:3, 3], [4, -2, -3], atol=1e-12)
 
 
-def test_names_are_sanitized_uniquely():
+def test_names_are_sanitized_uniquely(tmp_path):
     assert sanitize_names(["mixamorig:Hips", "Left Arm", "Left:Arm", "3d", ""]) == [
         "mixamorig_Hips", "Left_Arm", "Left_Arm_2", "_3d", "_"]
+    path = tmp_path / "names.bvh"
+    path.write_text(arm_text("XYZ", arm_frames(2)).replace("JOINT elbow", "JOINT l:elbow")
+                    .replace("ROOT root", "ROOT root joint"))
+    character = load_bvh(path)
+    assert character.skeleton.names == ("root_joint", "l_elbow", "hand")
+    assert character.source_names == {"root_joint": "root joint", "l_elbow": "l:elbow"}
 
 
 def cmu_reference() -> tuple[list[str], list[int], np.ndarray, list[list[str]], np.ndarray]:

@@ -371,5 +371,6 @@ def load_bvh(path: str | os.PathLike) -> Character:
         up_axis="Y",
         meters_per_unit=1.0,
         end_sites=end_sites,
+        source_names={n: j.name for n, j in zip(names, joints, strict=True) if n != j.name},
     )
     return character

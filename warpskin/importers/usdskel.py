@@ -151,7 +151,8 @@ def load_usdskel(path: str | os.PathLike, *, skeleton: str | None = None) -> Cha
     else:  # no rest pose: the bind pose, made local
         rest = np.array([bind[k] if p < 0 else np.linalg.solve(bind[p], bind[k])
                          for k, p in enumerate(parents)])
-    names = sanitize_names([str(p).rsplit("/", 1)[-1] for p in order])
+    file_names = [str(p).rsplit("/", 1)[-1] for p in order]
+    names = sanitize_names(file_names)
     try:
         skeleton_model = Skeleton(names, parents, rest, bind_world=bind, single_root=False)
     except WarpskinError as exc:
@@ -212,6 +213,7 @@ def load_usdskel(path: str | os.PathLike, *, skeleton: str | None = None) -> Cha
         source=path,
         up_axis="Z" if UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.z else "Y",
         meters_per_unit=float(UsdGeom.GetStageMetersPerUnit(stage)),
+        source_names={n: f for n, f in zip(names, file_names, strict=True) if n != f},
     )
 
 
