@@ -119,7 +119,7 @@ def test_unwritable_outputs_exit_2(tmp_path, capsys):
     code, _, stderr = bake(capsys, "twist", "-o", str(tmp_path / "nope" / "x.usda"))
     assert code == 2 and "does not exist" in stderr
     code, _, stderr = bake(capsys, "twist", "-o", str(tmp_path / "x.obj"))
-    assert code == 2 and "must end in .usda or .usdc" in stderr
+    assert code == 2 and "must end in .usda, .usdc or .usd" in stderr
     folder = tmp_path / "taken.usda"
     folder.mkdir()
     code, _, stderr = bake(capsys, "twist", "-o", str(folder))

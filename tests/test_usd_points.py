@@ -207,7 +207,7 @@ def test_interrupted_bake_keeps_the_good_file_and_leaves_no_temp(tmp_path, spher
 
 
 def test_output_errors(tmp_path, sphere):
-    with pytest.raises(OutputError, match="must end in .usda or .usdc"):
+    with pytest.raises(OutputError, match="must end in .usda, .usdc or .usd"):
         bake_scene(spin_scene(sphere), tmp_path / "out.obj", device="cpu")
     with pytest.raises(OutputError, match="does not exist"):
         bake_scene(spin_scene(sphere), tmp_path / "missing" / "out.usda", device="cpu")

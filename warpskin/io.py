@@ -76,7 +76,7 @@ def _read_text(path: Path) -> str:
         raise MeshError("binary data in a text OFF file (binary OFF is unsupported)",
                         path=str(path), line=data[: data.index(b"\0")].count(b"\n") + 1)
     try:
-        return data.decode("utf-8")
+        return data.decode("utf-8-sig")  # a UTF-8 byte-order mark (Windows editors) is dropped
     except UnicodeDecodeError as exc:
         raise MeshError(f"not a text OFF file (byte {exc.start} is not UTF-8); binary OFF is "
                         "unsupported", path=str(path),
@@ -167,7 +167,7 @@ def parse_off(text: str, *, source: str | None = None, name: str | None = None) 
                                          bool(has_texcoord), where)
     if len(face_lines) < face_count:
         raise truncated()
-    triangles, polygon_of_face = _parse_off_faces(face_lines, points, where)
+    triangles, polygon_of_face, polygons = _parse_off_faces(face_lines, points, where)
     extra = lines[cursor + vertex_count + face_count :]
     if extra:
         raise MeshError(f"more data than the header (line {number}) announces "
@@ -175,7 +175,8 @@ def parse_off(text: str, *, source: str | None = None, name: str | None = None) 
                         line=extra[0][0])
     stem = name or (Path(source).stem if source else "mesh")
     return Mesh(points, triangles, vertex_colors=colors, name=_prim_name(stem), source=source,
-                polygon_of_face=polygon_of_face)
+                polygon_of_face=polygon_of_face,
+                polygons=polygons if len(polygons[1]) > 3 * len(polygons[0][1:]) else None)
 
 
 def _clip(text: str, width: int = 60) -> str:
@@ -232,6 +233,8 @@ def _parse_off_faces(lines, points, source):
     vertex_count = points.shape[0]
     triangles: list[list[int]] = []
     polygon_of_face: list[int] = []
+    offsets: list[int] = [0]
+    polygon_corners: list[int] = []
     for row, (number, tokens) in enumerate(lines):
         try:
             size = int(tokens[0])
@@ -267,8 +270,11 @@ def _parse_off_faces(lines, points, source):
         else:
             triangles.extend(triangulate_polygon(points, corners))
         polygon_of_face.extend([row] * (size - 2))
+        polygon_corners.extend(corners)
+        offsets.append(len(polygon_corners))
     faces = np.asarray(triangles, dtype=np.int32).reshape(-1, 3)
-    return faces, np.asarray(polygon_of_face, dtype=np.int32)
+    polygons = (np.asarray(offsets, dtype=np.int64), np.asarray(polygon_corners, dtype=np.int32))
+    return faces, np.asarray(polygon_of_face, dtype=np.int32), polygons
 
 
 def triangulate_polygon(points: np.ndarray, corners: list[int]) -> list[list[int]]:
@@ -412,8 +418,10 @@ def save_mesh(mesh: Mesh, path: str | os.PathLike) -> None:
 def _write_off(mesh: Mesh, path: Path) -> None:
     colors = mesh.vertex_colors
     header = "COFF" if colors is not None else "OFF"
+    polygons = mesh.polygons
+    faces = mesh.face_count if polygons is None else len(polygons[0]) - 1
     with open(path, "w", encoding="utf-8") as out:
-        out.write(f"{header}\n{mesh.vertex_count} {mesh.face_count} 0\n")
+        out.write(f"{header}\n{mesh.vertex_count} {faces} 0\n")
         if colors is not None:
             if colors.shape[1] == 3:
                 colors = np.hstack([colors, np.ones((len(colors), 1))])
@@ -421,7 +429,12 @@ def _write_off(mesh: Mesh, path: Path) -> None:
             np.savetxt(out, np.hstack([mesh.points, rgba]), fmt="%.17g")
         else:
             np.savetxt(out, mesh.points, fmt="%.17g")
-        np.savetxt(out, np.hstack([np.full((mesh.face_count, 1), 3), mesh.faces]), fmt="%d")
+        if polygons is None:
+            np.savetxt(out, np.hstack([np.full((mesh.face_count, 1), 3), mesh.faces]), fmt="%d")
+            return
+        offsets, corners = polygons
+        out.writelines(f"{stop - start} " + " ".join(map(str, corners[start:stop].tolist()))
+                       + "\n" for start, stop in zip(offsets[:-1].tolist(), offsets[1:].tolist()))
 
 
 def _write_ply(mesh: Mesh, path: Path) -> None:

@@ -11,10 +11,25 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from .errors import MeshError, MeshWarning
+from .errors import DeviceError, MeshError, MeshWarning
 from .topology import MeshIndexError, Topology, build_topology
 
-__all__ = ["Mesh", "DeviceMesh", "MeshIndexError", "warn_unwelded"]
+__all__ = ["Mesh", "DeviceMesh", "MeshIndexError", "get_device", "warn_unwelded"]
+
+
+def get_device(device: wp.context.Device | str | None = None) -> wp.context.Device:
+    """``wp.get_device(device)``, with an error naming the devices this machine has.
+
+    Raises:
+        DeviceError: For a device name Warp does not know here (``"cuda:7"``, ``"gpu"``).
+    """
+    try:
+        return wp.get_device(device)
+    except (ValueError, RuntimeError, TypeError):
+        available = ", ".join(str(d) for d in wp.get_devices())
+        raise DeviceError(
+            f"no Warp device {device!r} on this machine; available: {available}"
+        ) from None
 
 
 @dataclass(frozen=True, eq=False)
@@ -63,6 +78,9 @@ class Mesh:
         source: The file the mesh came from, used in error messages.
         polygon_of_face: Optional ``(F,)`` int32 index of the original polygon each triangle
             was cut from (files with quads or larger polygons).
+        polygons: Optional ``(offsets, corners)``: the original polygons (``(P + 1,)`` offsets
+            into ``(C,)`` vertex indices), with ``polygon_of_face``; OFF output writes them back
+            instead of the triangles. Dropped when a face changes.
 
     Raises:
         MeshError: If the arrays have the wrong shape, non-finite coordinates, face indices out
@@ -78,6 +96,7 @@ class Mesh:
         name: str = "mesh",
         source: str | os.PathLike | None = None,
         polygon_of_face: np.ndarray | None = None,
+        polygons: tuple[np.ndarray, np.ndarray] | None = None,
     ):
         self.source = None if source is None else str(source)
         self.name = name
@@ -90,6 +109,8 @@ class Mesh:
                 raise MeshError(f"polygon_of_face must have shape ({self._faces.shape[0]},), "
                                 f"got {polygon_of_face.shape}", path=self.source)
         self.polygon_of_face = polygon_of_face
+        self.polygons = _validated_polygons(polygons, polygon_of_face, self._points.shape[0],
+                                            self.source)
         self._topology_cache: dict[str, Any] = {}
         self._geometry_cache: dict[Any, Any] = {}
 
@@ -127,6 +148,7 @@ class Mesh:
             name=self.name,
             source=self.source,
             polygon_of_face=self.polygon_of_face,
+            polygons=self.polygons,
         )
         if "topology" in self._topology_cache:
             mesh._topology_cache["topology"] = self._topology_cache["topology"]
@@ -217,6 +239,7 @@ class Mesh:
                 f"face {j}: vertex index out of range [0, {self.vertex_count}): {value.tolist()}"
             )
         self._faces[j] = value
+        self.polygons = None  # the file's polygons no longer describe the faces
         self._topology_cache.clear()
         self._geometry_cache.clear()
 
@@ -255,7 +278,7 @@ class Mesh:
         Args:
             device: A Warp device (``"cpu"``, ``"cuda:0"``); Warp's default when None.
         """
-        device = wp.get_device(device)
+        device = get_device(device)
         return self.cached(("device", str(device)), lambda: self._upload(device))
 
     def _upload(self, device: wp.context.Device) -> DeviceMesh:
@@ -307,8 +330,11 @@ class Mesh:
         keep = first[order]
         remap = rank[inverse.ravel()]
         colors = None if self.vertex_colors is None else self.vertex_colors[keep]
+        polygons = None
+        if self.polygons is not None:
+            polygons = (self.polygons[0], remap[self.polygons[1]].astype(np.int32))
         return Mesh(self._points[keep], remap[self._faces], vertex_colors=colors, name=self.name,
-                    source=self.source, polygon_of_face=self.polygon_of_face)
+                    source=self.source, polygon_of_face=self.polygon_of_face, polygons=polygons)
 
     def check(self) -> dict[str, int]:
         """Count degenerate faces, unreferenced and coincident vertices, warning about each.
@@ -399,6 +425,11 @@ def _validated_points(points: Any, source: str | None) -> np.ndarray:
         bad = int(np.argmin(finite))
         raise MeshError(f"vertex {bad} has a non-finite coordinate: {array[bad].tolist()}",
                         path=source)
+    fits = (np.abs(array) <= np.finfo(np.float32).max).all(axis=1)
+    if not fits.all():
+        bad = int(np.argmin(fits))
+        raise MeshError(f"vertex {bad} has a coordinate beyond float32's range (|x| > 3.4e38, "
+                        f"the devices' precision): {array[bad].tolist()}", path=source)
     return np.ascontiguousarray(array)
 
 
@@ -424,6 +455,22 @@ def _validated_faces(faces: Any, vertex_count: int, source: str | None) -> np.nd
             path=source,
         )
     return np.array(array, dtype=np.int32, order="C")
+
+
+def _validated_polygons(polygons, polygon_of_face, vertex_count: int, source: str | None):
+    if polygons is None:
+        return None
+    offsets, corners = (np.asarray(a) for a in polygons)
+    count = 0 if polygon_of_face is None or not polygon_of_face.size else (
+        int(polygon_of_face.max()) + 1)
+    if (polygon_of_face is None or offsets.ndim != 1 or offsets.shape[0] != count + 1
+            or offsets[0] != 0 or offsets[-1] != corners.shape[0]
+            or np.any(np.diff(offsets) < 3)):
+        raise MeshError("polygons must be (offsets, corners) of the polygons polygon_of_face "
+                        "numbers, each with at least 3 corners", path=source)
+    if corners.size and (corners.min() < 0 or corners.max() >= vertex_count):
+        raise MeshError(f"polygon corner out of range [0, {vertex_count})", path=source)
+    return (np.array(offsets, dtype=np.int64), np.array(corners, dtype=np.int32))
 
 
 def _validated_colors(colors: Any, vertex_count: int, source: str | None) -> np.ndarray | None:

@@ -377,8 +377,14 @@ class MeshRenderer:
         if int(supersample) != supersample or not 1 <= supersample <= 8:
             raise PreviewError(f"supersample must be a whole number in [1, 8], got {supersample!r}")
         self.supersample = int(supersample)
-        self.render_size = _checked_size((self.size[0] * self.supersample,
-                                          self.size[1] * self.supersample))
+        s = self.supersample
+        if self.size[0] * s * self.size[1] * s > 1 << 26:  # name the size asked for
+            raise PreviewError(
+                f"image size {self.size[0]}x{self.size[1]} is too large: with {s}x{s} "
+                f"supersampling it renders {self.size[0] * s}x{self.size[1] * s} pixels, more "
+                "than 64 Mpixel"
+            )
+        self.render_size = _checked_size((self.size[0] * s, self.size[1] * s))
         self.camera = camera
         self.faces = np.ascontiguousarray(faces, dtype=np.int32)
         self.vertex_count = int(vertex_count)

@@ -22,8 +22,9 @@ Typical use::
 
 from __future__ import annotations
 
+import os
 import re
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -32,7 +33,7 @@ import warp as wp
 
 from .deform.base import Deformer, DeformerStack, SphereHelper
 from .errors import SceneError
-from .mesh import DeviceMesh, Mesh
+from .mesh import DeviceMesh, Mesh, get_device
 from .timeline import FrameTime, Timeline
 
 __all__ = [
@@ -82,6 +83,17 @@ class SceneObject:
 
     def __post_init__(self) -> None:
         self.name = prim_name(self.name)
+        if not isinstance(self.mesh, Mesh):
+            hint = (f" (load it first: Mesh.load({self.mesh!r}))"
+                    if isinstance(self.mesh, (str, os.PathLike)) else "")
+            raise SceneError(f"object {self.name!r}: mesh must be a warpskin Mesh, got "
+                             f"{type(self.mesh).__name__}{hint}")
+        if isinstance(self.deformers, (Deformer, str, bytes)) or not isinstance(
+                self.deformers, Iterable):
+            raise SceneError(
+                f"object {self.name!r}: deformers must be a list of deformers, got a "
+                f"{type(self.deformers).__name__} (wrap a single one: deformers=[...])"
+            )
         self.deformers = list(self.deformers)
         for k, deformer in enumerate(self.deformers):
             if not isinstance(deformer, Deformer):
@@ -140,6 +152,9 @@ class Scene:
         if not (np.isfinite(meters_per_unit) and meters_per_unit > 0):
             raise SceneError(f"meters per unit must be > 0, got {meters_per_unit}")
         self.name = prim_name(name)
+        if timeline is not None and not isinstance(timeline, Timeline):
+            raise SceneError(f"scene {self.name!r}: timeline must be a Timeline (e.g. "
+                             f"Timeline(48, 24.0)), got {type(timeline).__name__}")
         self.timeline = timeline if timeline is not None else Timeline()
         self.description = description
         self.up_axis = up_axis
@@ -161,9 +176,9 @@ class Scene:
     ) -> SceneObject:
         """Add an animated mesh; see :class:`SceneObject` for the arguments. Returns it."""
         obj = SceneObject(
-            name=name or mesh.name,
+            name=name or getattr(mesh, "name", None) or "mesh",
             mesh=mesh,
-            deformers=list(deformers),
+            deformers=deformers,  # checked (and copied to a list) by SceneObject
             skinning=skinning,
             transform=np.eye(4) if transform is None else transform,
             display_color=display_color,
@@ -206,7 +221,7 @@ class Scene:
                         f"scene {self.name!r}: one {type(deformer).__name__} deformer is used by "
                         f"objects {other!r} and {obj.name!r}; give each object its own"
                     )
-        device = wp.get_device(device)
+        device = get_device(device)
         objects = []
         for obj in self.objects:
             device_mesh = obj.mesh.to_device(device)

@@ -36,7 +36,7 @@ import warp as wp
 from .errors import SkeletonError
 from .kernels import skinning as skinning_kernels
 from .launch import launch_elements
-from .mesh import Mesh
+from .mesh import Mesh, get_device
 from .skeleton import Skeleton
 from .weights import SkinWeights
 
@@ -482,7 +482,7 @@ def skin_mesh(
     """
     check_method(method)
     weights.check(mesh.vertex_count, skeleton.joint_count)
-    device = wp.get_device(device)
+    device = get_device(device)
     dev = skeleton.to_device(device)
     local = np.asarray(local, dtype=np.float64)
     if local.shape != (skeleton.joint_count, 4, 4):

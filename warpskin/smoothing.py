@@ -46,6 +46,7 @@ of a mesh's vertices are coincident (an unwelded mesh: every face collapses to a
 
 from __future__ import annotations
 
+import numbers
 import warnings
 
 import numpy as np
@@ -66,6 +67,7 @@ __all__ = [
     "check_lambda",
     "check_method",
     "explicit_factor",
+    "check_iterations",
     "smooth_mesh",
     "smooth_points",
     "taubin_factor",
@@ -85,6 +87,19 @@ TAUBIN_GAIN_TOLERANCE = 1.01
 _UNIFORM_RUN_MAX = 16
 #: Largest frequency ``k`` of ``I − D⁻¹W`` (non-negative weights: its eigenvalues lie in [0, 2]).
 _K_MAX = 2.0
+
+
+def check_iterations(iterations) -> int:
+    """``iterations`` as an int >= 0; raises :class:`SmoothingError` for anything else.
+
+    Whole numbers only: ``2.5``, ``"3"``, ``None`` and ``True`` are refused (``3.0`` is 3).
+    """
+    if (isinstance(iterations, (bool, np.bool_)) or not isinstance(iterations, numbers.Real)
+            or not np.isfinite(iterations) or not float(iterations).is_integer()):
+        raise SmoothingError(f"iterations must be a whole number >= 0, got {iterations!r}")
+    if iterations < 0:
+        raise SmoothingError(f"iterations must be >= 0, got {iterations}")
+    return int(iterations)
 
 
 class SmoothingError(WarpskinError, ValueError):
@@ -501,9 +516,7 @@ class LaplacianSmoother:
         Raises:
             SmoothingError: For a negative iteration count or an invalid λ.
         """
-        iterations = int(iterations)
-        if iterations < 0:
-            raise SmoothingError(f"iterations must be >= 0, got {iterations}")
+        iterations = check_iterations(iterations)
         if warn:
             check_lambda(self.method, lam, mu, stacklevel=3)
         elif self.method == "implicit" and lam < 0:
@@ -560,6 +573,7 @@ def smooth_points(
         SmoothingError: For an unknown method or weights, a bad λ or iteration count, or
             points of the wrong shape.
     """
+    iterations = check_iterations(iterations)
     smoother = LaplacianSmoother(mesh, method=method, weights=weights, device=device,
                                  pin_boundary=pin_boundary)
     source = mesh.points if points is None else np.asarray(points)

@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import math
+import numbers
 from collections.abc import Iterator
 from dataclasses import dataclass
+
+import numpy as np
 
 from .errors import ParamError
 
@@ -30,17 +34,26 @@ class Timeline:
     """``frame_count`` frames at ``fps`` frames per second.
 
     Raises:
-        ParamError: If ``frame_count < 1`` or ``fps <= 0``.
+        ParamError: If ``frame_count`` is not a whole number >= 1 (``4.5``, ``"4"``, ``True``
+            are refused; ``4.0`` is 4) or ``fps`` not a finite number > 0 (``"24"``, ``inf``,
+            ``nan`` are refused).
     """
 
     frame_count: int = 48
     fps: float = 24.0
 
     def __post_init__(self) -> None:
-        if int(self.frame_count) < 1:
-            raise ParamError(f"frame count must be >= 1, got {self.frame_count}")
-        if not float(self.fps) > 0:
-            raise ParamError(f"fps must be > 0, got {self.fps}")
+        count, fps = self.frame_count, self.fps
+        if not _is_number(count) or not float(count).is_integer():
+            raise ParamError(f"frame count must be a whole number, got {count!r}")
+        if int(count) < 1:
+            raise ParamError(f"frame count must be >= 1, got {count}")
+        if not _is_number(fps):
+            raise ParamError(f"fps must be a number, got {fps!r}")
+        if not (math.isfinite(float(fps)) and float(fps) > 0):
+            raise ParamError(f"fps must be a finite number > 0, got {fps}")
+        object.__setattr__(self, "frame_count", int(count))
+        object.__setattr__(self, "fps", float(fps))
 
     @property
     def duration(self) -> float:
@@ -66,3 +79,8 @@ class Timeline:
 
     def __len__(self) -> int:
         return self.frame_count
+
+
+def _is_number(value) -> bool:
+    """A real number (Python or numpy), not a bool, a string or None."""
+    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))

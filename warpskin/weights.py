@@ -178,6 +178,11 @@ def bone_segments(
     """
     pos = skeleton.bind_positions
     leaf = _per_joint(skeleton, leaf_length, 0.0)
+    bad = ~(np.isfinite(leaf) & (leaf >= 0))
+    if bad.any():
+        j = int(np.argmax(bad))
+        raise SkeletonError(f"joint {skeleton.names[j]!r}: leaf_length must be a finite number "
+                            f">= 0, got {leaf[j]}")
     allowed = np.ones(skeleton.joint_count, dtype=bool)
     if deforming is not None:
         allowed[:] = False
@@ -261,6 +266,9 @@ def compute_skin_weights(
         raise SkeletonError(
             f"unknown weight method {method!r}; expected one of {list(WEIGHT_METHODS)}"
         )
+    if isinstance(influences, (bool, np.bool_)) or not isinstance(influences, (int, np.integer)):
+        raise SkeletonError(f"influences must be an integer in [1, {MAX_INFLUENCES}], got "
+                            f"{influences!r}")
     if method == "heat":
         from .heat import compute_heat_weights
 

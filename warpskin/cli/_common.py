@@ -36,23 +36,3 @@ def read_mesh(path: str, *, weld: bool = False):
     welded = mesh.weld()
     welded.check()
     return welded, mesh.vertex_count - welded.vertex_count
-
-
-def add_weld_option(parser) -> None:
-    """The ``--weld`` flag of the subcommands that read a mesh file."""
-    parser.add_argument("--weld", action="store_true",
-                        help="merge coincident vertices after loading (an unwelded mesh, each "
-                        "face with its own corners, has no neighbours across faces); the "
-                        "output then has fewer vertices")
-
-
-def read_mesh(path: str, *, weld: bool = False):
-    """``(mesh, merged)``: the mesh file at ``path``, welded when ``weld`` (with the count)."""
-    from ..io import load_mesh
-
-    mesh = load_mesh(path, check=not weld)
-    if not weld:
-        return mesh, 0
-    welded = mesh.weld()
-    welded.check()
-    return welded, mesh.vertex_count - welded.vertex_count

@@ -32,7 +32,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "0..round(duration*FPS) by default, the file's coordinates and units kept.",
     )
     parser.add_argument("scene", help="scene file (.py), bundled scene name or rig file")
-    parser.add_argument("-o", "--output", required=True, help="output file, .usda or .usdc")
+    parser.add_argument("-o", "--output", required=True,
+                        help="output file, .usda (text), .usdc or .usd (binary)")
     parser.add_argument("--frames", type=int, help="number of frames (default: the scene's)")
     parser.add_argument("--fps", type=float, help="frames per second (default: the scene's)")
     parser.add_argument("--device", default="cpu", help="Warp device: cpu (default) or cuda:0")

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from ..mesh import DeviceMesh, Mesh
+from ..mesh import DeviceMesh, Mesh, get_device
 from ..timeline import FrameTime, Timeline
 
 __all__ = ["Deformer", "DeformerStack", "SphereHelper"]
@@ -54,7 +54,7 @@ class Deformer(abc.ABC):
     def bind(self, mesh: Mesh, device: wp.context.Device | str | None = None) -> None:
         """Attach to ``mesh`` on ``device``: upload static data, allocate per-frame buffers."""
         self.mesh = mesh
-        self.device = wp.get_device(device)
+        self.device = get_device(device)
         self.device_mesh = mesh.to_device(self.device)
 
     @abc.abstractmethod

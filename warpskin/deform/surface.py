@@ -22,7 +22,7 @@ from ..launch import launch_elements
 from ..mesh import Mesh
 from ..normals import check_orientation, launch_vertex_normals, vertex_fans, weighting_code
 from ..params import Param, evaluate
-from ..smoothing import LaplacianSmoother, SmoothingError, check_lambda, check_method
+from ..smoothing import LaplacianSmoother, check_iterations, check_lambda, check_method
 from ..timeline import FrameTime
 from .base import Deformer
 
@@ -311,11 +311,9 @@ class Smooth(Deformer):
         weights: str | None = None,
     ):
         check_method(method)
-        if int(iterations) < 0:
-            raise SmoothingError(f"iterations must be >= 0, got {iterations}")
         self.lam = lam
         self.method = method
-        self.iterations = int(iterations)
+        self.iterations = check_iterations(iterations)
         self.mu = None if mu is None else float(mu)
         self.weights = weights
         self._warned = False

@@ -326,7 +326,7 @@ def bake_scene(
     model: Model | None = None,
     frame_range: tuple[int, int] | None = None,
 ) -> BakeResult:
-    """Evaluate every frame of ``scene`` and write it to ``path`` (.usda or .usdc).
+    """Evaluate every frame of ``scene`` and write it to ``path`` (.usda, .usdc or .usd).
 
     Args:
         scene: The scene (its timeline sets the frames and fps).

@@ -41,7 +41,8 @@ def check_usd_path(path: str | os.PathLike) -> Path:
     """
     path = Path(path)
     if path.suffix.lower() not in USD_EXTENSIONS:
-        raise OutputError(f"{path}: output must end in .usda or .usdc, got {path.suffix!r}")
+        raise OutputError(f"{path}: output must end in .usda, .usdc or .usd (binary), got "
+                          f"{path.suffix!r}")
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
         raise OutputError(f"{path}: output folder {folder} does not exist")
