@@ -10,6 +10,8 @@ threads.
 
 import warp as wp
 
+from .indexing import NON_NEGATIVE
+
 #: Vertex-normal weightings (the ``weighting`` argument of the kernels).
 WEIGHTING_UNIFORM = wp.constant(0)
 WEIGHTING_AREA = wp.constant(1)
@@ -74,11 +76,9 @@ def build_vertex_fans_kernel(
     faces: wp.array2d(dtype=wp.int32),
     star_offsets: wp.array(dtype=wp.int32),
     star_faces: wp.array(dtype=wp.int32),
-    fan_offsets: wp.array(dtype=wp.int32),
-    write: int,
-    used_out: wp.array(dtype=wp.int32),
+    pairs_out: wp.array(dtype=wp.vec3i),
     fan_lengths_out: wp.array(dtype=wp.int32),
-    fan_corners_out: wp.array(dtype=wp.int32),
+    fan_scratch_out: wp.array(dtype=wp.int32),
 ):
     """One thread per vertex i: its 1-star as fans, each face ``(i, j, k)`` once.
 
@@ -88,55 +88,84 @@ def build_vertex_fans_kernel(
     fan of a manifold vertex: a closed fan of ``n`` faces takes ``n + 1`` entries); any
     order would be correct, chaining only saves entries.
 
-    Run twice: with ``write`` 0 it writes only ``fan_lengths_out[i]``; with ``write`` 1 it
-    writes the corners at ``fan_offsets[i]`` (the exclusive scan of the lengths).
-    ``used_out`` is scratch over the star entries (each thread touches only its own).
+    The vertex's ``(j, k)`` corner pairs are first copied into ``pairs_out`` (its own star
+    range), so the chaining searches read one contiguous ``vec2i`` per face instead of the
+    face's three indices; a placed face's pair becomes ``(−1, −1)``, which no search matches.
+    The encoding (at most ``2n`` entries for ``n`` faces) is written at
+    ``fan_scratch_out[2 · star_offsets[i]]`` and its length at ``fan_lengths_out[i]``;
+    :func:`compact_vertex_fans_kernel` then packs the rows.
     """
     i = element_offset + wp.tid()
-    start = star_offsets[i]
-    stop = star_offsets[i + 1]
-    for e in range(start, stop):
-        used_out[e] = 0
-    base = wp.int32(0)
-    if write != 0:
-        base = fan_offsets[i]
+    start = star_offsets[i] & NON_NEGATIVE
+    stop = star_offsets[i + 1] & NON_NEGATIVE
+    # while loops: they compile to tighter CPU loops than range() with a break
+    e = start
+    while e < stop:
+        pair = star_corner_pair(faces, star_faces[e] & NON_NEGATIVE, i)
+        pairs_out[e] = wp.vec3i(pair[0], pair[1], 0)
+        e += 1
+    e = start
+    while e < stop:  # flag the faces another face of the star leads into (k' = j)
+        j = pairs_out[e][0]
+        e2 = start
+        while e2 < stop:
+            if pairs_out[e2][1] == j and e2 != e:
+                pairs_out[e] = wp.vec3i(j, pairs_out[e][1], 1)
+                e2 = stop
+            e2 += 1
+        e += 1
+    base = 2 * start
     length = wp.int32(0)
     last = wp.int32(-1)
-    for _placed in range(start, stop):
+    placed = start
+    while placed < stop:
         chosen = wp.int32(-1)
         if last >= 0:  # continue the fan: an unused face that starts at the last corner
-            for e in range(start, stop):
-                if used_out[e] == 0:
-                    if star_corner_pair(faces, star_faces[e], i)[0] == last:
-                        chosen = e
-                        break
+            e = start
+            while e < stop:
+                if pairs_out[e][0] == last:
+                    chosen = e
+                    e = stop
+                e += 1
         if chosen < 0:
-            # start a fan, preferably at a face no unused face leads into (an open fan's end)
-            for e in range(start, stop):
-                if used_out[e] == 0:
+            # start a fan, preferably at a face no other face leads into (an open fan's end),
+            # else at the first unused face
+            e = start
+            while e < stop:
+                entry = pairs_out[e]
+                if entry[0] >= 0:
                     if chosen < 0:
                         chosen = e
-                    j = star_corner_pair(faces, star_faces[e], i)[0]
-                    led_into = wp.int32(0)
-                    for e2 in range(start, stop):
-                        if used_out[e2] == 0 and e2 != e:
-                            if star_corner_pair(faces, star_faces[e2], i)[1] == j:
-                                led_into = 1
-                                break
-                    if led_into == 0:
+                    if entry[2] == 0:
                         chosen = e
-                        break
-            if write != 0:
-                first = star_corner_pair(faces, star_faces[chosen], i)[0]
-                fan_corners_out[base + length] = -(first + 1)
+                        e = stop
+                e += 1
+            fan_scratch_out[base + length] = -(pairs_out[chosen][0] + 1)
             length += 1
-        k = star_corner_pair(faces, star_faces[chosen], i)[1]
-        if write != 0:
-            fan_corners_out[base + length] = k
+        k = pairs_out[chosen][1]
+        fan_scratch_out[base + length] = k
         length += 1
-        used_out[chosen] = 1
+        pairs_out[chosen] = wp.vec3i(-1, -1, 1)
         last = k
+        placed += 1
     fan_lengths_out[i] = length
+
+
+@wp.kernel
+def compact_vertex_fans_kernel(
+    element_offset: int,
+    star_offsets: wp.array(dtype=wp.int32),
+    fan_scratch: wp.array(dtype=wp.int32),
+    fan_offsets: wp.array(dtype=wp.int32),
+    fan_corners_out: wp.array(dtype=wp.int32),
+):
+    """One thread per vertex: copy its fan row from the scratch (at ``2 · star_offsets[i]``)."""
+    i = element_offset + wp.tid()
+    src = 2 * (star_offsets[i] & NON_NEGATIVE)
+    dst = fan_offsets[i] & NON_NEGATIVE
+    count = fan_offsets[i + 1] - dst
+    for m in range(count):
+        fan_corners_out[dst + m] = fan_scratch[src + m]
 
 
 @wp.func

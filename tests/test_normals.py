@@ -272,3 +272,27 @@ def test_one_and_two_cpu_threads_are_bit_identical(rng, weighting):
     np.testing.assert_array_equal(fans_one, fans_two)
     np.testing.assert_allclose(two, reference_vertex_normals(points, sphere.faces, weighting),
                                atol=1e-5)
+
+
+@pytest.mark.parametrize("weighting", ["uniform", "area", "angle"])
+def test_one_shot_path_builds_only_the_star_and_matches_the_device_mesh_path(
+        device, awkward, bumpy, weighting):
+    from warpskin.topology import build_vertex_star
+
+    for mesh in (bumpy, awkward):
+        fresh = Mesh(mesh.points, mesh.faces)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", MeshWarning)  # awkward: isolated vertex, winding
+            one_shot = vertex_normals(fresh, weighting=weighting, device=device)
+            assert "topology" not in fresh._topology_cache  # no edges, no 1-ring built
+            cached = compute_vertex_normals(mesh.to_device(device), weighting=weighting).numpy()
+        np.testing.assert_array_equal(one_shot, cached)  # same fans, same kernel: same bits
+        np.testing.assert_allclose(
+            one_shot, reference_vertex_normals(mesh.points, mesh.faces, weighting), atol=1e-5)
+        offsets, star_offsets, star_faces = build_vertex_star(mesh.faces, mesh.vertex_count,
+                                                              device=device)
+        np.testing.assert_array_equal(offsets, mesh.topology.star_offsets)
+        np.testing.assert_array_equal(star_offsets.numpy(), mesh.topology.star_offsets)
+        np.testing.assert_array_equal(star_faces.numpy(), mesh.topology.star_faces)
+    with pytest.warns(MeshWarning, match="1 isolated"):
+        vertex_normals(Mesh(awkward.points, awkward.faces), device=device)

@@ -101,29 +101,48 @@ _fans_lock = threading.Lock()
 
 
 def build_vertex_fans(device_mesh: DeviceMesh) -> VertexFans:
-    """Build the :class:`VertexFans` of a device mesh (two kernel passes and a host scan).
+    """Build the :class:`VertexFans` of a device mesh (one search pass, a scan, a compaction).
 
     Raises:
         NormalsError: If the encoding would need more than 2³¹ − 1 entries.
     """
     dm = device_mesh
-    device = dm.device
-    v = dm.vertex_count
-    lengths = wp.empty(v, dtype=wp.int32, device=device)
-    used = wp.empty(dm.star_faces.shape[0], dtype=wp.int32, device=device)
-    unused = wp.empty(0, dtype=wp.int32, device=device)
-    star = [dm.faces, dm.star_offsets, dm.star_faces]
-    launch_elements(kn.build_vertex_fans_kernel, v, inputs=[*star, dm.star_offsets, 0],
-                    outputs=[used, lengths, unused], device=device)
-    offsets = np.zeros(v + 1, dtype=np.int64)
+    return _build_fans(dm.faces, dm.star_offsets, dm.star_faces, dm.device)
+
+
+def _build_fans(faces: wp.array, star_offsets: wp.array, star_faces: wp.array,
+                device: wp.context.Device) -> VertexFans:
+    """:class:`VertexFans` from the faces and the 1-star CSR (all on ``device``)."""
+    v = star_offsets.shape[0] - 1
+    star_size = star_faces.shape[0]
+    if 2 * star_size > np.iinfo(np.int32).max:
+        raise NormalsError(f"the vertex fans need up to {2 * star_size} scratch entries, more "
+                           "than int32 holds")
+    lengths = _scratch((v,), wp.int32, device)
+    pairs = _scratch((star_size,), wp.vec3i, device)
+    scratch = _scratch((2 * star_size,), wp.int32, device)
+    launch_elements(kn.build_vertex_fans_kernel, v, inputs=[faces, star_offsets, star_faces],
+                    outputs=[pairs, lengths, scratch], device=device)
+    offsets = np.zeros(v + 1, dtype=np.int32)  # at most 2 · star_size: no int32 overflow
     np.cumsum(lengths.numpy(), out=offsets[1:])
-    if offsets[-1] > np.iinfo(np.int32).max:
-        raise NormalsError(f"the vertex fans need {offsets[-1]} entries, more than int32 holds")
-    offsets_wp = wp.array(offsets.astype(np.int32), dtype=wp.int32, device=device)
-    corners = wp.empty(int(offsets[-1]), dtype=wp.int32, device=device)
-    launch_elements(kn.build_vertex_fans_kernel, v, inputs=[*star, offsets_wp, 1],
-                    outputs=[used, lengths, corners], device=device)
+    offsets_wp = wp.array(offsets, dtype=wp.int32, device=device)
+    corners = _scratch((int(offsets[-1]),), wp.int32, device)
+    launch_elements(kn.compact_vertex_fans_kernel, v, inputs=[star_offsets, scratch, offsets_wp],
+                    outputs=[corners], device=device)
     return VertexFans(offsets=offsets_wp, corners=corners)
+
+
+def _scratch(shape: tuple[int, ...], dtype, device: wp.context.Device) -> wp.array:
+    """An uninitialized array; on the CPU backed by numpy memory (Warp keeps it alive).
+
+    numpy's large allocations are faulted in faster than Warp's CPU allocations (the kernel
+    gives them huge pages), which halves the one-off cost of the fan build at 650k vertices.
+    """
+    if not device.is_cpu:
+        return wp.empty(shape, dtype=dtype, device=device)
+    width = getattr(dtype, "_length_", 1)
+    host = np.empty((*shape, width) if width > 1 else shape, dtype=np.int32)
+    return wp.array(host, dtype=dtype, device=device, copy=False)
 
 
 def vertex_fans(device_mesh: DeviceMesh) -> VertexFans:
@@ -212,21 +231,26 @@ def resolve_device_points(
     v = device_mesh.vertex_count
     if points is None:
         return device_mesh, device_mesh.points, host
+    return device_mesh, _points_on(points, v, device_mesh.device), host
+
+
+def _points_on(points: wp.array | np.ndarray, v: int, device: wp.context.Device) -> wp.array:
+    """``points`` checked as ``V`` positions and put on ``device`` (a ``wp.array`` as is)."""
     if isinstance(points, wp.array):
         if points.dtype != wp.vec3 or points.shape != (v,):
             raise MeshError(
                 f"points must be a ({v},) wp.vec3 array, got {points.shape} {points.dtype}"
             )
-        if points.device != device_mesh.device:
-            raise MeshError(f"points live on {points.device}, the mesh on {device_mesh.device}")
-        return device_mesh, points, host
+        if points.device != device:
+            raise MeshError(f"points live on {points.device}, the mesh on {device}")
+        return points
     array = np.asarray(points, dtype=np.float32)
     if array.shape != (v, 3):
         raise MeshError(f"points must have shape ({v}, 3), got {array.shape}")
     if not np.isfinite(array).all():
         bad = int(np.argmin(np.isfinite(array).all(axis=1)))
         raise MeshError(f"vertex {bad} has a non-finite coordinate: {array[bad].tolist()}")
-    return device_mesh, wp.array(array, dtype=wp.vec3, device=device_mesh.device), host
+    return wp.array(array, dtype=wp.vec3, device=device)
 
 
 def _check_out(out: wp.array | None, count: int, device: wp.context.Device) -> wp.array:
@@ -276,18 +300,14 @@ def compute_vertex_normals(
     Raises:
         MeshError: For an unknown weighting or points / out of the wrong shape or device.
     """
-    weighting_code(weighting)
+    code = weighting_code(weighting)
     if isinstance(mesh, Mesh):
         check_orientation(mesh, "normals", stacklevel=3)
+    if isinstance(mesh, Mesh) and not _has_device_copy(mesh, device):
+        return _one_shot_normals(mesh, points, code, device, out)
     device_mesh, device_points, host = resolve_device_points(mesh, points, device)
     out = _check_out(out, device_mesh.vertex_count, device_mesh.device)
-    isolated = _isolated_count(host, device_mesh)
-    if isolated:
-        warnings.warn(
-            f"{isolated} isolated vertex(es) (in no face) get a zero normal",
-            MeshWarning,
-            stacklevel=2,
-        )
+    _warn_isolated(_isolated_count(host, device_mesh))
     return launch_vertex_normals(device_mesh, device_points, out, weighting=weighting)
 
 
@@ -348,6 +368,54 @@ def _cancelled_normal_count(mesh: Mesh) -> int:
                        for k in range(3)], axis=1)
     cancelled = (total > 0) & (np.linalg.norm(summed, axis=1) <= CANCELLED_NORMALS * total)
     return int(np.count_nonzero(cancelled))
+
+
+def _warn_isolated(isolated: int) -> None:
+    if isolated:
+        warnings.warn(
+            f"{isolated} isolated vertex(es) (in no face) get a zero normal",
+            MeshWarning,
+            stacklevel=3,
+        )
+
+
+def _has_device_copy(mesh: Mesh, device: wp.context.Device | str | None) -> bool:
+    """Whether ``mesh`` already holds its :class:`DeviceMesh` for ``device`` (see to_device)."""
+    key = ("device", str(wp.get_device(device)))
+    return key in getattr(mesh, "_geometry_cache", {})
+
+
+def _one_shot_normals(mesh: Mesh, points, code: int, device, out: wp.array | None) -> wp.array:
+    """Vertex normals of a host mesh without a device copy: only the 1-star and fans are built.
+
+    :meth:`Mesh.to_device` builds the whole topology (1-star, edges, 1-ring), which the
+    normals do not need. Here the 1-star alone is built on ``device``, then the same
+    :class:`VertexFans` and the same kernel as :func:`launch_vertex_normals`, so the result
+    is bit-identical to the device-mesh path. Faces and fans are cached on the mesh until a
+    vertex or a face changes.
+    """
+    device = wp.get_device(device)
+    v = mesh.vertex_count
+
+    def build():
+        from .topology import build_vertex_star
+
+        offsets, star_offsets, star_faces = build_vertex_star(mesh.faces, v, device=device)
+        faces = wp.array(mesh.faces, dtype=wp.int32, device=device)
+        isolated = int(np.count_nonzero(offsets[1:] == offsets[:-1]))
+        return isolated, _build_fans(faces, star_offsets, star_faces, device)
+
+    isolated, fans = mesh.cached(("vertex_fans", str(device)), build)
+    if points is None:
+        device_points = wp.array(mesh.points.astype(np.float32), dtype=wp.vec3, device=device)
+    else:
+        device_points = _points_on(points, v, device)
+    out = _check_out(out, v, device)
+    _warn_isolated(isolated)
+    launch_elements(kn.compute_vertex_normals_kernel, v,
+                    inputs=[device_points, fans.offsets, fans.corners, code],
+                    outputs=[out], device=device)
+    return out
 
 
 def vertex_normals(

@@ -29,6 +29,7 @@ __all__ = [
     "MeshIndexError",
     "Topology",
     "build_topology",
+    "build_vertex_star",
     "csr_from_pairs",
     "face_count_around_vertex",
     "is_vertex_in_face",
@@ -451,6 +452,41 @@ def build_topology(
         ring_offsets=_readonly(ring_offsets),
         ring_vertices=_readonly(arrays.host(ring_vertices)),
     )
+
+
+def build_vertex_star(
+    faces: np.ndarray, vertex_count: int, *, device: wp.context.Device | str | None = "cpu"
+) -> tuple[np.ndarray, wp.array, wp.array]:
+    """Only the 1-star CSR (vertex → faces), left on ``device``: the one-shot normals' input.
+
+    The same rows as :attr:`Topology.star_faces` (each increasing), without the edges and
+    the 1-ring that :func:`build_topology` also builds.
+
+    Args:
+        faces: ``(F, 3)`` integer vertex indices, each in ``[0, vertex_count)``.
+        vertex_count: Number of vertices ``V``.
+        device: Warp device that runs the kernels and keeps the arrays.
+
+    Returns:
+        ``(offsets, star_offsets, star_faces)``: the ``(V + 1,)`` int32 host offsets and the
+        offsets and ``(S,)`` face indices as ``wp.array`` on ``device``.
+
+    Raises:
+        MeshError: If ``faces`` has the wrong shape or type, or an index is out of range.
+    """
+    from .kernels import topology as kt
+
+    faces = _validated_faces(faces, int(vertex_count))
+    v = int(vertex_count)
+    device = wp.get_device(device)
+    arrays = _Arrays(device)
+    flat = arrays.upload(faces.ravel())
+    star_offsets, star_faces = _build_star(kt, flat, faces.shape[0], v, device, arrays)
+    offsets_wp = wp.array(star_offsets, dtype=wp.int32, device=device)
+    if not device.is_cpu:  # GPU threads scatter in any order: sort the rows
+        launch_elements(kt.sort_vertex_faces_kernel, v, inputs=[offsets_wp],
+                        outputs=[star_faces], device=device)
+    return star_offsets, offsets_wp, star_faces
 
 
 class _Arrays:
