@@ -465,3 +465,57 @@ def test_weld_points_keeps_order_and_merges_within_tolerance():
     assert inv.tolist() == [0, 1, 0, 1, 2]
     rep0, inv0 = weld_points(pts, 0.0)
     assert rep0.tolist() == [0, 1, 3, 4] and inv0.tolist() == [0, 1, 0, 2, 3]
+
+
+def test_meshes_of_one_character_are_solved_as_one_welded_surface(device):
+    """A cylinder cut into two meshes at a ring (the ring duplicated): the shared solve equals
+    the solve of the whole cylinder; each half alone differs (its cut is a boundary)."""
+    from warpskin.heat import compute_shared_heat_weights
+
+    rings, sides = 13, 12
+    whole = cylinder_mesh(length=1.0, radius=0.1, sides=sides, rings=rings)
+    skeleton = chain([[0.1, 0, 0], [0.5, 0, 0], [0.9, 0, 0]])
+    cut = 6  # ring shared by both halves
+    side_faces = whole.faces[: 2 * (rings - 1) * sides]
+    caps = whole.faces[2 * (rings - 1) * sides:]
+    first_ring = side_faces.max(axis=1) < (cut + 1) * sides
+    halves = []
+    for keep, cap_centre in ((first_ring, rings * sides), (~first_ring, rings * sides + 1)):
+        faces = np.vstack([side_faces[keep], caps[(caps == cap_centre).any(axis=1)]])
+        used = np.unique(faces)
+        remap = np.full(whole.vertex_count, -1)
+        remap[used] = np.arange(used.size)
+        halves.append((Mesh(whole.points[used], remap[faces].astype(np.int32)), used))
+    shared = compute_shared_heat_weights([m for m, _ in halves], skeleton, device=device,
+                                         warn=False)
+    reference = quiet_heat(whole, skeleton, device=device).dense(3)
+    for (_, used), weights in zip(halves, shared, strict=True):
+        np.testing.assert_allclose(weights.dense(3), reference[used], atol=1e-5)
+    alone = quiet_heat(halves[0][0], skeleton, device=device).dense(3)
+    assert np.abs(alone - reference[halves[0][1]]).max() > 1e-3
+
+
+def test_character_scene_and_bake_with_heat_weights(tmp_path, capsys):
+    from conftest import SHARED_MESHES, require_shared_data
+
+    from warpskin.character import WEIGHT_SOURCES, load_character
+    from warpskin.cli import main
+
+    path = SHARED_MESHES.parent / "rigged" / "simple_skin.gltf"
+    if not path.exists():
+        require_shared_data()
+    assert "heat" in WEIGHT_SOURCES
+    character = load_character(path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        scene = character.scene(weights="heat", frames=2)
+        model = scene.finalize("cpu")
+    weights = model.objects[0].skinning.weights
+    assert np.isfinite(weights.joint_weights).all()
+    np.testing.assert_allclose(weights.joint_weights.sum(axis=1), 1.0, atol=1e-6)
+    out = tmp_path / "skin.usda"
+    code = main(["bake", str(path), "--weights", "heat", "-o", str(out), "--frames", "2",
+                 "--no-progress"])
+    assert code == 0 and out.exists()
+    code = main(["bake", str(path), "--weights", "bones", "-o", str(out)])
+    assert code == 2

@@ -52,7 +52,20 @@ def _play(scene, device="cpu") -> np.ndarray:
     return np.stack(frames)
 
 
-def measure_character(path, *, fps=None, device="cpu", methods=("distance", "heat")) -> dict:
+#: (label, Character.scene weights=, weight_options) of the human study. "heat, per mesh" goes
+#: through the distance source with method="heat": each mesh solved alone, seams not welded.
+VARIANTS = (
+    ("distance", "distance", None),
+    ("heat", "heat", None),
+    ("heat, per mesh", "distance", {"method": "heat"}),
+    ("heat, c = 0.5", "heat", {"heat_c": 0.5}),
+    ("heat, c = 2", "heat", {"heat_c": 2.0}),
+    ("heat, c = 4", "heat", {"heat_c": 4.0}),
+    ("distance, power 4", "distance", {"power": 4.0}),
+)
+
+
+def measure_character(path, *, fps=None, device="cpu", variants=VARIANTS[:2]) -> dict:
     """Per clip: per-frame mean / p95 error of each automatic method against the file."""
     from warpskin import load_character
 
@@ -64,9 +77,9 @@ def measure_character(path, *, fps=None, device="cpu", methods=("distance", "hea
     for clip in character.clips:
         truth = _play(character.scene(clip.name, fps=fps, weights="file"), device)
         row = {"frames": int(truth.shape[0])}
-        for method in methods:
+        for method, source, options in variants:
             t = time.perf_counter()
-            scene = character.scene(clip.name, fps=fps, weights=method)
+            scene = character.scene(clip.name, fps=fps, weights=source, weight_options=options)
             posed = _play(scene, device)
             err = np.linalg.norm(posed - truth, axis=2) / diagonal  # (frames, V)
             row[method] = {
@@ -120,11 +133,11 @@ def human(args) -> int:
     from warpskin.weights import compute_skin_weights
 
     path = SHARED / "rigged" / "bcn_human.glb"
-    result = measure_character(path, device=args.device)
+    result = measure_character(path, device=args.device, variants=VARIANTS)
     for name, row in result["clips"].items():
-        for method in ("distance", "heat"):
+        for method, _, _ in VARIANTS:
             m = row[method]
-            print(f"{result['character']} clip {name!r} ({row['frames']} frames) {method:8s}: "
+            print(f"{result['character']} clip {name!r} ({row['frames']} frames) {method:18s}: "
                   f"mean {100 * m['mean']:.3f} %  p95 {100 * m['p95']:.3f} %  "
                   f"max {100 * m['max']:.3f} % of the diagonal ({m['seconds']:.1f} s)")
     if args.json:
@@ -271,12 +284,24 @@ def _loop_subdivide(mesh):
     return Mesh(points, faces.astype(np.int32))
 
 
-def _warp_cg_estimate(matrix, rhs, tol=1e-8, max_iters=5000):
-    """Seconds and iterations of warp.optim.linear.cg (Jacobi) on one right-hand side."""
+def _cg_estimate(matrix, rhs, tol=1e-6, warp_iterations=30):
+    """Iterations Jacobi-preconditioned CG needs on one right-hand side (counted with SciPy's
+    CG on the same system) and seconds per iteration of warp.optim.linear.cg (warp.sparse)."""
+    import scipy.sparse.linalg as spla
     import warp as wp
     import warp.sparse as wsp
-    from warp.optim.linear import cg
+    from warp.optim.linear import cg, preconditioner
 
+    diagonal = matrix.diagonal()
+    jacobi = spla.LinearOperator(matrix.shape, matvec=lambda x: x / diagonal)
+    count = [0]
+
+    def step(_):
+        count[0] += 1
+
+    t = time.perf_counter()
+    _, info = spla.cg(matrix, rhs, rtol=tol, maxiter=100000, M=jacobi, callback=step)
+    scipy_seconds = time.perf_counter() - t
     coo = matrix.tocoo()
     n = matrix.shape[0]
     a = wsp.bsr_from_triplets(n, n, wp.array(coo.row.astype(np.int32)),
@@ -284,13 +309,15 @@ def _warp_cg_estimate(matrix, rhs, tol=1e-8, max_iters=5000):
                               wp.array(coo.data.astype(np.float64)))
     b = wp.array(rhs, dtype=wp.float64)
     x = wp.zeros(n, dtype=wp.float64)
-    from warp.optim.linear import preconditioner
-
     m = preconditioner(a, "diag")
-    t = time.perf_counter()
-    iterations, residual, _ = cg(a, b, x, tol=tol, maxiter=max_iters, M=m, use_cuda_graph=False)
+    cg(a, b, x, tol=1e-30, maxiter=3, M=m, use_cuda_graph=False)  # compile, warm up
     wp.synchronize()
-    return time.perf_counter() - t, int(iterations), float(residual)
+    x.zero_()
+    t = time.perf_counter()
+    cg(a, b, x, tol=1e-30, maxiter=warp_iterations, M=m, use_cuda_graph=False)
+    wp.synchronize()
+    per_iteration = (time.perf_counter() - t) / warp_iterations
+    return count[0], info, scipy_seconds, per_iteration
 
 
 def speed(args) -> int:
@@ -318,8 +345,10 @@ def speed(args) -> int:
                   flush=True)
 
     compute_heat_weights(dragon, skeleton, device=args.device)  # compile kernels first
-    for solver in ("cholespy", "splu"):
+    for solver in filter(None, args.solvers.split(",")):
         run(dragon, "dragon 100k", solver, args.repeats)
+    if not args.cg:
+        return _million(args, dragon, skeleton)
     # warp.sparse CG: one right-hand side, extrapolated to the joints
     from warpskin.heat import find_visible_bones
     from warpskin.weights import bone_segments
@@ -327,18 +356,38 @@ def speed(args) -> int:
     offsets, starts, ends = bone_segments(skeleton)
     distance, nearest = find_visible_bones(dragon, offsets, starts, ends, device=args.device)
     matrix, mh = heat_system(dragon, distance, device=args.device)
-    rhs = mh * (nearest[:, 0] == int(np.bincount(nearest[:, 0][nearest[:, 0] >= 0]).argmax()))
-    seconds, iterations, residual = _warp_cg_estimate(matrix, rhs)
-    print(f"warp.sparse CG (Jacobi, tol 1e-8), one joint: {seconds:.2f} s, {iterations} "
-          f"iterations, residual {residual:.2e}; × 50 joints ≈ {50 * seconds:.0f} s")
+    labels = dragon.topology.component_labels
+    lit = np.zeros(labels.max() + 1, dtype=bool)
+    lit[labels[mh > 0]] = True
+    keep = np.flatnonzero(lit[labels] & (matrix.diagonal() > 0))  # as compute_heat_weights
+    matrix = matrix[keep][:, keep].tocsr()
+    joint = int(np.bincount(nearest[:, 0][nearest[:, 0] >= 0]).argmax())
+    rhs = (mh * (nearest[:, 0] == joint))[keep]
+    iterations, info, scipy_seconds, per_iteration = _cg_estimate(matrix, rhs)
+    print(f"CG (Jacobi) to a relative residual of 1e-6 on one joint's system: {iterations} "
+          f"iterations (SciPy cg: {scipy_seconds:.2f} s, info {info}); warp.optim.linear.cg "
+          f"{1000 * per_iteration:.1f} ms per iteration ⇒ {iterations * per_iteration:.1f} s "
+          f"per joint, ≈ {50 * iterations * per_iteration:.0f} s for 50 joints")
     t = time.perf_counter()
     _Factor(matrix.tocsr(), "splu")
     print(f"splu factor alone: {time.perf_counter() - t:.2f} s")
+    return _million(args, dragon, skeleton)
+
+
+def _million(args, dragon, skeleton) -> int:
+    from warpskin.heat import HeatReport, compute_heat_weights
+
     if args.million:
-        big = _loop_subdivide(_loop_subdivide(dragon)) if args.million == 2 else None
-        big = big or _loop_subdivide(dragon)
-        big = _loop_subdivide(big) if big.vertex_count < 1e6 else big
-        run(big, f"dragon {big.vertex_count // 1000}k", "cholespy", 1)
+        big = dragon
+        while big.vertex_count < 1_000_000:
+            big = _loop_subdivide(big)
+        for r in range(args.repeats):
+            report = HeatReport()
+            compute_heat_weights(big, skeleton, device=args.device, report=report)
+            s = report.seconds
+            print(f"dragon {big.vertex_count} vertices run {r}: total {s['total']:.2f} s = "
+                  + " + ".join(f"{k} {v:.2f}" for k, v in s.items() if k != "total"),
+                  flush=True)
     return 0
 
 
@@ -348,8 +397,10 @@ def main() -> int:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--json", help="human: write the numbers here")
     parser.add_argument("--repeats", type=int, default=2)
-    parser.add_argument("--million", type=int, default=0,
-                        help="speed: also the dragon subdivided to ~1.6M vertices (1)")
+    parser.add_argument("--solvers", default="cholespy,splu", help="speed: solvers to time")
+    parser.add_argument("--no-cg", dest="cg", action="store_false", help="speed: skip CG")
+    parser.add_argument("--million", action="store_true",
+                        help="speed: also the dragon subdivided to 1.6M vertices")
     args = parser.parse_args()
     return {"human": human, "pig": pig, "speed": speed}[args.study](args)
 

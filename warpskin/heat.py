@@ -74,8 +74,10 @@ __all__ = [
 HEAT_SOLVERS = ("splu", "cholespy")
 #: Relative tolerance within which two joints are equally near (they share the heat source).
 TIE_TOLERANCE = 1.0e-4
-#: Joints solved together (columns of one right-hand-side block; bounds the memory).
+#: Joints solved together (columns of one right-hand-side block), at most, and the most
+#: values one block may hold (bounds the memory on large meshes: ~160 MB per dense block).
 _BLOCK = 32
+_BLOCK_VALUES = 20_000_000
 
 
 @dataclass
@@ -411,8 +413,9 @@ def compute_heat_weights(
         t = time.perf_counter()
         share = np.where(ties > 0, mh[index] / np.maximum(ties, 1), 0.0)
         column_of = np.full(skeleton.joint_count, -1, dtype=np.int64)
-        for first in range(0, sources.size, _BLOCK):
-            block = sources[first:first + _BLOCK]
+        width = max(4, min(_BLOCK, _BLOCK_VALUES // max(index.size, 1)))
+        for first in range(0, sources.size, width):
+            block = sources[first:first + width]
             column_of[:] = -1
             column_of[block] = np.arange(block.size)
             rhs = np.zeros((index.size, block.size))
@@ -490,8 +493,11 @@ def _warn_about(where: str, skeleton: Skeleton, weights: SkinWeights, offsets: n
         notes.append(f"{pieces} separate pieces (heat stays within each)")
     if topo.boundary_edges.shape[0]:
         notes.append(f"{topo.boundary_edges.shape[0]} open boundary edges")
-    if not topo.is_manifold:
+    if topo.nonmanifold_edges.shape[0]:
         notes.append(f"{topo.nonmanifold_edges.shape[0]} non-manifold edges")
+    fans = getattr(topo, "nonmanifold_vertices", None)
+    if fans is not None and fans.any():
+        notes.append(f"{int(np.count_nonzero(fans))} vertices where pieces touch at a point")
     unseen = int(np.count_nonzero(~np.isfinite(distance) & ~topo.isolated_vertices))
     if unseen:
         notes.append(f"{unseen} vertices see no bone (heat reaches them from their neighbours)")
