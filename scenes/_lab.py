@@ -28,6 +28,19 @@ def load_pig() -> Mesh:
     return Mesh.load(data_path("pig.off"))
 
 
+def auto_weights(mesh: Mesh, skeleton, weights: str = "heat", **options):
+    """Automatic skinning weights of a bundled scene: ``weights="heat"`` (bone heat, the
+    default since it follows artists' weights better, docs/WEIGHTS.md) or ``"distance"``.
+
+    The lab's meshes are known (the pig is open: 55 boundary edges; its snout tip is a leaf
+    point heat gives no vertex), so the heat method's warnings are not repeated here.
+    """
+    from warpskin.weights import compute_skin_weights
+
+    return compute_skin_weights(mesh, skeleton, method=weights, device="cpu",
+                                warn=weights != "heat", **options)
+
+
 def beside(offset_x: float, base: np.ndarray | None = None) -> np.ndarray:
     """``base`` (the pig's upright placement by default) moved by ``offset_x`` metres along x."""
     return translation_matrix((offset_x, 0.0, 0.0)) @ (PIG_UPRIGHT if base is None else base)

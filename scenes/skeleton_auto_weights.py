@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
-from _lab import PIG_UPRIGHT, beside, load_pig
+from _lab import PIG_UPRIGHT, auto_weights, beside, load_pig
 
 from warpskin.deform.skin import Skinning
 from warpskin.rigs import make_pig_rig
 from warpskin.scene import Scene
 from warpskin.timeline import Timeline
-from warpskin.weights import compute_skin_weights
 
 
 def weight_colors(weights, joint: int) -> np.ndarray:
@@ -20,25 +19,29 @@ def weight_colors(weights, joint: int) -> np.ndarray:
 
 
 def build_scene(frames: int = 96, fps: float = 24.0, method: str = "both", influences: int = 4,
-                color_joint: str | None = "head", amplitude: float = 1.0) -> Scene:
-    """body → spine → head → snout → snout_tip, ears and legs; weights from bone distances.
+                color_joint: str | None = "head", amplitude: float = 1.0,
+                weights: str = "heat") -> Scene:
+    """body → spine → head → snout → snout_tip, ears and legs; automatic weights.
 
     Args:
         method: ``"lbs"``, ``"dqs"`` or ``"both"`` (two pigs, LBS left, DQS right).
         influences: Joints per vertex (K, 1 to 8).
         color_joint: Joint whose weights colour the mesh (``displayColor``), or None.
         amplitude: Scales every joint angle of the animation.
+        weights: ``"heat"`` (bone heat, default: closer to artists' weights, docs/WEIGHTS.md)
+            or ``"distance"`` (inverse-square distance to the bones, the default until #12).
     """
     methods = ["lbs", "dqs"] if method == "both" else [method]
     scene = Scene("skeleton_auto_weights", timeline=Timeline(frames, fps),
-                  description="Pig skinned by a joint hierarchy with automatic weights (LBS, DQS).")
+                  description=f"Pig skinned by a joint hierarchy with automatic {weights} weights "
+                              "(LBS, DQS).")
     for k, name in enumerate(methods):
         pig = load_pig()
         skeleton, animation = make_pig_rig(amplitude=amplitude)
-        weights = compute_skin_weights(pig, skeleton, influences=influences, device="cpu")
+        skin = auto_weights(pig, skeleton, weights, influences=influences)
         colors = (None if color_joint is None
-                  else weight_colors(weights, skeleton.index(color_joint)))
+                  else weight_colors(skin, skeleton.index(color_joint)))
         placement = PIG_UPRIGHT if len(methods) == 1 else beside((k - 0.5) * 0.8)
-        scene.add(pig, skinning=Skinning(skeleton, animation, weights, method=name),
+        scene.add(pig, skinning=Skinning(skeleton, animation, skin, method=name),
                   name=f"pig_{name}", transform=placement, display_color=colors)
     return scene

@@ -517,5 +517,7 @@ def test_character_scene_and_bake_with_heat_weights(tmp_path, capsys):
     code = main(["bake", str(path), "--weights", "heat", "-o", str(out), "--frames", "2",
                  "--no-progress"])
     assert code == 0 and out.exists()
-    code = main(["bake", str(path), "--weights", "bones", "-o", str(out)])
-    assert code == 2
+    with pytest.raises(SystemExit) as refused:  # argparse: choices from WEIGHT_SOURCES
+        main(["bake", str(path), "--weights", "bones", "-o", str(out)])
+    assert refused.value.code == 2
+    assert "invalid choice: 'bones'" in capsys.readouterr().err
