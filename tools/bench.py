@@ -248,8 +248,25 @@ class WarpskinOps:
 
         dm, points = self.device_mesh, self.points
         out = self.wp.empty_like(points)
-        return self._pair(lambda: launch_vertex_normals(dm, points, out, weighting="area"),
-                          lambda: out.numpy())
+        cases = self._pair(lambda: launch_vertex_normals(dm, points, out, weighting="area"),
+                           lambda: out.numpy())
+        return cases + self._one_shot_normals()
+
+    def _one_shot_normals(self) -> list[Case]:
+        """``vertex_normals(Mesh(points, faces))`` from scratch: the call a user makes first."""
+        from warpskin.mesh import Mesh
+        from warpskin.normals import vertex_normals
+
+        data, device, box = self.data, self.device, {}
+
+        def run():
+            box["n"] = vertex_normals(Mesh(data.points64, data.faces), device=device)
+
+        label = "warpskin one-shot" + ("" if self.cpu else f" ({device})")
+        return [Case(label, str(self.threads) if self.cpu else "GPU", run, lambda: box["n"],
+                     sync=_sync_of(device), is_warpskin=True,
+                     note="one-shot: Mesh(points, faces) + vertex_normals from scratch "
+                     "(validation, orientation check, 1-star, fans, kernel, copy back)")]
 
     def laplacian(self) -> list[Case]:
         from warpskin.smoothing import LaplacianSmoother

@@ -146,8 +146,7 @@ def bench(args) -> dict:
         "warp": wp.__version__,
         "rows": rows,
     }
-    torch_row = bench_torch(model, device, args, reference)
-    if torch_row is not None:
+    for torch_row in bench_torch(model, device, args, reference):
         row(*torch_row)
     loop_count = min(args.loop_instances or args.instances, args.instances)
     loop_seconds = bench_loop(crowd, device, loop_count, args.loop_frames, sync)
@@ -158,45 +157,67 @@ def bench(args) -> dict:
     return result
 
 
-def bench_torch(model, device, args, reference):
-    """``(name, seconds, note)`` of PyTorch's batched LBS with the crowd's matrices, or None."""
+def bench_torch(model, device, args, reference) -> list[tuple[str, float, str]]:
+    """``(name, seconds, note)`` rows of PyTorch's batched LBS with the crowd's matrices.
+
+    Two formulations over all ``N`` instances at once: SMPL's dense ``(V, J)`` weight matrix
+    times the ``(N, J, 12)`` matrices (one GEMM), and a four-influence gather
+    (``index_select``) and blend. Both then apply the blended ``3 × 4`` to the bind points.
+    """
     try:
         import torch
     except ImportError:
-        print("torch not installed: no PyTorch row", file=sys.stderr)
-        return None
+        print("torch not installed: no PyTorch rows", file=sys.stderr)
+        return []
     if device.is_cpu:
         torch.set_num_threads(args.threads or os.cpu_count() or 1)
         dev = torch.device("cpu")
     else:
         dev = torch.device(f"cuda:{device.ordinal}")
     n = model.instance_count
-    rig_vertices = model.rig_points.shape[0]
+    v = model.rig_points.shape[0]
     j = model.joint_count // n
     skin = model.joint_skin.numpy().reshape(n, j, 4, 4)[:, :, :3, :].reshape(n, j, 12)
     m = torch.from_numpy(np.ascontiguousarray(skin)).to(dev)
-    idx = torch.from_numpy(model.rig_joint_indices.numpy().astype(np.int64)).to(dev)
-    w = torch.from_numpy(model.rig_joint_weights.numpy()).to(dev)
+    indices = model.rig_joint_indices.numpy().astype(np.int64)
+    weights = model.rig_joint_weights.numpy()
+    dense = np.zeros((v, j), np.float32)
+    np.add.at(dense, (np.arange(v)[:, None], indices), weights)
+    wd = torch.from_numpy(dense).to(dev)
+    idx = torch.from_numpy(indices).to(dev)
+    w = torch.from_numpy(weights).to(dev)
     p = torch.from_numpy(model.rig_points.numpy()).to(dev)
     box = {}
 
-    def run(_f):
+    def apply(blend):
+        t = blend.view(n, v, 3, 4)
+        return (t[..., :3] * p[None, :, None, :]).sum(-1) + t[..., 3]
+
+    def run_dense(_f):
         with torch.no_grad():
-            blend = w[None, :, 0, None] * m[:, idx[:, 0]]
+            box["y"] = apply(torch.matmul(wd, m))  # (V, J) @ (N, J, 12) -> (N, V, 12)
+
+    def run_gather(_f):
+        with torch.no_grad():
+            blend = w[None, :, 0, None] * torch.index_select(m, 1, idx[:, 0])
             for k in range(1, 4):
-                blend += w[None, :, k, None] * m[:, idx[:, k]]
-            t = blend.view(n, rig_vertices, 3, 4)
-            box["y"] = (t[..., :3] * p[None, :, None, :]).sum(-1) + t[..., 3]
+                blend += w[None, :, k, None] * torch.index_select(m, 1, idx[:, k])
+            box["y"] = apply(blend)
 
     def sync():
         if dev.type == "cuda":
             torch.cuda.synchronize(dev)
 
-    seconds = timed(run, sync, args.frames)
-    error = float(np.abs(box["y"].reshape(-1, 3).cpu().numpy() - reference).max())
-    threads = torch.get_num_threads() if dev.type == "cpu" else "GPU"
-    return ("PyTorch batched LBS", seconds,
-            f"gather + blend + product, {threads} threads; max |Δ| vs crowd {error:.1e}")
+    threads = f"{torch.get_num_threads()} threads" if dev.type == "cpu" else "GPU"
+    rows = []
+    for name, run, what in (("PyTorch batched LBS, dense W", run_dense,
+                             "SMPL-style (V, J) weights @ (N, J, 12), one GEMM"),
+                            ("PyTorch batched LBS, gather", run_gather,
+                             "4 index_select gathers + blend")):
+        seconds = timed(run, sync, args.frames)
+        error = float(np.abs(box["y"].reshape(-1, 3).cpu().numpy() - reference).max())
+        rows.append((name, seconds, f"{what}, {threads}; max |Δ| vs crowd {error:.1e} m"))
+    return rows
 
 
 def bench_loop(crowd, device, count: int, frames: int, sync) -> float:
