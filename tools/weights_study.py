@@ -337,11 +337,11 @@ def speed(args) -> int:
                                  report=report)
             s = report.seconds
             rows.append((label, solver, r, s))
-            print(f"{label:>14s} {solver:8s} run {r}: total {s['total']:.2f} s = weld "
-                  f"{s['weld']:.2f} + visibility {s['visibility']:.2f} + laplacian "
-                  f"{s['laplacian']:.2f} + factor {s['factor']:.2f} + solves/top-K "
-                  f"{s['solve']:.2f} ({report.welded_vertices} vertices, "
-                  f"{report.solved_joints} joints, {report.unseen_vertices} see no bone)",
+            print(f"{label:>14s} {solver:8s} run {r}: total {s['total']:.2f} s = "
+                  + " + ".join(f"{key} {value:.2f}" for key, value in s.items()
+                               if key != "total")
+                  + f" ({report.welded_vertices} vertices, {report.solved_joints} joints, "
+                  f"{report.unseen_vertices} see no bone)",
                   flush=True)
 
     compute_heat_weights(dragon, skeleton, device=args.device)  # compile kernels first

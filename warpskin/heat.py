@@ -93,7 +93,8 @@ class HeatReport:
         solved_joints: Joints with a non-zero heat source (one solve each).
         solver: The sparse solver used.
         seconds: Wall-clock seconds per stage: ``weld``, ``visibility``, ``laplacian``,
-            ``factor``, ``solve`` (including the top-K), ``total``.
+            ``factor``, ``solve`` (including the top-K), ``fallback`` (distance weights),
+            ``total``.
     """
 
     vertices: int = 0
@@ -457,14 +458,17 @@ def compute_heat_weights(
     out_w = w[inverse].astype(np.float32)
     out_j = j[inverse].astype(np.int32)
     fallback_rows = np.flatnonzero(~ok[inverse])
-    if fallback_rows.size:
+    t = time.perf_counter()
+    if fallback_rows.size:  # only those vertices (a point cloud: one degenerate face)
+        cloud = Mesh(pts[fallback_rows], np.zeros((1, 3), dtype=np.int32), source=mesh.source)
         distance_weights = compute_skin_weights(
-            mesh, skeleton, method="distance", influences=k, leaf_length=leaf_length,
-            deforming=deforming, points=pts, device=device, warn=False, **(fallback or {}),
+            cloud, skeleton, method="distance", influences=k, leaf_length=leaf_length,
+            deforming=deforming, device=device, warn=False, **(fallback or {}),
         )
-        out_w[fallback_rows] = distance_weights.joint_weights[fallback_rows]
-        out_j[fallback_rows] = distance_weights.joint_indices[fallback_rows]
+        out_w[fallback_rows] = distance_weights.joint_weights
+        out_j[fallback_rows] = distance_weights.joint_indices
     weights = SkinWeights(out_j, out_w)
+    seconds["fallback"] = time.perf_counter() - t
     seconds["total"] = time.perf_counter() - t_start
 
     if report is not None:
