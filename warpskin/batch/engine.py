@@ -46,6 +46,8 @@ class JobSummary:
         failed: Chunks that failed.
         frames: Frames of the take.
         seconds: Wall time from submitting the job to its output.
+        busy_seconds: Worker time of the chunks baked in this run (setup included).
+        setup_seconds: Of which building the scene, binding it and a first untimed step.
         files: Files the output reads (chunked jobs).
     """
 
@@ -60,6 +62,8 @@ class JobSummary:
     failed: int = 0
     frames: int = 0
     seconds: float = 0.0
+    busy_seconds: float = 0.0
+    setup_seconds: float = 0.0
     files: list[str] = field(default_factory=list)
 
 
@@ -283,6 +287,8 @@ def run_batch(
                 fail(run, f"frames {chunk.label}: {_message(error)}")
             else:
                 run.summary.baked += 1
+                run.summary.busy_seconds += result.seconds
+                run.summary.setup_seconds += result.setup_seconds
                 path = Path(result.path)
                 run.files[chunk] = path
                 run.record.mark_chunk(chunk, chunk_hash(run.digest, chunk), path)
