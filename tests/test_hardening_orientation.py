@@ -85,8 +85,10 @@ def test_double_sided_mesh_warns_that_normals_cancel():
     quad = Mesh([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], [[0, 1, 2], [0, 2, 3]])
     faces = np.vstack([quad.faces, quad.faces[:, ::-1]])
     double = Mesh(quad.points, faces)
-    with pytest.warns(MeshWarning, match=r"4 vertex\(es\) whose face normals cancel"):
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
         compute_vertex_normals(double, device="cpu")
+    assert "4 vertex(es) whose face normals cancel" in _messages(record)
 
 
 def test_info_reports_orientation_and_manifold_vertices(ico, tmp_path, capsys):
