@@ -295,3 +295,24 @@ chunk_frames = 5
     assert_same_take(tmp_path / "rig.usda", single_bake(tmp_path, scene, "rig", format="both"),
                      range(14), extra=(4.5, 9.5))
     assert validate_file(tmp_path / "rig.usda") == []
+
+
+def test_cli_submits_to_an_existing_scheduler(client, tmp_path, capsys):
+    from warpskin.cli import main
+
+    batch = write_batch(tmp_path, """
+[[job]]
+scene = "pig_head_rigid"
+output = "head.usda"
+frames = 6
+chunk_frames = 3
+""")
+    address = client.scheduler.address
+    assert main(["batch", str(batch), "--scheduler", address, "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert (summary["workers"], summary["jobs_done"], summary["chunks_done"]) == (2, 1, 2)
+    assert_same_take(tmp_path / "head.usda",
+                     single_bake(tmp_path, load_scene("pig_head_rigid", frames=6), "head"),
+                     range(6))
+    assert main(["batch", str(batch), "--scheduler", address, "--workers", "2"]) == 2
+    assert "drop it with --scheduler" in capsys.readouterr().err
