@@ -522,3 +522,26 @@ def test_character_scene_and_bake_with_heat_weights(tmp_path, capsys):
         main(["bake", str(path), "--weights", "bones", "-o", str(out)])
     assert refused.value.code == 2
     assert "invalid choice: 'bones'" in capsys.readouterr().err
+
+
+def test_non_manifold_book_is_solved_and_warned_about(device):
+    """Three pages (4 × 3 vertex grids) sharing their spine edges: non-manifold edges."""
+    spine = np.array([[0.0, 0.0, z] for z in np.linspace(0, 1, 4)])
+    points, faces = [spine], []
+    for page in range(3):
+        angle = 2 * np.pi * page / 3
+        direction = np.array([np.cos(angle), np.sin(angle), 0.0])
+        base = sum(len(p) for p in points)
+        points.append(np.vstack([spine + direction * r for r in (0.3, 0.6)]))
+        rows = [np.arange(4)] + [base + 4 * r + np.arange(4) for r in range(2)]
+        for a, b in zip(rows, rows[1:], strict=False):
+            for k in range(3):
+                faces += [(a[k], b[k], b[k + 1]), (a[k], b[k + 1], a[k + 1])]
+    mesh = Mesh(np.vstack(points), np.asarray(faces, dtype=np.int32))
+    assert mesh.topology.nonmanifold_edges.shape[0] == 3
+    skeleton = chain([[0.45, 0.05, 0.1], [0.45, 0.05, 0.9], [-0.3, 0.4, 0.5]])
+    with pytest.warns(WeightsWarning, match="3 non-manifold edges"):
+        w = compute_heat_weights(mesh, skeleton, device=device)
+    assert np.isfinite(w.joint_weights).all()
+    np.testing.assert_allclose(w.joint_weights.sum(axis=1), 1.0, atol=1e-6)
+    assert (w.joint_weights >= 0).all() and (w.joint_weights <= 1).all()

@@ -283,6 +283,25 @@ class _Factor:
         return self._lu.solve(np.asfortranarray(rhs, dtype=np.float64))
 
 
+def _factor(matrix: sp.csr_matrix, solver: str, where: str) -> _Factor:
+    """Factor with ``solver``, falling back to SuperLU if CHOLMOD refuses the matrix.
+
+    A matrix neither can factor (singular) is a :class:`SkeletonError`.
+    """
+    try:
+        return _Factor(matrix, solver)
+    except SkeletonError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - the solvers raise RuntimeError / ValueError
+        if solver != "splu":
+            try:
+                return _Factor(matrix, "splu")
+            except Exception:  # noqa: BLE001
+                pass
+        raise SkeletonError(f"{where}bone heat: the system could not be factored ({exc}); "
+                            "check for degenerate faces") from None
+
+
 def _default_solver() -> str:
     try:
         import cholespy  # noqa: F401
@@ -397,7 +416,8 @@ def compute_heat_weights(
     pieces = int(labels.max()) + 1 if n else 0
     lit = np.zeros(pieces, dtype=bool)
     lit[labels[mh > 0]] = True
-    solvable = lit[labels] & ~topo.isolated_vertices
+    # a vertex only in degenerate faces has an empty row: it cannot be solved for
+    solvable = lit[labels] & ~topo.isolated_vertices & (matrix.diagonal() > 0)
     index = np.flatnonzero(solvable)
     system = matrix[index][:, index].tocsr()
     ties = (nearest[index] >= 0).sum(axis=1)
@@ -409,7 +429,7 @@ def compute_heat_weights(
     best_j = np.zeros((index.size, 0), dtype=np.int64)
     sources = np.unique(nearest[index][nearest[index] >= 0])
     if index.size:
-        factor = _Factor(system, solver)
+        factor = _factor(system, solver, where)
         seconds["factor"] = time.perf_counter() - t
         t = time.perf_counter()
         share = np.where(ties > 0, mh[index] / np.maximum(ties, 1), 0.0)
