@@ -70,6 +70,66 @@ def star_corner_pair(faces: wp.array2d(dtype=wp.int32), face: int, vertex: int) 
     return wp.vec2i(a, b)
 
 
+@wp.func
+def fill_fan_pairs(
+    faces: wp.array2d(dtype=wp.int32),
+    star_faces: wp.array(dtype=wp.int32),
+    start: int,
+    stop: int,
+    i: int,
+    pairs_out: wp.array(dtype=wp.vec3i),
+):
+    """Write ``(j, k, led)`` for the star entries ``start .. stop`` of vertex ``i``.
+
+    ``(j, k)`` are the face's corners after ``i`` (counter-clockwise); ``led`` is 1 when
+    another face of the star leads into this one (its ``k`` is this ``j``).
+    """
+    # while loops: they compile to tighter CPU loops than range() with a break
+    e = start
+    while e < stop:
+        pair = star_corner_pair(faces, star_faces[e] & NON_NEGATIVE, i)
+        pairs_out[e] = wp.vec3i(pair[0], pair[1], 0)
+        e += 1
+    e = start
+    while e < stop:  # flag the faces another face of the star leads into (k' = j)
+        j = pairs_out[e][0]
+        e2 = start
+        while e2 < stop:
+            if pairs_out[e2][1] == j and e2 != e:
+                pairs_out[e] = wp.vec3i(j, pairs_out[e][1], 1)
+                e2 = stop
+            e2 += 1
+        e += 1
+
+
+@wp.func
+def next_fan_face(pairs: wp.array(dtype=wp.vec3i), start: int, stop: int, last: int) -> wp.vec2i:
+    """The next face of the fan walk: ``(entry, 1 if it starts a new fan)``.
+
+    An unused face starting at corner ``last`` continues the fan; otherwise a fan starts,
+    preferably at a face no other face leads into (an open fan's end), else at the first
+    unused face. Used faces have ``j = −1``.
+    """
+    if last >= 0:
+        e = start
+        while e < stop:
+            if pairs[e][0] == last:
+                return wp.vec2i(e, 0)
+            e += 1
+    chosen = wp.int32(-1)
+    e = start
+    while e < stop:
+        entry = pairs[e]
+        if entry[0] >= 0:
+            if chosen < 0:
+                chosen = e
+            if entry[2] == 0:
+                chosen = e
+                e = stop
+        e += 1
+    return wp.vec2i(chosen, 1)
+
+
 @wp.kernel
 def build_vertex_fans_kernel(
     element_offset: int,
@@ -98,48 +158,15 @@ def build_vertex_fans_kernel(
     i = element_offset + wp.tid()
     start = star_offsets[i] & NON_NEGATIVE
     stop = star_offsets[i + 1] & NON_NEGATIVE
-    # while loops: they compile to tighter CPU loops than range() with a break
-    e = start
-    while e < stop:
-        pair = star_corner_pair(faces, star_faces[e] & NON_NEGATIVE, i)
-        pairs_out[e] = wp.vec3i(pair[0], pair[1], 0)
-        e += 1
-    e = start
-    while e < stop:  # flag the faces another face of the star leads into (k' = j)
-        j = pairs_out[e][0]
-        e2 = start
-        while e2 < stop:
-            if pairs_out[e2][1] == j and e2 != e:
-                pairs_out[e] = wp.vec3i(j, pairs_out[e][1], 1)
-                e2 = stop
-            e2 += 1
-        e += 1
+    fill_fan_pairs(faces, star_faces, start, stop, i, pairs_out)
     base = 2 * start
     length = wp.int32(0)
     last = wp.int32(-1)
     placed = start
     while placed < stop:
-        chosen = wp.int32(-1)
-        if last >= 0:  # continue the fan: an unused face that starts at the last corner
-            e = start
-            while e < stop:
-                if pairs_out[e][0] == last:
-                    chosen = e
-                    e = stop
-                e += 1
-        if chosen < 0:
-            # start a fan, preferably at a face no other face leads into (an open fan's end),
-            # else at the first unused face
-            e = start
-            while e < stop:
-                entry = pairs_out[e]
-                if entry[0] >= 0:
-                    if chosen < 0:
-                        chosen = e
-                    if entry[2] == 0:
-                        chosen = e
-                        e = stop
-                e += 1
+        choice = next_fan_face(pairs_out, start, stop, last)
+        chosen = choice[0]
+        if choice[1] != 0:
             fan_scratch_out[base + length] = -(pairs_out[chosen][0] + 1)
             length += 1
         k = pairs_out[chosen][1]
@@ -216,6 +243,48 @@ def compute_vertex_normals_kernel(
             total += fan_face_normal(previous, edge, weighting)
             previous = edge
         m += 1
+    normals_out[i] = safe_normalize(total)
+
+
+@wp.kernel
+def compute_vertex_normals_one_shot_kernel(
+    element_offset: int,
+    points: wp.array(dtype=wp.vec3),
+    faces: wp.array2d(dtype=wp.int32),
+    star_offsets: wp.array(dtype=wp.int32),
+    star_faces: wp.array(dtype=wp.int32),
+    weighting: int,
+    pairs_out: wp.array(dtype=wp.vec3i),
+    normals_out: wp.array(dtype=wp.vec3),
+):
+    """One thread per vertex: its fans walked as they are chained, summed on the fly.
+
+    The chaining of :func:`build_vertex_fans_kernel` and the sum of
+    :func:`compute_vertex_normals_kernel` in one pass, without writing the encoding: the
+    same faces in the same order with the same arithmetic, so the result is bit-identical
+    to building the fans and walking them. ``pairs_out`` is scratch over the star entries.
+    """
+    i = element_offset + wp.tid()
+    start = star_offsets[i] & NON_NEGATIVE
+    stop = star_offsets[i + 1] & NON_NEGATIVE
+    fill_fan_pairs(faces, star_faces, start, stop, i, pairs_out)
+    p = points[i]
+    total = wp.vec3(0.0)
+    previous = wp.vec3(0.0)
+    last = wp.int32(-1)
+    placed = start
+    while placed < stop:
+        choice = next_fan_face(pairs_out, start, stop, last)
+        chosen = choice[0]
+        if choice[1] != 0:
+            previous = points[pairs_out[chosen][0] & NON_NEGATIVE] - p
+        k = pairs_out[chosen][1]
+        edge = points[k & NON_NEGATIVE] - p
+        total += fan_face_normal(previous, edge, weighting)
+        previous = edge
+        pairs_out[chosen] = wp.vec3i(-1, -1, 1)
+        last = k
+        placed += 1
     normals_out[i] = safe_normalize(total)
 
 

@@ -386,13 +386,15 @@ def _has_device_copy(mesh: Mesh, device: wp.context.Device | str | None) -> bool
 
 
 def _one_shot_normals(mesh: Mesh, points, code: int, device, out: wp.array | None) -> wp.array:
-    """Vertex normals of a host mesh without a device copy: only the 1-star and fans are built.
+    """Vertex normals of a host mesh without a device copy: only its 1-star is built.
 
-    :meth:`Mesh.to_device` builds the whole topology (1-star, edges, 1-ring), which the
-    normals do not need. Here the 1-star alone is built on ``device``, then the same
-    :class:`VertexFans` and the same kernel as :func:`launch_vertex_normals`, so the result
-    is bit-identical to the device-mesh path. Faces and fans are cached on the mesh until a
-    vertex or a face changes.
+    :meth:`Mesh.to_device` builds the whole topology (1-star, edges, 1-ring) and the fans,
+    which pay off over many frames. Here the 1-star alone is built on ``device``, and one
+    kernel (:func:`~warpskin.kernels.normals.compute_vertex_normals_one_shot_kernel`) chains
+    each vertex's fans and sums them as it goes: the same faces, order and arithmetic as
+    :func:`launch_vertex_normals`, so the result is bit-identical to the device-mesh path.
+    The star (and the faces on ``device``) is cached on the mesh until a vertex or a face
+    changes.
     """
     device = wp.get_device(device)
     v = mesh.vertex_count
@@ -402,18 +404,19 @@ def _one_shot_normals(mesh: Mesh, points, code: int, device, out: wp.array | Non
 
         offsets, star_offsets, star_faces = build_vertex_star(mesh.faces, v, device=device)
         faces = wp.array(mesh.faces, dtype=wp.int32, device=device)
-        isolated = int(np.count_nonzero(offsets[1:] == offsets[:-1]))
-        return isolated, _build_fans(faces, star_offsets, star_faces, device)
+        return int(np.count_nonzero(offsets[1:] == offsets[:-1])), faces, star_offsets, star_faces
 
-    isolated, fans = mesh.cached(("vertex_fans", str(device)), build)
-    if points is None:
-        device_points = wp.array(mesh.points.astype(np.float32), dtype=wp.vec3, device=device)
+    isolated, faces, star_offsets, star_faces = mesh.cached(("vertex_star", str(device)), build)
+    if points is None:  # on the CPU the float32 copy itself is the device array
+        device_points = wp.array(mesh.points.astype(np.float32), dtype=wp.vec3, device=device,
+                                 copy=not device.is_cpu)
     else:
         device_points = _points_on(points, v, device)
     out = _check_out(out, v, device)
     _warn_isolated(isolated)
-    launch_elements(kn.compute_vertex_normals_kernel, v,
-                    inputs=[device_points, fans.offsets, fans.corners, code],
+    pairs = _scratch((star_faces.shape[0],), wp.vec3i, device)
+    launch_elements(kn.compute_vertex_normals_one_shot_kernel, v,
+                    inputs=[device_points, faces, star_offsets, star_faces, code, pairs],
                     outputs=[out], device=device)
     return out
 
