@@ -37,11 +37,15 @@ def test_finite_kernel_finds_the_first_bad_vertex(device):
         array = wp.array(points, dtype=wp.vec3, device=device)
         expected = min(bad) if bad else -1  # numpy reference
         assert first_non_finite(array) == expected
+    # enough runs for a CPU launch split over threads: the same answer
+    points = np.ones((600_000, 3), np.float32)
+    points[[300_001, 599_999], [2, 0]] = np.nan
+    assert first_non_finite(wp.array(points, dtype=wp.vec3, device=device)) == 300_001
     # the kernel's blocks: each reports its own first bad index or -1
     points = np.zeros((10, 3), np.float32)
     points[[3, 4, 9], 1] = np.nan
     flags = wp.zeros(4, dtype=wp.int32, device=device)
-    wp.launch(find_non_finite_points_kernel, dim=4, inputs=[wp.array(points, dtype=wp.vec3,
+    wp.launch(find_non_finite_points_kernel, dim=4, inputs=[0, wp.array(points, dtype=wp.vec3,
               device=device), 3], outputs=[flags], device=device)
     assert flags.numpy().tolist() == [-1, 3, -1, 9]
 

@@ -30,6 +30,7 @@ import warp as wp
 from ..atomic import atomic_write_path
 from ..errors import OutputError, SceneError
 from ..kernels.finite import find_non_finite_points_kernel
+from ..launch import launch_elements
 from ..scene import Evaluator, Model, ObjectState, Scene, SceneObject
 from .helpers import BoneCurvesWriter, SphereHelperWriter, bone_curve_points
 from .points import PointCacheWriter
@@ -140,27 +141,32 @@ def choose_format(scene: Scene, requested: str | None) -> str:
     return requested
 
 
-#: Runs (threads) of the finiteness reduction: the host reads this many ints per check.
-_FINITE_BLOCKS = 256
+#: Points per thread of the finiteness reduction: the host reads ``ceil(V / 32)`` ints per check
+#: (a million points: 31 250 runs, enough for a CPU launch to be split over the cores).
+_FINITE_RUN = 32
+
+
+def _finite_blocks(n: int) -> int:
+    return max(1, -(-n // _FINITE_RUN))
 
 
 def first_non_finite(points: wp.array, flags: wp.array | None = None) -> int:
     """Index of the first point with a NaN or infinite coordinate, or −1 when all are finite.
 
-    A device reduction (``kernels/finite.py``): each of up to :data:`_FINITE_BLOCKS` threads
-    scans a run of points; the host reads one int per run.
+    A device reduction (``kernels/finite.py``): each thread scans a run of
+    :data:`_FINITE_RUN` points; the host reads one int per run.
 
     Args:
         points: ``(V,)`` ``wp.vec3`` points on any device.
-        flags: Optional ``(B,)`` int32 scratch on the same device, ``B = min(256, V)``
-            (allocated when None or of another size).
+        flags: Optional ``(ceil(V / 32),)`` int32 scratch on the same device (allocated when
+            None or of another size).
     """
     n = points.shape[0]
-    blocks = min(_FINITE_BLOCKS, max(n, 1))
+    blocks = _finite_blocks(n)
     if flags is None or flags.shape[0] != blocks or flags.device != points.device:
         flags = wp.empty(blocks, dtype=wp.int32, device=points.device)
-    wp.launch(find_non_finite_points_kernel, dim=blocks, inputs=[points, -(-n // blocks)],
-              outputs=[flags], device=points.device)
+    launch_elements(find_non_finite_points_kernel, blocks, inputs=[points, _FINITE_RUN],
+                    outputs=[flags], device=points.device)
     found = flags.numpy()
     bad = found[found >= 0]
     return int(bad[0]) if bad.size else -1
@@ -255,8 +261,8 @@ class _ObjectWriter:
     def _check_finite(self, frame: int, buffers: ObjectState, model_object, time) -> None:
         """Raise :class:`SceneError` naming the frame and the step when points are not finite."""
         if self._flags is None:
-            self._flags = wp.empty(min(_FINITE_BLOCKS, max(buffers.points.shape[0], 1)),
-                                   dtype=wp.int32, device=buffers.points.device)
+            self._flags = wp.empty(_finite_blocks(buffers.points.shape[0]), dtype=wp.int32,
+                                   device=buffers.points.device)
         if first_non_finite(buffers.points, self._flags) >= 0:
             label, vertex = _blame(model_object, time)
             raise SceneError(f"frame {frame}: object {self.object.name!r}: {label} produced "
