@@ -146,7 +146,13 @@ def bench(args) -> dict:
         "warp": wp.__version__,
         "rows": rows,
     }
-    for torch_row in bench_torch(model, device, args, reference):
+    try:
+        torch_rows = bench_torch(model, device, args, reference)
+    except Exception as exc:  # noqa: BLE001 - e.g. a CPU-only torch beside a GPU: report, go on
+        print(f"PyTorch rows failed: {type(exc).__name__}: {exc}", file=sys.stderr)
+        result["torch_error"] = f"{type(exc).__name__}: {exc}"
+        torch_rows = []
+    for torch_row in torch_rows:
         row(*torch_row)
     loop_count = min(args.loop_instances or args.instances, args.instances)
     loop_seconds = bench_loop(crowd, device, loop_count, args.loop_frames, sync)
