@@ -150,9 +150,10 @@ warp.init(); print("warp", warp.__version__, "torch", torch.__version__,
 # -- work on the device (after . /tmp/devenv.sh); logs and results go to $OUT -------------------
 
 suite() {  # the whole test suite on cuda:0 (pytest-xdist is in the image: one file per worker)
-  local jobs=${JOBS:-8}
+  local -a par=()
+  if python3 -c 'import xdist' 2>/dev/null; then par=(-n "${JOBS:-8}" --dist loadfile); fi
   WARPSKIN_TEST_DEVICE=cuda:0 timeout "${SUITE_TIMEOUT:-500}" python3 -m pytest tests -q -ra \
-    -n "$jobs" --dist loadfile -p no:cacheprovider "$@" 2>&1 | tee "$OUT/tests.log" | tail -40
+    "${par[@]}" -p no:cacheprovider "$@" 2>&1 | tee "$OUT/tests.log" | tail -40
 }
 
 profile() {  # Nsight Compute over the LBS/DQS layouts at 10M vertices (few launches each)
