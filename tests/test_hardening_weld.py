@@ -111,3 +111,24 @@ def test_cli_weld(soup_path, tmp_path, capsys):
 def test_parse_off_of_the_soup_counts():
     mesh = parse_off(_unwelded_quads_off())
     assert mesh.face_count == 640 and np.bincount(mesh.polygon_of_face).tolist() == [2] * 320
+
+
+def test_cli_bake_weld_welds_the_meshes_a_scene_reads(soup_path, tmp_path, capsys):
+    scene = tmp_path / "soup_scene.py"
+    scene.write_text(
+        '"""Unwelded quads."""\n'
+        "from warpskin.deform.surface import Smooth\n"
+        "from warpskin.mesh import Mesh\n"
+        "from warpskin.scene import Scene\n"
+        "from warpskin.timeline import Timeline\n\n\n"
+        "def build_scene():\n"
+        '    scene = Scene("soup", timeline=Timeline(2))\n'
+        f"    scene.add(Mesh.load({str(soup_path)!r}), deformers=[Smooth(0.5)])\n"
+        "    return scene\n"
+    )
+    out = tmp_path / "soup.usda"
+    assert main(["bake", str(scene), "-o", str(out), "--weld", "--no-progress"]) == 0
+    assert "357 vertices" in capsys.readouterr().out
+    assert main(["bake", str(scene), "-o", str(out), "--no-progress"]) == 0
+    captured = capsys.readouterr()
+    assert "1280 vertices" in captured.out and "coincident" in captured.err

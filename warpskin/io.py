@@ -11,6 +11,8 @@ shared vertices) has coincident vertices merged.
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import math
 import os
 import re
@@ -22,7 +24,7 @@ from .atomic import atomic_write_path
 from .errors import MeshError
 from .mesh import Mesh
 
-__all__ = ["load_mesh", "save_mesh", "parse_off", "triangulate_polygon"]
+__all__ = ["load_mesh", "save_mesh", "parse_off", "triangulate_polygon", "weld_on_load"]
 
 TRIMESH_FORMATS = {".obj", ".ply", ".stl", ".glb", ".gltf"}
 SUPPORTED_FORMATS = {".off", *TRIMESH_FORMATS}
@@ -62,9 +64,29 @@ def load_mesh(path: str | os.PathLike, *, check: bool = True) -> Mesh:
         mesh = _load_stl(path)
     else:
         mesh = _load_with_trimesh(path)
+    if _WELD_ON_LOAD.get():
+        mesh = mesh.weld()
     if check:
         mesh.check()
     return mesh
+
+
+_WELD_ON_LOAD: contextvars.ContextVar[bool] = contextvars.ContextVar("weld_on_load",
+                                                                     default=False)
+
+
+@contextlib.contextmanager
+def weld_on_load():
+    """Within the block, :func:`load_mesh` (and ``Mesh.load``) welds coincident vertices.
+
+    ``warpskin bake --weld`` builds a scene inside it, so the scene's meshes are welded as they
+    are read, before any deformer, weight or vertex index refers to them.
+    """
+    token = _WELD_ON_LOAD.set(True)
+    try:
+        yield
+    finally:
+        _WELD_ON_LOAD.reset(token)
 
 
 def _read_text(path: Path) -> str:

@@ -51,6 +51,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--meters-per-unit", type=float,
                         help="the stage's metersPerUnit (default: the scene's or the file's "
                         "units; BVH files are often in centimetres: 0.01)")
+    parser.add_argument("--weld", action="store_true",
+                        help="weld coincident vertices of the meshes the scene reads (load_mesh "
+                        "/ Mesh.load inside build_scene)")
     parser.add_argument("--preview", action="store_true",
                         help="also render a PNG preview next to the output")
     parser.add_argument("--no-progress", action="store_true", help="never show a progress bar")
@@ -165,7 +168,13 @@ def run(args: argparse.Namespace) -> int:
             raise WarpskinError(
                 f"scene {args.scene!r} has no skinning method option; drop --method")
         options["method"] = args.method
-    scene = load_scene(args.scene, **options)
+    if getattr(args, "weld", False):
+        from ..io import weld_on_load
+
+        with weld_on_load():  # the scene's meshes welded as build_scene reads them
+            scene = load_scene(args.scene, **options)
+    else:
+        scene = load_scene(args.scene, **options)
     if args.frames is not None or args.fps is not None:
         try:
             scene.timeline = Timeline(
