@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .animation import SkeletonAnimation
 from .errors import WarpskinError
 from .mesh import Mesh
-from .animation import SkeletonAnimation
 from .skeleton import Skeleton
 from .weights import SkinWeights
 
