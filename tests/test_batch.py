@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import SHARED_DATA, require_shared_data
 from pxr import Usd
 
 from warpskin.batch.engine import open_client, run_batch
@@ -19,8 +20,7 @@ from warpskin.scenes import load_scene
 from warpskin.usd.bake import bake_scene
 from warpskin.usd.validate import validate_file
 
-ROOT = Path(__file__).resolve().parents[1]
-RIG = ROOT.parent / "shared" / "data" / "rigged" / "simple_skin.gltf"
+RIG = SHARED_DATA / "rigged" / "simple_skin.gltf"
 
 # A scene on the 162-vertex sphere whose wave amplitude kills its own worker process (SIGKILL,
 # no cleanup possible) the first time frame KILL is evaluated; the marker file remembers it.
@@ -277,7 +277,7 @@ options = {{marker = "{marker}", kill = 7}}
 
 def test_rig_job_matches_the_character_bake(client, tmp_path):
     if not RIG.is_file():
-        pytest.skip(f"shared rig not available: {RIG}")
+        require_shared_data()  # skips locally, fails in CI
     from warpskin import load_character
 
     batch = write_batch(tmp_path, f"""

@@ -125,7 +125,8 @@ def main() -> None:
             result = summary["jobs"][0]
             print(f"{workers} workers: wall {wall:.1f} s, batch {summary['seconds']:.1f} s, "
                   f"{result['chunks']} chunks, busy {result['busy_seconds']:.1f} s, setup "
-                  f"{result['setup_seconds']:.1f} s", flush=True)
+                  f"{result['setup_seconds']:.1f} s, stitch {result['stitch_seconds']:.2f} s",
+                  flush=True)
             ok = same_frames(folder / "dragon.usda", single, args.frames, args.check_every)
             rows.append((f"batch, {workers} worker{'s' if workers > 1 else ''}", wall,
                          summary["seconds"], result, workers, ok))

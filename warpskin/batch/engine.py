@@ -48,6 +48,7 @@ class JobSummary:
         seconds: Wall time from submitting the job to its output.
         busy_seconds: Worker time of the chunks baked in this run (setup included).
         setup_seconds: Of which building the scene, binding it and a first untimed step.
+        stitch_seconds: Client time writing the take (topology, manifest, stage; flatten).
         files: Files the output reads (chunked jobs).
     """
 
@@ -64,6 +65,7 @@ class JobSummary:
     seconds: float = 0.0
     busy_seconds: float = 0.0
     setup_seconds: float = 0.0
+    stitch_seconds: float = 0.0
     files: list[str] = field(default_factory=list)
 
 
@@ -348,6 +350,7 @@ def _submit_chunks(client, run: _JobRun, plan: JobPlan, workers, tasks, queue, c
 
 def _assemble(run: _JobRun, flatten: bool, fail) -> None:
     job, plan = run.job, run.plan
+    start = time.perf_counter()
     try:
         if len(run.chunks) == 1:
             files: list[Path] = []
@@ -377,5 +380,6 @@ def _assemble(run: _JobRun, flatten: bool, fail) -> None:
         fail(run, f"stitching: {_message(exc)}")
         return
     run.summary.status = "done"
+    run.summary.stitch_seconds = time.perf_counter() - start
     run.summary.files = [str(f) for f in files]
     run.summary.seconds = time.perf_counter() - run.start

@@ -58,7 +58,7 @@ JOB_KEYS = {
     "range": "[first, last] frames to bake, inclusive, at their own time codes (default: all)",
     "format": "points, skel or both (default: as warpskin bake)",
     "method": "skinning method, lbs or dqs",
-    "weights": "rig files: skin weights from the file, or distance (automatic)",
+    "weights": "rig files: the file's skin weights, or an automatic method (distance, heat)",
     "device": "Warp device the workers evaluate on (default cpu)",
     "chunk_frames": "frames per chunk (default: chosen from the bake's size)",
     "options": "table of options passed to the scene file's build_scene",
@@ -71,7 +71,6 @@ BATCH_KEYS = ("defaults", "job")
 MAX_FRAMES = 10_000_000
 _FORMATS = ("points", "skel", "both")
 _METHODS = ("lbs", "dqs")
-_WEIGHTS = ("file", "distance")
 _SCENE_SUFFIX = ".py"
 
 
@@ -298,7 +297,9 @@ def _parse_job(index: int, table: dict[str, Any], base: Path, source: str) -> Jo
     method = table.get("method")
     if method is not None:
         method = _choice(method, where, "method", _METHODS)
-    weights = _choice(table.get("weights", "file"), where, "weights", _WEIGHTS)
+    from ..character import WEIGHT_SOURCES
+
+    weights = _choice(table.get("weights", "file"), where, "weights", tuple(WEIGHT_SOURCES))
     clip = table.get("clip")
     if kind != "rig":
         for key in ("clip", "weights"):

@@ -48,6 +48,11 @@ class WarpSetup(WorkerPlugin):
 
         _init_warp_without_driver_notice()
         wp.set_device("cpu")
+        import warnings
+
+        from ..cli import _show_warning
+
+        warnings.showwarning = _show_warning  # "warpskin: warning: ..." as the CLI prints them
         if self.cpu_threads:
             from ..launch import set_cpu_thread_count
 
@@ -109,7 +114,7 @@ def build_job_scene(job: Job):
         from ..character import load_character
 
         return load_character(job.scene).scene(
-            job.clip, fps=job.fps, frames=job.frames, method=job.method or "lbs",
+            job.clip, fps=job.fps, frames=job.frames, method=job.method,  # None: the file's
             weights=job.weights,
         )
     options = dict(job.options)
