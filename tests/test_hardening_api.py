@@ -94,3 +94,15 @@ def test_coordinates_overflowing_float32_are_rejected():
     with pytest.raises(MeshError, match=r"vertex 1 .*float32"):
         Mesh([[0, 0, 0], [1e39, 0, 0], [0, 1, 0]], [[0, 1, 2]])
     Mesh([[0, 0, 0], [1e30, 0, 0], [0, 1, 0]], [[0, 1, 2]])  # large but representable
+
+
+def test_unknown_device_in_normals_curvature_and_weights(ball):
+    from warpskin.curvature import compute_curvature
+    from warpskin.normals import compute_vertex_normals
+
+    with pytest.raises(WarpskinError, match="no Warp device 'gpu'"):
+        compute_vertex_normals(ball, device="gpu")
+    with pytest.raises(WarpskinError, match="no Warp device 'gpu'"):
+        compute_curvature(ball, device="gpu")
+    with pytest.raises(WarpskinError, match="no Warp device 'cuda:7'"):
+        compute_skin_weights(ball, _two_joints(), device="cuda:7")

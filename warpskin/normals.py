@@ -34,7 +34,7 @@ import warp as wp
 from .errors import MeshError, MeshWarning
 from .kernels import normals as kn
 from .launch import launch_elements
-from .mesh import DeviceMesh, Mesh
+from .mesh import DeviceMesh, Mesh, get_device
 
 __all__ = [
     "WEIGHTINGS",
@@ -301,6 +301,8 @@ def compute_vertex_normals(
         MeshError: For an unknown weighting or points / out of the wrong shape or device.
     """
     code = weighting_code(weighting)
+    if device is not None:
+        device = get_device(device)  # an unknown name: DeviceError, naming the devices here
     if isinstance(mesh, Mesh):
         check_orientation(mesh, "normals", stacklevel=3)
     if isinstance(mesh, Mesh) and not _has_device_copy(mesh, device):

@@ -35,7 +35,7 @@ import warp as wp
 from .errors import MeshWarning, SkeletonError
 from .kernels import weights as weight_kernels
 from .launch import launch_elements
-from .mesh import Mesh
+from .mesh import Mesh, get_device
 from .skeleton import Skeleton
 
 __all__ = [
@@ -298,7 +298,7 @@ def compute_skin_weights(
         j = int(np.argmax(radii >= _NO_RADIUS))
         raise SkeletonError(f"joint {skeleton.names[j]!r}: the compact falloff needs a radius")
     offsets, starts, ends = bone_segments(skeleton, leaf_length=leaf_length, deforming=deforming)
-    device = wp.get_device(device)
+    device = get_device(device)
     pts = mesh.points if points is None else _check_points(points, mesh)
     count = pts.shape[0]
     k = int(influences)
