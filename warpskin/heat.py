@@ -56,7 +56,7 @@ from .kernels import curvature as curvature_kernels
 from .kernels import smoothing as smoothing_kernels
 from .kernels import visibility as visibility_kernels
 from .launch import launch_elements
-from .mesh import Mesh
+from .mesh import Mesh, get_device
 from .skeleton import Skeleton
 from .weights import MAX_INFLUENCES, SkinWeights, WeightsWarning, bone_segments
 
@@ -152,7 +152,7 @@ def find_visible_bones(
         ``(distance (V,) float64, joints (V, MAX_TIES) int32)``: distance to the nearest
         visible bone (``inf`` when none) and the joints at that distance, -1 padded.
     """
-    device = wp.get_device(device)
+    device = get_device(device)
     pts = mesh.points if points is None else points
     diagonal = max(float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0))), 1e-12)
     if ray_offset is None:
@@ -205,7 +205,7 @@ def heat_system(
     Returns:
         ``(A (V, V) CSR float64, mh (V,) float64)``: ``A = C + diag(mh)``, ``mh = M_ii H_ii``.
     """
-    device = wp.get_device(device)
+    device = get_device(device)
     dm = mesh.to_device(device)
     count = mesh.vertex_count
     ring = wp.empty(dm.ring_vertices.shape[0], dtype=wp.float32, device=device)
@@ -385,7 +385,7 @@ def compute_heat_weights(
     solver = solver or _default_solver()
     if solver not in HEAT_SOLVERS:
         raise SkeletonError(f"unknown heat solver {solver!r}; expected one of {list(HEAT_SOLVERS)}")
-    device = wp.get_device(device)
+    device = get_device(device)
     pts = mesh.points if points is None else np.asarray(points, dtype=np.float64)
     count = pts.shape[0]
     where = f"{mesh.source}: " if mesh.source else ""
