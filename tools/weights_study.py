@@ -212,23 +212,25 @@ def pig(args) -> int:
         return np.column_stack([-p[:, 2], -p[:, 1], p[:, 0]])
 
     joints = ("head", "leg_fl")
-    fig, axes = plt.subplots(len(joints) + 1, 2, figsize=(9, 3.2 * (len(joints) + 1)))
+    times = (0.125, 0.375)
+    fig, axes = plt.subplots(len(joints) + len(times), 2,
+                             figsize=(9, 3.0 * (len(joints) + len(times))))
     for r, joint in enumerate(joints):
         for c, method in enumerate(("distance", "heat")):
             w = weights[method].dense(skeleton.joint_count)[:, skeleton.index(joint)]
             _painter(axes[r, c], view(mesh.points), mesh.faces, _weight_colours(w))
             axes[r, c].set_title(f"pig, weight of {joint!r}: {method}", fontsize=9)
-    t = 0.125
-    local = animation.sample_local(t)
-    for c, method in enumerate(("distance", "heat")):
-        posed = skin_mesh(mesh, skeleton, weights[method], local, device=args.device)
-        palette = plt.get_cmap("tab20")(np.arange(skeleton.joint_count) % 20)[:, :3]
-        colours = weights[method].dense(skeleton.joint_count) @ palette
-        _painter(axes[-1, c], view(np.asarray(posed, dtype=float)), mesh.faces, colours)
-        axes[-1, c].set_title(f"t = {t} (LBS), {method}: colour = joint mix", fontsize=9)
+    palette = plt.get_cmap("tab20")(np.arange(skeleton.joint_count) % 20)[:, :3]
+    for r, t in enumerate(times, start=len(joints)):
+        local = animation.sample_local(t)
+        for c, method in enumerate(("distance", "heat")):
+            posed = skin_mesh(mesh, skeleton, weights[method], local, device=args.device)
+            colours = weights[method].dense(skeleton.joint_count) @ palette
+            _painter(axes[r, c], view(np.asarray(posed, dtype=float)), mesh.faces, colours)
+            axes[r, c].set_title(f"t = {t} (LBS), {method}: colour = joint mix", fontsize=9)
     fig.tight_layout()
     with atomic_write_path(IMG / "weights_pig.png") as tmp:
-        fig.savefig(tmp, dpi=80, format="png")
+        fig.savefig(tmp, dpi=66, format="png")
     plt.close(fig)
     # how different are they (no truth here): per-vertex displacement between the two skins
     diffs = []
