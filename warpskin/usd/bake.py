@@ -357,6 +357,8 @@ def bake_scene(
     from ..crowd import Crowd
 
     if isinstance(scene, Crowd):  # shared rigs and one launch per stage: warpskin.usd.crowd
+        if frame_range is not None:
+            raise SceneError(f"crowd {scene.name!r}: frame ranges are not supported for crowds")
         from .crowd import bake_crowd
 
         return bake_crowd(scene, path, device=device, format=format, progress=progress,
