@@ -355,3 +355,29 @@ def test_bundled_crowd_scene_bakes_from_the_cli(tmp_path, capsys):
     code = main(["bake", "crowd", "-o", str(out), "--set", "rig='cow'"])
     assert code == 2
     assert "unknown rig 'cow'" in capsys.readouterr().err
+
+
+def test_a_crowd_of_the_shared_human_is_reproduced_by_usd(tmp_path):
+    from conftest import SHARED_DATA, require_shared_data
+
+    from warpskin.scenes import load_scene
+
+    human = SHARED_DATA / "rigged" / "bcn_human.glb"
+    if not human.exists():
+        require_shared_data()
+    crowd = load_scene("crowd", rig="human", rows=1, columns=3, frames=3, human=str(human))
+    rig = crowd.rigs["human"]
+    assert rig.joint_count == 54 and [p.name for p in rig.parts] == ["Torso", "Head", "Legs"]
+    path = tmp_path / "humans.usdc"
+    bake_scene(crowd, path, device="cpu")
+    stage = Usd.Stage.Open(str(path))
+    model = crowd.finalize("cpu")
+    k = 2
+    inst = crowd.instances[k]
+    for time in crowd.timeline:
+        model.step(time)
+        got = np.concatenate([
+            usd_instance_points(stage, f"/crowd/instances/{inst.name}", part.name, time.frame)
+            for part in rig.parts])
+        np.testing.assert_allclose(got, model.instance_points(k),
+                                   atol=1e-5 * max(p.mesh.diagonal for p in rig.parts))
