@@ -14,11 +14,11 @@ from warpskin.rigs import make_pig_rig
 from warpskin.timeline import Timeline
 from warpskin.transforms import axis_angle_matrix4, translation_matrix
 
-#: The shared human (``WARPSKIN_HUMAN`` overrides): ``../shared/data/rigged/bcn_human.glb``.
-HUMAN = Path(os.environ.get(
-    "WARPSKIN_HUMAN",
-    Path(__file__).resolve().parents[1].parent / "shared" / "data" / "rigged" / "bcn_human.glb",
-))
+#: The shared human: ``$WARPSKIN_HUMAN``, else ``rigged/bcn_human.glb`` in
+#: ``$WARPSKIN_SHARED_DATA`` or in ``../shared/data`` beside the checkout.
+_SHARED = Path(os.environ.get("WARPSKIN_SHARED_DATA")
+               or Path(__file__).resolve().parents[1].parent / "shared" / "data")
+HUMAN = Path(os.environ.get("WARPSKIN_HUMAN") or _SHARED / "rigged" / "bcn_human.glb")
 #: Golden-ratio phase steps: neighbours in the grid never move in step.
 PHASE_STEP = 0.6180339887498949
 

@@ -12,9 +12,9 @@ Compares, per frame of N characters:
 
 Figures: milliseconds per frame (median of the timed frames), frames per second and skinned
 vertices per second. Needs warp, numpy, usd-core (warpskin's importer), torch and warpskin;
-the human is ``--human PATH`` or ``$WARPSKIN_HUMAN`` (default
-``../shared/data/rigged/bcn_human.glb`` beside the checkout); without it (or without the glTF
-importer) the pig is used and the JSON says so.
+the human is ``--human PATH`` or ``$WARPSKIN_HUMAN`` (default ``rigged/bcn_human.glb`` in
+``$WARPSKIN_SHARED_DATA`` or in ``../shared/data`` beside the checkout); without it (or without
+the glTF importer) the pig is used and the JSON says so.
 
     python tools/bench_crowd.py --device cpu --instances 1000 --json out.json
     python tools/bench_crowd.py --device cuda:0 --instances 1000 --json out.json
@@ -35,7 +35,8 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_HUMAN = ROOT.parent / "shared" / "data" / "rigged" / "bcn_human.glb"
+DEFAULT_HUMAN = (Path(os.environ.get("WARPSKIN_SHARED_DATA") or ROOT.parent / "shared" / "data")
+                 / "rigged" / "bcn_human.glb")
 
 
 def lscpu_model() -> str:
