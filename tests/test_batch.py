@@ -217,6 +217,12 @@ frames = 3
     assert_same_take(wave, single_bake(tmp_path, load_scene("vertex_wave", frames=12), "w"),
                      range(12))
 
+    # A client killed after a worker renamed its chunk into place but before it was recorded:
+    # the chunk's file (its name carries the hash) is taken as done, not baked again.
+    record_path(wave).unlink()
+    lost = run_batch(load_jobs(batch), client)
+    assert {j.name: (j.status, j.baked, j.skipped) for j in lost.jobs}["wave"] == ("done", 0, 3)
+
 
 def test_a_failing_job_is_reported_and_keeps_the_old_output(client, tmp_path):
     scene = tmp_path / "flaky.py"

@@ -335,12 +335,16 @@ def _submit_chunks(client, run: _JobRun, plan: JobPlan, workers, tasks, queue, c
     counts["known"] += len(run.chunks)
     for chunk in run.chunks:
         digest = chunk_hash(run.digest, chunk)
+        path = job.output if single else chunk_path(job.output, chunk, digest)
+        if not single and not run.record.chunk_done(chunk, digest) and path.is_file():
+            # renamed into place by a worker after the client stopped listening (killed
+            # client): the name carries the chunk's hash and the rename is atomic, so it is whole
+            run.record.mark_chunk(chunk, digest, path)
         if run.record.chunk_done(chunk, digest):
             run.summary.skipped += 1
             run.files[chunk] = run.record.chunk_file(chunk)
             counts["finished"] += 1
             continue
-        path = job.output if single else chunk_path(job.output, chunk, digest)
         future = client.submit(bake_chunk, job, run.digest, chunk, str(path),
                                key=f"bake-{job.index}-{chunk.label}-{digest[:12]}", pure=False)
         tasks[future.key] = ("chunk", run, chunk)
