@@ -289,6 +289,76 @@ def compute_vertex_normals_one_shot_kernel(
 
 
 @wp.kernel
+def check_vertex_orientation_kernel(
+    element_offset: int,
+    points: wp.array(dtype=wp.vec3d),
+    faces: wp.array2d(dtype=wp.int32),
+    star_offsets: wp.array(dtype=wp.int32),
+    star_faces: wp.array(dtype=wp.int32),
+    cancel_tolerance: wp.float64,
+    targets_out: wp.array(dtype=wp.int32),
+    repeated_out: wp.array(dtype=wp.int32),
+    cancelled_out: wp.array(dtype=wp.int32),
+):
+    """One thread per vertex i: its repeated outgoing edges and whether its normals cancel.
+
+    Each face has at most one edge ``i → t`` with ``t ≠ i`` (a face with ``i`` twice has one:
+    ``i → x``); ``repeated_out[i]`` counts the distinct ``t`` run by more than one face of
+    the star (inconsistent winding), so the sum over vertices is the number of misoriented
+    directed edges. ``cancelled_out[i]`` is 1 when the float64 sum of the star's face cross
+    products ``(p_j − p_i) × (p_k − p_i)`` (``j, k`` the corners after ``i``) has length at
+    most ``cancel_tolerance`` times the sum of their lengths (and that sum is > 0). Faces are
+    summed in star (face index) order.
+    ``targets_out`` is scratch over the star entries.
+    """
+    i = element_offset + wp.tid()
+    start = star_offsets[i] & NON_NEGATIVE
+    stop = star_offsets[i + 1] & NON_NEGATIVE
+    p = points[i]
+    total = wp.vec3d()
+    length = wp.float64(0.0)
+    e = start
+    while e < stop:
+        f = star_faces[e] & NON_NEGATIVE
+        pair = star_corner_pair(faces, f, i)
+        t = pair[0]
+        if t == i:
+            t = pair[1]
+            if t == i:
+                t = -1
+        targets_out[e] = t
+        cross = wp.cross(points[pair[0] & NON_NEGATIVE] - p, points[pair[1] & NON_NEGATIVE] - p)
+        total += cross
+        length += wp.length(cross)
+        e += 1
+    repeated = wp.int32(0)
+    e = start
+    while e < stop:
+        t = targets_out[e]
+        if t >= 0:
+            first = wp.int32(1)
+            e2 = start
+            while e2 < e:
+                if targets_out[e2] == t:
+                    first = 0
+                    e2 = e
+                e2 += 1
+            if first != 0:
+                e2 = e + 1
+                while e2 < stop:
+                    if targets_out[e2] == t:
+                        repeated += 1
+                        e2 = stop
+                    e2 += 1
+        e += 1
+    repeated_out[i] = repeated
+    cancelled = wp.int32(0)
+    if length > wp.float64(0.0) and wp.length(total) <= cancel_tolerance * length:
+        cancelled = 1
+    cancelled_out[i] = cancelled
+
+
+@wp.kernel
 def offset_points_kernel(
     element_offset: int,
     points: wp.array(dtype=wp.vec3),

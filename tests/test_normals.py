@@ -296,3 +296,24 @@ def test_one_shot_path_builds_only_the_star_and_matches_the_device_mesh_path(
         np.testing.assert_array_equal(star_faces.numpy(), mesh.topology.star_faces)
     with pytest.warns(MeshWarning, match="1 isolated"):
         vertex_normals(Mesh(awkward.points, awkward.faces), device=device)
+
+
+def test_orientation_report_kernel_matches_the_numpy_counts(awkward, bumpy, rng):
+    from warpskin.normals import _cancelled_normal_count, _orientation_report
+    from warpskin.topology import misoriented_edges
+
+    faces = bumpy.faces.copy()
+    flipped = faces.copy()
+    flipped[::7] = flipped[::7, ::-1]  # every 7th face wound the other way
+    double_sided = np.vstack([faces, faces[:, ::-1]])
+    duplicated = np.vstack([faces, faces[:5]])
+    meshes = [awkward, bumpy, Mesh(bumpy.points, flipped), Mesh(bumpy.points, double_sided),
+              Mesh(bumpy.points, duplicated)]
+    for mesh in meshes:
+        report = _orientation_report(mesh)
+        assert report == {
+            "misoriented_edges": misoriented_edges(mesh.faces, mesh.vertex_count).shape[0],
+            "cancelled_normals": _cancelled_normal_count(mesh),
+        }
+    assert _orientation_report(meshes[2])["misoriented_edges"] > 0
+    assert _orientation_report(meshes[3])["cancelled_normals"] == bumpy.vertex_count

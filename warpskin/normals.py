@@ -317,8 +317,9 @@ def check_orientation(mesh: Mesh, what: str = "normals", *, stacklevel: int = 3)
     """Warn when a mesh's faces are not consistently oriented or its face normals cancel.
 
     Both make vertex normals (and what uses them: offsets, mean curvature's sign) point in
-    and out arbitrarily. Computed from the faces and points on the host once per mesh
-    geometry (cached on the mesh), without building the mesh's topology.
+    and out arbitrarily. Computed once per mesh geometry (cached on the mesh) by one CPU
+    kernel over the mesh's 1-star (:func:`_orientation_report`), without building the rest of
+    its topology.
 
     Args:
         mesh: The mesh.
@@ -333,12 +334,7 @@ def check_orientation(mesh: Mesh, what: str = "normals", *, stacklevel: int = 3)
             vertices whose face normals cancel (a double-sided mesh, each face repeated with
             reverse winding: their unit normals are arbitrary).
     """
-    from .topology import misoriented_edges
-
-    report = mesh.cached("orientation_report", lambda: {
-        "misoriented_edges": int(misoriented_edges(mesh.faces, mesh.vertex_count).shape[0]),
-        "cancelled_normals": _cancelled_normal_count(mesh),
-    })
+    report = mesh.cached("orientation_report", lambda: _orientation_report(mesh))
     where = f"{mesh.source}: " if mesh.source else ""
     if report["misoriented_edges"]:
         warnings.warn(
@@ -356,6 +352,29 @@ def check_orientation(mesh: Mesh, what: str = "normals", *, stacklevel: int = 3)
 #: A vertex's face normals cancel when their (area-weighted) sum is this small relative to the
 #: sum of their lengths.
 CANCELLED_NORMALS = 1e-6
+
+
+def _orientation_report(mesh: Mesh) -> dict:
+    """:func:`check_orientation`'s counts from one kernel over the 1-star (CPU, float64 sums).
+
+    ``misoriented_edges`` equals ``len(topology.misoriented_edges(faces, V))``;
+    ``cancelled_normals`` is :func:`_cancelled_normal_count`'s test on each vertex's face
+    cross products taken at the vertex (equal up to float64 rounding, far below the 1e-6
+    tolerance), at a fraction of the numpy sorts' and bincounts' cost.
+    """
+    device = wp.get_device("cpu")
+    _, faces, star_offsets, star_faces = _vertex_star(mesh, device)
+    v = mesh.vertex_count
+    points = wp.array(np.array(mesh.points, dtype=np.float64), dtype=wp.vec3d, device=device,
+                      copy=False)
+    targets = _scratch((star_faces.shape[0],), wp.int32, device)
+    repeated = _scratch((v,), wp.int32, device)
+    cancelled = _scratch((v,), wp.int32, device)
+    launch_elements(kn.check_vertex_orientation_kernel, v,
+                    inputs=[points, faces, star_offsets, star_faces, CANCELLED_NORMALS],
+                    outputs=[targets, repeated, cancelled], device=device)
+    return {"misoriented_edges": int(repeated.numpy().sum(dtype=np.int64)),
+            "cancelled_normals": int(np.count_nonzero(cancelled.numpy()))}
 
 
 def _cancelled_normal_count(mesh: Mesh) -> int:
@@ -387,6 +406,24 @@ def _has_device_copy(mesh: Mesh, device: wp.context.Device | str | None) -> bool
     return key in getattr(mesh, "_geometry_cache", {})
 
 
+def _vertex_star(mesh: Mesh, device: wp.context.Device) -> tuple[int, wp.array, wp.array,
+                                                                 wp.array]:
+    """``(isolated count, faces, star offsets, star faces)`` of ``mesh`` on ``device``.
+
+    Built by :func:`~warpskin.topology.build_vertex_star` and cached on the mesh until a
+    vertex or a face changes.
+    """
+    def build():
+        from .topology import build_vertex_star
+
+        v = mesh.vertex_count
+        offsets, star_offsets, star_faces = build_vertex_star(mesh.faces, v, device=device)
+        faces = wp.array(mesh.faces, dtype=wp.int32, device=device)
+        return int(np.count_nonzero(offsets[1:] == offsets[:-1])), faces, star_offsets, star_faces
+
+    return mesh.cached(("vertex_star", str(device)), build)
+
+
 def _one_shot_normals(mesh: Mesh, points, code: int, device, out: wp.array | None) -> wp.array:
     """Vertex normals of a host mesh without a device copy: only its 1-star is built.
 
@@ -400,15 +437,7 @@ def _one_shot_normals(mesh: Mesh, points, code: int, device, out: wp.array | Non
     """
     device = wp.get_device(device)
     v = mesh.vertex_count
-
-    def build():
-        from .topology import build_vertex_star
-
-        offsets, star_offsets, star_faces = build_vertex_star(mesh.faces, v, device=device)
-        faces = wp.array(mesh.faces, dtype=wp.int32, device=device)
-        return int(np.count_nonzero(offsets[1:] == offsets[:-1])), faces, star_offsets, star_faces
-
-    isolated, faces, star_offsets, star_faces = mesh.cached(("vertex_star", str(device)), build)
+    isolated, faces, star_offsets, star_faces = _vertex_star(mesh, device)
     if points is None:  # on the CPU the float32 copy itself is the device array
         device_points = wp.array(mesh.points.astype(np.float32), dtype=wp.vec3, device=device,
                                  copy=not device.is_cpu)
