@@ -121,8 +121,8 @@ def test_chunks_cover_the_range_once_and_overlap_by_one_frame():
     (["--fps", "inf"], "--fps must be a finite number > 0, got inf"),
     (["--fps", "nan"], "--fps must be a finite number > 0, got nan"),
     (["--fps", "-3"], "--fps must be a finite number > 0"),
-    (["--frames", "99999999999999999999"], "--frames must be in 1..10000000"),
-    (["--frames", "0"], "--frames must be in 1..10000000"),
+    (["--frames", "99999999999999999999"], "--frames must be at most 10000000, got 9999"),
+    (["--frames", "10000001"], "--frames must be at most 10000000"),
 ])
 def test_bake_rejects_non_finite_fps_and_absurd_frames(tmp_path, capsys, args, message):
     out = tmp_path / "x.usda"

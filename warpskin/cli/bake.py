@@ -118,8 +118,8 @@ def _check_frames_and_fps(frames: int | None, fps: float | None) -> None:
 
     if fps is not None and not (math.isfinite(fps) and fps > 0):
         raise WarpskinError(f"--fps must be a finite number > 0, got {fps}")
-    if frames is not None and not 1 <= frames <= MAX_FRAMES:
-        raise WarpskinError(f"--frames must be in 1..{MAX_FRAMES}, got {frames}")
+    if frames is not None and frames > MAX_FRAMES:  # below 1: the Timeline's own error
+        raise WarpskinError(f"--frames must be at most {MAX_FRAMES}, got {frames}")
 
 
 def _check_disk_space(scene, output, fmt: str | None) -> None:
