@@ -322,3 +322,22 @@ chunk_frames = 3
                      range(6))
     assert main(["batch", str(batch), "--scheduler", address, "--workers", "2"]) == 2
     assert "drop it with --scheduler" in capsys.readouterr().err
+
+
+def test_a_crowd_job_is_baked_whole(client, tmp_path):
+    batch = write_batch(tmp_path, """
+[[job]]
+scene = "crowd"
+output = "crowd.usda"
+frames = 5
+chunk_frames = 2
+options = { rows = 1, columns = 2 }
+""")
+    summary = run_batch(load_jobs(batch), client)
+    assert summary.ok, summary.jobs[0].error
+    assert (summary.jobs[0].chunks, summary.jobs[0].baked) == (1, 1)  # crowds bake whole
+    single = single_bake(tmp_path, load_scene("crowd", frames=5, rows=1, columns=2), "crowd")
+    a, b = Usd.Stage.Open(str(tmp_path / "crowd.usda")), Usd.Stage.Open(str(single))
+    assert any(name.endswith(".rotations") for name in attribute_values(b, 2))
+    for frame in range(5):
+        assert attribute_values(a, frame) == attribute_values(b, frame)

@@ -322,6 +322,8 @@ def _submit_chunks(client, run: _JobRun, plan: JobPlan, workers, tasks, queue, c
                   f"{_size(free)} free")
         return
     per_chunk = job.chunk_frames or default_chunk_frames(frames, plan.bytes_per_frame, workers)
+    if not plan.chunkable:
+        per_chunk = frames
     run.chunks = expand_chunks(plan.first, plan.last, per_chunk)
     run.summary.chunks = len(run.chunks)
     single = len(run.chunks) == 1

@@ -72,6 +72,8 @@ class JobPlan:
         vertices: Vertices over all objects.
         bytes_per_frame: Estimated bytes of one frame in a chunk file (.usdc).
         scene_name: The scene's name (the stage's default prim).
+        chunkable: False for scenes baked only whole (a :class:`~warpskin.crowd.Crowd`): the
+            job is then one chunk.
     """
 
     frame_count: int
@@ -82,6 +84,7 @@ class JobPlan:
     vertices: int
     bytes_per_frame: int
     scene_name: str
+    chunkable: bool = True
 
 
 @dataclass(frozen=True)
@@ -161,6 +164,11 @@ def plan_job(job: Job, key: str) -> JobPlan:
         raise WarpskinError(
             f"range [{job.first}, {last}] is outside the timeline's frames 0..{count - 1}")
     fmt = choose_format(scene, job.format)
+    from ..crowd import Crowd
+
+    chunkable = not isinstance(scene, Crowd)  # its writer bakes whole timelines only
+    if not chunkable and (job.first, last) != (0, count - 1):
+        raise WarpskinError(f"crowd {scene.name!r}: a frame range is not supported for crowds")
     return JobPlan(
         frame_count=count,
         fps=float(scene.timeline.fps),
@@ -170,6 +178,7 @@ def plan_job(job: Job, key: str) -> JobPlan:
         vertices=scene.vertex_count,
         bytes_per_frame=estimate_frame_bytes(scene, fmt, ".usdc"),
         scene_name=scene.name,
+        chunkable=chunkable,
     )
 
 
@@ -194,8 +203,9 @@ def bake_chunk(job: Job, key: str, chunk: Chunk, path: str) -> ChunkResult:
             _models.popitem(last=False)
     _models.move_to_end(model_key)
     setup = time.perf_counter() - start
+    whole = (chunk.first, chunk.stop) == (0, scene.timeline.frame_count)
     result = bake_scene(scene, Path(path), device=model.device, format=job.format, model=model,
-                        frame_range=(chunk.first, chunk.stop))
+                        frame_range=None if whole else (chunk.first, chunk.stop))
     return ChunkResult(
         path=str(result.path),
         frames=result.frames,
