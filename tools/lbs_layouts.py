@@ -7,6 +7,8 @@ joints, as on real rigs; ``random``: four uniformly random joints per vertex), t
 * ``mat44``    — the default kernel (``skin_points_lbs4_kernel``), joint matrices as 4×4;
 * ``rows``     — 3×4 rows per joint (48 B gathered instead of 64: 12 loads instead of 16);
 * ``rows_u16`` — rows plus uint16 joint indices (8 B per vertex instead of 16);
+* ``half_w``   — float16 weights (8 B per vertex instead of 16; changes the result ~1e-3);
+* ``soa``      — rows with structure-of-arrays positions (x, y, z arrays);
 * ``sorted``   — any of the above with each vertex's four influences sorted by joint index
   at bind time, so that the k-th gather of neighbouring threads hits the same matrix;
 * ``block``    — (CPU only) rows with runs of vertices per thread.
@@ -136,6 +138,7 @@ def main(argv=None) -> int:
     wp.config.quiet = True
     wp.init()
     from warpskin.kernels import skinning as sk
+    from warpskin.kernels import skinning_layouts as lay
 
     import warpskin.launch as launch
     from warpskin.skinning import DualQuatBuffers, convert_skin_dual_quats, skin_points
@@ -165,8 +168,8 @@ def main(argv=None) -> int:
         for pattern in args.patterns.split(","):
             idx_np, w_np, mats = make_indices(v, joints, pattern)
             skin = wp.array(mats.astype(np.float32), dtype=wp.mat44, device=device)
-            rows = wp.empty(joints, dtype=sk.mat34, device=device)
-            launch.launch_elements(sk.pack_skin_rows_kernel, joints, inputs=[skin],
+            rows = wp.empty(joints, dtype=lay.mat34, device=device)
+            launch.launch_elements(lay.pack_skin_rows_kernel, joints, inputs=[skin],
                                    outputs=[rows], device=device)
             ref = reference(points64, idx_np, w_np, mats, rows_check)
             for order in ("given", "sorted"):
@@ -174,24 +177,39 @@ def main(argv=None) -> int:
                 idx = wp.array(ii, dtype=wp.int32, device=device).view(wp.vec4i)
                 wgt = wp.array(ww, dtype=wp.float32, device=device).view(wp.vec4)
                 idx16 = wp.array(ii.astype(np.uint16), dtype=wp.uint16, device=device)
-                idx16 = idx16.view(sk.vec4us)
+                idx16 = idx16.view(lay.vec4us)
 
                 def lbs(kernel, ind, mat, points=points, wgt=wgt):
                     return lambda: launch.launch_elements(
                         kernel, v, inputs=[points, ind, wgt, mat], outputs=[out], device=device
                     )
 
+                w16 = wp.array(ww.astype(np.float16), dtype=wp.float16, device=device)
+                w16 = w16.view(lay.vec4h)
+                soa_in = [wp.array(points64[:, c].astype(np.float32), device=device)
+                          for c in range(3)]
+                soa_out = [wp.empty_like(a) for a in soa_in]
+
+                def soa(idx=idx, wgt=wgt, rows=rows, soa_in=soa_in, soa_out=soa_out):
+                    launch.launch_elements(
+                        lay.skin_points_lbs4_soa_kernel, v,
+                        inputs=[*soa_in, idx, wgt, rows], outputs=soa_out, device=device)
+                    # (the check below reads out: copy the columns there, untimed at check)
+
                 variants = {
                     "mat44": (lbs(sk.skin_points_lbs4_kernel, idx, skin), 56),
-                    "rows": (lbs(sk.skin_points_lbs4_rows_kernel, idx, rows), 56),
-                    "rows_u16": (lbs(sk.skin_points_lbs4_rows_u16_kernel, idx16, rows), 48),
+                    "half_w": (lbs(lay.skin_points_lbs4_half_weights_kernel, idx, skin,
+                                   wgt=w16), 48),
+                    "soa": (soa, 56),
+                    "rows": (lbs(lay.skin_points_lbs4_rows_kernel, idx, rows), 56),
+                    "rows_u16": (lbs(lay.skin_points_lbs4_rows_u16_kernel, idx16, rows), 48),
                 }
                 if cpu:
                     for run_len in (4, 16):
                         def block(run_len=run_len, wgt=wgt, idx=idx, rows=rows):
                             threads = (v + run_len - 1) // run_len
                             launch.launch_elements(
-                                sk.skin_points_lbs4_rows_block_kernel, threads,
+                                lay.skin_points_lbs4_rows_block_kernel, threads,
                                 inputs=[run_len, v, points, idx, wgt, rows], outputs=[out],
                                 device=device)
                         variants[f"block{run_len}"] = (block, 56)
@@ -209,6 +227,8 @@ def main(argv=None) -> int:
                     out.fill_(np.nan)
                     run()
                     got = out.numpy()[rows_check].astype(np.float64)
+                    if name == "soa":
+                        got = np.stack([a.numpy()[rows_check] for a in soa_out], 1)
                     err = float(np.abs(got - ref).max() / scale) if name != "dqs" else None
                     if name == "dqs":
                         err = float(np.isfinite(got).all() == 0)  # DQS differs from LBS: finite
@@ -231,7 +251,7 @@ def main(argv=None) -> int:
                           + ("" if pct is None else f"  {100 * pct:5.1f}% copy"
                              f" ({100 * pct56:5.1f}% at 56 B)")
                           + f"  err {err:.1e}", flush=True)
-            del idx, wgt, idx16, skin, rows
+            del idx, wgt, idx16, w16, soa_in, soa_out, skin, rows
     if args.json is not None:
         args.json.write_text(json.dumps(dict(device=device.name, vertices=v,
                                              bandwidth_gbs=bandwidth, rows=results), indent=1))
