@@ -58,7 +58,7 @@ def build_scene(rows: int = 4, columns: int = 4, spacing: float | None = None,
 
     Args:
         rows, columns: Grid size (``rows · columns`` instances).
-        spacing: Metres between neighbours (1.0 for pigs, 1.5 for humans by default).
+        spacing: Metres between neighbours (1.0 for pigs, 2.0 for humans by default).
         frames, fps: The bake's timeline.
         rig: ``"pig"`` (the lab's pig, procedural trot) or ``"human"`` (the shared glTF human
             and its clip).
@@ -72,7 +72,7 @@ def build_scene(rows: int = 4, columns: int = 4, spacing: float | None = None,
         spacing = 1.0 if spacing is None else spacing
     elif rig == "human":
         crowd_rig, base, speed = human_rig(human or HUMAN), np.eye(4), 1.0
-        spacing = 1.5 if spacing is None else spacing
+        spacing = 2.0 if spacing is None else spacing
     else:
         raise SceneError(f"crowd: unknown rig {rig!r}; expected 'pig' or 'human'")
     clip = next(iter(crowd_rig.clips.values()))

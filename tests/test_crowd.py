@@ -381,3 +381,25 @@ def test_a_crowd_of_the_shared_human_is_reproduced_by_usd(tmp_path):
             for part in rig.parts])
         np.testing.assert_allclose(got, model.instance_points(k),
                                    atol=1e-5 * max(p.mesh.diagonal for p in rig.parts))
+
+
+def test_previews_read_each_instance_where_it_stands(tmp_path, rigs):
+    """warpskin.usd.read poses instanced skeletons with their instance's placement."""
+    from warpskin.usd.read import SkinnedMeshes, find_mesh_prims, make_xform_cache
+
+    crowd = mixed_crowd(rigs)
+    path = tmp_path / "crowd.usdc"
+    bake_scene(crowd, path, device="cpu")
+    stage = Usd.Stage.Open(str(path))
+    skinned = SkinnedMeshes(stage)
+    prims = {str(p.GetPath()): p for p in find_mesh_prims(stage, 2)}
+    model = crowd.finalize("cpu")
+    model.step(crowd.timeline.at(2))
+    assert len(prims) == len(crowd.instances)  # the abstract rig prims are not drawn
+    for k, inst in enumerate(crowd.instances):
+        part = crowd.rigs[inst.rig].parts[0]
+        prim = prims[f"/mixed/instances/{inst.name}/{part.name}"]
+        assert skinned.is_skinned(prim)
+        got = skinned.world_points(prim, make_xform_cache(2), 2)
+        np.testing.assert_allclose(got, model.instance_points(k),
+                                   atol=1e-5 * 1.5 * part.mesh.diagonal)

@@ -318,9 +318,13 @@ class SkinnedMeshes:
             self._cache.Populate(root, predicate)
             for binding in self._cache.ComputeSkelBindings(root, predicate):
                 skel_query = self._cache.GetSkelQuery(binding.GetSkeleton())
+                # the binding's Skeleton, not skel_query's prim: for an instance (a crowd) the
+                # query's prim is the shared prototype's, without the instance's placement
+                skeleton = binding.GetSkeleton().GetPrim()
                 for query in binding.GetSkinningTargets():
                     if query.HasJointInfluences():
-                        self._targets[str(query.GetPrim().GetPath())] = (skel_query, query)
+                        self._targets[str(query.GetPrim().GetPath())] = (skel_query, query,
+                                                                          skeleton)
 
     def is_skinned(self, prim: Usd.Prim) -> bool:
         """Whether ``prim`` is posed by a skeleton."""
@@ -337,13 +341,13 @@ class SkinnedMeshes:
         Raises:
             UsdReadError: If USD cannot skin the prim (bad joint data).
         """
-        skel_query, query = self._targets[str(prim.GetPath())]
+        skel_query, query, skeleton = self._targets[str(prim.GetPath())]
         code = Usd.TimeCode(time)
         transforms = skel_query.ComputeSkinningTransforms(code)
         points = UsdGeom.Mesh(prim).GetPointsAttr().Get(code)
         if points is None or len(points) == 0:
             raise UsdReadError(f"{prim.GetPath()}: mesh has no points")
-        skel_to_world = read_world_transform(cache, skel_query.GetPrim())
+        skel_to_world = read_world_transform(cache, skeleton)
         if query.IsRigidlyDeformed():
             rigid = query.ComputeSkinnedTransform(transforms, code)
             if not rigid:
