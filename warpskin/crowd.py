@@ -581,14 +581,18 @@ class CrowdModel:
         self.time = seconds
 
     def skin(self) -> None:
-        """Skin every instance's vertices with the current pose (one launch)."""
+        """Skin every instance's vertices with the current pose (one launch).
+
+        Normals are skinned while the crowd's ``normals`` is True and were allocated at
+        finalize (a crowd finalized without normals never writes them).
+        """
         run = self.vertex_run
         launch_elements(
             crowd_kernels.skin_crowd_lbs4_kernel, -(-self.vertex_count // run),
             inputs=[run, self.vertex_count, self.instance_vertex_start, self.instance_count,
                     self.instance_rig_vertex_start, self.instance_joint_start, self.rig_points,
                     self.rig_normals, self.rig_joint_indices, self.rig_joint_weights,
-                    self.joint_skin, int(self.crowd.normals)],
+                    self.joint_skin, int(self.crowd.normals and self.normals.shape[0] > 0)],
             outputs=[self.points, self.normals],
             device=self.device,
         )
