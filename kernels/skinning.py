@@ -586,4 +586,3 @@ def skin_normals_dqs4_kernel(
     normals_out[i] = wp.quat_rotate(
         real, transform_normal(blend_stretch4(idx, w, joint_stretch), normals[i])
     )
-
