@@ -27,6 +27,7 @@ RIG = SHARED_DATA / "rigged" / "simple_skin.gltf"
 KILL_SCENE = '''"""Test scene: a wave on the sphere that kills its worker once, at one frame."""
 import os
 import signal
+import time
 from pathlib import Path
 
 from warpskin import Mesh, Timeline
@@ -42,6 +43,7 @@ def build_scene(frames: int = 12, marker: str = "", kill: int = -1, gain: float 
         frame = round(t * (frames - 1))
         if marker and frame == kill and not Path(marker).exists():
             Path(marker).write_text(str(os.getpid()))
+            time.sleep(0.3)  # mid-chunk, and the worker's "chunk started" event has gone out
             os.kill(os.getpid(), signal.SIGKILL)
         return gain * (1.0 + t)
 
@@ -341,3 +343,23 @@ options = { rows = 1, columns = 2 }
     assert any(name.endswith(".rotations") for name in attribute_values(b, 2))
     for frame in range(5):
         assert attribute_values(a, frame) == attribute_values(b, frame)
+
+
+def test_a_worker_never_bakes_a_scene_with_another_scene_objects_model(tmp_path):
+    """The worker cache keeps a model with the scene object it was bound from (a model of an
+    evicted scene used with a rebuilt one wrote rigs from unbound deformers)."""
+    from warpskin.batch.jobs import Chunk
+    from warpskin.batch.tasks import bake_chunk, plan_job
+
+    batch = write_batch(tmp_path, "".join(
+        f'[[job]]\nscene = "chain_skinning"\noutput = "c{i}.usda"\nframes = {3 + i}\n'
+        f'format = "both"\n' for i in range(3)))
+    jobs = load_jobs(batch)
+    digests = [f"test-cache-{i}" for i in range(3)]
+    chunk = Chunk(0, 1, 2)
+    bake_chunk(jobs[0], digests[0], chunk, str(tmp_path / "a.usdc"))
+    plan_job(jobs[1], digests[1])
+    plan_job(jobs[2], digests[2])  # evicts job 0's scene (the worker keeps two)
+    bake_chunk(jobs[0], digests[0], chunk, str(tmp_path / "b.usdc"))
+    a, b = Usd.Stage.Open(str(tmp_path / "a.usdc")), Usd.Stage.Open(str(tmp_path / "b.usdc"))
+    assert attribute_values(a, 1) == attribute_values(b, 1)

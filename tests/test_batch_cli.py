@@ -52,8 +52,8 @@ def test_a_batch_of_25_jobs_matches_single_process_bakes(tmp_path):
     batch.write_text("\n".join(jobs), encoding="utf-8")
     run = subprocess.run([PYTHON, "-m", "warpskin", "batch", str(batch), "--workers", "2",
                           "--json"], capture_output=True, text=True, env=env(), timeout=300)
-    assert run.returncode == 0, run.stderr
     summary = json.loads(run.stdout)
+    assert run.returncode == 0, [(j["name"], j["error"]) for j in summary["jobs"] if j["error"]]
     assert len(summary["jobs"]) == 25 and summary["jobs_done"] == 25
     assert summary["chunks_done"] == 12 * (1 + 3) + 8 and summary["chunks_failed"] == 0
     for job in load_jobs(batch):

@@ -16,6 +16,7 @@ import logging
 import os
 import shutil
 import time
+import uuid
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -24,7 +25,7 @@ from ..errors import WarpskinError
 from .jobs import Chunk, Job, default_chunk_frames, expand_chunks
 from .resume import JobRecord, chunk_hash, job_hash
 from .stitch import chunk_folder, chunk_path, flatten_take, remove_stale, stitch_take
-from .tasks import JobPlan, WarpSetup, bake_chunk, plan_job
+from .tasks import START_TOPIC, JobPlan, WarpSetup, bake_chunk, plan_job
 
 __all__ = ["BatchSummary", "JobSummary", "open_client", "run_batch"]
 
@@ -185,10 +186,22 @@ def _error(result) -> BaseException | None:
     return None
 
 
-def _suspicious(keys: list[str], dask_scheduler=None) -> dict[str, int]:
-    """On the scheduler: how many times a worker died while running each task."""
-    tasks = dask_scheduler.tasks
-    return {k: tasks[k].suspicious for k in keys if k in tasks}
+def _count_retries(client, run_id: str, chunk_runs: dict[str, _JobRun]) -> None:
+    """Count, per job, the chunks whose task started more than once in this run.
+
+    Dask runs a task again when its worker dies mid-task; every start logged an event.
+    """
+    try:
+        events = client.get_events(START_TOPIC)
+    except Exception:  # noqa: BLE001 - a summary detail; never fail the batch over it
+        return
+    starts: dict[str, int] = {}
+    for _, message in events:
+        if isinstance(message, dict) and message.get("run") == run_id:
+            starts[message.get("key")] = starts.get(message.get("key"), 0) + 1
+    for key, run in chunk_runs.items():
+        if starts.get(key, 0) > 1:
+            run.summary.retried += 1
 
 
 def _free_bytes(folder: Path) -> int | None:
@@ -240,6 +253,8 @@ def run_batch(
     # later would otherwise be computed again.
     queue = as_completed(with_results=True, raise_errors=False)
     counts = {"finished": 0, "known": 0}
+    run_id = uuid.uuid4().hex
+    chunk_runs: dict[str, _JobRun] = {}
 
     def report() -> None:
         if progress is not None:
@@ -272,18 +287,19 @@ def run_batch(
 
     for future, result in queue:
         kind, run, chunk = tasks.pop(future.key)
+        # Forget the task's result on its worker: a result still wanted when its worker dies
+        # would make Dask run the task (bake the chunk) again.
+        future.release()
         error = _error(result)
         if kind == "plan":
             if error is not None:
                 fail(run, _message(error))
                 continue
-            _submit_chunks(client, run, result, workers, tasks, queue, counts, fail)
+            _submit_chunks(client, run, result, workers, tasks, queue, counts, fail, run_id)
         else:
             run.pending -= 1
             counts["finished"] += 1
-            retried = client.run_on_scheduler(_suspicious, [future.key]).get(future.key, 0)
-            if retried:
-                run.summary.retried += 1
+            chunk_runs[future.key] = run
             if error is not None:
                 run.summary.failed += 1
                 fail(run, f"frames {chunk.label}: {_message(error)}")
@@ -297,6 +313,7 @@ def run_batch(
         report()
         if run.plan is not None and run.pending == 0 and run.summary.status == "pending":
             _assemble(run, flatten, fail)
+    _count_retries(client, run_id, chunk_runs)
     dashboard = client.dashboard_link if _has_dashboard(client) else None
     return BatchSummary([r.summary for r in runs], workers, time.perf_counter() - start,
                         dashboard)
@@ -308,7 +325,7 @@ def _has_dashboard(client) -> bool:
 
 
 def _submit_chunks(client, run: _JobRun, plan: JobPlan, workers, tasks, queue, counts,
-                   fail) -> None:
+                   fail, run_id: str) -> None:
     job = run.job
     run.plan = plan
     run.summary.frames = plan.last - plan.first + 1
@@ -347,7 +364,7 @@ def _submit_chunks(client, run: _JobRun, plan: JobPlan, workers, tasks, queue, c
             run.files[chunk] = run.record.chunk_file(chunk)
             counts["finished"] += 1
             continue
-        future = client.submit(bake_chunk, job, run.digest, chunk, str(path),
+        future = client.submit(bake_chunk, job, run.digest, chunk, str(path), run_id,
                                key=f"bake-{job.index}-{chunk.label}-{digest[:12]}", pure=False)
         tasks[future.key] = ("chunk", run, chunk)
         queue.add(future)

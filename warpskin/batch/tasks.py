@@ -7,6 +7,7 @@ job that land on the same worker bind the mesh once.
 from __future__ import annotations
 
 import os
+import threading
 import time
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -18,7 +19,12 @@ from distributed import WorkerPlugin
 from ..errors import WarpskinError
 from .jobs import Chunk, Job
 
-__all__ = ["ChunkResult", "JobPlan", "WarpSetup", "bake_chunk", "plan_job"]
+__all__ = ["START_TOPIC", "ChunkResult", "JobPlan", "WarpSetup", "bake_chunk", "plan_job"]
+
+#: Dask event topic a worker logs to when it starts baking a chunk (``{"run", "key"}``): the
+#: client counts the starts of each task, so a chunk started again after its worker died is
+#: known as retried (a task merely queued on that worker is not).
+START_TOPIC = "warpskin-chunk-start"
 
 class WarpSetup(WorkerPlugin):
     """Dask worker plugin: Warp's kernel cache, quiet log level, CPU device, CPU threads.
@@ -99,9 +105,13 @@ class ChunkResult:
     notes: tuple[str, ...] = ()
 
 
-_scenes: OrderedDict[str, Any] = OrderedDict()
-_models: OrderedDict[tuple[str, str], Any] = OrderedDict()
+#: Job hash -> (scene, {device name: model of that scene}); a model always belongs to the
+#: scene object it is cached with (the writers read the scene's bound deformers).
+_cache: OrderedDict[str, tuple[Any, dict[str, Any]]] = OrderedDict()
 _KEEP = 2
+#: A cached scene's bound deformers hold per-frame buffers: one chunk at a time per worker
+#: process, even when a worker runs several threads.
+_lock = threading.Lock()
 
 
 def build_job_scene(job: Job):
@@ -134,15 +144,16 @@ def build_job_scene(job: Job):
     return scene
 
 
-def _cached_scene(job: Job, key: str):
-    scene = _scenes.get(key)
-    if scene is None:
-        scene = build_job_scene(job)
-        _scenes[key] = scene
-        while len(_scenes) > _KEEP:
-            _scenes.popitem(last=False)
-    _scenes.move_to_end(key)
-    return scene
+def _cached(job: Job, key: str) -> tuple[Any, dict[str, Any]]:
+    """The worker's ``(scene, models)`` of a job, building the scene on first use."""
+    entry = _cache.get(key)
+    if entry is None:
+        entry = (build_job_scene(job), {})
+        _cache[key] = entry
+        while len(_cache) > _KEEP:
+            _cache.popitem(last=False)
+    _cache.move_to_end(key)
+    return entry
 
 
 def plan_job(job: Job, key: str) -> JobPlan:
@@ -157,7 +168,8 @@ def plan_job(job: Job, key: str) -> JobPlan:
     """
     from ..usd.bake import choose_format, estimate_frame_bytes
 
-    scene = _cached_scene(job, key)
+    with _lock:
+        scene, _ = _cached(job, key)
     count = scene.timeline.frame_count
     last = job.last if job.last is not None else count - 1
     if not job.first <= last < count:
@@ -182,30 +194,47 @@ def plan_job(job: Job, key: str) -> JobPlan:
     )
 
 
-def bake_chunk(job: Job, key: str, chunk: Chunk, path: str) -> ChunkResult:
+def _log_start(run_id: str) -> None:
+    try:
+        from distributed import get_worker
+
+        worker = get_worker()
+    except ValueError:  # not on a Dask worker (called directly)
+        return
+    worker.log_event(START_TOPIC, {"run": run_id, "key": worker.get_current_task()})
+
+
+def bake_chunk(job: Job, key: str, chunk: Chunk, path: str, run_id: str | None = None
+               ) -> ChunkResult:
     """Bake frames ``chunk.first .. chunk.stop − 1`` of ``job`` into ``path`` (atomically).
+
+    Args:
+        job: The job.
+        key: The job's input hash (the worker's scene cache key).
+        chunk: The frames.
+        path: The chunk file to write.
+        run_id: The batch run, logged with this start (:data:`START_TOPIC`).
 
     Raises:
         WarpskinError: If the scene cannot be built or the file cannot be written.
     """
     from ..usd.bake import bake_scene
 
-    start = time.perf_counter()
-    scene = _cached_scene(job, key)
-    model_key = (key, job.device)
-    model = _models.get(model_key)
-    if model is None:
-        from ..cli._common import resolve_device
+    if run_id is not None:
+        _log_start(run_id)
+    with _lock:
+        start = time.perf_counter()
+        scene, models = _cached(job, key)
+        model = models.get(job.device)
+        if model is None:
+            from ..cli._common import resolve_device
 
-        model = scene.finalize(resolve_device(job.device))
-        _models[model_key] = model
-        while len(_models) > _KEEP:
-            _models.popitem(last=False)
-    _models.move_to_end(model_key)
-    setup = time.perf_counter() - start
-    whole = (chunk.first, chunk.stop) == (0, scene.timeline.frame_count)
-    result = bake_scene(scene, Path(path), device=model.device, format=job.format, model=model,
-                        frame_range=None if whole else (chunk.first, chunk.stop))
+            model = scene.finalize(resolve_device(job.device))
+            models[job.device] = model
+        setup = time.perf_counter() - start
+        whole = (chunk.first, chunk.stop) == (0, scene.timeline.frame_count)
+        result = bake_scene(scene, Path(path), device=model.device, format=job.format,
+                            model=model, frame_range=None if whole else (chunk.first, chunk.stop))
     return ChunkResult(
         path=str(result.path),
         frames=result.frames,
