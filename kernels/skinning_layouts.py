@@ -228,3 +228,56 @@ def skin_points_lbs4_soa_kernel(
     xs_out[i] = m[0, 0] * x + m[0, 1] * y + m[0, 2] * z + m[0, 3]
     ys_out[i] = m[1, 0] * x + m[1, 1] * y + m[1, 2] * z + m[1, 3]
     zs_out[i] = m[2, 0] * x + m[2, 1] * y + m[2, 2] * z + m[2, 3]
+
+
+#: Joints staged in shared memory by :func:`skin_points_lbs4_shared_kernel` (rows beyond the
+#: rig's joint count are zero-padded by the tile load).
+SHARED_JOINTS = 64
+SHARED_BLOCK = 256
+
+
+@wp.kernel
+def skin_points_lbs4_shared_kernel(
+    points: wp.array(dtype=wp.vec3),
+    joint_indices: wp.array(dtype=wp.vec4i),
+    joint_weights: wp.array(dtype=wp.vec4),
+    joint_rows: wp.array2d(dtype=wp.float32),
+    points_out: wp.array(dtype=wp.vec3),
+):
+    """Four-influence LBS gathering the joints' 3×4 rows from shared memory (GPU experiment).
+
+    Launched tiled (``wp.launch_tiled``, ``block_dim = SHARED_BLOCK``): each block loads the
+    ``(J ≤ SHARED_JOINTS, 12)`` rows once into shared memory, then each thread blends its
+    vertex's four rows from there instead of from L1.
+
+    Args:
+        points: ``(V,)`` bind-pose positions (metres).
+        joint_indices: ``(V,)`` the four joints of each vertex (``< SHARED_JOINTS``).
+        joint_weights: ``(V,)`` their weights (rows sum to 1).
+        joint_rows: ``(J, 12)`` top three rows of each skinning matrix, row-major.
+        points_out: ``(V,)`` skinned positions.
+    """
+    block, lane = wp.tid()
+    rows = wp.tile_load(joint_rows, shape=(SHARED_JOINTS, 12), storage="shared")
+    last = wp.min((block + 1) * SHARED_BLOCK, points.shape[0])
+    # one vertex per lane on CUDA; the CPU runs a block on one lane, which takes them all
+    for i in range(block * SHARED_BLOCK + lane, last, wp.block_dim()):
+        idx = joint_indices[i]
+        w = joint_weights[i]
+        p = points[i]
+        out = wp.vec3(0.0)
+        for r in range(3):
+            a = (w[0] * rows[idx[0], 4 * r] + w[1] * rows[idx[1], 4 * r]) + (
+                w[2] * rows[idx[2], 4 * r] + w[3] * rows[idx[3], 4 * r]
+            )
+            b = (w[0] * rows[idx[0], 4 * r + 1] + w[1] * rows[idx[1], 4 * r + 1]) + (
+                w[2] * rows[idx[2], 4 * r + 1] + w[3] * rows[idx[3], 4 * r + 1]
+            )
+            c = (w[0] * rows[idx[0], 4 * r + 2] + w[1] * rows[idx[1], 4 * r + 2]) + (
+                w[2] * rows[idx[2], 4 * r + 2] + w[3] * rows[idx[3], 4 * r + 2]
+            )
+            d = (w[0] * rows[idx[0], 4 * r + 3] + w[1] * rows[idx[1], 4 * r + 3]) + (
+                w[2] * rows[idx[2], 4 * r + 3] + w[3] * rows[idx[3], 4 * r + 3]
+            )
+            out[r] = a * p[0] + b * p[1] + c * p[2] + d
+        points_out[i] = out

@@ -11,7 +11,10 @@ joints, as on real rigs; ``random``: four uniformly random joints per vertex), t
 * ``soa``      — rows with structure-of-arrays positions (x, y, z arrays);
 * ``sorted``   — any of the above with each vertex's four influences sorted by joint index
   at bind time, so that the k-th gather of neighbouring threads hits the same matrix;
-* ``block``    — (CPU only) rows with runs of vertices per thread.
+* ``block``    — (CPU only) rows with runs of vertices per thread;
+* ``shared``   — the rows of all joints (J ≤ 64) staged once per block of 256 vertices in
+  shared memory (a Warp tile), each thread gathering its four from there: 16-byte shared
+  loads (12 per vertex) instead of 48 scalar global loads.
 
 and DQS (``skin_points_dqs4_kernel`` through ``skin_points``, conversion included). Every
 variant is checked against a float64 reference on a fixed subset of vertices. GPU timings use
@@ -196,6 +199,16 @@ def main(argv=None) -> int:
                         inputs=[*soa_in, idx, wgt, rows], outputs=soa_out, device=device)
                     # (the check below reads out: copy the columns there, untimed at check)
 
+                flat = wp.array(mats[:, :3, :].reshape(joints, 12).astype(np.float32),
+                                dtype=wp.float32, device=device)
+
+                def shared(idx=idx, wgt=wgt, flat=flat):
+                    block = lay.SHARED_BLOCK
+                    wp.launch_tiled(lay.skin_points_lbs4_shared_kernel,
+                                    dim=[(v + block - 1) // block],
+                                    inputs=[points, idx, wgt, flat], outputs=[out],
+                                    block_dim=block, device=device)
+
                 variants = {
                     "mat44": (lbs(sk.skin_points_lbs4_kernel, idx, skin), 56),
                     "half_w": (lbs(lay.skin_points_lbs4_half_weights_kernel, idx, skin,
@@ -204,6 +217,8 @@ def main(argv=None) -> int:
                     "rows": (lbs(lay.skin_points_lbs4_rows_kernel, idx, rows), 56),
                     "rows_u16": (lbs(lay.skin_points_lbs4_rows_u16_kernel, idx16, rows), 48),
                 }
+                if joints <= lay.SHARED_JOINTS:
+                    variants["shared"] = (shared, 56)
                 if cpu:
                     for run_len in (4, 16):
                         def block(run_len=run_len, wgt=wgt, idx=idx, rows=rows):
@@ -251,7 +266,7 @@ def main(argv=None) -> int:
                           + ("" if pct is None else f"  {100 * pct:5.1f}% copy"
                              f" ({100 * pct56:5.1f}% at 56 B)")
                           + f"  err {err:.1e}", flush=True)
-            del idx, wgt, idx16, w16, soa_in, soa_out, skin, rows
+            del idx, wgt, idx16, w16, soa_in, soa_out, skin, rows, flat
     if args.json is not None:
         args.json.write_text(json.dumps(dict(device=device.name, vertices=v,
                                              bandwidth_gbs=bandwidth, rows=results), indent=1))
