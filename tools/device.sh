@@ -143,7 +143,8 @@ EOF
   . /tmp/devenv.sh
   python3 -c 'import warp, pxr, trimesh, igl, pygltflib, dask, torch, warpskin
 warp.init(); print("warp", warp.__version__, "torch", torch.__version__,
-[warp.get_device(d).name for d in warp.get_cuda_devices()])'
+[warp.get_device(d).name for d in warp.get_cuda_devices()])' ||
+    echo "setup: an import failed (above); the work goes on" >&2
   nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader || true
 }
 
