@@ -288,6 +288,199 @@ def compute_vertex_normals_one_shot_kernel(
     normals_out[i] = safe_normalize(total)
 
 
+@wp.func
+def outgoing_target(pair: wp.vec3i, vertex: int) -> int:
+    """Where the face's edge out of ``vertex`` runs, from its corners ``pair`` after it.
+
+    ``pair[0]`` (the next corner), unless the face repeats ``vertex`` there (then ``pair[1]``);
+    −1 for a face whose three corners are ``vertex``.
+    """
+    t = pair[0]
+    if t == vertex:
+        t = pair[1]
+        if t == vertex:
+            t = -1
+    return t
+
+
+@wp.func
+def count_repeated_targets(pairs: wp.array(dtype=wp.vec3i), start: int, stop: int,
+                           vertex: int) -> int:
+    """Distinct targets ``t`` that more than one star face runs an edge ``vertex → t`` to.
+
+    An entry counts when exactly one earlier entry has its target (its second occurrence), so
+    a target run by three faces counts once, as in :func:`check_vertex_orientation_kernel`.
+    """
+    repeated = wp.int32(0)
+    e = start + 1
+    while e < stop:
+        t = outgoing_target(pairs[e], vertex)
+        if t >= 0:
+            earlier = wp.int32(0)
+            e2 = start
+            while e2 < e:
+                if outgoing_target(pairs[e2], vertex) == t:
+                    earlier += 1
+                    if earlier > 1:
+                        e2 = e
+                e2 += 1
+            if earlier == 1:
+                repeated += 1
+        e += 1
+    return repeated
+
+
+@wp.func
+def fill_fan_pairs_counting_repeats(
+    faces: wp.array2d(dtype=wp.int32),
+    star_faces: wp.array(dtype=wp.int32),
+    start: int,
+    stop: int,
+    i: int,
+    pairs_out: wp.array(dtype=wp.vec3i),
+) -> int:
+    """:func:`fill_fan_pairs`, returning :func:`count_repeated_targets` of the star too.
+
+    Without a face that repeats ``i`` every outgoing edge runs to the face's ``j``: the
+    repeats are counted in the pass that flags the lead-ins (each entry against the entries
+    before it); a star with such a face is counted by :func:`count_repeated_targets`.
+    """
+    degenerate = wp.int32(0)
+    e = start
+    while e < stop:
+        pair = star_corner_pair(faces, star_faces[e] & NON_NEGATIVE, i)
+        pairs_out[e] = wp.vec3i(pair[0], pair[1], 0)
+        if pair[0] == i or pair[1] == i:
+            degenerate = 1
+        e += 1
+    repeated = wp.int32(0)
+    e = start
+    while e < stop:
+        j = pairs_out[e][0]
+        led = wp.int32(0)
+        earlier = wp.int32(0)
+        e2 = start
+        while e2 < e:  # entries before e: lead-ins and repeats of j
+            before = pairs_out[e2]
+            if before[1] == j:
+                led = 1
+            if before[0] == j:
+                earlier += 1
+            e2 += 1
+        if earlier == 1:
+            repeated += 1
+        e2 = e + 1
+        while e2 < stop and led == 0:  # entries after e: lead-ins only
+            if pairs_out[e2][1] == j:
+                led = 1
+            e2 += 1
+        if led != 0:
+            pairs_out[e] = wp.vec3i(j, pairs_out[e][1], 1)
+        e += 1
+    if degenerate != 0:
+        repeated = count_repeated_targets(pairs_out, start, stop, i)
+    return repeated
+
+
+@wp.func
+def star_normals_cancel(
+    points: wp.array(dtype=wp.vec3d),
+    faces: wp.array2d(dtype=wp.int32),
+    star_faces: wp.array(dtype=wp.int32),
+    start: int,
+    stop: int,
+    i: int,
+    cancel_tolerance: wp.float64,
+) -> int:
+    """Whether vertex i's float64 face cross products cancel (1) or not (0).
+
+    The test of :func:`check_vertex_orientation_kernel`, with the same faces, order and
+    arithmetic.
+    """
+    p = points[i]
+    total = wp.vec3d()
+    length = wp.float64(0.0)
+    e = start
+    while e < stop:
+        pair = star_corner_pair(faces, star_faces[e] & NON_NEGATIVE, i)
+        cross = wp.cross(points[pair[0] & NON_NEGATIVE] - p, points[pair[1] & NON_NEGATIVE] - p)
+        total += cross
+        length += wp.length(cross)
+        e += 1
+    if length > wp.float64(0.0) and wp.length(total) <= cancel_tolerance * length:
+        return 1
+    return 0
+
+
+@wp.kernel
+def compute_vertex_normals_oriented_kernel(
+    element_offset: int,
+    points: wp.array(dtype=wp.vec3d),
+    faces: wp.array2d(dtype=wp.int32),
+    star_offsets: wp.array(dtype=wp.int32),
+    star_faces: wp.array(dtype=wp.int32),
+    weighting: int,
+    cancel_tolerance: wp.float64,
+    pairs_out: wp.array(dtype=wp.vec3i),
+    normals_out: wp.array(dtype=wp.vec3),
+    orientation_out: wp.array(dtype=wp.int32),
+):
+    """One thread per vertex: the one-shot normal and the orientation counts in one pass.
+
+    :func:`compute_vertex_normals_one_shot_kernel` and the counts of
+    :func:`check_vertex_orientation_kernel`, reading the host mesh's float64 ``points``. The
+    normal is computed from their float32 roundings (``wp.vec3(p)``, the same values as a
+    float32 copy) with the same faces, order and arithmetic as
+    :func:`compute_vertex_normals_one_shot_kernel`: bit-identical. ``orientation_out[i]`` is
+    ``2 · repeated + cancelled``: the distinct repeated outgoing edges of vertex i
+    (:func:`fill_fan_pairs_counting_repeats`) and 1 when its face normals cancel
+    (:func:`star_normals_cancel`). The walk sums the float64 face cross products and the
+    L1 norms ``|c|₁ ≥ |c|₂`` of each: ``|Σ c| > tolerance · Σ |c|₁`` proves the normals do
+    not cancel without a square root per face; only other vertices (near-cancelling or
+    degenerate ones) take the exact test. ``pairs_out`` is scratch over the star entries.
+    """
+    i = element_offset + wp.tid()
+    start = star_offsets[i] & NON_NEGATIVE
+    stop = star_offsets[i + 1] & NON_NEGATIVE
+    repeated = fill_fan_pairs_counting_repeats(faces, star_faces, start, stop, i, pairs_out)
+    p64 = points[i]
+    p = wp.vec3(p64)
+    total = wp.vec3(0.0)
+    previous = wp.vec3(0.0)
+    total64 = wp.vec3d()
+    previous64 = wp.vec3d()
+    bound64 = wp.float64(0.0)
+    last = wp.int32(-1)
+    placed = start
+    while placed < stop:
+        choice = next_fan_face(pairs_out, start, stop, last)
+        chosen = choice[0] & NON_NEGATIVE
+        if choice[1] != 0:
+            q = points[pairs_out[chosen][0] & NON_NEGATIVE]
+            previous = wp.vec3(q) - p
+            previous64 = q - p64
+        k = pairs_out[chosen][1]
+        q = points[k & NON_NEGATIVE]
+        edge = wp.vec3(q) - p
+        edge64 = q - p64
+        total += fan_face_normal(previous, edge, weighting)
+        cross64 = wp.cross(previous64, edge64)
+        total64 += cross64
+        bound64 += wp.abs(cross64[0]) + wp.abs(cross64[1]) + wp.abs(cross64[2])
+        previous = edge
+        previous64 = edge64
+        pairs_out[chosen] = wp.vec3i(-1, -1, 1)
+        last = k
+        placed += 1
+    normals_out[i] = safe_normalize(total)
+    cancelled = wp.int32(0)
+    limit = cancel_tolerance * bound64
+    if bound64 > wp.float64(0.0) and wp.dot(total64, total64) <= limit * limit:
+        cancelled = star_normals_cancel(points, faces, star_faces, start, stop, i,
+                                        cancel_tolerance)
+    orientation_out[i] = 2 * repeated + cancelled
+
+
 @wp.kernel
 def check_vertex_orientation_kernel(
     element_offset: int,

@@ -270,8 +270,12 @@ def test_one_and_two_cpu_threads_are_bit_identical(rng, weighting):
         set_cpu_thread_count(before)
     np.testing.assert_array_equal(one, two)
     np.testing.assert_array_equal(fans_one, fans_two)
-    np.testing.assert_allclose(two, reference_vertex_normals(points, sphere.faces, weighting),
-                               atol=1e-5)
+    # the Python reference over all 81,920 faces takes 3-11 s: check every 97th vertex (in
+    # both threads' halves) against the reference over the faces of those vertices
+    sample = np.arange(0, len(points), 97)
+    star = np.isin(sphere.faces, sample).any(axis=1)
+    expected = reference_vertex_normals(points, sphere.faces[star], weighting)[sample]
+    np.testing.assert_allclose(two[sample], expected, atol=1e-5)
 
 
 @pytest.mark.parametrize("weighting", ["uniform", "area", "angle"])

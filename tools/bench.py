@@ -263,10 +263,24 @@ class WarpskinOps:
             box["n"] = vertex_normals(Mesh(data.points64, data.faces), device=device)
 
         label = "warpskin one-shot" + ("" if self.cpu else f" ({device})")
-        return [Case(label, str(self.threads) if self.cpu else "GPU", run, lambda: box["n"],
-                     sync=_sync_of(device), is_warpskin=True,
-                     note="one-shot: Mesh(points, faces) + vertex_normals from scratch "
-                     "(validation, orientation check, 1-star, fans, kernel, copy back)")]
+        cases = [Case(label, str(self.threads) if self.cpu else "GPU", run, lambda: box["n"],
+                      sync=_sync_of(device), is_warpskin=True,
+                      note="one-shot: Mesh(points, faces) + vertex_normals from scratch "
+                      "(validation, 1-star, one kernel chaining the fans, summing the normals "
+                      "and counting the orientation warnings' edges and vertices, copy back)")]
+        if self.cpu and self.threads > 1:  # thread for thread against numpy's single thread
+            launch, threads = self.launch, self.threads
+
+            def run_single():  # the star build and the copies use cpu_thread_count() threads
+                launch.set_cpu_thread_count(1)
+                try:
+                    run()
+                finally:
+                    launch.set_cpu_thread_count(threads)
+
+            cases.append(Case("warpskin one-shot 1t", "1", run_single, lambda: box["n"],
+                              is_warpskin=True))
+        return cases
 
     def laplacian(self) -> list[Case]:
         from warpskin.smoothing import LaplacianSmoother

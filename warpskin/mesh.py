@@ -12,7 +12,7 @@ import numpy as np
 import warp as wp
 
 from .errors import DeviceError, MeshError, MeshWarning
-from .topology import MeshIndexError, Topology, build_topology
+from .topology import MeshIndexError, Topology, _copy_with_range, build_topology
 
 __all__ = ["Mesh", "DeviceMesh", "MeshIndexError", "get_device", "warn_unwelded"]
 
@@ -413,24 +413,27 @@ def warn_unwelded(mesh: Mesh, what: str, *, stacklevel: int = 3) -> bool:
 
 def _validated_points(points: Any, source: str | None) -> np.ndarray:
     try:
-        array = np.array(points, dtype=np.float64)
+        array = np.array(points, dtype=np.float64, order="C")  # the mesh's own copy
     except (TypeError, ValueError) as exc:
         raise MeshError(f"points must be a (V, 3) array of numbers: {exc}", path=source) from None
     if array.ndim != 2 or array.shape[1] != 3:
         raise MeshError(f"points must have shape (V, 3), got {array.shape}", path=source)
     if array.shape[0] == 0:
         raise MeshError("empty mesh: no vertices", path=source)
-    finite = np.isfinite(array).all(axis=1)
-    if not finite.all():
-        bad = int(np.argmin(finite))
-        raise MeshError(f"vertex {bad} has a non-finite coordinate: {array[bad].tolist()}",
-                        path=source)
-    fits = (np.abs(array) <= np.finfo(np.float32).max).all(axis=1)
-    if not fits.all():
+    limit = np.finfo(np.float32).max
+    # one min and one max (no temporaries): NaN propagates, so this fails for NaN, ±inf and
+    # anything beyond float32; only then are the rows searched for the first bad vertex
+    if not (-limit <= array.min() and array.max() <= limit):
+        finite = np.isfinite(array).all(axis=1)
+        if not finite.all():
+            bad = int(np.argmin(finite))
+            raise MeshError(f"vertex {bad} has a non-finite coordinate: {array[bad].tolist()}",
+                            path=source)
+        fits = (np.abs(array) <= limit).all(axis=1)
         bad = int(np.argmin(fits))
         raise MeshError(f"vertex {bad} has a coordinate beyond float32's range (|x| > 3.4e38, "
                         f"the devices' precision): {array[bad].tolist()}", path=source)
-    return np.ascontiguousarray(array)
+    return array
 
 
 def _validated_faces(faces: Any, vertex_count: int, source: str | None) -> np.ndarray:
@@ -447,14 +450,18 @@ def _validated_faces(faces: Any, vertex_count: int, source: str | None) -> np.nd
         raise MeshError(f"face indices must be integers, got dtype {array.dtype}", path=source)
     if not np.issubdtype(array.dtype, np.integer) and not np.all(np.mod(array, 1) == 0):
         raise MeshError("face indices must be integers", path=source)
-    bad_rows = ((array < 0) | (array >= vertex_count)).any(axis=1)  # before any cast
-    if bad_rows.any():
+    if array.dtype == np.int32:  # the copy and its range in one pass per thread
+        copy, low, high = _copy_with_range(array)
+    else:  # the range before any cast
+        copy, low, high = None, array.min(), array.max()
+    if low < 0 or high >= vertex_count:
+        bad_rows = ((array < 0) | (array >= vertex_count)).any(axis=1)
         bad = int(np.argmax(bad_rows))
         raise MeshError(
             f"face {bad} has vertex index out of range [0, {vertex_count}): {array[bad].tolist()}",
             path=source,
         )
-    return np.array(array, dtype=np.int32, order="C")
+    return np.array(array, dtype=np.int32, order="C") if copy is None else copy
 
 
 def _validated_polygons(polygons, polygon_of_face, vertex_count: int, source: str | None):

@@ -303,10 +303,13 @@ def compute_vertex_normals(
     code = weighting_code(weighting)
     if device is not None:
         device = get_device(device)  # an unknown name: DeviceError, naming the devices here
+    if isinstance(mesh, Mesh) and not _has_device_copy(mesh, device):
+        out, isolated = _one_shot_normals(mesh, points, code, device, out)
+        check_orientation(mesh, "normals", stacklevel=3)  # reported by the kernel above
+        _warn_isolated(isolated)
+        return out
     if isinstance(mesh, Mesh):
         check_orientation(mesh, "normals", stacklevel=3)
-    if isinstance(mesh, Mesh) and not _has_device_copy(mesh, device):
-        return _one_shot_normals(mesh, points, code, device, out)
     device_mesh, device_points, host = resolve_device_points(mesh, points, device)
     out = _check_out(out, device_mesh.vertex_count, device_mesh.device)
     _warn_isolated(_isolated_count(host, device_mesh))
@@ -319,7 +322,8 @@ def check_orientation(mesh: Mesh, what: str = "normals", *, stacklevel: int = 3)
     Both make vertex normals (and what uses them: offsets, mean curvature's sign) point in
     and out arbitrarily. Computed once per mesh geometry (cached on the mesh) by one CPU
     kernel over the mesh's 1-star (:func:`_orientation_report`), without building the rest of
-    its topology.
+    its topology; the one-shot normals of a fresh mesh count it in their own kernel instead
+    (:func:`_one_shot_normals`), so that it costs them no pass of its own.
 
     Args:
         mesh: The mesh.
@@ -365,8 +369,7 @@ def _orientation_report(mesh: Mesh) -> dict:
     device = wp.get_device("cpu")
     _, faces, star_offsets, star_faces = _vertex_star(mesh, device)
     v = mesh.vertex_count
-    points = wp.array(np.array(mesh.points, dtype=np.float64), dtype=wp.vec3d, device=device,
-                      copy=False)
+    points = _points64(mesh, device)
     targets = _scratch((star_faces.shape[0],), wp.int32, device)
     repeated = _scratch((v,), wp.int32, device)
     cancelled = _scratch((v,), wp.int32, device)
@@ -424,32 +427,59 @@ def _vertex_star(mesh: Mesh, device: wp.context.Device) -> tuple[int, wp.array, 
     return mesh.cached(("vertex_star", str(device)), build)
 
 
-def _one_shot_normals(mesh: Mesh, points, code: int, device, out: wp.array | None) -> wp.array:
+def _points64(mesh: Mesh, device: wp.context.Device) -> wp.array:
+    """The mesh's float64 points as ``(V,)`` ``wp.vec3d`` (on the CPU its own memory, no copy)."""
+    return wp.array(mesh.points, dtype=wp.vec3d, device=device, copy=not device.is_cpu)
+
+
+#: :func:`compute_vertex_normals_oriented_kernel`'s per-vertex value: 2 · repeated + cancelled.
+_CANCELLED_BIT = 1
+
+
+def _one_shot_normals(mesh: Mesh, points, code: int, device,
+                      out: wp.array | None) -> tuple[wp.array, int]:
     """Vertex normals of a host mesh without a device copy: only its 1-star is built.
 
     :meth:`Mesh.to_device` builds the whole topology (1-star, edges, 1-ring) and the fans,
     which pay off over many frames. Here the 1-star alone is built on ``device``, and one
-    kernel (:func:`~warpskin.kernels.normals.compute_vertex_normals_one_shot_kernel`) chains
-    each vertex's fans and sums them as it goes: the same faces, order and arithmetic as
-    :func:`launch_vertex_normals`, so the result is bit-identical to the device-mesh path.
-    The star (and the faces on ``device``) is cached on the mesh until a vertex or a face
-    changes.
+    kernel chains each vertex's fans and sums them as it goes: the same faces, order and
+    arithmetic as :func:`launch_vertex_normals`, so the result is bit-identical to the
+    device-mesh path. For the mesh's own points that kernel
+    (:func:`~warpskin.kernels.normals.compute_vertex_normals_oriented_kernel`) reads the
+    float64 points and also counts, in the same walk, what :func:`check_orientation` reports
+    (cached on the mesh, so the orientation check costs no pass of its own); other points go
+    through :func:`~warpskin.kernels.normals.compute_vertex_normals_one_shot_kernel`. The star
+    (and the faces on ``device``) is cached on the mesh until a vertex or a face changes.
+
+    Returns:
+        ``(out, isolated vertex count)``.
     """
     device = wp.get_device(device)
     v = mesh.vertex_count
-    isolated, faces, star_offsets, star_faces = _vertex_star(mesh, device)
-    if points is None:  # on the CPU the float32 copy itself is the device array
-        device_points = wp.array(mesh.points.astype(np.float32), dtype=wp.vec3, device=device,
-                                 copy=not device.is_cpu)
-    else:
+    if points is not None:
         device_points = _points_on(points, v, device)
     out = _check_out(out, v, device)
-    _warn_isolated(isolated)
+    isolated, faces, star_offsets, star_faces = _vertex_star(mesh, device)
     pairs = _scratch((star_faces.shape[0],), wp.vec3i, device)
-    launch_elements(kn.compute_vertex_normals_one_shot_kernel, v,
-                    inputs=[device_points, faces, star_offsets, star_faces, code, pairs],
-                    outputs=[out], device=device)
-    return out
+    if points is not None:
+        launch_elements(kn.compute_vertex_normals_one_shot_kernel, v,
+                        inputs=[device_points, faces, star_offsets, star_faces, code, pairs],
+                        outputs=[out], device=device)
+        return out, isolated
+    orientation = _scratch((v,), wp.int32, device)
+    launch_elements(kn.compute_vertex_normals_oriented_kernel, v,
+                    inputs=[_points64(mesh, device), faces, star_offsets, star_faces, code,
+                            CANCELLED_NORMALS, pairs],
+                    outputs=[out, orientation], device=device)
+
+    def report() -> dict:
+        values = orientation.numpy()
+        cancelled = np.count_nonzero(values & _CANCELLED_BIT)
+        return {"misoriented_edges": int(values.sum(dtype=np.int64) - cancelled) // 2,
+                "cancelled_normals": int(cancelled)}
+
+    mesh.cached("orientation_report", report)
+    return out, isolated
 
 
 def vertex_normals(
