@@ -11,8 +11,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from gltf_builder import GltfBuilder
-from pxr import Usd, UsdGeom, UsdSkel
+from pxr import Usd, UsdSkel
 from test_gltf import STRIP, STRIP_FACES, chain_rig, evaluate, quat_z, rigged
+from usd_checks import usd_skinned_points
 
 from warpskin.character import (
     WEIGHT_SOURCES,
@@ -56,23 +57,6 @@ def test_skeleton_explicit_bind_is_reordered_and_used_for_skinning():
         Skeleton(["a", "b"], [None, "a"], rest, bind_world=singular)
 
 
-def _usd_points(path, root_path: str, frames: int) -> np.ndarray:
-    stage = Usd.Stage.Open(str(path))
-    cache = UsdSkel.Cache()
-    root = UsdSkel.Root(stage.GetPrimAtPath(root_path))
-    cache.Populate(root, Usd.PrimDefaultPredicate)
-    mesh = stage.GetPrimAtPath(f"{root_path}/mesh")
-    query = cache.GetSkinningQuery(mesh)
-    skel_query = cache.GetSkelQuery(UsdSkel.Skeleton(stage.GetPrimAtPath(f"{root_path}/skeleton")))
-    out = []
-    for frame in range(frames):
-        transforms = skel_query.ComputeSkinningTransforms(frame)
-        points = UsdGeom.Mesh(mesh).GetPointsAttr().Get()
-        assert query.ComputeSkinnedPoints(transforms, points, frame)
-        out.append(np.asarray(points, dtype=np.float64))
-    return np.stack(out)
-
-
 @pytest.mark.parametrize("method", ["lbs", "dqs"])
 def test_usdskel_reproduces_an_imported_rig_with_explicit_bind(tmp_path, method):
     character = load_character(rigged("simple_skin.gltf"))
@@ -87,7 +71,7 @@ def test_usdskel_reproduces_an_imported_rig_with_explicit_bind(tmp_path, method)
     np.testing.assert_allclose(bind[0][3, :3], [0.5, 1.0, 0.0], atol=1e-9)  # row-vector USD
     np.testing.assert_allclose(rest[0][3, :3], [0.0, 1.0, 0.0], atol=1e-9)
     ours = baked_points(path, f"/{scene.name}/mesh0/baked")
-    theirs = _usd_points(path, f"/{scene.name}/mesh0", 12)
+    theirs = usd_skinned_points(path, f"/{scene.name}/mesh0", 12)
     np.testing.assert_allclose(ours, theirs, atol=1e-5 * 2.0)
     # and warpskin's points are the glTF spec's (see test_gltf), not the rest mesh
     assert np.abs(ours[4] - ours[0]).max() > 0.5
@@ -102,7 +86,7 @@ def test_usdskel_reproduces_the_shared_human(tmp_path):
     assert frames == 34
     for name in ("Torso", "Head", "Legs"):
         ours = baked_points(path, f"/{scene.name}/{name}/baked")
-        theirs = _usd_points(path, f"/{scene.name}/{name}", frames)
+        theirs = usd_skinned_points(path, f"/{scene.name}/{name}", frames)
         np.testing.assert_allclose(ours, theirs, atol=1e-5 * 2.0, err_msg=name)
 
 

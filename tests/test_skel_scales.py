@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from pxr import Usd, UsdGeom, UsdSkel
+from pxr import Usd, UsdSkel
 from scipy.spatial.transform import Rotation
+from usd_checks import tube, usd_skinned_points
 
-from warpskin import Mesh
 from warpskin.animation import JointTrack, SkeletonAnimation, axis_angle_rotation
 from warpskin.deform.skin import Skinning
 from warpskin.params import Keyframes
@@ -40,19 +40,6 @@ JOINTS = [
 # animated rotations (axis, radians per unit t), applied after the rest rotation
 SPIN = {"bone": ((0, 0, 1), 0.7), "helper": ((1, 0, 0), -0.9), "mirror": ((0, 0, 1), 1.1),
         "tip": ((1, 0, 1), 0.8)}
-
-
-def tube(rings: int = 11, segments: int = 12, radius: float = 0.15, length: float = 1.9) -> Mesh:
-    angles = 2 * np.pi * np.arange(segments) / segments
-    heights = np.linspace(0.0, length, rings)
-    points = np.array([[radius * np.cos(a), h, -radius * np.sin(a)]
-                       for h in heights for a in angles])
-    faces = []
-    for r in range(rings - 1):
-        for s in range(segments):
-            a, b = r * segments + s, r * segments + (s + 1) % segments
-            faces += [[a, b, b + segments], [a, b + segments, a + segments]]
-    return Mesh(points, np.array(faces), name="tube")
 
 
 def skeleton() -> Skeleton:
@@ -110,24 +97,6 @@ def reference_lbs(points, indices, weights, skin) -> np.ndarray:
     return np.einsum("vk,vka->va", weights, moved[np.arange(len(points))[:, None], indices])
 
 
-def usd_points(path, root_path: str) -> np.ndarray:
-    """``(frames, V, 3)`` points OpenUSD's own skinning computes from the written rig."""
-    stage = Usd.Stage.Open(str(path))
-    cache = UsdSkel.Cache()
-    root = UsdSkel.Root(stage.GetPrimAtPath(root_path))
-    cache.Populate(root, Usd.PrimDefaultPredicate)
-    mesh = stage.GetPrimAtPath(f"{root_path}/mesh")
-    query = cache.GetSkinningQuery(mesh)
-    skel_query = cache.GetSkelQuery(UsdSkel.Skeleton(stage.GetPrimAtPath(f"{root_path}/skeleton")))
-    out = []
-    for frame in range(int(stage.GetEndTimeCode()) + 1):
-        points = UsdGeom.Mesh(mesh).GetPointsAttr().Get()
-        assert query.ComputeSkinnedPoints(skel_query.ComputeSkinningTransforms(frame), points,
-                                          frame)
-        out.append(np.asarray(points, dtype=np.float64))
-    return np.stack(out)
-
-
 def test_folds_are_the_products_of_the_exact_over_half_ratios():
     skin = skinning("lbs")
     folds = scale_folds(skin.skeleton, skin.animation)
@@ -150,13 +119,13 @@ def test_folds_are_the_products_of_the_exact_over_half_ratios():
 def test_openusd_plays_the_exact_scales(tmp_path, method):
     skin = skinning(method)
     scene = Scene(f"scaled_{method}", timeline=Timeline(FRAMES, 24.0))
-    mesh = tube()
+    mesh = tube(rings=11, segments=12, radius=0.15, length=1.9)
     scene.add(mesh, skinning=skin, name="tube")
     path = tmp_path / f"scaled_{method}.usdc"
     result = bake_scene(scene, path, device="cpu", format="both")
     assert result.format == "both" and not result.notes
     size = mesh.diagonal
-    theirs = usd_points(path, f"/scaled_{method}/tube")
+    theirs = usd_skinned_points(path, f"/scaled_{method}/tube")
     ours = baked_points(path, f"/scaled_{method}/tube/baked").astype(np.float64)
     exact = [s for *_, s in JOINTS]
     rounded = [np.float16(s).astype(np.float64) for s in exact]
@@ -215,7 +184,7 @@ def test_a_gltf_with_3ds_max_scales_plays_its_own_skinning_in_usd(tmp_path):
         local[1, 3] = 0 if k == 0 else 0.45
         rest = rest @ local
         inverse_bind.append(np.linalg.inv(rest))
-    mesh = tube(rings=9, segments=8, length=1.6)
+    mesh = tube(rings=9, segments=8, radius=0.15, length=1.6)
     heights = mesh.points[:, 1] / 1.6 * 3.0  # a bone per 0.53: blend neighbouring joints
     lo = np.clip(np.floor(heights).astype(int), 0, 2)
     u = np.clip(heights - lo, 0.0, 1.0)
@@ -244,7 +213,7 @@ def test_a_gltf_with_3ds_max_scales_plays_its_own_skinning_in_usd(tmp_path):
     bake_scene(scene, out, device="cpu", format="skel")
     stage = Usd.Stage.Open(str(out))
     root = [p for p in stage.Traverse() if p.IsA(UsdSkel.Root)][0].GetPath()
-    theirs = usd_points(out, str(root))
+    theirs = usd_skinned_points(out, str(root))
     size = mesh.diagonal
     for frame, t in enumerate(times):
         expected = next(iter(reference_skinned_points(path, t).values()))

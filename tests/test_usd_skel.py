@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from pxr import Usd, UsdGeom, UsdSkel
 from scipy.spatial.transform import Rotation
+from usd_checks import tube, usd_skinned_points
 
-from warpskin import Mesh
 from warpskin.animation import JointTrack, SkeletonAnimation, axis_angle_rotation
 from warpskin.deform.rigid import Rotate
 from warpskin.deform.skin import Skinning
@@ -43,21 +43,6 @@ def expected_joint_positions(t: float) -> dict[str, np.ndarray]:
     return {name: m[:3, 3] for name, m in world.items()}
 
 
-def tube(rings: int = 13, segments: int = 16, radius: float = 0.2, length: float = 2.0) -> Mesh:
-    """An open tube along +y from y = 0 to ``length``, counter-clockwise seen from outside."""
-    angles = 2 * np.pi * np.arange(segments) / segments
-    heights = np.linspace(0.0, length, rings)
-    points = np.array([[radius * np.cos(a), h, -radius * np.sin(a)]
-                       for h in heights for a in angles])
-    faces = []
-    for r in range(rings - 1):
-        for s in range(segments):
-            a, b = r * segments + s, r * segments + (s + 1) % segments
-            c, d = a + segments, b + segments
-            faces += [[a, b, d], [a, d, c]]
-    return Mesh(points, np.array(faces), name="tube")
-
-
 def branching_skeleton() -> Skeleton:
     """root → spine → (neck → head, arm): 3 levels and a branch, given child-first."""
     names = ["head", "arm", "neck", "spine", "root"]
@@ -90,27 +75,6 @@ def skinned_scene(method: str, *, placement: np.ndarray | None = None, after=(),
     return scene
 
 
-def usd_skinned_points(path, frames: int) -> np.ndarray:
-    """``(frames, V, 3)`` points USD computes from the rig (UsdSkel's own skinning)."""
-    stage = Usd.Stage.Open(str(path))
-    cache = UsdSkel.Cache()
-    root = UsdSkel.Root(stage.GetPrimAtPath(f"{stage.GetDefaultPrim().GetPath()}/tube"))
-    cache.Populate(root, Usd.PrimDefaultPredicate)
-    mesh = stage.GetPrimAtPath(root.GetPath().AppendChild("mesh"))
-    query = cache.GetSkinningQuery(mesh)
-    skeleton_prim = stage.GetPrimAtPath(root.GetPath().AppendChild("skeleton"))
-    skel_query = cache.GetSkelQuery(UsdSkel.Skeleton(skeleton_prim))
-    rest = UsdGeom.Mesh(mesh).GetPointsAttr().Get()
-    out = []
-    for frame in range(frames):
-        transforms = skel_query.ComputeSkinningTransforms(frame)
-        points = UsdGeom.Mesh(mesh).GetPointsAttr().Get()
-        assert query.ComputeSkinnedPoints(transforms, points, frame)
-        out.append(np.asarray(points, dtype=np.float64))
-    assert len(rest) == len(out[0])
-    return np.stack(out)
-
-
 @pytest.mark.parametrize("scaled", [False, True], ids=["rigid", "scaled"])
 @pytest.mark.parametrize("method", ["lbs", "dqs"])
 def test_usd_skinning_reproduces_baked_points(tmp_path, method, scaled):
@@ -121,7 +85,7 @@ def test_usd_skinning_reproduces_baked_points(tmp_path, method, scaled):
     assert result.format == "both" and not result.notes
     assert [i for i in validate_file(path) if i.severity == "error"] == []
     ours = baked_points(path, f"/skel_{method}/tube/baked").astype(np.float64)
-    theirs = usd_skinned_points(path, FRAMES)
+    theirs = usd_skinned_points(path, f"/skel_{method}/tube", FRAMES)
     size = scene.objects[0].mesh.diagonal
     assert np.abs(ours[-1] - ours[0]).max() > 0.1 * size  # the pose really changes
     for frame in range(FRAMES):
