@@ -20,7 +20,8 @@ from __future__ import annotations
 
 import os
 import time as _time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -381,14 +382,26 @@ def bake_scene(
         device=str(model.device),
         setup_seconds=_time.perf_counter() - start,
     )
-    try:
+    with _writing(path, result, start):
         _bake_into(scene, path, fmt, model, state, evaluator, result, progress, format is not None,
                    frames)
+    return result
+
+
+@contextmanager
+def _writing(path: Path, result: BakeResult, start: float) -> Iterator[None]:
+    """Wrap the writing of ``result``'s file (a bake's last step).
+
+    An ``OSError`` becomes a one-line ``OutputError`` naming ``path``; on success the file's
+    size and the wall time since ``start`` (``time.perf_counter()`` seconds) go into
+    ``result.file_size`` and ``result.total_seconds``.
+    """
+    try:
+        yield
     except OSError as exc:
         raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
     result.file_size = path.stat().st_size
     result.total_seconds = _time.perf_counter() - start
-    return result
 
 
 def _frame_range(scene: Scene, frame_range: tuple[int, int] | None) -> range:
@@ -438,21 +451,26 @@ def _bake_into(scene, path, fmt, model, state, evaluator, result, progress, expl
             result.write_seconds += t2 - t1
             if progress is not None:
                 progress(frame_time.frame - frames.start + 1, len(frames))
-        t3 = _time.perf_counter()
-        _save(stage, path)
-        result.save_seconds = _time.perf_counter() - t3
+        _save(stage, path, result)
         del stage
 
 
-def _save(stage, path: Path) -> None:
+def _save(stage, path: Path, result: BakeResult) -> None:
+    """Save ``stage``'s root layer (``path`` names it in errors), timed in ``result.save_seconds``.
+
+    Raises:
+        OutputError: If USD cannot write the file.
+    """
     from pxr import Tf
 
+    t0 = _time.perf_counter()
     try:
         saved = stage.GetRootLayer().Save()
     except Tf.ErrorException as exc:
         raise OutputError(f"{path}: USD could not write the file: {exc}") from None
     if not saved:
         raise OutputError(f"{path}: USD could not write the file")
+    result.save_seconds = _time.perf_counter() - t0
 
 
 def baked_points(path: str | os.PathLike, prim_path: str) -> np.ndarray:

@@ -40,8 +40,8 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 
 from ..atomic import atomic_write_path
 from ..crowd import Crowd, CrowdModel
-from ..errors import OutputError, SceneError
-from .bake import BakeResult
+from ..errors import SceneError
+from .bake import BakeResult, _save, _writing
 from .skel import SKINNING_METHOD_TOKENS
 from .stage import (
     check_usd_path,
@@ -230,33 +230,24 @@ def bake_crowd(
                         setup_seconds=_time.perf_counter() - start)
     result.notes.append(f"{len(crowd.instances)} instances of {len(crowd.rigs)} rig(s), "
                         f"{model.joint_count} joints")
-    try:
-        with atomic_write_path(path) as tmp:
-            stage, root = create_stage(tmp, default_prim=crowd.name, fps=timeline.fps, start=0,
-                                       end=timeline.frame_count - 1, up_axis=crowd.up_axis,
-                                       meters_per_unit=crowd.meters_per_unit)
-            if crowd.description:
-                root.SetDocumentation(crowd.description)
-            writer = _CrowdWriter(stage, root.GetPath(), model, fmt)
-            staging: dict = {}
-            for frame_time in timeline:
-                t0 = _time.perf_counter()
-                model.step(frame_time)
-                wp.synchronize_device(model.device)
-                t1 = _time.perf_counter()
-                writer.write_frame(frame_time.frame, staging)
-                result.evaluate_seconds += t1 - t0
-                result.write_seconds += _time.perf_counter() - t1
-                if progress is not None:
-                    progress(frame_time.frame + 1, timeline.frame_count)
-            t2 = _time.perf_counter()
-            from .bake import _save
-
-            _save(stage, path)
-            result.save_seconds = _time.perf_counter() - t2
-            del stage
-    except OSError as exc:
-        raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
-    result.file_size = path.stat().st_size
-    result.total_seconds = _time.perf_counter() - start
+    with _writing(path, result, start), atomic_write_path(path) as tmp:
+        stage, root = create_stage(tmp, default_prim=crowd.name, fps=timeline.fps, start=0,
+                                   end=timeline.frame_count - 1, up_axis=crowd.up_axis,
+                                   meters_per_unit=crowd.meters_per_unit)
+        if crowd.description:
+            root.SetDocumentation(crowd.description)
+        writer = _CrowdWriter(stage, root.GetPath(), model, fmt)
+        staging: dict = {}
+        for frame_time in timeline:
+            t0 = _time.perf_counter()
+            model.step(frame_time)
+            wp.synchronize_device(model.device)
+            t1 = _time.perf_counter()
+            writer.write_frame(frame_time.frame, staging)
+            result.evaluate_seconds += t1 - t0
+            result.write_seconds += _time.perf_counter() - t1
+            if progress is not None:
+                progress(frame_time.frame + 1, timeline.frame_count)
+        _save(stage, path, result)
+        del stage
     return result

@@ -28,11 +28,10 @@ from pxr import Sdf, Usd, UsdGeom, UsdSkel, Vt
 
 from ..atomic import atomic_write_path
 from ..character import Character, CharacterError
-from ..errors import OutputError
 from ..scene import prim_name
 from ..timeline import Timeline
 from ..transforms import quat_sign_continuous
-from .bake import BakeResult, _save
+from .bake import BakeResult, _save, _writing
 from .helpers import BoneCurvesWriter, bone_curve_points
 from .skel import folded_skeleton, scale_folds
 from .stage import check_usd_path, create_stage, gf_matrix_array, vec3f_array
@@ -120,23 +119,16 @@ def write_skeleton_animation(
                         evaluated=False, setup_seconds=_time.perf_counter() - start)
     if not character.meshes:
         result.notes.append(f"{character.name}: no mesh; skeleton and animation only")
-    try:
-        with atomic_write_path(path) as tmp:
-            name = prim_name(character.name)
-            stage, root = create_stage(tmp, default_prim=name, fps=fps, start=0, end=frames - 1,
-                                       up_axis=character.up_axis, meters_per_unit=units)
-            root.SetDocumentation(f"{character.name}: clip {chosen.name!r} from "
-                                  f"{character.source or character.name}")
-            _write(stage, root.GetPath().AppendChild("rig"), character, animation, timeline,
-                   bones, result)
-            t0 = _time.perf_counter()
-            _save(stage, path)
-            result.save_seconds = _time.perf_counter() - t0
-            del stage
-    except OSError as exc:
-        raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
-    result.file_size = path.stat().st_size
-    result.total_seconds = _time.perf_counter() - start
+    with _writing(path, result, start), atomic_write_path(path) as tmp:
+        name = prim_name(character.name)
+        stage, root = create_stage(tmp, default_prim=name, fps=fps, start=0, end=frames - 1,
+                                   up_axis=character.up_axis, meters_per_unit=units)
+        root.SetDocumentation(f"{character.name}: clip {chosen.name!r} from "
+                              f"{character.source or character.name}")
+        _write(stage, root.GetPath().AppendChild("rig"), character, animation, timeline,
+               bones, result)
+        _save(stage, path, result)
+        del stage
     return result
 
 
