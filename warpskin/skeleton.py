@@ -23,7 +23,7 @@ walking up its parent chain) or on the host in float64 (:meth:`Skeleton.world_tr
 from __future__ import annotations
 
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -157,8 +157,18 @@ def _parent_index(parents: Sequence[Any], names: Sequence[str]) -> np.ndarray:
     return out
 
 
-def _parent_first_order(parents: np.ndarray, names: Sequence[str]) -> np.ndarray:
-    """Input indices in a parent-before-child order; keeps a valid input order unchanged."""
+def parent_first_order(parents: np.ndarray,
+                       cycle_error: Callable[[list[int]], Exception]) -> list[int]:
+    """Indices in a parent-before-child order; keeps a valid input order unchanged.
+
+    Args:
+        parents: ``(N,)`` parent index of each element, negative for a root.
+        cycle_error: Called with the first cycle found (its indices in chain order, starting
+            at the element reached twice); the exception it returns is raised.
+
+    Returns:
+        The ``N`` indices, each after its parent.
+    """
     count = len(parents)
     state = np.zeros(count, dtype=np.int8)  # 0 new, 1 on the current chain, 2 placed
     order: list[int] = []
@@ -170,13 +180,21 @@ def _parent_first_order(parents: np.ndarray, names: Sequence[str]) -> np.ndarray
             chain.append(j)
             j = int(parents[j])
         if j >= 0 and state[j] == 1:
-            cycle = chain[chain.index(j) :]
-            path = " -> ".join(names[c] for c in cycle) + f" -> {names[j]}"
-            raise SkeletonError(f"joint hierarchy has a cycle: {path}")
+            raise cycle_error(chain[chain.index(j) :])
         for c in reversed(chain):
             state[c] = 2
             order.append(c)
-    return np.asarray(order, dtype=np.int64)
+    return order
+
+
+def _parent_first_order(parents: np.ndarray, names: Sequence[str]) -> np.ndarray:
+    """Input indices in a parent-before-child order; a cycle is a ``SkeletonError``."""
+
+    def cycle_error(cycle: list[int]) -> SkeletonError:
+        path = " -> ".join(names[c] for c in cycle) + f" -> {names[cycle[0]]}"
+        return SkeletonError(f"joint hierarchy has a cycle: {path}")
+
+    return np.asarray(parent_first_order(parents, cycle_error), dtype=np.int64)
 
 
 class Skeleton:

@@ -50,7 +50,7 @@ from ..animation import JointTrack, SkeletonAnimation
 from ..character import Character, CharacterError, CharacterWarning, Clip, NoRigError, SkinBinding
 from ..errors import WarpskinError
 from ..mesh import Mesh
-from ..skeleton import Skeleton
+from ..skeleton import Skeleton, parent_first_order
 from ..weights import MAX_INFLUENCES, SkinWeights
 from ._gltf_accessors import AccessorReader
 
@@ -229,20 +229,9 @@ class _Importer:
         self.local = np.empty((count, 4, 4))
         for i, node in enumerate(self.nodes):
             self.local[i] = self._node_matrix(i, node)
-        order: list[int] = []  # parents before children, cycles reported
-        state = np.zeros(count, dtype=np.int8)
-        for start in range(count):
-            chain = []
-            j = start
-            while j >= 0 and state[j] == 0:
-                state[j] = 1
-                chain.append(j)
-                j = int(parent[j])
-            if j >= 0 and state[j] == 1:
-                raise self.error(f"node hierarchy has a cycle through node {j}")
-            for c in reversed(chain):
-                state[c] = 2
-                order.append(c)
+        order = parent_first_order(  # parents before children, cycles reported
+            parent, lambda cycle: self.error(f"node hierarchy has a cycle through node {cycle[0]}")
+        )
         self.world = np.empty_like(self.local)
         for i in order:
             p = parent[i]
