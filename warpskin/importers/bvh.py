@@ -38,6 +38,7 @@ from ..character import Character, CharacterError, Clip
 from ..errors import WarpskinError
 from ..params import Keyframes
 from ..skeleton import Skeleton
+from ._names import unique_names
 
 __all__ = ["load_bvh", "sanitize_names"]
 
@@ -62,18 +63,11 @@ def sanitize_names(names: list[str]) -> list[str]:
 
     A name starting with a digit (or empty) is prefixed with ``_``.
     """
-    out: list[str] = []
-    taken: set[str] = set()
+    bases = []
     for name in names:
         base = re.sub(r"[^A-Za-z0-9_]", "_", name)
-        if not base or base[0].isdigit():
-            base = "_" + base
-        candidate, k = base, 2
-        while candidate in taken:
-            candidate, k = f"{base}_{k}", k + 1
-        taken.add(candidate)
-        out.append(candidate)
-    return out
+        bases.append("_" + base if not base or base[0].isdigit() else base)
+    return unique_names(bases)
 
 
 class _Lines:

@@ -53,6 +53,7 @@ from ..mesh import Mesh
 from ..skeleton import Skeleton, parent_first_order
 from ..weights import MAX_INFLUENCES, SkinWeights
 from ._gltf_accessors import AccessorReader
+from ._names import unique_names
 
 __all__ = ["load_gltf", "read_gltf_document", "sample_channel"]
 
@@ -168,18 +169,6 @@ def _split_glb(path: Path, data: bytes) -> tuple[str, bytes | None]:
 def _identifier(text: str | None, fallback: str) -> str:
     name = re.sub(r"[^A-Za-z0-9_]", "_", text or "") or fallback
     return "_" + name if name[0].isdigit() else name
-
-
-def _unique(names: list[str]) -> list[str]:
-    seen: set[str] = set()
-    out = []
-    for name in names:
-        candidate, k = name, 2
-        while candidate in seen:
-            candidate, k = f"{name}_{k}", k + 1
-        seen.add(candidate)
-        out.append(candidate)
-    return out
 
 
 def _column_major(values: Any) -> np.ndarray:
@@ -348,7 +337,7 @@ class _Importer:
             while p >= 0 and p not in members:
                 p = int(self.parent[p])
             parents.append(p)
-        names = _unique([_identifier(self.names[i], f"node{i}") for i in nodes])
+        names = unique_names([_identifier(self.names[i], f"node{i}") for i in nodes])
         self.source_names = {
             n: (self.names[i] if self.names[i] is not None else f"node {i}")
             for n, i in zip(names, nodes, strict=True)
@@ -521,7 +510,7 @@ class _Importer:
                     weights = SkinWeights.rigid(np.full(geometry.vertex_count, joint))
                 out.append(SkinBinding(name, geometry, weights))
                 names.append(_identifier(name, "mesh"))
-        for binding, name in zip(out, _unique(names), strict=True):
+        for binding, name in zip(out, unique_names(names), strict=True):
             binding.name = name
             binding.mesh.name = name
         return out
@@ -540,7 +529,7 @@ class _Importer:
         for a, anim in enumerate(self.doc.animations or []):
             out.append(self.clip(a, anim))
             names.append(anim.name or f"animation{a}")
-        for clip, name in zip(out, _unique(names), strict=True):
+        for clip, name in zip(out, unique_names(names), strict=True):
             clip.name = name
         return out
 
