@@ -114,25 +114,28 @@ def test_smooth_mesh_blames_the_result(sphere):
     assert "non-finite" in str(info.value) and "input" not in str(info.value)
 
 
-def test_cli_smooth_diverging_blames_the_result(tmp_path, capsys):
+def smooth_icosphere(tmp_path, iterations: int):
+    """``warpskin smooth`` of an icosphere (input.off → out.off) at λ = 1.9: (exit code, out)."""
     ico = trimesh.creation.icosphere(1)
     source = tmp_path / "input.off"
     save_mesh(Mesh(ico.vertices, ico.faces), source)
     out = tmp_path / "out.off"
-    assert main(["smooth", str(source), str(out), "--lambda", "1.9", "--iterations",
-                 "400"]) == 2
+    code = main(["smooth", str(source), str(out), "--lambda", "1.9", "--iterations",
+                 str(iterations)])
+    return code, out
+
+
+def test_cli_smooth_diverging_blames_the_result(tmp_path, capsys):
+    code, out = smooth_icosphere(tmp_path, 400)
+    assert code == 2
     err = capsys.readouterr().err
     assert "smoothing diverged" in err and "input.off: vertex" not in err
     assert not out.exists()
 
 
 def test_cli_smooth_grown_result_reports_no_volume(tmp_path, capsys):
-    ico = trimesh.creation.icosphere(1)
-    source = tmp_path / "input.off"
-    save_mesh(Mesh(ico.vertices, ico.faces), source)
-    out = tmp_path / "out.off"
-    assert main(["smooth", str(source), str(out), "--lambda", "1.9", "--iterations",
-                 "40"]) == 0
+    code, out = smooth_icosphere(tmp_path, 40)
+    assert code == 0
     captured = capsys.readouterr()
     smoothed = load_mesh(out)
     assert np.isfinite(smoothed.points).all() and smoothed.diagonal > 100  # it did grow
