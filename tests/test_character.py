@@ -84,10 +84,11 @@ def test_usdskel_reproduces_the_shared_human(tmp_path):
     bake_scene(scene, path, device="cpu", format="both")
     frames = scene.timeline.frame_count
     assert frames == 34
-    for name in ("Torso", "Head", "Legs"):
-        ours = baked_points(path, f"/{scene.name}/{name}/baked")
-        theirs = usd_skinned_points(path, f"/{scene.name}/{name}", frames)
+    for name in ("Torso", "Head", "Legs"):  # one SkelRoot, Skeleton and SkelAnimation
+        ours = baked_points(path, f"/{scene.name}/rig/baked/{name}")
+        theirs = usd_skinned_points(path, f"/{scene.name}/rig", frames, mesh=name)
         np.testing.assert_allclose(ours, theirs, atol=1e-5 * 2.0, err_msg=name)
+        assert np.abs(theirs[-1] - theirs[0]).max() > 0.01, name  # the mesh really moves
 
 
 def test_scene_defaults_and_requests(tmp_path):

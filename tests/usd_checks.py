@@ -39,7 +39,8 @@ def tube(*, rings: int = 13, segments: int = 16, radius: float = 0.2,
     return Mesh(points, np.array(faces), name="tube")
 
 
-def usd_skinned_points(path, root_path: str, frames: int | None = None) -> np.ndarray:
+def usd_skinned_points(path, root_path: str, frames: int | None = None, *,
+                       mesh: str = "mesh") -> np.ndarray:
     """``(frames, V, 3)`` points OpenUSD's own skinning computes from a written rig.
 
     Args:
@@ -47,6 +48,8 @@ def usd_skinned_points(path, root_path: str, frames: int | None = None) -> np.nd
         root_path: Prim path of the ``SkelRoot``; its children ``mesh`` and ``skeleton`` are
             the skinned mesh and its skeleton (the layout warpskin writes).
         frames: Time codes ``0 .. frames − 1``; None: ``0`` to the stage's end time code.
+        mesh: Name of the skinned mesh under the root (a shared rig's meshes are named after
+            their objects: ``Torso``, ``Head`` ...).
 
     Returns:
         The skinned points of each frame, float64.
@@ -55,15 +58,15 @@ def usd_skinned_points(path, root_path: str, frames: int | None = None) -> np.nd
     cache = UsdSkel.Cache()
     root = UsdSkel.Root(stage.GetPrimAtPath(root_path))
     cache.Populate(root, Usd.PrimDefaultPredicate)
-    mesh = stage.GetPrimAtPath(f"{root_path}/mesh")
-    query = cache.GetSkinningQuery(mesh)
+    prim = stage.GetPrimAtPath(f"{root_path}/{mesh}")
+    query = cache.GetSkinningQuery(prim)
     skel_query = cache.GetSkelQuery(UsdSkel.Skeleton(stage.GetPrimAtPath(f"{root_path}/skeleton")))
     if frames is None:
         frames = int(stage.GetEndTimeCode()) + 1
     out = []
     for frame in range(frames):
         transforms = skel_query.ComputeSkinningTransforms(frame)
-        points = UsdGeom.Mesh(mesh).GetPointsAttr().Get()
+        points = UsdGeom.Mesh(prim).GetPointsAttr().Get()
         assert query.ComputeSkinnedPoints(transforms, points, frame)
         out.append(np.asarray(points, dtype=np.float64))
     return np.stack(out)

@@ -14,6 +14,25 @@ Layout of a baked file (``/<scene>`` is the default prim)::
             /animation          SkelAnimation (rig): translations, rotations, scales per frame
             /baked              Mesh, invisible (format "both"): warpskin's own points per frame
             /helpers            Xform, purpose guide: influence spheres, bones as curves
+
+Several rig objects skinned by the same ``Skeleton`` with the same animation and placement
+(the meshes of one character: :meth:`warpskin.character.Character.scene`) share one rig::
+
+    /<scene>
+        /rig                    SkelRoot ("rig_2" … if an object is called "rig"); placement
+            /skeleton           the one Skeleton
+            /animation          the one SkelAnimation
+            /<object>           Mesh + SkelBindingAPI, one per object (its own influences,
+                                geomBindTransform, skel:skinningMethod); a name clashing with
+                                the other children gets "_2"
+            /baked              Xform (format "both")
+                /<object>       Mesh, invisible: warpskin's own points per frame
+            /helpers            Xform, purpose guide
+                /bones          the skeleton's bones, drawn once
+                /<object>       that object's influence spheres
+
+Bones are drawn once per skeleton, animation and placement in point caches too: by the first
+point-cache object skinned by it, unless a rig already draws them.
 """
 
 from __future__ import annotations
@@ -27,6 +46,7 @@ from pathlib import Path
 
 import numpy as np
 import warp as wp
+from pxr import Sdf
 
 from ..atomic import atomic_write_path
 from ..errors import OutputError, SceneError
@@ -113,11 +133,13 @@ def estimate_frame_bytes(scene: Scene, fmt: str, suffix: str) -> int:
     """
     kind = "usda" if suffix.lower() == ".usda" else "usdc"
     total = 0
+    animated: set[tuple] = set()  # one SkelAnimation per shared rig
     for obj in scene.objects:
         rig = fmt in ("skel", "both") and obj.skinning is not None and obj.skin_only
         if not rig or fmt == "both":
             total += POINT_FRAME_BYTES[kind] * obj.mesh.vertex_count
-        if rig:
+        if rig and _rig_key(obj) not in animated:
+            animated.add(_rig_key(obj))
             skeleton = getattr(obj.skinning, "skeleton", None)
             total += JOINT_FRAME_BYTES[kind] * int(getattr(skeleton, "joint_count", 0) or 0)
     return max(total, 1)
@@ -205,33 +227,120 @@ def far_origin(mesh) -> np.ndarray | None:
     return centre if np.abs(centre).max() > FAR_FROM_ORIGIN * mesh.diagonal else None
 
 
-class _ObjectWriter:
-    """Everything written for one scene object."""
+def _rig_key(obj: SceneObject) -> tuple:
+    """What objects written under one ``SkelRoot`` share: skeleton, animation, placement."""
+    skinning = obj.skinning
+    return (id(getattr(skinning, "skeleton", None)), id(getattr(skinning, "animation", None)),
+            np.asarray(obj.transform, dtype=np.float64).tobytes())
 
-    def __init__(self, stage, root_path, obj: SceneObject, fmt: str, notes: list[str],
-                 explicit: bool = True):
-        self.object = obj
+
+def _wants_rig(obj: SceneObject, fmt: str, notes: list[str], explicit: bool) -> bool:
+    """Whether ``obj`` is written as (part of) a UsdSkel rig in ``fmt``; notes say why not."""
+    rig = fmt in ("skel", "both") and obj.skinning is not None
+    if rig and not obj.skin_only:
+        names = ", ".join(d.name for d in obj.deformers)
+        notes.append(
+            f"{obj.name}: deformers after the skinning ({names}); the UsdSkel rig alone does "
+            "not reproduce them, so its point cache is written instead"
+        )
+        rig = False
+    if fmt == "skel" and obj.skinning is None and explicit:
+        notes.append(f"{obj.name}: no skeleton; written as a point cache")
+    return rig
+
+
+#: Children of a shared rig's ``SkelRoot`` that a mesh prim must not be named.
+_RIG_CHILDREN = ("skeleton", "animation", "baked", "helpers")
+
+
+def _unique(name: str, taken: set[str]) -> str:
+    """``name``, or ``name_2``, ``name_3`` … : the first not in ``taken`` (then added to it)."""
+    candidate, k = name, 2
+    while candidate in taken:
+        candidate, k = f"{name}_{k}", k + 1
+    taken.add(candidate)
+    return candidate
+
+
+def _make_writers(stage, root_path, objects: list[SceneObject], fmt: str, notes: list[str],
+                  explicit: bool) -> tuple[list[_ObjectWriter], list]:
+    """``(one writer per object, the rig writers)`` of a bake (layout: module docstring).
+
+    Rig objects skinned by the same skeleton with the same animation and placement go under
+    one ``SkelRoot`` (``rig``, or ``rig_2`` … when an object has that name) with one Skeleton
+    and one SkelAnimation; a rig object alone keeps its own ``SkelRoot`` named after it.
+    """
+    from pxr import UsdGeom
+
+    from .skel import SkelRigWriter
+
+    rigged = [_wants_rig(obj, fmt, notes, explicit) for obj in objects]
+    groups: dict[tuple, list[int]] = {}
+    for k, obj in enumerate(objects):
+        if rigged[k]:
+            groups.setdefault(_rig_key(obj), []).append(k)
+    shared = {k: members for members in groups.values() if len(members) > 1 for k in members}
+    taken = {obj.name for k, obj in enumerate(objects) if k not in shared}
+    drawn: set[tuple] = set(groups)  # skeletons whose bones a rig draws
+    rigs: list = []
+    writers: list[_ObjectWriter] = []
+    placed: dict[int, tuple[Sdf.Path, str]] = {}  # object → (its shared rig, its mesh's name)
+    for k, obj in enumerate(objects):
+        if k in shared and k not in placed:  # the first object of a shared rig: write the rig
+            members = shared[k]
+            path = root_path.AppendChild(_unique("rig", taken))
+            names_taken = set(_RIG_CHILDREN)
+            names = [_unique(objects[m].name, names_taken) for m in members]
+            rigs.append(SkelRigWriter(stage, path, [objects[m] for m in members],
+                                      mesh_names=names))
+            if fmt == "both":
+                UsdGeom.Xform.Define(stage, path.AppendChild("baked"))
+            placed.update({m: (path, name) for m, name in zip(members, names, strict=True)})
+        if k in placed:
+            path, name = placed[k]
+            writers.append(_ObjectWriter(stage, obj, fmt, rig=True,
+                                         baked_path=path.AppendChild("baked").AppendChild(name),
+                                         helpers_path=path.AppendChild("helpers")
+                                         .AppendChild(name)))
+            continue
         path = root_path.AppendChild(obj.name)
-        rig = fmt in ("skel", "both") and obj.skinning is not None
-        if rig and not obj.skin_only:
-            names = ", ".join(d.name for d in obj.deformers)
-            notes.append(
-                f"{obj.name}: deformers after the skinning ({names}); the UsdSkel rig alone does "
-                "not reproduce them, so its point cache is written instead"
-            )
-            rig = False
-        if fmt == "skel" and obj.skinning is None and explicit:
-            notes.append(f"{obj.name}: no skeleton; written as a point cache")
-        self.rig = None
+        if rigged[k]:
+            rigs.append(SkelRigWriter(stage, path, obj))
+        bones = False
+        if not rigged[k] and obj.skinning is not None and _rig_key(obj) not in drawn:
+            drawn.add(_rig_key(obj))  # bones once per skeleton, animation and placement
+            bones = True
+        writers.append(_ObjectWriter(stage, obj, fmt, rig=rigged[k], path=path,
+                                     baked_path=path.AppendChild("baked"),
+                                     helpers_path=path.AppendChild("helpers"), bones=bones))
+    return writers, rigs
+
+
+class _ObjectWriter:
+    """Everything written for one scene object but its rig (a :class:`SkelRigWriter`).
+
+    Args:
+        stage: The stage.
+        obj: The object.
+        fmt: The bake's format.
+        rig: True when the object is written as (part of) a rig: only its invisible baked
+            points (format ``"both"``) and helper spheres are written here.
+        path: The object's ``Xform`` (point cache: placement, ``mesh`` below it).
+        baked_path: Where the invisible baked mesh of a rig object goes.
+        helpers_path: Where the object's helper spheres go.
+        bones: Draw the skeleton's bones (a point-cache object whose skeleton no rig draws).
+    """
+
+    def __init__(self, stage, obj: SceneObject, fmt: str, *, rig: bool,
+                 path: Sdf.Path | None = None, baked_path: Sdf.Path, helpers_path: Sdf.Path,
+                 bones: bool = False):
+        self.object = obj
         self.cache = None
         self.baked = None
         if rig:
-            from .skel import SkelRigWriter
-
-            self.rig = SkelRigWriter(stage, path, obj)
             if fmt == "both":
-                self.baked = PointCacheWriter(stage, path.AppendChild("baked"), obj.mesh,
-                                              invisible=True, origin=far_origin(obj.mesh))
+                self.baked = PointCacheWriter(stage, baked_path, obj.mesh, invisible=True,
+                                              origin=far_origin(obj.mesh))
         else:
             from pxr import UsdGeom
 
@@ -240,7 +349,8 @@ class _ObjectWriter:
             self.cache = PointCacheWriter(stage, path.AppendChild("mesh"), obj.mesh,
                                           display_color=obj.display_color,
                                           origin=far_origin(obj.mesh))
-        self.helpers_path = path.AppendChild("helpers")
+        self.helpers_path = helpers_path
+        self.draw_bones = bones
         self.spheres: SphereHelperWriter | None = None
         self.bones: BoneCurvesWriter | None = None
         self.stage = stage
@@ -276,9 +386,13 @@ class _ObjectWriter:
     def _helpers_root(self):
         from pxr import UsdGeom
 
-        prim = self.stage.GetPrimAtPath(self.helpers_path)
-        if not prim:
-            xform = UsdGeom.Xform.Define(self.stage, self.helpers_path)
+        missing = []
+        path = self.helpers_path
+        while not self.stage.GetPrimAtPath(path):  # a shared rig's helpers/<mesh>, maybe
+            missing.append(path)                   # before helpers itself
+            path = path.GetParentPath()
+        for path in reversed(missing):
+            xform = UsdGeom.Xform.Define(self.stage, path)
             xform.CreatePurposeAttr(UsdGeom.Tokens.guide)
         return self.helpers_path
 
@@ -292,16 +406,13 @@ class _ObjectWriter:
             for writer in (self.cache, self.baked):
                 if writer is not None:
                     writer.write_frame(frame, points, normals)
-        if self.rig is not None:
-            self.rig.write_frame(frame, time)
         helpers = model_object.helpers(time)
         if helpers:
             if self.spheres is None:
                 self.spheres = SphereHelperWriter(self.stage, self._helpers_root())
             self.spheres.write_frame(frame, helpers)
-        skinning = self.object.skinning
-        if skinning is not None and self.rig is None:
-            self._write_bones(frame, skinning, time, evaluated)
+        if self.draw_bones:
+            self._write_bones(frame, self.object.skinning, time, evaluated)
 
     def _write_bones(self, frame: int, skinning, time, evaluated: bool) -> None:
         from .skel import rig_parts
@@ -358,12 +469,10 @@ def bake_scene(
     from ..crowd import Crowd
 
     if isinstance(scene, Crowd):  # shared rigs and one launch per stage: warpskin.usd.crowd
-        if frame_range is not None:
-            raise SceneError(f"crowd {scene.name!r}: frame ranges are not supported for crowds")
         from .crowd import bake_crowd
 
         return bake_crowd(scene, path, device=device, format=format, progress=progress,
-                          model=model)
+                          model=model, frame_range=frame_range)
     start = _time.perf_counter()
     path = check_usd_path(path)
     fmt = choose_format(scene, format)
@@ -433,8 +542,8 @@ def _bake_into(scene, path, fmt, model, state, evaluator, result, progress, expl
         )
         if scene.description:
             root.SetDocumentation(scene.description)
-        writers = [_ObjectWriter(stage, root.GetPath(), obj, fmt, result.notes, explicit)
-                   for obj in scene.objects]
+        writers, rigs = _make_writers(stage, root.GetPath(), list(scene.objects), fmt,
+                                      result.notes, explicit)
         # A rig alone needs no evaluated points: USD skins it at playback.
         evaluate = any(w.cache is not None or w.baked is not None for w in writers)
         result.evaluated = evaluate
@@ -446,6 +555,8 @@ def _bake_into(scene, path, fmt, model, state, evaluator, result, progress, expl
             t1 = _time.perf_counter()
             for writer, buffers, model_object in zip(writers, state.objects, model.objects):
                 writer.write_frame(frame_time.frame, buffers, model_object, frame_time, evaluate)
+            for rig in rigs:
+                rig.write_frame(frame_time.frame, frame_time)
             t2 = _time.perf_counter()
             result.evaluate_seconds += t1 - t0
             result.write_seconds += t2 - t1

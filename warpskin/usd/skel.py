@@ -30,6 +30,7 @@ warpskin's skinned points; ``tests/test_usd_skel.py`` checks it at every frame.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -119,25 +120,54 @@ def folded_skeleton(skeleton: Any, folds: np.ndarray) -> tuple[np.ndarray, np.nd
 
 
 class SkelRigWriter:
-    """Writes a skinned :class:`~warpskin.scene.SceneObject` as a UsdSkel rig.
+    """Writes skinned :class:`~warpskin.scene.SceneObject` s as one UsdSkel rig.
+
+    One object: its ``SkelRoot`` holds ``skeleton``, ``animation``, the bound ``mesh`` and
+    ``helpers/bones``. Several objects skinned by the same skeleton with the same animation
+    (the meshes of one character): one ``skeleton`` and one ``animation`` under the
+    ``SkelRoot``, and one bound mesh per object, named ``mesh_names`` (each with its own joint
+    influences, ``geomBindTransform`` and ``skel:skinningMethod``); the bones are drawn once.
 
     Args:
         stage: The stage.
-        path: Path of the object's ``SkelRoot``.
-        obj: The scene object; its ``skinning`` deformer provides skeleton, animation, weights
-            and method.
+        path: Path of the ``SkelRoot``.
+        objects: The scene object, or several; their ``skinning`` deformers provide skeleton,
+            animation, weights and method, and must share one skeleton and one animation
+            (the same objects) and one placement (``transform``, written on the root).
         bones: Also draw the bones as guide curves (time-sampled world joint positions).
+        mesh_names: Prim names of the meshes, one per object (default: ``["mesh"]`` for one
+            object, else the object names).
+
+    Raises:
+        SceneError: If the objects do not share one skeleton, animation and placement, or a
+            skinning method is unknown.
     """
 
-    def __init__(self, stage: Usd.Stage, path: Sdf.Path, obj: SceneObject, *, bones: bool = True):
-        skeleton, animation, weights, method = rig_parts(obj.skinning)
-        if method not in SKINNING_METHOD_TOKENS:
-            raise SceneError(f"{obj.name}: unknown skinning method {method!r}")
+    def __init__(self, stage: Usd.Stage, path: Sdf.Path,
+                 objects: SceneObject | Sequence[SceneObject], *, bones: bool = True,
+                 mesh_names: Sequence[str] | None = None):
+        objects = [objects] if isinstance(objects, SceneObject) else list(objects)
+        if not objects:
+            raise SceneError(f"{path}: a rig needs at least one skinned object")
+        if mesh_names is None:
+            mesh_names = ["mesh"] if len(objects) == 1 else [obj.name for obj in objects]
+        if len(mesh_names) != len(objects):
+            raise SceneError(f"{path}: {len(mesh_names)} mesh names for {len(objects)} objects")
+        first = objects[0]
+        skeleton, animation, _, _ = rig_parts(first.skinning)
+        for obj in objects[1:]:
+            other_skeleton, other_animation, _, _ = rig_parts(obj.skinning)
+            if other_skeleton is not skeleton or other_animation is not animation:
+                raise SceneError(f"{obj.name}: not skinned by the skeleton and animation of "
+                                 f"{first.name}; it needs a rig of its own")
+            if not np.array_equal(obj.transform, first.transform):
+                raise SceneError(f"{obj.name}: placed differently from {first.name}; UsdSkel "
+                                 "skins every mesh of a rig in its skeleton's space")
         self.skeleton = skeleton
         self.animation = animation
-        self.method = method
+        self.objects = objects
         root = UsdSkel.Root.Define(stage, path)
-        set_transform(root, obj.transform)
+        set_transform(root, first.transform)
         joints = Vt.TokenArray(list(skeleton.joint_paths))
 
         skel = UsdSkel.Skeleton.Define(stage, path.AppendChild("skeleton"))
@@ -163,24 +193,11 @@ class SkelRigWriter:
             [anim.GetPath()]
         )
 
-        mesh = obj.mesh
-        rest_normals = _rest_normals(mesh)
-        usd_mesh = define_mesh(stage, path.AppendChild("mesh"), mesh, normals=rest_normals,
-                               display_color=obj.display_color)
-        binding = UsdSkel.BindingAPI.Apply(usd_mesh.GetPrim())
-        binding.CreateSkeletonRel().SetTargets([skel.GetPath()])
-        k = weights.influence_count
-        indices = np.ascontiguousarray(weights.joint_indices, dtype=np.int32)
-        values = np.asarray(weights.joint_weights, dtype=np.float64)
-        sums = values.sum(axis=1, keepdims=True)
-        values = np.where(sums > 0, values / np.where(sums > 0, sums, 1.0), values)
-        binding.CreateJointIndicesPrimvar(False, k).Set(Vt.IntArray.FromNumpy(indices.ravel()))
-        binding.CreateJointWeightsPrimvar(False, k).Set(
-            Vt.FloatArray.FromNumpy(np.ascontiguousarray(values.astype(np.float32).ravel()))
-        )
-        binding.CreateGeomBindTransformAttr(Gf.Matrix4d(1.0))
-        binding.CreateSkinningMethodAttr(SKINNING_METHOD_TOKENS[method])
-        self.usd_mesh = usd_mesh
+        self.usd_meshes = [
+            _bind_mesh(stage, path.AppendChild(name), obj, skel.GetPath())
+            for obj, name in zip(objects, mesh_names, strict=True)
+        ]
+        self.usd_mesh = self.usd_meshes[0]
         self.skel = skel
         self.anim = anim
         self._previous_rotations: np.ndarray | None = None
@@ -189,10 +206,16 @@ class SkelRigWriter:
         self._parents = np.asarray(skeleton.parents)
         bone_count = int(np.count_nonzero(self._parents >= 0))
         if bones and bone_count:
+            if len(objects) == 1:
+                size = first.mesh.diagonal
+            else:  # the bounding box of all the meshes
+                lo = np.min([obj.mesh.bounds[0] for obj in objects], axis=0)
+                hi = np.max([obj.mesh.bounds[1] for obj in objects], axis=0)
+                size = float(np.linalg.norm(hi - lo))
             helpers = UsdGeom.Xform.Define(stage, path.AppendChild("helpers"))
             helpers.CreatePurposeAttr(UsdGeom.Tokens.guide)
             self.bones = BoneCurvesWriter(stage, helpers.GetPath().AppendChild("bones"), bone_count,
-                                          width=0.004 * mesh.diagonal)
+                                          width=0.004 * size)
 
     def write_frame(self, frame: float, time: FrameTime) -> None:
         """Time-sample every joint's local translation, rotation and scale at ``time``."""
@@ -213,6 +236,35 @@ class SkelRigWriter:
             local = self.animation.sample_local(time)
             world = self.skeleton.world_transforms(local)
             self.bones.write_frame(frame, bone_curve_points(world, self._parents))
+
+
+def _bind_mesh(stage: Usd.Stage, path: Sdf.Path, obj: SceneObject,
+               skeleton_path: Sdf.Path) -> UsdGeom.Mesh:
+    """``obj``'s rest mesh at ``path``, bound to the Skeleton at ``skeleton_path``.
+
+    Joint indices index the skeleton's own joint order (no ``skel:joints`` subset), weights
+    are normalized, ``geomBindTransform`` is the identity (the mesh is in skeleton space).
+    """
+    _, _, weights, method = rig_parts(obj.skinning)
+    if method not in SKINNING_METHOD_TOKENS:
+        raise SceneError(f"{obj.name}: unknown skinning method {method!r}")
+    mesh = obj.mesh
+    usd_mesh = define_mesh(stage, path, mesh, normals=_rest_normals(mesh),
+                           display_color=obj.display_color)
+    binding = UsdSkel.BindingAPI.Apply(usd_mesh.GetPrim())
+    binding.CreateSkeletonRel().SetTargets([skeleton_path])
+    k = weights.influence_count
+    indices = np.ascontiguousarray(weights.joint_indices, dtype=np.int32)
+    values = np.asarray(weights.joint_weights, dtype=np.float64)
+    sums = values.sum(axis=1, keepdims=True)
+    values = np.where(sums > 0, values / np.where(sums > 0, sums, 1.0), values)
+    binding.CreateJointIndicesPrimvar(False, k).Set(Vt.IntArray.FromNumpy(indices.ravel()))
+    binding.CreateJointWeightsPrimvar(False, k).Set(
+        Vt.FloatArray.FromNumpy(np.ascontiguousarray(values.astype(np.float32).ravel()))
+    )
+    binding.CreateGeomBindTransformAttr(Gf.Matrix4d(1.0))
+    binding.CreateSkinningMethodAttr(SKINNING_METHOD_TOKENS[method])
+    return usd_mesh
 
 
 def _rest_normals(mesh) -> np.ndarray | None:
