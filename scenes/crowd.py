@@ -53,7 +53,8 @@ def grid_transforms(rows: int, columns: int, spacing: float, base: np.ndarray,
 
 def build_scene(rows: int = 4, columns: int = 4, spacing: float | None = None,
                 frames: int = 48, fps: float = 24.0, rig: str = "pig",
-                loop_seconds: float = 2.0, human: str | None = None) -> Crowd:
+                loop_seconds: float = 2.0, human: str | None = None,
+                method: str = "lbs") -> Crowd:
     """``rows × columns`` instances, each with its own phase, heading and place.
 
     Args:
@@ -64,6 +65,7 @@ def build_scene(rows: int = 4, columns: int = 4, spacing: float | None = None,
             and its clip).
         loop_seconds: For pigs: seconds per trot cycle.
         human: Path of the human's glTF file (default :data:`HUMAN`).
+        method: ``"lbs"`` (linear blend) or ``"dqs"`` (dual quaternion) skinning.
     """
     if rows < 1 or columns < 1:
         raise SceneError(f"crowd: rows and columns must be >= 1, got {rows} x {columns}")
@@ -79,6 +81,7 @@ def build_scene(rows: int = 4, columns: int = 4, spacing: float | None = None,
     placements = grid_transforms(rows, columns, float(spacing), base)
     instances = [(crowd_rig.name, clip.name, clip.duration * ((k * PHASE_STEP) % 1.0), m, speed)
                  for k, m in enumerate(placements)]
-    return Crowd("crowd", [crowd_rig], instances, timeline=Timeline(frames, fps),
+    return Crowd("crowd", [crowd_rig], instances, timeline=Timeline(frames, fps), method=method,
                  description=f"{len(instances)} {rig}s in one launch per stage, each at its own "
-                 "phase, heading and place (shared rig, a SkelAnimation per instance).")
+                 f"phase, heading and place (shared rig, a SkelAnimation per instance; "
+                 f"{str(method).upper()}).")

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import SHARED_DATA, require_shared_data
-from pxr import Usd
+from pxr import Usd, UsdGeom, UsdSkel
 
 from warpskin.batch.engine import open_client, run_batch
 from warpskin.batch.jobs import load_jobs
@@ -326,23 +326,35 @@ chunk_frames = 3
     assert "drop it with --scheduler" in capsys.readouterr().err
 
 
-def test_a_crowd_job_is_baked_whole(client, tmp_path):
+def test_a_chunked_crowd_take_equals_a_single_process_bake(client, tmp_path):
+    """Crowds chunk like other takes (shared rigs in the topology layer, SkelAnimations and
+    point caches in the chunks); here with DQS rigs and a range at absolute time codes."""
     batch = write_batch(tmp_path, """
 [[job]]
 scene = "crowd"
 output = "crowd.usda"
-frames = 5
-chunk_frames = 2
+frames = 9
+range = [1, 8]
+chunk_frames = 3
+format = "both"
+method = "dqs"
 options = { rows = 1, columns = 2 }
 """)
     summary = run_batch(load_jobs(batch), client)
     assert summary.ok, summary.jobs[0].error
-    assert (summary.jobs[0].chunks, summary.jobs[0].baked) == (1, 1)  # crowds bake whole
-    single = single_bake(tmp_path, load_scene("crowd", frames=5, rows=1, columns=2), "crowd")
-    a, b = Usd.Stage.Open(str(tmp_path / "crowd.usda")), Usd.Stage.Open(str(single))
-    assert any(name.endswith(".rotations") for name in attribute_values(b, 2))
-    for frame in range(5):
-        assert attribute_values(a, frame) == attribute_values(b, frame)
+    assert (summary.jobs[0].chunks, summary.jobs[0].baked) == (3, 3)
+    crowd = load_scene("crowd", frames=9, rows=1, columns=2, method="dqs")
+    single = single_bake(tmp_path, crowd, "crowd", format="both", frame_range=(1, 9))
+    take = tmp_path / "crowd.usda"
+    assert_same_take(take, single, range(1, 9), extra=(3.5, 6.5))
+    stage = Usd.Stage.Open(str(take))
+    assert any(name.endswith(".rotations") for name in attribute_values(stage, 2))
+    assert len(Usd.ClipsAPI(stage.GetDefaultPrim()).GetClipAssetPaths("default")) == 3
+    rig = stage.GetPrimAtPath("/crowd/rigs/pig")  # abstract: not in attribute_values
+    methods = [UsdSkel.BindingAPI(p).GetSkinningMethodAttr().Get() for p in rig.GetAllChildren()
+               if p.IsA(UsdGeom.Mesh)]
+    assert rig.IsAbstract() and methods == ["dualQuaternion"]
+    assert validate_file(take) == []
 
 
 def test_a_worker_never_bakes_a_scene_with_another_scene_objects_model(tmp_path):

@@ -9,8 +9,9 @@ from pxr import Gf, Usd, UsdGeom, UsdSkel
 from scipy.spatial.transform import Rotation
 
 import warpskin.crowd as crowd_module
-from warpskin.crowd import Crowd, CrowdClip, CrowdError, CrowdInstance, CrowdRig
+from warpskin.crowd import Crowd, CrowdClip, CrowdError, CrowdInstance, CrowdPart, CrowdRig
 from warpskin.deform.skin import Skinning
+from warpskin.errors import SceneError
 from warpskin.mesh import Mesh
 from warpskin.normals import vertex_normals
 from warpskin.rigs import make_candy_wrapper, make_pig_rig
@@ -403,3 +404,232 @@ def test_previews_read_each_instance_where_it_stands(tmp_path, rigs):
         got = skinned.world_points(prim, make_xform_cache(2), 2)
         np.testing.assert_allclose(got, model.instance_points(k),
                                    atol=1e-5 * 1.5 * part.mesh.diagonal)
+
+
+# -- DQS -----------------------------------------------------------------------------------------
+
+
+def with_method(rig: CrowdRig, method: str | None) -> CrowdRig:
+    """The same rig (its computed weights) with its own skinning method."""
+    rig.part_weights()
+    parts = [CrowdPart(p.name, p.mesh, p.weights) for p in rig.parts]
+    return CrowdRig(rig.name, rig.skeleton, parts, clips=list(rig.clips.values()), method=method)
+
+
+def dqs_crowd(rigs, which: str, **options) -> Crowd:
+    """The mixed crowd with DQS: every rig (``"crowd"``) or the wrapper alone (``"rig"``)."""
+    pig, wrapper = rigs
+    if which == "crowd":
+        return mixed_crowd((pig, wrapper), method="dqs", **options)
+    return mixed_crowd((pig, with_method(wrapper, "dqs")), **options)
+
+
+def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of (..., 4) quaternions (x, y, z, w)."""
+    av, aw = a[..., :3], a[..., 3:]
+    bv, bw = b[..., :3], b[..., 3:]
+    return np.concatenate([aw * bv + bw * av + np.cross(av, bv),
+                           aw * bw - np.sum(av * bv, axis=-1, keepdims=True)], axis=-1)
+
+
+def reference_dqs_instance(crowd: Crowd, index: int, seconds: float):
+    """(V, 3) points and normals of one instance by FK + DQS in float64 (Kavan et al., as
+    UsdSkel's dualQuaternion: stretch ``S = Rᵀ L`` blended linearly first, dual quaternions
+    flipped to the most-weighted influence's hemisphere), in skeleton space, then placed."""
+    inst = crowd.instances[index]
+    rig = crowd.rigs[inst.rig]
+    local = reference_local(rig.clips[inst.clip], inst.offset + inst.speed * seconds)
+    skeleton = rig.skeleton
+    world = np.empty_like(local)
+    for j, p in enumerate(skeleton.parents):
+        world[j] = local[j] if p < 0 else world[p] @ local[j]
+    skin = world @ skeleton.inverse_bind  # skeleton space
+    u, _, vt = np.linalg.svd(skin[:, :3, :3])
+    u[np.linalg.det(u @ vt) < 0, :, 2] *= -1.0  # the closest rotation, det +1
+    rotation = u @ vt
+    stretch = rotation.transpose(0, 2, 1) @ skin[:, :3, :3]
+    real = Rotation.from_matrix(rotation).as_quat()
+    dual = 0.5 * quat_mul(np.concatenate([skin[:, :3, 3], np.zeros((len(skin), 1))], 1), real)
+    place = inst.transform
+    points, normals = [], []
+    for part in rig.parts:
+        w = part.weights.joint_weights.astype(np.float64)
+        w = (w / w.sum(axis=1, keepdims=True)).astype(np.float32).astype(np.float64)
+        idx = part.weights.joint_indices
+        pivot = idx[np.arange(len(idx)), np.argmax(w, axis=1)]  # first largest weight
+        side = np.where(np.einsum("vkc,vc->vk", real[idx], real[pivot]) < 0, -1.0, 1.0)
+        q = np.einsum("vk,vkc->vc", w * side, real[idx])
+        d = np.einsum("vk,vkc->vc", w * side, dual[idx])
+        norm = np.linalg.norm(q, axis=1, keepdims=True)
+        q, d = q / norm, d / norm
+        conj = q * (-1.0, -1.0, -1.0, 1.0)
+        t = 2.0 * quat_mul(d, conj)[:, :3]
+        s = np.einsum("vk,vkij->vij", w, stretch[idx])
+        r = Rotation.from_quat(q)
+        p = np.asarray(part.mesh.points, dtype=np.float32).astype(np.float64)
+        skinned = r.apply(np.einsum("vij,vj->vi", s, p)) + t
+        points.append(skinned @ place[:3, :3].T + place[:3, 3])
+        n = vertex_normals(part.mesh, device="cpu").astype(np.float64)
+        n = np.einsum("vji,vj->vi", np.linalg.inv(s), n)  # S⁻ᵀ n
+        n = r.apply(n / np.linalg.norm(n, axis=1, keepdims=True))
+        n = n @ np.linalg.inv(place[:3, :3])  # P⁻ᵀ n, as rows
+        normals.append(n / np.linalg.norm(n, axis=1, keepdims=True))
+    return np.concatenate(points), np.concatenate(normals)
+
+
+@pytest.mark.parametrize("which", ["crowd", "rig"])
+@pytest.mark.parametrize("seconds", [0.137, 0.71])
+def test_dqs_crowd_matches_a_numpy_float64_reference(device, rigs, which, seconds):
+    crowd = dqs_crowd(rigs, which)
+    model = crowd.finalize(device)
+    model.step(seconds)
+    points, normals = model.all_points(), model.normals.numpy()
+    tol = 1e-5 * diagonal(crowd) * 1.5  # the scaled instance
+    checked = []
+    for k, inst in enumerate(crowd.instances):
+        method = crowd.rig_method(inst.rig)
+        reference = reference_dqs_instance if method == "dqs" else reference_instance
+        expected_points, expected_normals = reference(crowd, k, seconds)
+        rows = model.instance_slice(k)
+        np.testing.assert_allclose(points[rows], expected_points, atol=tol)
+        np.testing.assert_allclose(normals[rows], expected_normals, atol=2e-5)
+        checked.append(method)
+    assert checked.count("dqs") == (5 if which == "crowd" else 2)
+    # DQS keeps the twisted wrapper's volume where LBS collapses it: not the LBS result
+    lbs = mixed_crowd(rigs).finalize(device)
+    lbs.step(seconds)
+    assert np.abs(lbs.instance_points(1) - model.instance_points(1)).max() > 1e-3
+
+
+def test_dqs_crowd_matches_single_character_dqs_skinning(device, rigs):
+    """At clip times on the table's samples, each instance is its rig's Skinning(method="dqs")
+    result, placed by the instance's transform (one scaled by 1.5)."""
+    crowd = dqs_crowd(rigs, "crowd")
+    model = crowd.finalize(device)
+    seconds = 0.4
+    model.step(seconds)
+    for k, inst in enumerate(crowd.instances):
+        rig = crowd.rigs[inst.rig]
+        clip = rig.clips[inst.clip]
+        part = rig.parts[0]
+        clip_time = inst.offset + inst.speed * seconds
+        clip_time = clip_time % 1.0 if clip.loop else min(clip_time, 1.0)
+        single = Skinning(rig.skeleton, clip.animation, part.weights, method="dqs")
+        single.bind(part.mesh, device)
+        out = wp.empty(part.mesh.vertex_count, dtype=wp.vec3, device=device)
+        single.apply(part.mesh.to_device(device).points, out, FrameTime(0, 0.0, clip_time))
+        expected = out.numpy().astype(np.float64) @ inst.transform[:3, :3].T \
+            + inst.transform[:3, 3]
+        np.testing.assert_allclose(model.instance_points(k), expected,
+                                   atol=1.5e-5 * part.mesh.diagonal)
+
+
+def test_dqs_vertex_runs_give_bit_identical_results(device, rigs):
+    crowd = dqs_crowd(rigs, "rig")
+    model = crowd.finalize(device)
+    model.pose(0.3)
+    results = []
+    for run in (1, 5, 64):
+        model.vertex_run = run
+        model.points.zero_()
+        model.normals.zero_()
+        model.skin()
+        results.append((model.all_points(), model.normals.numpy().copy()))
+    for points, normals in results[1:]:
+        np.testing.assert_array_equal(points, results[0][0])
+        np.testing.assert_array_equal(normals, results[0][1])
+
+
+def test_a_dqs_frame_is_four_launches_and_allocates_nothing(rigs, monkeypatch):
+    crowd = dqs_crowd(rigs, "rig")
+    model = crowd.finalize("cpu")
+    model.step(0.1)
+    launches = []
+    original_launch = crowd_module.launch_elements
+    monkeypatch.setattr(crowd_module, "launch_elements",
+                        lambda *a, **k: launches.append(a[0].key) or original_launch(*a, **k))
+    allocations = []
+    original_init = wp.array._init_new
+    monkeypatch.setattr(wp.array, "_init_new",
+                        lambda self, *a, **k: allocations.append(1) or original_init(self, *a, **k))
+    model.step(0.2)
+    monkeypatch.undo()
+    assert allocations == []
+    assert [k.split("_", 1)[0] for k in launches] == ["sample", "compute", "convert", "skin"]
+    assert "dqs" in launches[-1]
+
+
+def test_usd_skel_dqs_rigs_are_reproduced_by_usd(tmp_path, rigs):
+    crowd = dqs_crowd(rigs, "rig")
+    path = tmp_path / "dqs.usdc"
+    result = bake_scene(crowd, path, device="cpu")
+    assert result.notes[0].endswith("55 joints, skinning DQS and LBS")
+    assert [str(i) for i in validate_file(path) if i.severity == "error"] == []
+    stage = Usd.Stage.Open(str(path))
+    methods = {name: UsdSkel.BindingAPI(stage.GetPrimAtPath(f"/mixed/rigs/{name}/{mesh}"))
+               .GetSkinningMethodAttr().Get()
+               for name, mesh in ((n, r.parts[0].name) for n, r in crowd.rigs.items())}
+    assert methods == {"pig": "classicLinear", "wrapper": "dualQuaternion"}
+    model = crowd.finalize("cpu")
+    for k in (1, 2, 4):  # both wrappers (DQS; one clamped, one slowed) and the scaled pig
+        inst = crowd.instances[k]
+        part = crowd.rigs[inst.rig].parts[0]
+        size = part.mesh.diagonal * np.abs(inst.transform[:3, :3]).max()
+        for time in crowd.timeline:
+            model.step(time)
+            got = usd_instance_points(stage, f"/mixed/instances/{inst.name}", part.name,
+                                      time.frame)
+            np.testing.assert_allclose(got, model.instance_points(k), atol=1e-5 * size)
+
+
+def test_unknown_methods_raise_one_line_errors(rigs):
+    pig, _ = rigs
+    with pytest.raises(CrowdError, match="crowd 'c': unknown skinning method 'slerp'; expected"):
+        Crowd("c", [pig], [("pig", "trot")], method="slerp")
+    with pytest.raises(CrowdError, match="rig 'p': unknown skinning method 'DQS'"):
+        CrowdRig("p", pig.skeleton, [pig.parts[0].mesh], clips=list(pig.clips.values()),
+                 method="DQS")
+
+
+# -- frame ranges --------------------------------------------------------------------------------
+
+
+def spinning_crowd() -> Crowd:
+    """A candy wrapper whose joint turns a full 2π per loop: its pose table ends at −q."""
+    mesh, skeleton, animation = make_candy_wrapper(sides=6, rings=5, twist=2 * np.pi)
+    rig = CrowdRig("spin", skeleton, [mesh], weight_options={"influences": 2},
+                   clips=[CrowdClip("turn", animation, 1.0, samples=WRAP_SAMPLES)])
+    instances = [("spin", "turn", 0.3, placement(0.0, (0, 0, 0))),
+                 ("spin", "turn", 0.0, placement(1.0, (2, 0, 0)), -0.75)]
+    return Crowd("spin", [rig], instances, timeline=Timeline(12, 8.0), normals=False)
+
+
+def animation_rotations(stage, frame: int) -> np.ndarray:
+    prims = stage.GetPrimAtPath(f"{stage.GetDefaultPrim().GetPath()}/animations").GetChildren()
+    return np.stack([np.asarray(UsdSkel.Animation(p).GetRotationsAttr().Get(frame))
+                     for p in prims])
+
+
+def test_a_frame_range_writes_the_whole_bakes_samples_at_absolute_time_codes(tmp_path, rigs):
+    from test_batch import attribute_values
+
+    stages = []
+    for crowd in (spinning_crowd(), dqs_crowd(rigs, "rig", normals=True)):
+        whole, part = tmp_path / f"{crowd.name}_whole.usda", tmp_path / f"{crowd.name}_3.usda"
+        bake_scene(crowd, whole, device="cpu", format="both")
+        result = bake_scene(crowd, part, device="cpu", format="both", frame_range=(1, 3))
+        assert result.frames == 2
+        a, b = Usd.Stage.Open(str(part)), Usd.Stage.Open(str(whole))
+        assert (a.GetStartTimeCode(), a.GetEndTimeCode()) == (1, 2)
+        for frame in (1, 2):
+            assert attribute_values(a, frame) == attribute_values(b, frame)
+        assert [str(i) for i in validate_file(part) if i.severity == "error"] == []
+        stages.append(b)
+    # the spinning joint wraps at frames 6 (instance 0) and 5 (instance 1, backwards): its
+    # rotations stay sign-continuous, though each frame is sampled without the ones before
+    rotations = np.stack([animation_rotations(stages[0], f) for f in range(12)])  # (F, N, J, 4)
+    dots = np.einsum("fnjc,fnjc->fnj", rotations[1:], rotations[:-1])
+    assert dots.min() > 0.9
+    assert (rotations[..., 3] < 0).any()  # a full turn: the quaternion does reach −q
+    with pytest.raises(SceneError, match="frame range 10..12 is outside"):
+        bake_scene(spinning_crowd(), tmp_path / "x.usda", frame_range=(10, 13))

@@ -6,7 +6,8 @@ transform). :meth:`Crowd.finalize` uploads each rig's bind points and weights on
 all its instances), samples each clip into a table of joint poses and returns a
 :class:`CrowdModel`; :meth:`CrowdModel.step` evaluates one frame of every instance with one
 pose-sampling launch and one forward-kinematics launch over all instances' joints, and one
-skinning launch over all instances' vertices (:mod:`warpskin.kernels.crowd`). Nothing is
+skinning launch over all instances' vertices (:mod:`warpskin.kernels.crowd`); crowds with
+dual quaternion rigs add one launch over the joints (the dual quaternions). Nothing is
 allocated per frame and there is no Python loop over instances.
 
 Clips are sampled on the host once (:meth:`SkeletonAnimation.sample_trs` at ``S`` clip times
@@ -16,8 +17,18 @@ the clip's own; between them it is the interpolation of the table (raise
 :attr:`CrowdClip.samples` to follow fast procedural motion more closely). Instance ``i`` plays
 clip time ``offset_i + speed_i · seconds``, wrapped into ``[0, duration)`` for looping clips.
 
-Points are in the crowd's (world) space: each instance's root transform is applied in forward
-kinematics. Skinning is linear blend (LBS) with at most four influences per vertex.
+Points are in the crowd's (world) space. Skinning uses at most four influences per vertex,
+linear blend (LBS, ``method="lbs"``: the root transform is part of each skinning matrix) or
+dual quaternion (DQS, ``method="dqs"``, as :class:`~warpskin.deform.skin.Skinning` and
+UsdSkel's ``dualQuaternion`` method: in skeleton space, then the instance's root transform,
+so that UsdSkel's skinning of an instanced SkelRoot reproduces it for any root transform).
+The method is chosen per rig (:class:`CrowdRig` ``method``) or for the whole crowd
+(:class:`Crowd` ``method``: the rigs that do not say).
+
+A sampled joint rotation's sign depends only on the instance's clip time (see
+:mod:`warpskin.kernels.crowd`): any frame is evaluated alone, so a frame range of a bake
+(``bake_scene(crowd, path, frame_range=...)``, the chunks of ``warpskin batch``) writes
+exactly what the whole bake writes for those frames.
 
 Typical use::
 
@@ -44,10 +55,12 @@ import warp as wp
 from .animation import SkeletonAnimation
 from .errors import SceneError
 from .kernels import crowd as crowd_kernels
+from .kernels import skinning as skinning_kernels
 from .launch import launch_elements
 from .mesh import Mesh
 from .scene import Scene, prim_name
 from .skeleton import Skeleton
+from .skinning import METHODS, RIGID_TOLERANCE, DualQuatBuffers
 from .timeline import FrameTime, Timeline
 from .transforms import quat_sign_continuous
 from .weights import SkinWeights
@@ -130,10 +143,11 @@ class CrowdRig:
             weights)`` pairs or :class:`CrowdPart` objects.
         clips: The rig's clips (at least one).
         weight_options: Keyword arguments for the automatic weights (``influences`` ≤ 4 ...).
+        method: ``"lbs"`` or ``"dqs"`` for every instance of this rig; None: the crowd's.
 
     Raises:
         CrowdError: Without meshes or clips, for a clip of another skeleton, a duplicate
-            name, or weights that do not fit a mesh.
+            name, weights that do not fit a mesh, or an unknown method.
     """
 
     def __init__(
@@ -144,8 +158,10 @@ class CrowdRig:
         *,
         clips: Sequence[CrowdClip],
         weight_options: dict | None = None,
+        method: str | None = None,
     ):
         self.name = prim_name(name)
+        self.method = _check_method(method, f"rig {self.name!r}", allow_none=True)
         if not isinstance(skeleton, Skeleton):
             raise CrowdError(f"rig {self.name!r}: skeleton must be a warpskin Skeleton")
         self.skeleton = skeleton
@@ -202,7 +218,8 @@ class CrowdRig:
     @classmethod
     def from_character(cls, character: Any, *, name: str | None = None,
                        clips: Sequence[str] | None = None,
-                       samples_per_second: float = DEFAULT_SAMPLE_RATE) -> CrowdRig:
+                       samples_per_second: float = DEFAULT_SAMPLE_RATE,
+                       method: str | None = None) -> CrowdRig:
         """A rig from an imported :class:`~warpskin.character.Character` (its own weights).
 
         Args:
@@ -210,6 +227,8 @@ class CrowdRig:
             name: Rig name (the character's by default).
             clips: Names of the clips to keep (all by default).
             samples_per_second: Pose table rate of each clip (seconds clips).
+            method: Skinning method; None: the file's when all its meshes name the same one
+                (UsdSkel ``skel:skinningMethod``), else the crowd's.
         """
         chosen = [character.clip(c) for c in clips] if clips else list(character.clips)
         if not chosen:
@@ -221,12 +240,16 @@ class CrowdRig:
                     "need meshes in skeleton space"
                 )
         parts = [CrowdPart(b.name, b.mesh, b.weights) for b in character.meshes]
+        if method is None:
+            named = {b.method for b in character.meshes} - {None}
+            method = named.pop() if len(named) == 1 else None
         crowd_clips = [
             CrowdClip(c.name, c.animation, float(c.duration),
                       samples=max(2, int(math.ceil(c.duration * samples_per_second)) + 1))
             for c in chosen
         ]
-        return cls(name or character.name, character.skeleton, parts, clips=crowd_clips)
+        return cls(name or character.name, character.skeleton, parts, clips=crowd_clips,
+                   method=method)
 
     @property
     def vertex_count(self) -> int:
@@ -285,10 +308,11 @@ class Crowd(Scene):
         up_axis: ``"Y"`` or ``"Z"``.
         meters_per_unit: Units in metres.
         normals: Also skin the bind normals each frame (point caches write them).
+        method: ``"lbs"`` or ``"dqs"``: the skinning of the rigs whose own ``method`` is None.
 
     Raises:
         CrowdError: For unknown rigs or clips, non-finite offsets, speeds or transforms,
-            duplicate names, or no instance.
+            duplicate names, no instance, or an unknown method.
     """
 
     def __init__(
@@ -302,6 +326,7 @@ class Crowd(Scene):
         up_axis: str = "Y",
         meters_per_unit: float = 1.0,
         normals: bool = True,
+        method: str = "lbs",
     ):
         super().__init__(name, timeline=timeline, description=description, up_axis=up_axis,
                          meters_per_unit=meters_per_unit)
@@ -325,6 +350,11 @@ class Crowd(Scene):
         if not self.instances:
             raise CrowdError(f"crowd {self.name!r} has no instance")
         self.normals = bool(normals)
+        self.method = _check_method(method, f"crowd {self.name!r}")
+
+    def rig_method(self, rig: str) -> str:
+        """The skinning method (``"lbs"`` or ``"dqs"``) of rig ``rig``'s instances."""
+        return self.rigs[rig].method or self.method
 
     def _check_instance(self, k: int, inst: CrowdInstance) -> None:
         rig = self.rigs.get(prim_name(inst.rig))
@@ -379,6 +409,14 @@ class Crowd(Scene):
                 f"vertices={self.vertex_count})")
 
 
+def _check_method(method: str | None, where: str, *, allow_none: bool = False) -> str | None:
+    if method is None and allow_none:
+        return None
+    if method not in METHODS:
+        raise CrowdError(f"{where}: unknown skinning method {method!r}; expected 'lbs' or 'dqs'")
+    return method
+
+
 def sample_clip_table(clip: CrowdClip) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A clip's pose table on the host.
 
@@ -428,6 +466,11 @@ class CrowdModel:
         joint_world: ``(JN,)`` ``wp.mat44`` world transforms (root transform included).
         vertex_start: ``(N + 1,)`` int64 host copy of the instance vertex offsets.
         joint_start: ``(N + 1,)`` int64 host copy of the instance joint offsets.
+        dqs: Whether any instance skins with DQS (then a frame is four launches).
+        joint_skeleton_skin: ``(JN,)`` ``wp.mat44`` skinning matrices without the root
+            transforms (DQS crowds; empty otherwise).
+        dual_quats: :class:`~warpskin.skinning.DualQuatBuffers` of
+            :attr:`joint_skeleton_skin` (DQS crowds; empty otherwise).
     """
 
     def __init__(self, crowd: Crowd, device: wp.context.Device):
@@ -516,8 +559,14 @@ class CrowdModel:
         self.instance_clip_offset = dev(np.array([i.offset for i in instances], np.float32),
                                         wp.float32)
         self.instance_speed = dev(np.array([i.speed for i in instances], np.float32), wp.float32)
-        self.instance_root = dev(np.stack([i.transform for i in instances]).astype(np.float32),
-                                 wp.mat44)
+        roots = np.stack([i.transform for i in instances])
+        self.instance_root = dev(roots.astype(np.float32), wp.mat44)
+        # normals of a DQS instance are placed by P⁻ᵀ (the root's 3×3 block)
+        self.instance_root_normal = dev(
+            np.linalg.inv(roots[:, :3, :3]).transpose(0, 2, 1).astype(np.float32), wp.mat33)
+        methods = [crowd.rig_method(i.rig) for i in instances]
+        self.dqs = "dqs" in methods
+        self.instance_dqs = dev(np.array([m == "dqs" for m in methods], np.int32), wp.int32)
         self.instance_vertex_start = dev(vertex_start.astype(np.int32), wp.int32)
         self.instance_joint_start = dev(joint_start[:-1].astype(np.int32), wp.int32)
         self.instance_rig_vertex_start = dev(
@@ -529,6 +578,9 @@ class CrowdModel:
         self.joint_local = wp.empty(joints, dtype=wp.mat44, device=device)
         self.joint_world = wp.empty(joints, dtype=wp.mat44, device=device)
         self.joint_skin = wp.empty(joints, dtype=wp.mat44, device=device)
+        dq_joints = joints if self.dqs else 0
+        self.joint_skeleton_skin = wp.empty(dq_joints, dtype=wp.mat44, device=device)
+        self.dual_quats = DualQuatBuffers.allocate(dq_joints, device)
         self.joint_translations = wp.empty(joints, dtype=wp.vec3, device=device)
         self.joint_rotations = wp.empty(joints, dtype=wp.quat, device=device)
         self.joint_scales = wp.empty(joints, dtype=wp.vec3, device=device)
@@ -557,7 +609,11 @@ class CrowdModel:
         return self.crowd.timeline
 
     def pose(self, time: FrameTime | float) -> None:
-        """Sample every instance's clip and run FK at ``time`` (seconds); no allocation."""
+        """Sample every instance's clip and run FK at ``time`` (seconds); no allocation.
+
+        DQS crowds also split the skeleton-space skinning matrices into dual quaternions
+        (:func:`warpskin.kernels.skinning.convert_skin_dual_quats_kernel`, one launch).
+        """
         seconds = float(time.seconds if isinstance(time, FrameTime) else time)
         k = crowd_kernels
         launch_elements(
@@ -574,10 +630,18 @@ class CrowdModel:
         launch_elements(
             k.compute_crowd_joint_world_kernel, self.joint_count,
             inputs=[self.joint_parent, self.joint_instance, self.instance_root, self.joint_local,
-                    self.joint_inverse_bind],
-            outputs=[self.joint_world, self.joint_skin],
+                    self.joint_inverse_bind, int(self.dqs)],
+            outputs=[self.joint_world, self.joint_skin, self.joint_skeleton_skin],
             device=self.device,
         )
+        if self.dqs:
+            dq = self.dual_quats
+            launch_elements(
+                skinning_kernels.convert_skin_dual_quats_kernel, self.joint_count,
+                inputs=[self.joint_skeleton_skin, RIGID_TOLERANCE],
+                outputs=[dq.real, dq.dual, dq.stretch, dq.rigid, dq.packed],
+                device=self.device,
+            )
         self.time = seconds
 
     def skin(self) -> None:
@@ -587,18 +651,33 @@ class CrowdModel:
         finalize (a crowd finalized without normals never writes them).
         """
         run = self.vertex_run
+        with_normals = int(self.crowd.normals and self.normals.shape[0] > 0)
+        if self.dqs:
+            dq = self.dual_quats
+            launch_elements(
+                crowd_kernels.skin_crowd_dqs4_kernel, -(-self.vertex_count // run),
+                inputs=[run, self.vertex_count, self.instance_vertex_start, self.instance_count,
+                        self.instance_rig_vertex_start, self.instance_joint_start,
+                        self.instance_dqs, self.instance_root, self.instance_root_normal,
+                        self.rig_points, self.rig_normals, self.rig_joint_indices,
+                        self.rig_joint_weights, self.joint_skin, dq.packed, dq.stretch, dq.rigid,
+                        with_normals],
+                outputs=[self.points, self.normals],
+                device=self.device,
+            )
+            return
         launch_elements(
             crowd_kernels.skin_crowd_lbs4_kernel, -(-self.vertex_count // run),
             inputs=[run, self.vertex_count, self.instance_vertex_start, self.instance_count,
                     self.instance_rig_vertex_start, self.instance_joint_start, self.rig_points,
                     self.rig_normals, self.rig_joint_indices, self.rig_joint_weights,
-                    self.joint_skin, int(self.crowd.normals and self.normals.shape[0] > 0)],
+                    self.joint_skin, with_normals],
             outputs=[self.points, self.normals],
             device=self.device,
         )
 
     def step(self, time: FrameTime | float) -> None:
-        """Evaluate every instance at ``time`` (a FrameTime or seconds): three launches."""
+        """Evaluate every instance at ``time`` (a FrameTime or seconds): 3 launches, 4 with DQS."""
         self.pose(time)
         self.skin()
 

@@ -78,8 +78,8 @@ class JobPlan:
         vertices: Vertices over all objects.
         bytes_per_frame: Estimated bytes of one frame in a chunk file (.usdc).
         scene_name: The scene's name (the stage's default prim).
-        chunkable: False for scenes baked only whole (a :class:`~warpskin.crowd.Crowd`): the
-            job is then one chunk.
+        chunkable: False for scenes baked only whole (the job is then one chunk); every
+            scene kind bakes frame ranges now, crowds included.
     """
 
     frame_count: int
@@ -175,12 +175,16 @@ def plan_job(job: Job, key: str) -> JobPlan:
     if not job.first <= last < count:
         raise WarpskinError(
             f"range [{job.first}, {last}] is outside the timeline's frames 0..{count - 1}")
-    fmt = choose_format(scene, job.format)
     from ..crowd import Crowd
 
-    chunkable = not isinstance(scene, Crowd)  # its writer bakes whole timelines only
-    if not chunkable and (job.first, last) != (0, count - 1):
-        raise WarpskinError(f"crowd {scene.name!r}: a frame range is not supported for crowds")
+    if isinstance(scene, Crowd):  # chunked like any take: its writer bakes frame ranges too
+        from ..usd.crowd import crowd_format, estimate_crowd_frame_bytes
+
+        fmt = crowd_format(job.format)
+        frame_bytes = estimate_crowd_frame_bytes(scene, fmt, ".usdc")
+    else:
+        fmt = choose_format(scene, job.format)
+        frame_bytes = estimate_frame_bytes(scene, fmt, ".usdc")
     return JobPlan(
         frame_count=count,
         fps=float(scene.timeline.fps),
@@ -188,9 +192,8 @@ def plan_job(job: Job, key: str) -> JobPlan:
         last=last,
         format=fmt,
         vertices=scene.vertex_count,
-        bytes_per_frame=estimate_frame_bytes(scene, fmt, ".usdc"),
+        bytes_per_frame=frame_bytes,
         scene_name=scene.name,
-        chunkable=chunkable,
     )
 
 

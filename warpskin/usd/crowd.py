@@ -25,7 +25,13 @@ and extent every frame, topology once).
 
 The SkelAnimations hold exactly the joint poses the crowd kernels sampled (copied back once
 per frame), so USD's own skinning (``UsdSkel.BakeSkinning`` / the skinning query, with the
-instance's transform) reproduces warpskin's points.
+instance's transform) reproduces warpskin's points. Each rig's meshes carry its skinning
+method (``skel:skinningMethod``: ``classicLinear`` or ``dualQuaternion``).
+
+A ``frame_range`` bakes frames ``start .. stop − 1`` at their absolute time codes (the stage's
+start and end time codes are ``start`` and ``stop − 1``), as :func:`warpskin.usd.bake.bake_scene`
+does for other scenes: every frame is evaluated on its own, so the chunks of a take hold
+exactly the samples of a whole bake (``warpskin batch`` stitches them with value clips).
 """
 
 from __future__ import annotations
@@ -41,7 +47,7 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 from ..atomic import atomic_write_path
 from ..crowd import Crowd, CrowdModel
 from ..errors import SceneError
-from .bake import BakeResult, _save, _writing
+from .bake import JOINT_FRAME_BYTES, POINT_FRAME_BYTES, BakeResult, _frame_range, _save, _writing
 from .skel import SKINNING_METHOD_TOKENS
 from .stage import (
     check_usd_path,
@@ -52,10 +58,38 @@ from .stage import (
     vec3f_array,
 )
 
-__all__ = ["CROWD_FORMATS", "bake_crowd"]
+__all__ = ["CROWD_FORMATS", "bake_crowd", "crowd_format", "estimate_crowd_frame_bytes"]
 
 #: Formats of a crowd bake: UsdSkel instancing, point caches, or both.
 CROWD_FORMATS = ("skel", "points", "both")
+
+
+def crowd_format(requested: str | None) -> str:
+    """The format a crowd is baked in when ``requested`` (None: ``"skel"``) is asked for.
+
+    Raises:
+        SceneError: For an unknown format.
+    """
+    fmt = "skel" if requested is None else requested
+    if fmt not in CROWD_FORMATS:
+        raise SceneError(f"unknown format {fmt!r}; expected one of {', '.join(CROWD_FORMATS)}")
+    return fmt
+
+
+def estimate_crowd_frame_bytes(crowd: Crowd, fmt: str, suffix: str) -> int:
+    """Estimated bytes one frame of ``crowd`` adds to a ``suffix`` file baked in ``fmt``.
+
+    A SkelAnimation per instance (``"skel"``, ``"both"``) and a point cache per instance and
+    mesh (``"points"``, ``"both"``), at :data:`warpskin.usd.bake.JOINT_FRAME_BYTES` and
+    :data:`~warpskin.usd.bake.POINT_FRAME_BYTES`; the shared rigs are not counted.
+    """
+    kind = "usda" if suffix.lower() == ".usda" else "usdc"
+    total = 0
+    if fmt in ("skel", "both"):
+        total += JOINT_FRAME_BYTES[kind] * crowd.joint_count
+    if fmt in ("points", "both"):
+        total += POINT_FRAME_BYTES[kind] * crowd.vertex_count
+    return max(total, 1)
 
 
 def _host(array: wp.array, staging: dict, key: str) -> np.ndarray:
@@ -83,7 +117,6 @@ class _CrowdWriter:
         self.rig_prims: dict[str, Sdf.Path] = {}
         self.animations: list[tuple[Usd.Attribute, Usd.Attribute, Usd.Attribute]] = []
         self.caches: list[list[tuple[Usd.Attribute, Usd.Attribute, Usd.Attribute, slice]]] = []
-        self._previous: np.ndarray | None = None
         rig_weights = {name: rig.part_weights() for name, rig in crowd.rigs.items()}
         instances_path = root.AppendChild("instances")
         UsdGeom.Scope.Define(stage, instances_path)
@@ -93,7 +126,8 @@ class _CrowdWriter:
             UsdGeom.Scope.Define(stage, rigs_path)
             for name, rig in crowd.rigs.items():
                 self.rig_prims[name] = self._define_rig(rigs_path.AppendChild(name), rig,
-                                                        rig_weights[name], vertex_normals)
+                                                        rig_weights[name], vertex_normals,
+                                                        crowd.rig_method(name))
             animations_path = root.AppendChild("animations")
             UsdGeom.Scope.Define(stage, animations_path)
         cache_root = None
@@ -119,7 +153,8 @@ class _CrowdWriter:
                 self.caches.append(self._define_caches(cache_root.AppendChild(inst.name), k,
                                                        rig))
 
-    def _define_rig(self, path: Sdf.Path, rig, weights, vertex_normals) -> Sdf.Path:
+    def _define_rig(self, path: Sdf.Path, rig, weights, vertex_normals, method: str
+                    ) -> Sdf.Path:
         stage = self.stage
         prim = stage.CreateClassPrim(path)
         prim.SetTypeName("SkelRoot")
@@ -143,7 +178,7 @@ class _CrowdWriter:
             binding.CreateJointWeightsPrimvar(False, k).Set(
                 Vt.FloatArray.FromNumpy(np.ascontiguousarray(values, np.float32).ravel()))
             binding.CreateGeomBindTransformAttr(Gf.Matrix4d(1.0))
-            binding.CreateSkinningMethodAttr(SKINNING_METHOD_TOKENS["lbs"])
+            binding.CreateSkinningMethodAttr(SKINNING_METHOD_TOKENS[method])
         return path
 
     def _define_caches(self, path: Sdf.Path, index: int, rig) -> list:
@@ -166,11 +201,9 @@ class _CrowdWriter:
         if self.animations:
             translations = _host(model.joint_translations, staging, "t").astype(np.float32)
             rotations = _host(model.joint_rotations, staging, "r").astype(np.float32)
+            # sign-continuous from frame to frame as sampled (a function of the clip time
+            # alone: a chunk of the take needs no earlier frame)
             scales = _host(model.joint_scales, staging, "s").astype(np.float16)
-            if self._previous is not None:  # sign-continuous from frame to frame, per joint
-                flip = np.einsum("ij,ij->i", rotations, self._previous) < 0
-                rotations[flip] *= -1.0
-            self._previous = rotations
             for k, (t_attr, r_attr, s_attr) in enumerate(self.animations):
                 rows = model.joint_slice(k)
                 t_attr.Set(Vt.Vec3fArray.FromNumpy(translations[rows]), code)
@@ -197,6 +230,7 @@ def bake_crowd(
     format: str | None = None,  # noqa: A002 - the CLI's name
     progress: Callable[[int, int], None] | None = None,
     model: CrowdModel | None = None,
+    frame_range: tuple[int, int] | None = None,
 ) -> BakeResult:
     """Evaluate every frame of ``crowd`` and write it to ``path`` (.usda or .usdc).
 
@@ -208,37 +242,41 @@ def bake_crowd(
             (a point cache per instance) or ``"both"``.
         progress: Called as ``progress(frames_done, frame_count)`` after each frame.
         model: An already finalized model of ``crowd`` (skips binding).
+        frame_range: ``(start, stop)``: bake only frames ``start .. stop − 1`` of the crowd's
+            timeline, at their absolute time codes (a chunk of a longer take). None: every
+            frame.
 
     Returns:
         A :class:`~warpskin.usd.bake.BakeResult`.
 
     Raises:
         OutputError: If the output cannot be written.
-        SceneError: For an unknown format.
+        SceneError: For an unknown format or a frame range outside the timeline.
     """
     start = _time.perf_counter()
     path = check_usd_path(path)
-    fmt = "skel" if format is None else format
-    if fmt not in CROWD_FORMATS:
-        raise SceneError(f"unknown format {fmt!r}; expected one of {', '.join(CROWD_FORMATS)}")
+    fmt = crowd_format(format)
+    frames = _frame_range(crowd, frame_range)
     model = model if model is not None else crowd.finalize(device)
     timeline = crowd.timeline
-    model.step(timeline.at(0))  # loads (maybe compiles) every kernel, untimed
+    model.step(timeline.at(frames.start))  # loads (maybe compiles) every kernel, untimed
     wp.synchronize_device(model.device)
-    result = BakeResult(path=path, format=fmt, frames=timeline.frame_count,
+    result = BakeResult(path=path, format=fmt, frames=len(frames),
                         vertices=crowd.vertex_count, device=str(model.device),
                         setup_seconds=_time.perf_counter() - start)
+    methods = sorted({crowd.rig_method(name) for name in crowd.rigs})
+    skinning = " and ".join(m.upper() for m in methods)
     result.notes.append(f"{len(crowd.instances)} instances of {len(crowd.rigs)} rig(s), "
-                        f"{model.joint_count} joints")
+                        f"{model.joint_count} joints, skinning {skinning}")
     with _writing(path, result, start), atomic_write_path(path) as tmp:
-        stage, root = create_stage(tmp, default_prim=crowd.name, fps=timeline.fps, start=0,
-                                   end=timeline.frame_count - 1, up_axis=crowd.up_axis,
+        stage, root = create_stage(tmp, default_prim=crowd.name, fps=timeline.fps,
+                                   start=frames.start, end=frames.stop - 1, up_axis=crowd.up_axis,
                                    meters_per_unit=crowd.meters_per_unit)
         if crowd.description:
             root.SetDocumentation(crowd.description)
         writer = _CrowdWriter(stage, root.GetPath(), model, fmt)
         staging: dict = {}
-        for frame_time in timeline:
+        for frame_time in map(timeline.at, frames):
             t0 = _time.perf_counter()
             model.step(frame_time)
             wp.synchronize_device(model.device)
@@ -247,7 +285,7 @@ def bake_crowd(
             result.evaluate_seconds += t1 - t0
             result.write_seconds += _time.perf_counter() - t1
             if progress is not None:
-                progress(frame_time.frame + 1, timeline.frame_count)
+                progress(frame_time.frame - frames.start + 1, len(frames))
         _save(stage, path, result)
         del stage
     return result
