@@ -88,7 +88,7 @@ def test_usdskel_reproduces_the_shared_human(tmp_path):
         ours = baked_points(path, f"/{scene.name}/rig/baked/{name}")
         theirs = usd_skinned_points(path, f"/{scene.name}/rig", frames, mesh=name)
         np.testing.assert_allclose(ours, theirs, atol=1e-5 * 2.0, err_msg=name)
-        assert np.abs(theirs[-1] - theirs[0]).max() > 0.01, name  # the mesh really moves
+        assert np.abs(theirs - theirs[0]).max() > 0.01, name  # the mesh really moves
 
 
 def test_scene_defaults_and_requests(tmp_path):

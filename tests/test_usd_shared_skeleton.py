@@ -174,6 +174,7 @@ def test_grouping_names_and_bones_once_per_skeleton(tmp_path):
     scene = Scene("groups", timeline=Timeline(3, 24.0))
     scene.add(tube(), name="rig", skinning=Skinning(other, bend(other)))  # a rig of its own
     scene.add(tube(), name="skeleton", skinning=Skinning(shared, clip))  # shared with "arm"
+    scene.add(tube(radius=0.3), name="mesh", skinning=Skinning(shared, clip))
     scene.add(tube(radius=0.1), name="arm", skinning=Skinning(shared, clip))
     scene.add(tube(), name="apart", skinning=Skinning(shared, clip), transform=moved)
     scene.add(tube(), name="puffy", skinning=Skinning(shared, clip),
@@ -188,6 +189,9 @@ def test_grouping_names_and_bones_once_per_skeleton(tmp_path):
     assert UsdSkel.BindingAPI(stage.GetPrimAtPath("/groups/rig_2/skeleton_2")).GetSkeletonRel() \
         .GetTargets() == ["/groups/rig_2/skeleton"]
     assert stage.GetPrimAtPath("/groups/rig_2/arm").IsA(UsdGeom.Mesh)
+    assert stage.GetPrimAtPath("/groups/rig_2/mesh_2").IsA(UsdGeom.Mesh)  # not the 1-mesh name
+    assert [b.name for b in load_character(tmp_path / "g.usda", skeleton="/groups/rig_2/skeleton")
+            .meshes] == ["skeleton_2", "mesh_2", "arm"]
     # bones once per skeleton, animation and placement: the point cache "puffy" draws none
     assert prims_of(stage, UsdGeom.BasisCurves) == [
         "/groups/rig/helpers/bones", "/groups/rig_2/helpers/bones", "/groups/apart/helpers/bones"]

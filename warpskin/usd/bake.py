@@ -249,8 +249,9 @@ def _wants_rig(obj: SceneObject, fmt: str, notes: list[str], explicit: bool) -> 
     return rig
 
 
-#: Children of a shared rig's ``SkelRoot`` that a mesh prim must not be named.
-_RIG_CHILDREN = ("skeleton", "animation", "baked", "helpers")
+#: Names a shared rig's mesh prims never take: its other children, and ``mesh`` (the
+#: one-object layout, which the UsdSkel importer names after the SkelRoot).
+_RIG_CHILDREN = ("skeleton", "animation", "baked", "helpers", "mesh")
 
 
 def _unique(name: str, taken: set[str]) -> str:

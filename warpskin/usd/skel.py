@@ -1,6 +1,10 @@
-"""The UsdSkel rig of a skinned object: SkelRoot → Skeleton + SkelAnimation + bound Mesh.
+"""The UsdSkel rig of skinned objects: SkelRoot → Skeleton + SkelAnimation + bound Mesh(es).
 
-What is written (all under the object's ``SkelRoot``, which carries its placement):
+One rig per skeleton: the objects skinned by the same ``Skeleton`` with the same animation and
+placement (a character's meshes) share one ``SkelRoot``, one ``skeleton`` and one
+``animation``, each object's mesh bound to it under its own name (one object alone: ``mesh``).
+
+What is written (all under the ``SkelRoot``, which carries the objects' placement):
 
 * ``skeleton`` (``UsdSkel.Skeleton``): ``joints`` (paths such as ``hip/spine/neck``, parents
   before children), ``jointNames``, ``bindTransforms`` (world rest ``bind_world``) and
@@ -18,7 +22,8 @@ What is written (all under the object's ``SkelRoot``, which carries its placemen
   ``E_parent · s / E_j`` (exactly the float16 value), rest ``E_parent · L_j · E_j⁻¹`` and
   bind ``B_j · E_j⁻¹``. The skinning matrices ``W_j · E_j⁻¹ · (B_j · E_j⁻¹)⁻¹ = W_j · B_j⁻¹``
   are unchanged, so USD plays the source's own skinning to float precision (LBS and DQS);
-* ``mesh`` (``UsdGeom.Mesh`` + ``UsdSkel.BindingAPI``): rest points and normals without time
+* ``mesh``, or one mesh per object named after it (``UsdGeom.Mesh`` +
+  ``UsdSkel.BindingAPI``): rest points and normals without time
   samples, ``primvars:skel:jointIndices`` / ``jointWeights`` (vertex interpolation, elementSize
   K, weights normalized), ``primvars:skel:geomBindTransform`` (identity: the mesh is in the
   skeleton's space), ``skel:skinningMethod`` ``classicLinear`` (LBS) or ``dualQuaternion``
