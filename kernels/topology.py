@@ -144,29 +144,42 @@ def sort_vertex_faces_kernel(
 
 
 @wp.func
+def corners_around_fast(faces: wp.array(dtype=wp.int32), f: int, v: int) -> wp.vec3i:
+    """``(after, before, degenerate)`` like :func:`corners_around`, branch-free.
+
+    Without the degenerate case: where the face repeats a corner, ``degenerate`` is 1 and
+    ``after``, ``before`` are meaningless (the caller then takes :func:`corners_around`'s way).
+    Which corner ``v`` is cannot be predicted; no branch depends on it.
+    """
+    a = faces[(3 * f) & NON_NEGATIVE]
+    b = faces[(3 * f + 1) & NON_NEGATIVE]
+    c = faces[(3 * f + 2) & NON_NEGATIVE]
+    after = wp.where(a == v, b, wp.where(b == v, c, a))
+    before = wp.where(a == v, c, wp.where(b == v, a, b))
+    degenerate = wp.where((a == b) or (b == c) or (a == c), 1, 0)
+    return wp.vec3i(after, before, degenerate)
+
+
+@wp.func
 def corners_around(faces: wp.array(dtype=wp.int32), f: int, v: int) -> wp.vec3i:
     """``(after, before, degenerate)``: the corners following and preceding ``v`` in face ``f``.
 
-    For a degenerate face (a repeated corner) ``degenerate`` is 1 and ``after``, ``before`` are
-    its distinct corners other than ``v`` (−1 where there is none).
+    For a degenerate face (a repeated corner) ``degenerate`` is 1, ``after`` and ``before``
+    are its distinct corners other than ``v`` and ``before`` is −1 (at most one is left;
+    ``after`` is −1 too when all three corners are ``v``). The usual case is branch-free: which
+    corner ``v`` is cannot be predicted, and mispredicted branches dominated this function.
     """
-    a = faces[3 * f]
-    b = faces[3 * f + 1]
-    c = faces[3 * f + 2]
-    after = a
-    before = b
-    if a == v:
-        after = b
-        before = c
-    elif b == v:
-        after = c
-        before = a
-    if after != v and before != v and after != before:
+    a = faces[(3 * f) & NON_NEGATIVE]
+    b = faces[(3 * f + 1) & NON_NEGATIVE]
+    c = faces[(3 * f + 2) & NON_NEGATIVE]
+    after = wp.where(a == v, b, wp.where(b == v, c, a))
+    before = wp.where(a == v, c, wp.where(b == v, a, b))
+    if a != b and b != c and a != c:
         return wp.vec3i(after, before, 0)
     after = -1
     before = -1
     for k in range(3):
-        u = faces[3 * f + k]
+        u = faces[(3 * f + k) & NON_NEGATIVE]
         if u != v:
             if after < 0:
                 after = u
@@ -236,61 +249,19 @@ def sorted_run_is_set(values: wp.array(dtype=wp.int32), start: int, count: int) 
     return same
 
 
-@wp.kernel
-def count_vertex_neighbors_kernel(
-    element_offset: int,
+@wp.func
+def count_vertex_neighbors_general(
     faces: wp.array(dtype=wp.int32),
-    star_offsets: wp.array(dtype=wp.int32),
     star_faces: wp.array(dtype=wp.int32),
+    v: int,
+    lo: int,
+    d: int,
     candidates_out: wp.array(dtype=wp.int32),
     ring_counts_out: wp.array(dtype=wp.int32),
     upper_counts_out: wp.array(dtype=wp.int32),
 ):
-    """One thread per vertex: sorted other corners of its faces, and how many are distinct.
-
-    The ``2d`` candidates of vertex ``v`` (``d`` faces) fill ``candidates_out[2 *
-    star_offsets[v] : 2 * star_offsets[v + 1]]``, sorted, ``-1`` standing for a missing corner
-    of a degenerate face; ``ring_counts_out[v]`` is the number of distinct neighbours and
-    ``upper_counts_out[v]`` the number of those greater than ``v``.
-
-    Fast path (a vertex inside an oriented manifold): the corners after ``v`` in its faces
-    (first half of the row) and those before it (second half) are each sorted; when they are
-    the same set, that set is the 1-ring and the row becomes each value twice. Otherwise the
-    whole row is sorted.
-    """
-    v = (element_offset + wp.tid()) & NON_NEGATIVE
-    lo = star_offsets[v] & NON_NEGATIVE
-    d = (star_offsets[v + 1] & NON_NEGATIVE) - lo
+    """:func:`count_vertex_neighbors_kernel` for a vertex of any valence: the row in memory."""
     start = 2 * lo
-    if d == 6:  # the usual valence: sort in registers
-        after = vec6i()
-        before = vec6i()
-        degenerate = int(0)  # noqa: UP018 (a dynamic Warp variable)
-        for i in range(6):
-            around = corners_around(faces, star_faces[lo + i] & NON_NEGATIVE, v)
-            after[i] = around[0]
-            before[i] = around[1]
-            degenerate = degenerate + around[2]
-        if degenerate == 0:
-            after = sort6(after)
-            before = sort6(before)
-            same = bool(True)  # noqa: UP018 (a dynamic Warp variable)
-            upper = int(0)  # noqa: UP018 (a dynamic Warp variable)
-            for i in range(6):
-                if after[i] != before[i]:
-                    same = False
-                if i > 0:
-                    if after[i] == after[i - 1]:
-                        same = False
-                if after[i] > v:
-                    upper = upper + 1
-            for i in range(6):
-                candidates_out[start + 2 * i] = after[i]
-                candidates_out[start + 2 * i + 1] = before[i]
-            if same:  # each neighbour twice, already in order
-                ring_counts_out[v] = 6
-                upper_counts_out[v] = upper
-                return
     general = bool(False)  # noqa: UP018 (a dynamic Warp variable)
     for i in range(d):
         around = corners_around(faces, star_faces[lo + i] & NON_NEGATIVE, v)
@@ -330,6 +301,65 @@ def count_vertex_neighbors_kernel(
             previous = u
         ring_counts_out[v] = distinct
         upper_counts_out[v] = upper
+
+
+@wp.kernel
+def count_vertex_neighbors_kernel(
+    element_offset: int,
+    faces: wp.array(dtype=wp.int32),
+    star_offsets: wp.array(dtype=wp.int32),
+    star_faces: wp.array(dtype=wp.int32),
+    candidates_out: wp.array(dtype=wp.int32),
+    ring_counts_out: wp.array(dtype=wp.int32),
+    upper_counts_out: wp.array(dtype=wp.int32),
+):
+    """One thread per vertex: sorted other corners of its faces, and how many are distinct.
+
+    The ``2d`` candidates of vertex ``v`` (``d`` faces) fill ``candidates_out[2 *
+    star_offsets[v] : 2 * star_offsets[v + 1]]``, sorted, ``-1`` standing for a missing corner
+    of a degenerate face; ``ring_counts_out[v]`` is the number of distinct neighbours and
+    ``upper_counts_out[v]`` the number of those greater than ``v``.
+
+    Fast path (a vertex inside an oriented manifold): the corners after ``v`` in its faces
+    (first half of the row) and those before it (second half) are each sorted; when they are
+    the same set, that set is the 1-ring and the row becomes each value twice. Otherwise the
+    whole row is sorted.
+    """
+    v = (element_offset + wp.tid()) & NON_NEGATIVE
+    lo = star_offsets[v] & NON_NEGATIVE
+    d = (star_offsets[v + 1] & NON_NEGATIVE) - lo
+    start = 2 * lo
+    if d == 6:  # the usual valence: sort in registers
+        after = vec6i()
+        before = vec6i()
+        degenerate = int(0)  # noqa: UP018 (a dynamic Warp variable)
+        for i in range(6):
+            around = corners_around_fast(faces, star_faces[lo + i] & NON_NEGATIVE, v)
+            after[i] = around[0]
+            before[i] = around[1]
+            degenerate = degenerate + around[2]
+        if degenerate == 0:
+            after = sort6(after)
+            before = sort6(before)
+            same = bool(True)  # noqa: UP018 (a dynamic Warp variable)
+            upper = int(0)  # noqa: UP018 (a dynamic Warp variable)
+            for i in range(6):
+                if after[i] != before[i]:
+                    same = False
+                if i > 0:
+                    if after[i] == after[i - 1]:
+                        same = False
+                if after[i] > v:
+                    upper = upper + 1
+            if same:  # each neighbour twice, already in order
+                for i in range(6):
+                    candidates_out[start + 2 * i] = after[i]
+                    candidates_out[start + 2 * i + 1] = after[i]
+                ring_counts_out[v] = 6
+                upper_counts_out[v] = upper
+                return
+    count_vertex_neighbors_general(faces, star_faces, v, lo, d, candidates_out, ring_counts_out,
+                                   upper_counts_out)
 
 
 @wp.kernel
