@@ -353,12 +353,33 @@ def test_bundled_crowd_scene_bakes_from_the_cli(tmp_path, capsys):
     assert "6 instances of 1 rig(s)" in capsys.readouterr().out
     stage = Usd.Stage.Open(str(out))
     assert len(stage.GetPrimAtPath("/crowd/animations").GetChildren()) == 6
+    del stage  # else USD's layer registry keeps serving the replaced file's layer
     code = main(["bake", "crowd", "-o", str(out), "--set", "rig='cow'"])
     assert code == 2
     assert "unknown rig 'cow'" in capsys.readouterr().err
+    code = main(["bake", "crowd", "-o", str(out), "--frames", "2", "--method", "dqs",
+                 "--no-progress"])
+    assert code == 0 and "skinning DQS" in capsys.readouterr().out
+    stage = Usd.Stage.Open(str(out))
+    mesh = next(p for p in stage.GetPrimAtPath("/crowd/rigs/pig").GetAllChildren()
+                if p.IsA(UsdGeom.Mesh))
+    assert UsdSkel.BindingAPI(mesh).GetSkinningMethodAttr().Get() == "dualQuaternion"
 
 
-def test_a_crowd_of_the_shared_human_is_reproduced_by_usd(tmp_path):
+def test_a_crowd_job_plans_chunks_by_its_animations_size(tmp_path):
+    from warpskin.batch.jobs import load_jobs
+    from warpskin.batch.tasks import plan_job
+
+    batch = tmp_path / "jobs.toml"
+    batch.write_text('[[job]]\nscene = "crowd"\noutput = "c.usda"\nframes = 40\n'
+                     'range = [5, 30]\noptions = { rows = 2, columns = 3 }\n')
+    plan = plan_job(load_jobs(batch)[0], "test-crowd-plan")
+    assert (plan.format, plan.first, plan.last, plan.chunkable) == ("skel", 5, 30, True)
+    assert plan.bytes_per_frame == 34 * 6 * 17  # a SkelAnimation per pig, .usdc
+
+
+@pytest.mark.parametrize("method", ["lbs", "dqs"])
+def test_a_crowd_of_the_shared_human_is_reproduced_by_usd(tmp_path, method):
     from conftest import SHARED_DATA, require_shared_data
 
     from warpskin.scenes import load_scene
@@ -366,7 +387,8 @@ def test_a_crowd_of_the_shared_human_is_reproduced_by_usd(tmp_path):
     human = SHARED_DATA / "rigged" / "bcn_human.glb"
     if not human.exists():
         require_shared_data()
-    crowd = load_scene("crowd", rig="human", rows=1, columns=3, frames=3, human=str(human))
+    crowd = load_scene("crowd", rig="human", rows=1, columns=3, frames=3, human=str(human),
+                       method=method)
     rig = crowd.rigs["human"]
     assert rig.joint_count == 54 and [p.name for p in rig.parts] == ["Torso", "Head", "Legs"]
     path = tmp_path / "humans.usdc"
