@@ -36,17 +36,6 @@ INSERTION_SORT_MAX = wp.constant(32)
 
 
 @wp.func
-def is_new_corner(faces: wp.array(dtype=wp.int32), f: int, k: int) -> bool:
-    """Whether corner ``k`` of face ``f`` differs from the face's earlier corners."""
-    v = faces[3 * f + k]
-    new = bool(True)  # noqa: UP018 (a dynamic Warp variable)
-    for q in range(k):
-        if faces[3 * f + q] == v:
-            new = False
-    return new
-
-
-@wp.func
 def sift_down_range(values: wp.array(dtype=wp.int32), start: int, root: int, count: int):
     """Restore the max-heap ``values[start : start + count]`` below position ``root``."""
     r = int(root)
@@ -108,9 +97,14 @@ def count_vertex_faces_kernel(
 ):
     """One thread per face ``face_base + i``: add 1 to the count of each distinct corner."""
     f = (face_base + element_offset + wp.tid()) & NON_NEGATIVE
-    for k in range(3):
-        if is_new_corner(faces, f, k):
-            wp.atomic_add(counts_out, faces[3 * f + k] & NON_NEGATIVE, 1)
+    a = faces[3 * f] & NON_NEGATIVE  # each corner read once: the atomics could alias faces
+    b = faces[3 * f + 1] & NON_NEGATIVE
+    c = faces[3 * f + 2] & NON_NEGATIVE
+    wp.atomic_add(counts_out, a, 1)
+    if b != a:
+        wp.atomic_add(counts_out, b, 1)
+    if c != a and c != b:
+        wp.atomic_add(counts_out, c, 1)
 
 
 @wp.kernel
@@ -126,10 +120,14 @@ def scatter_vertex_faces_kernel(
     ``cursor_out[v]`` starts where the face's rows receive faces and moves past each one.
     """
     f = (face_base + element_offset + wp.tid()) & NON_NEGATIVE
-    for k in range(3):
-        if is_new_corner(faces, f, k):
-            v = faces[3 * f + k] & NON_NEGATIVE
-            star_faces_out[wp.atomic_add(cursor_out, v, 1) & NON_NEGATIVE] = f
+    a = faces[3 * f] & NON_NEGATIVE  # corners in order, each distinct one once
+    b = faces[3 * f + 1] & NON_NEGATIVE
+    c = faces[3 * f + 2] & NON_NEGATIVE
+    star_faces_out[wp.atomic_add(cursor_out, a, 1) & NON_NEGATIVE] = f
+    if b != a:
+        star_faces_out[wp.atomic_add(cursor_out, b, 1) & NON_NEGATIVE] = f
+    if c != a and c != b:
+        star_faces_out[wp.atomic_add(cursor_out, c, 1) & NON_NEGATIVE] = f
 
 
 @wp.kernel

@@ -178,7 +178,8 @@ def test_offsets_of_many_counts_match_cumsum(rng):
         _offsets(np.full(_SCAN_MIN, 2**20, dtype=np.int32))
 
 
-@pytest.mark.parametrize("variant", ["disc", "flipped", "degenerate", "repeated", "open"])
+@pytest.mark.parametrize("variant", ["disc", "flipped", "degenerate", "centre twice", "repeated",
+                                     "open"])
 def test_valence_six_vertex(device, variant):
     # vertex 0 with six faces takes a register fast path when its fan is an oriented disc
     faces = [[0, 1 + k, 1 + (k + 1) % 6] for k in range(6)]
@@ -186,6 +187,8 @@ def test_valence_six_vertex(device, variant):
         faces[2] = faces[2][::-1]
     elif variant == "degenerate":
         faces[3] = [0, 4, 4]
+    elif variant == "centre twice":  # the fan vertex repeated: the face still counts once
+        faces[3] = [4, 0, 0]
     elif variant == "repeated":
         faces[5] = faces[1]
     elif variant == "open":
