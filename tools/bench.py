@@ -236,12 +236,24 @@ class WarpskinOps:
 
         label = "warpskin build_topology" + ("" if self.cpu else f" ({device})")
         threads = str(self.threads) if self.cpu else "GPU"
-        return [Case(label, threads, run,
-                     lambda: (box["t"].ring_offsets, box["t"].ring_vertices), is_warpskin=True,
-                     note="adjacency: warpskin build_topology builds the 1-star, edges and 1-ring "
-                     "together (Warp kernels; each CPU thread counts its own range of faces "
-                     "with integer atomics, merged in a fixed order) and returns host arrays; "
-                     "faces host → device and CSR device → host copies included")]
+
+        def result():
+            return box["t"].ring_offsets, box["t"].ring_vertices
+
+        cases = [Case(label, threads, run, result, is_warpskin=True,
+                      note="adjacency: warpskin build_topology builds the 1-star, edges and 1-ring "
+                      "together (Warp kernels; each CPU thread counts its own range of faces "
+                      "with integer atomics, merged in a fixed order) and returns host arrays; "
+                      "faces host → device and CSR device → host copies included")]
+        if self.cpu and self.threads > 1:  # thread for thread beside scipy's one thread
+            single = self.launch.single_threaded
+
+            def run_single():
+                with single():
+                    run()
+
+            cases.append(Case("warpskin 1t", "1", run_single, result, is_warpskin=True))
+        return cases
 
     def normals(self) -> list[Case]:
         from warpskin.normals import launch_vertex_normals
