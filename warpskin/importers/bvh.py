@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..animation import JointTrack, RotationKeys, SkeletonAnimation
+from ..animation import JointTrack, RotationKeys, SkeletonAnimation, _quat_multiply_rows
 from ..character import Character, CharacterError, Clip
 from ..errors import WarpskinError
 from ..params import Keyframes
@@ -268,15 +268,6 @@ def _axis_quats(axis: int, degrees: np.ndarray) -> np.ndarray:
     return q
 
 
-def _quat_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise Hamilton products ``a ⊗ b`` of ``(F, 4)`` quaternions ``(x, y, z, w)``."""
-    av, aw, bv, bw = a[:, :3], a[:, 3:], b[:, :3], b[:, 3:]
-    out = np.empty_like(a)
-    out[:, :3] = aw * bv + bw * av + np.cross(av, bv)
-    out[:, 3] = aw[:, 0] * bw[:, 0] - np.einsum("ij,ij->i", av, bv)
-    return out
-
-
 def frame_rate_of(frame_time: float) -> float:
     """Frames per second of a BVH ``Frame Time`` (snapped to an integer within 1e-4)."""
     rate = 1.0 / frame_time
@@ -345,7 +336,8 @@ def load_bvh(path: str | os.PathLike) -> Character:
                 q = np.zeros((frame_count, 4))
                 q[:, 3] = 1.0
                 for c in rotation_channels:  # R = R_first · R_second · …
-                    q = _quat_product(q, _axis_quats(_ROTATION[joint.channels[c]], values[:, c]))
+                    axis = _axis_quats(_ROTATION[joint.channels[c]], values[:, c])
+                    q = _quat_multiply_rows(q, axis)
                 rotation = RotationKeys(times, q)
             tracks[name] = JointTrack(translation=translation, rotation=rotation)
         animation = SkeletonAnimation(skeleton, tracks, time_unit="seconds")
