@@ -26,6 +26,7 @@ import time as _time
 import numpy as np
 from pxr import Sdf, Usd, UsdGeom, UsdSkel, Vt
 
+from ..animation import _trs_matrices
 from ..atomic import atomic_write_path
 from ..character import Character, CharacterError
 from ..scene import prim_name
@@ -58,19 +59,6 @@ def _end_site_points(character: Character, world: np.ndarray) -> np.ndarray:
     offsets = np.array([np.append(np.asarray(v, float), 1.0) for v in sites.values()])
     tips = np.einsum("eab,eb->ea", world[joints], offsets)[:, :3]
     return np.stack([world[joints, :3, 3], tips], axis=1)
-
-
-def _trs_matrices(t: np.ndarray, q: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """``(J, 4, 4)`` ``T · R · S`` from translations, unit quaternions ``(x, y, z, w)``, scales."""
-    x, y, z, w = q.T
-    out = np.zeros((len(t), 4, 4))
-    out[:, 0, :3] = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], 1)
-    out[:, 1, :3] = np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], 1)
-    out[:, 2, :3] = np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], 1)
-    out[:, :3, :3] *= s[:, None, :]
-    out[:, :3, 3] = t
-    out[:, 3, 3] = 1.0
-    return out
 
 
 def write_skeleton_animation(
@@ -186,7 +174,9 @@ def _write(stage, path: Sdf.Path, character, animation, timeline, bones, result)
                            code)
         scales_attr.Set(Vt.Vec3hArray.FromNumpy(np.ascontiguousarray(scales, np.float16)), code)
         if curves is not None:  # from the sampled (t, r, s): one sampling per frame
-            world = skeleton.world_transforms(_trs_matrices(*raw))
+            local = np.empty((skeleton.joint_count, 4, 4))
+            _trs_matrices(*raw, local)
+            world = skeleton.world_transforms(local)
             segments = np.concatenate([bone_curve_points(world, parents),
                                        _end_site_points(character, world)])
             curves.write_frame(time.frame, segments)
