@@ -39,16 +39,24 @@ def rng() -> np.random.Generator:
     return np.random.default_rng(20261213)
 
 
-def shared_mesh(name: str) -> Path:
-    """Path of a mesh in ``../shared/data/meshes``.
+def shared_file(*parts: str) -> Path:
+    """Path of a file in ``../shared/data`` (e.g. ``shared_file("rigged", "bcn_human.glb")``).
 
-    A checkout without the shared data folder beside it skips these tests with the reason; CI
-    (``CI`` set) always has it, so there a missing file fails the test instead.
+    A checkout without that file skips the test with the reason; CI (``CI`` set) always has the
+    shared data beside it, so there a missing file fails the test instead.
     """
-    path = SHARED_MESHES / name
+    path = SHARED_DATA.joinpath(*parts)
     if not path.exists():
-        require_shared_data()
+        message = f"shared data not available: {path}"
+        if os.environ.get("CI"):
+            pytest.fail(message + " (CI must run with shared/ beside the checkout)")
+        pytest.skip(message)
     return path
+
+
+def shared_mesh(name: str) -> Path:
+    """Path of a mesh in ``../shared/data/meshes`` (see :func:`shared_file`)."""
+    return shared_file("meshes", name)
 
 
 def require_shared_data() -> None:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import SHARED_DATA, require_shared_data
+from conftest import SHARED_DATA, shared_file
 from pxr import Usd, UsdGeom, UsdSkel
 
 from warpskin.batch.engine import open_client, run_batch
@@ -284,8 +284,7 @@ options = {{marker = "{marker}", kill = 7}}
 
 
 def test_rig_job_matches_the_character_bake(client, tmp_path):
-    if not RIG.is_file():
-        require_shared_data()  # skips locally, fails in CI
+    shared_file("rigged", RIG.name)  # skips locally, fails in CI
     from warpskin import load_character
 
     batch = write_batch(tmp_path, f"""

@@ -7,7 +7,7 @@ import re
 
 import numpy as np
 import pytest
-from conftest import SHARED_DATA, require_shared_data
+from conftest import SHARED_DATA, shared_file
 from pxr import Usd, UsdGeom, UsdSkel
 
 from warpskin.character import CharacterError, load_character
@@ -216,9 +216,7 @@ def cmu_reference() -> tuple[list[str], list[int], np.ndarray, list[list[str]], 
 
 
 def test_cmu_file_counts_and_poses():
-    if not CMU.is_file():
-        require_shared_data()
-    character = load_character(CMU)
+    character = load_character(shared_file("rigged", CMU.name))
     assert character.joint_count == 31 and character.meshes == []
     clip = character.clips[0]
     assert clip.frame_rate == 120.0  # Frame Time: .0083333

@@ -380,13 +380,11 @@ def test_a_crowd_job_plans_chunks_by_its_animations_size(tmp_path):
 
 @pytest.mark.parametrize("method", ["lbs", "dqs"])
 def test_a_crowd_of_the_shared_human_is_reproduced_by_usd(tmp_path, method):
-    from conftest import SHARED_DATA, require_shared_data
+    from conftest import shared_file
 
     from warpskin.scenes import load_scene
 
-    human = SHARED_DATA / "rigged" / "bcn_human.glb"
-    if not human.exists():
-        require_shared_data()
+    human = shared_file("rigged", "bcn_human.glb")
     crowd = load_scene("crowd", rig="human", rows=1, columns=3, frames=3, human=str(human),
                        method=method)
     rig = crowd.rigs["human"]

@@ -9,12 +9,11 @@ simple skin.
 from __future__ import annotations
 
 import json
-import os
 import warnings
 
 import numpy as np
 import pytest
-from conftest import SHARED_DATA
+from conftest import shared_file
 from gltf_builder import (
     GltfBuilder,
     glb_bytes,
@@ -27,16 +26,10 @@ from warpskin.character import CharacterError, CharacterWarning, NoRigError, loa
 from warpskin.importers.gltf import sample_channel
 from warpskin.scene import Evaluator
 
-RIGGED = SHARED_DATA / "rigged"
-
 
 def rigged(name: str):
-    path = RIGGED / name
-    if not path.exists():
-        if os.environ.get("CI"):
-            pytest.fail(f"shared data not available: {path}")
-        pytest.skip(f"shared data not available: {path}")
-    return path
+    """Path of a file in ``../shared/data/rigged`` (skips locally, fails in CI when missing)."""
+    return shared_file("rigged", name)
 
 
 def evaluate(character, *, clip=None, fps=24.0, frames=None, device="cpu", method="lbs"):

@@ -502,14 +502,12 @@ def test_meshes_of_one_character_are_solved_as_one_welded_surface(device):
 
 
 def test_character_scene_and_bake_with_heat_weights(tmp_path, capsys):
-    from conftest import SHARED_MESHES, require_shared_data
+    from conftest import shared_file
 
     from warpskin.character import WEIGHT_SOURCES, load_character
     from warpskin.cli import main
 
-    path = SHARED_MESHES.parent / "rigged" / "simple_skin.gltf"
-    if not path.exists():
-        require_shared_data()
+    path = shared_file("rigged", "simple_skin.gltf")
     assert "heat" in WEIGHT_SOURCES
     character = load_character(path)
     with warnings.catch_warnings():
