@@ -262,7 +262,6 @@ class _Factor:
                 n, lower.indptr.astype(np.int32), lower.indices.astype(np.int32),
                 lower.data.astype(np.float64), cholespy.MatrixType.CSR,
             )
-            self._n = n
         elif solver == "splu":
             from scipy.sparse.linalg import splu
 
@@ -519,9 +518,9 @@ def _warn_about(where: str, skeleton: Skeleton, weights: SkinWeights, offsets: n
         notes.append(f"{topo.boundary_edges.shape[0]} open boundary edges")
     if topo.nonmanifold_edges.shape[0]:
         notes.append(f"{topo.nonmanifold_edges.shape[0]} non-manifold edges")
-    fans = getattr(topo, "nonmanifold_vertices", None)
-    if fans is not None and fans.any():
-        notes.append(f"{int(np.count_nonzero(fans))} vertices where pieces touch at a point")
+    fans = int(np.count_nonzero(topo.nonmanifold_vertices))
+    if fans:
+        notes.append(f"{fans} vertices where pieces touch at a point")
     unseen = int(np.count_nonzero(~np.isfinite(distance) & ~topo.isolated_vertices))
     if unseen:
         notes.append(f"{unseen} vertices see no bone (heat reaches them from their neighbours)")
