@@ -164,18 +164,15 @@ def corners_around(faces: wp.array(dtype=wp.int32), f: int, v: int) -> wp.vec3i:
 
     For a degenerate face (a repeated corner) ``degenerate`` is 1, ``after`` and ``before``
     are its distinct corners other than ``v`` and ``before`` is −1 (at most one is left;
-    ``after`` is −1 too when all three corners are ``v``). The usual case is branch-free: which
-    corner ``v`` is cannot be predicted, and mispredicted branches dominated this function.
+    ``after`` is −1 too when all three corners are ``v``). The usual case is
+    :func:`corners_around_fast`'s, branch-free: which corner ``v`` is cannot be predicted, and
+    mispredicted branches dominated this function.
     """
-    a = faces[(3 * f) & NON_NEGATIVE]
-    b = faces[(3 * f + 1) & NON_NEGATIVE]
-    c = faces[(3 * f + 2) & NON_NEGATIVE]
-    after = wp.where(a == v, b, wp.where(b == v, c, a))
-    before = wp.where(a == v, c, wp.where(b == v, a, b))
-    if a != b and b != c and a != c:
-        return wp.vec3i(after, before, 0)
-    after = -1
-    before = -1
+    around = corners_around_fast(faces, f, v)
+    if around[2] == 0:
+        return around
+    after = wp.int32(-1)
+    before = wp.int32(-1)
     for k in range(3):
         u = faces[(3 * f + k) & NON_NEGATIVE]
         if u != v:
