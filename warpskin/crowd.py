@@ -394,12 +394,6 @@ class Crowd(Scene):
     def skeletal(self) -> bool:
         return True
 
-    def instance_vertex_range(self, index: int) -> tuple[int, int]:
-        """``(start, stop)`` of instance ``index``'s vertices in the crowd's arrays."""
-        counts = [self.rigs[i.rig].vertex_count for i in self.instances]
-        start = int(sum(counts[:index]))
-        return start, start + counts[index]
-
     def finalize(self, device: wp.context.Device | str | None = None) -> CrowdModel:
         """Upload rigs, clip tables and instances to ``device``; the per-frame buffers too."""
         return CrowdModel(self, wp.get_device(device))
@@ -496,7 +490,7 @@ class CrowdModel:
                 total += part.mesh.vertex_count
         # clips: one pose table each
         clip_index: dict[tuple[str, str], int] = {}
-        clip_rows, tables = [], []
+        tables = []
         clip_start, clip_samples, clip_joints, clip_duration, clip_loop = [], [], [], [], []
         rows = 0
         for name in rig_names:
@@ -513,7 +507,6 @@ class CrowdModel:
                 clip_duration.append(clip.duration)
                 clip_loop.append(int(clip.loop))
                 rows += t.shape[0] * rig.joint_count
-                clip_rows.append(rows)
         # instances
         n = len(crowd.instances)
         vertex_start = np.zeros(n + 1, dtype=np.int64)
