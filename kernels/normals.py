@@ -514,12 +514,7 @@ def check_vertex_orientation_kernel(
     while e < stop:
         f = star_faces[e] & NON_NEGATIVE
         pair = star_corner_pair(faces, f, i)
-        t = pair[0]
-        if t == i:
-            t = pair[1]
-            if t == i:
-                t = -1
-        targets_out[e] = t
+        targets_out[e] = outgoing_target(wp.vec3i(pair[0], pair[1], 0), i)
         cross = wp.cross(points[pair[0] & NON_NEGATIVE] - p, points[pair[1] & NON_NEGATIVE] - p)
         total += cross
         length += wp.length(cross)
