@@ -235,9 +235,8 @@ def bake_chunk(job: Job, key: str, chunk: Chunk, path: str, run_id: str | None =
             model = scene.finalize(resolve_device(job.device))
             models[job.device] = model
         setup = time.perf_counter() - start
-        whole = (chunk.first, chunk.stop) == (0, scene.timeline.frame_count)
         result = bake_scene(scene, Path(path), device=model.device, format=job.format,
-                            model=model, frame_range=None if whole else (chunk.first, chunk.stop))
+                            model=model, frame_range=(chunk.first, chunk.stop))
     return ChunkResult(
         path=str(result.path),
         frames=result.frames,
