@@ -49,8 +49,8 @@ from ..transforms import quat_sign_continuous
 from .helpers import BoneCurvesWriter, bone_curve_points
 from .stage import define_mesh, gf_matrix_array, set_transform, vec3f_array
 
-__all__ = ["SKINNING_METHOD_TOKENS", "SkelRigWriter", "folded_skeleton", "rig_parts",
-           "scale_folds"]
+__all__ = ["SKINNING_METHOD_TOKENS", "SkelAnimationWriter", "SkelRigWriter", "folded_skeleton",
+           "rig_parts", "scale_folds"]
 
 #: warpskin skinning method → UsdSkel ``skel:skinningMethod`` token.
 SKINNING_METHOD_TOKENS = {"lbs": "classicLinear", "dqs": "dualQuaternion"}
@@ -124,6 +124,67 @@ def folded_skeleton(skeleton: Any, folds: np.ndarray) -> tuple[np.ndarray, np.nd
     return bind, rest
 
 
+class SkelAnimationWriter:
+    """The ``skeleton`` and ``animation`` prims of a rig under ``path``, and their time samples.
+
+    Shared by :class:`SkelRigWriter` and :mod:`warpskin.usd.skel_only` (no mesh): ``joints``,
+    ``jointNames``, bind and rest transforms with exact constant scales folded (module
+    docstring), the ``skel:animationSource``, and per frame the folded translations, sign-
+    continuous rotations and ``half3`` scales.
+    """
+
+    def __init__(self, stage: Usd.Stage, path: Sdf.Path, skeleton: Any, animation: Any):
+        self.animation = animation
+        joints = Vt.TokenArray(list(skeleton.joint_paths))
+        skel = UsdSkel.Skeleton.Define(stage, path.AppendChild("skeleton"))
+        skel.CreateJointsAttr(joints)
+        skel.CreateJointNamesAttr(Vt.TokenArray(list(skeleton.names)))
+        # exact constant scales folded into translations and bind transforms (module doc)
+        self._folds = scale_folds(skeleton, animation)
+        self._folded = bool((self._folds != 1.0).any())
+        parents = np.asarray(skeleton.parents)
+        self._inherited = np.where(parents >= 0, self._folds[np.maximum(parents, 0)], 1.0)
+        bind, rest = folded_skeleton(skeleton, self._folds)
+        skel.CreateBindTransformsAttr(gf_matrix_array(bind))
+        skel.CreateRestTransformsAttr(gf_matrix_array(rest))
+        # No guide purpose on the Skeleton: some importers (older Blender) drop guide prims and
+        # would lose the armature. Only the bone curves under ``helpers`` are guides.
+
+        anim = UsdSkel.Animation.Define(stage, path.AppendChild("animation"))
+        anim.CreateJointsAttr(joints)
+        self._translations = anim.CreateTranslationsAttr()
+        self._rotations = anim.CreateRotationsAttr()
+        self._scales = anim.CreateScalesAttr()
+        UsdSkel.BindingAPI.Apply(skel.GetPrim()).CreateAnimationSourceRel().SetTargets(
+            [anim.GetPath()]
+        )
+        self.skel = skel
+        self.anim = anim
+        self._previous_rotations: np.ndarray | None = None
+
+    def write_frame(self, frame: float, time: FrameTime) -> tuple[np.ndarray, ...]:
+        """Time-sample every joint's local translation, rotation and scale at ``time``.
+
+        Returns:
+            The sampled ``(translations, rotations, scales)``
+            (:meth:`~warpskin.animation.SkeletonAnimation.sample_trs`, before folding).
+        """
+        raw = translations, rotations, scales = self.animation.sample_trs(time)
+        if self._previous_rotations is not None:  # keep quaternion signs continuous
+            rotations = quat_sign_continuous(np.stack([self._previous_rotations, rotations]))[1]
+        self._previous_rotations = rotations
+        if self._folded:  # see the module docstring: E_parent · t, E_parent · s / E_j
+            translations = translations * self._inherited[:, None]
+            scales = scales * (self._inherited / self._folds)[:, None]
+        code = Usd.TimeCode(frame)
+        self._translations.Set(vec3f_array(translations), code)
+        # Gf.Quatf's memory layout is (x, y, z, w) (imaginary first), the same as warpskin's.
+        self._rotations.Set(Vt.QuatfArray.FromNumpy(np.ascontiguousarray(rotations, np.float32)),
+                            code)
+        self._scales.Set(Vt.Vec3hArray.FromNumpy(np.ascontiguousarray(scales, np.float16)), code)
+        return raw
+
+
 class SkelRigWriter:
     """Writes skinned :class:`~warpskin.scene.SceneObject` s as one UsdSkel rig.
 
@@ -173,39 +234,14 @@ class SkelRigWriter:
         self.objects = objects
         root = UsdSkel.Root.Define(stage, path)
         set_transform(root, first.transform)
-        joints = Vt.TokenArray(list(skeleton.joint_paths))
-
-        skel = UsdSkel.Skeleton.Define(stage, path.AppendChild("skeleton"))
-        skel.CreateJointsAttr(joints)
-        skel.CreateJointNamesAttr(Vt.TokenArray(list(skeleton.names)))
-        # exact constant scales folded into translations and bind transforms (module doc)
-        self._folds = scale_folds(skeleton, animation)
-        self._folded = bool((self._folds != 1.0).any())
-        parents = np.asarray(skeleton.parents)
-        self._inherited = np.where(parents >= 0, self._folds[np.maximum(parents, 0)], 1.0)
-        bind, rest = folded_skeleton(skeleton, self._folds)
-        skel.CreateBindTransformsAttr(gf_matrix_array(bind))
-        skel.CreateRestTransformsAttr(gf_matrix_array(rest))
-        # No guide purpose on the Skeleton: some importers (older Blender) drop guide prims and
-        # would lose the armature. Only the bone curves under ``helpers`` are guides.
-
-        anim = UsdSkel.Animation.Define(stage, path.AppendChild("animation"))
-        anim.CreateJointsAttr(joints)
-        self._translations = anim.CreateTranslationsAttr()
-        self._rotations = anim.CreateRotationsAttr()
-        self._scales = anim.CreateScalesAttr()
-        UsdSkel.BindingAPI.Apply(skel.GetPrim()).CreateAnimationSourceRel().SetTargets(
-            [anim.GetPath()]
-        )
-
+        self._joints = SkelAnimationWriter(stage, path, skeleton, animation)
+        self.skel = self._joints.skel
+        self.anim = self._joints.anim
         self.usd_meshes = [
-            _bind_mesh(stage, path.AppendChild(name), obj, skel.GetPath())
+            _bind_mesh(stage, path.AppendChild(name), obj, self.skel.GetPath())
             for obj, name in zip(objects, mesh_names, strict=True)
         ]
         self.usd_mesh = self.usd_meshes[0]
-        self.skel = skel
-        self.anim = anim
-        self._previous_rotations: np.ndarray | None = None
 
         self.bones = None
         self._parents = np.asarray(skeleton.parents)
@@ -224,19 +260,7 @@ class SkelRigWriter:
 
     def write_frame(self, frame: float, time: FrameTime) -> None:
         """Time-sample every joint's local translation, rotation and scale at ``time``."""
-        translations, rotations, scales = self.animation.sample_trs(time)
-        if self._previous_rotations is not None:  # keep quaternion signs continuous
-            rotations = quat_sign_continuous(np.stack([self._previous_rotations, rotations]))[1]
-        self._previous_rotations = rotations
-        if self._folded:  # see the module docstring: E_parent · t, E_parent · s / E_j
-            translations = translations * self._inherited[:, None]
-            scales = scales * (self._inherited / self._folds)[:, None]
-        code = Usd.TimeCode(frame)
-        self._translations.Set(vec3f_array(translations), code)
-        # Gf.Quatf's memory layout is (x, y, z, w) (imaginary first), the same as warpskin's.
-        self._rotations.Set(Vt.QuatfArray.FromNumpy(np.ascontiguousarray(rotations, np.float32)),
-                            code)
-        self._scales.Set(Vt.Vec3hArray.FromNumpy(np.ascontiguousarray(scales, np.float16)), code)
+        self._joints.write_frame(frame, time)
         if self.bones is not None:
             local = self.animation.sample_local(time)
             world = self.skeleton.world_transforms(local)

@@ -24,18 +24,17 @@ import os
 import time as _time
 
 import numpy as np
-from pxr import Sdf, Usd, UsdGeom, UsdSkel, Vt
+from pxr import Sdf, UsdGeom, UsdSkel
 
 from ..animation import _trs_matrices
 from ..atomic import atomic_write_path
 from ..character import Character, CharacterError
 from ..scene import prim_name
 from ..timeline import Timeline
-from ..transforms import quat_sign_continuous
 from .bake import BakeResult, _save, _writing
 from .helpers import BoneCurvesWriter, bone_curve_points
-from .skel import folded_skeleton, scale_folds
-from .stage import check_usd_path, create_stage, gf_matrix_array, vec3f_array
+from .skel import SkelAnimationWriter
+from .stage import check_usd_path, create_stage
 
 __all__ = ["write_skeleton_animation"]
 
@@ -123,24 +122,8 @@ def write_skeleton_animation(
 def _write(stage, path: Sdf.Path, character, animation, timeline, bones, result) -> None:
     skeleton = character.skeleton
     UsdSkel.Root.Define(stage, path)
-    joints = Vt.TokenArray(list(skeleton.joint_paths))
-    skel = UsdSkel.Skeleton.Define(stage, path.AppendChild("skeleton"))
-    skel.CreateJointsAttr(joints)
-    skel.CreateJointNamesAttr(Vt.TokenArray(list(skeleton.names)))
-    folds = scale_folds(skeleton, animation)
+    joints = SkelAnimationWriter(stage, path, skeleton, animation)
     parents = np.asarray(skeleton.parents)
-    inherited = np.where(parents >= 0, folds[np.maximum(parents, 0)], 1.0)
-    bind, rest = folded_skeleton(skeleton, folds)
-    skel.CreateBindTransformsAttr(gf_matrix_array(bind))
-    skel.CreateRestTransformsAttr(gf_matrix_array(rest))
-    anim = UsdSkel.Animation.Define(stage, path.AppendChild("animation"))
-    anim.CreateJointsAttr(joints)
-    translations_attr = anim.CreateTranslationsAttr()
-    rotations_attr = anim.CreateRotationsAttr()
-    scales_attr = anim.CreateScalesAttr()
-    UsdSkel.BindingAPI.Apply(skel.GetPrim()).CreateAnimationSourceRel().SetTargets(
-        [anim.GetPath()]
-    )
 
     curves = None
     bone_count = int(np.count_nonzero(parents >= 0)) + len(character.end_sites)
@@ -156,23 +139,9 @@ def _write(stage, path: Sdf.Path, character, animation, timeline, bones, result)
         curves = BoneCurvesWriter(stage, helpers.GetPath().AppendChild("bones"), bone_count,
                                   width=0.004 * diagonal if diagonal > 0 else 0.01)
 
-    previous = None
-    folded = bool((folds != 1.0).any())
     for time in timeline:
         t0 = _time.perf_counter()
-        translations, rotations, scales = raw = animation.sample_trs(time)
-        if previous is not None:  # keep quaternion signs continuous
-            rotations = quat_sign_continuous(np.stack([previous, rotations]))[1]
-        previous = rotations
-        if folded:
-            translations = translations * inherited[:, None]
-            scales = scales * (inherited / folds)[:, None]
-        code = Usd.TimeCode(time.frame)
-        translations_attr.Set(vec3f_array(translations), code)
-        # Gf.Quatf's memory layout is (x, y, z, w), the same as warpskin's
-        rotations_attr.Set(Vt.QuatfArray.FromNumpy(np.ascontiguousarray(rotations, np.float32)),
-                           code)
-        scales_attr.Set(Vt.Vec3hArray.FromNumpy(np.ascontiguousarray(scales, np.float16)), code)
+        raw = joints.write_frame(time.frame, time)
         if curves is not None:  # from the sampled (t, r, s): one sampling per frame
             local = np.empty((skeleton.joint_count, 4, 4))
             _trs_matrices(*raw, local)
