@@ -306,12 +306,16 @@ def _pinhole(camera: Camera, size: tuple[int, int]) -> raycast.PinholeCamera:
     return pinhole
 
 
+#: Most pixels an image (after supersampling) may have: 64 Mpixel.
+_MAX_PIXELS = 1 << 26
+
+
 def _checked_size(size) -> tuple[int, int]:
     try:
         width, height = (int(v) for v in size)
     except (TypeError, ValueError):
         raise PreviewError(f"size must be (width, height), got {size!r}") from None
-    if width < 1 or height < 1 or width * height > 1 << 26:
+    if width < 1 or height < 1 or width * height > _MAX_PIXELS:
         raise PreviewError(f"image size {width}x{height} must be positive and at most 64 Mpixel")
     return width, height
 
@@ -378,13 +382,13 @@ class MeshRenderer:
             raise PreviewError(f"supersample must be a whole number in [1, 8], got {supersample!r}")
         self.supersample = int(supersample)
         s = self.supersample
-        if self.size[0] * s * self.size[1] * s > 1 << 26:  # name the size asked for
+        if self.size[0] * s * self.size[1] * s > _MAX_PIXELS:  # name the size asked for
             raise PreviewError(
                 f"image size {self.size[0]}x{self.size[1]} is too large: with {s}x{s} "
                 f"supersampling it renders {self.size[0] * s}x{self.size[1] * s} pixels, more "
                 "than 64 Mpixel"
             )
-        self.render_size = _checked_size((self.size[0] * s, self.size[1] * s))
+        self.render_size = (self.size[0] * s, self.size[1] * s)  # checked just above
         self.camera = camera
         self.faces = np.ascontiguousarray(faces, dtype=np.int32)
         self.vertex_count = int(vertex_count)
