@@ -175,16 +175,8 @@ def plan_job(job: Job, key: str) -> JobPlan:
     if not job.first <= last < count:
         raise WarpskinError(
             f"range [{job.first}, {last}] is outside the timeline's frames 0..{count - 1}")
-    from ..crowd import Crowd
-
-    if isinstance(scene, Crowd):  # chunked like any take: its writer bakes frame ranges too
-        from ..usd.crowd import crowd_format, estimate_crowd_frame_bytes
-
-        fmt = crowd_format(job.format)
-        frame_bytes = estimate_crowd_frame_bytes(scene, fmt, ".usdc")
-    else:
-        fmt = choose_format(scene, job.format)
-        frame_bytes = estimate_frame_bytes(scene, fmt, ".usdc")
+    fmt = choose_format(scene, job.format)  # crowds too: chunked like any take
+    frame_bytes = estimate_frame_bytes(scene, fmt, ".usdc")
     return JobPlan(
         frame_count=count,
         fps=float(scene.timeline.fps),

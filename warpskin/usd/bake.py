@@ -130,7 +130,14 @@ def estimate_frame_bytes(scene: Scene, fmt: str, suffix: str) -> int:
 
     Returns:
         Bytes per frame (at least 1); helpers and the time-independent data are not counted.
+        A :class:`~warpskin.crowd.Crowd`'s: :func:`warpskin.usd.crowd.estimate_crowd_frame_bytes`.
     """
+    from ..crowd import Crowd
+
+    if isinstance(scene, Crowd):
+        from .crowd import estimate_crowd_frame_bytes
+
+        return estimate_crowd_frame_bytes(scene, fmt, suffix)
     kind = "usda" if suffix.lower() == ".usda" else "usdc"
     total = 0
     animated: set[tuple] = set()  # one SkelAnimation per shared rig
@@ -149,11 +156,18 @@ def choose_format(scene: Scene, requested: str | None) -> str:
     """The format to bake ``scene`` in when the user asked for ``requested`` (None: default).
 
     The default is ``"skel"`` for a skeletal scene whose skinned objects have no deformer after
-    the skinning, ``"points"`` otherwise.
+    the skinning, ``"points"`` otherwise; a :class:`~warpskin.crowd.Crowd`'s is
+    :func:`warpskin.usd.crowd.crowd_format`'s (``"skel"``), as :func:`bake_scene` bakes it.
 
     Raises:
         SceneError: For an unknown format.
     """
+    from ..crowd import Crowd
+
+    if isinstance(scene, Crowd):
+        from .crowd import crowd_format
+
+        return crowd_format(requested)
     if requested is None:
         skinned = [obj for obj in scene.objects if obj.skinning is not None]
         if skinned and all(obj.skin_only for obj in skinned):
