@@ -207,11 +207,13 @@ def convert_skin_dual_quats(
 #: per binding: an array is checked again only against another matrix count).
 _checked_indices: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
+#: Per argument of :func:`_as_array`: Warp dtype, numpy dtype, shape (None: any length) and
+#: the shape as error messages name it.
 _KINDS = {
-    "values": (wp.vec3, 3),
-    "joint_indices": (wp.int32, None),
-    "joint_weights": (wp.float32, None),
-    "joint_skin": (wp.mat44, 4),
+    "values": (wp.vec3, np.float32, (None, 3), "(V, 3)"),
+    "joint_indices": (wp.int32, np.int32, (None, None), "(V, K)"),
+    "joint_weights": (wp.float32, np.float32, (None, None), "(V, K)"),
+    "joint_skin": (wp.mat44, np.float32, (None, 4, 4), "(J, 4, 4)"),
 }
 
 
@@ -223,20 +225,17 @@ def _as_array(name: str, value, device) -> wp.array:
     """
     if isinstance(value, wp.array):
         return value
-    dtype, width = _KINDS[name]
-    shapes = {"values": "(V, 3)", "joint_indices": "(V, K)", "joint_weights": "(V, K)",
-              "joint_skin": "(J, 4, 4)"}
+    dtype, host_dtype, shape, shape_text = _KINDS[name]
     if not isinstance(value, (np.ndarray, list, tuple)):
-        raise SkeletonError(f"{name} must be a wp.array or a numpy {shapes[name]} array, got "
+        raise SkeletonError(f"{name} must be a wp.array or a numpy {shape_text} array, got "
                             f"{type(value).__name__}")
     try:
-        array = np.asarray(value, dtype=np.int32 if dtype is wp.int32 else np.float32)
+        array = np.asarray(value, dtype=host_dtype)
     except (TypeError, ValueError) as exc:
-        raise SkeletonError(f"{name} must be numeric {shapes[name]}: {exc}") from None
-    expected_ndim = 3 if name == "joint_skin" else 2
-    if (array.ndim != expected_ndim or (width is not None and array.shape[-1] != width)
-            or (name == "joint_skin" and array.shape[1] != 4)):
-        raise SkeletonError(f"{name} must have shape {shapes[name]}, got {array.shape}")
+        raise SkeletonError(f"{name} must be numeric {shape_text}: {exc}") from None
+    if array.ndim != len(shape) or any(
+            want is not None and got != want for got, want in zip(array.shape, shape)):
+        raise SkeletonError(f"{name} must have shape {shape_text}, got {array.shape}")
     return wp.array(array, dtype=dtype, device=device)
 
 
