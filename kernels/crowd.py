@@ -201,6 +201,20 @@ def find_instance(starts: wp.array(dtype=wp.int32), count: int, g: int) -> int:
     return lo
 
 
+@wp.func
+def blend_skin4(
+    idx: wp.vec4i, base: int, w: wp.vec4, joint_skin: wp.array(dtype=wp.mat44)
+) -> wp.mat44:
+    """``Σ_k w_k M_k`` over the four joints ``base + idx[k]`` (a tree: two short chains)."""
+    return (
+        w[0] * joint_skin[(base + idx[0]) & NON_NEGATIVE]
+        + w[1] * joint_skin[(base + idx[1]) & NON_NEGATIVE]
+    ) + (
+        w[2] * joint_skin[(base + idx[2]) & NON_NEGATIVE]
+        + w[3] * joint_skin[(base + idx[3]) & NON_NEGATIVE]
+    )
+
+
 @wp.kernel
 def skin_crowd_lbs4_kernel(
     element_offset: int,
@@ -258,15 +272,7 @@ def skin_crowd_lbs4_kernel(
             shift = instance_rig_vertex_start[i] - instance_vertex_start[i]
             base = instance_joint_start[i]
         v = (g + shift) & NON_NEGATIVE
-        idx = rig_joint_indices[v]
-        w = rig_joint_weights[v]
-        blend = (
-            w[0] * joint_skin[(base + idx[0]) & NON_NEGATIVE]
-            + w[1] * joint_skin[(base + idx[1]) & NON_NEGATIVE]
-        ) + (
-            w[2] * joint_skin[(base + idx[2]) & NON_NEGATIVE]
-            + w[3] * joint_skin[(base + idx[3]) & NON_NEGATIVE]
-        )
+        blend = blend_skin4(rig_joint_indices[v], base, rig_joint_weights[v], joint_skin)
         points_out[g] = affine_point(blend, rig_points[v])
         if with_normals != 0:
             normals_out[g] = transform_normal(linear_part(blend), rig_normals[v])
@@ -383,9 +389,7 @@ def skin_crowd_dqs4_kernel(
                 n = wp.quat_rotate(real, transform_normal(stretch, rig_normals[v]))
                 normals_out[g] = wp.normalize(instance_root_normal[i] @ n)
         else:
-            m = (w[0] * joint_skin[jdx[0]] + w[1] * joint_skin[jdx[1]]) + (
-                w[2] * joint_skin[jdx[2]] + w[3] * joint_skin[jdx[3]]
-            )
+            m = blend_skin4(jdx, 0, w, joint_skin)
             points_out[g] = affine_point(m, rig_points[v])
             if with_normals != 0:
                 normals_out[g] = transform_normal(linear_part(m), rig_normals[v])
