@@ -297,15 +297,10 @@ def _vertex_fan_counts(faces: np.ndarray, vertex_count: int) -> np.ndarray:
     canonical[f[:, 2] == f[:, 0], 2] = 0
     node = 3 * np.arange(f.shape[0])[:, None] + canonical
     vertex = f.ravel()
-    records_v, records_w, records_node = [], [], []
-    for shift in (1, 2):  # the two edges of each corner: towards the next and previous corner
-        other = np.roll(f, -shift, axis=1).ravel()
-        records_v.append(vertex)
-        records_w.append(other)
-        records_node.append(node.ravel())
-    v = np.concatenate(records_v)
-    w = np.concatenate(records_w)
-    n = np.concatenate(records_node)
+    # the two edges of each corner: towards the next and the previous corner
+    v = np.tile(vertex, 2)
+    w = np.concatenate([np.roll(f, -shift, axis=1).ravel() for shift in (1, 2)])
+    n = np.tile(node.ravel(), 2)
     keep = v != w
     keys = v[keep] * max(vertex_count, 1) + w[keep]
     n = n[keep]
