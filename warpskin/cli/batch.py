@@ -58,7 +58,7 @@ class ChunkProgress:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..batch.engine import open_client, run_batch
+    from ..batch.engine import _has_dashboard, open_client, run_batch
     from ..batch.jobs import load_jobs
     from ..errors import WarpskinError
 
@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
     jobs = load_jobs(args.jobs)
     progress = ChunkProgress(enabled=not args.no_progress and not args.json)
     with open_client(workers=args.workers, scheduler=args.scheduler) as client:
-        if not args.json and getattr(client, "dashboard_link", None) and _dashboard(client):
+        if not args.json and getattr(client, "dashboard_link", None) and _has_dashboard(client):
             print(f"dashboard: {client.dashboard_link}", file=sys.stderr)
         try:
             summary = run_batch(jobs, client, flatten=args.flatten, progress=progress)
@@ -92,9 +92,3 @@ def run(args: argparse.Namespace) -> int:
           f"chunks {t['chunks_done']} done, {t['chunks_retried']} retried, "
           f"{t['chunks_failed']} failed, {t['chunks_skipped']} skipped")
     return 0 if summary.ok else 1
-
-
-def _dashboard(client) -> bool:
-    from ..batch.engine import _has_dashboard
-
-    return _has_dashboard(client)
