@@ -109,15 +109,12 @@ class _CrowdWriter:
     """The prims of one crowd bake and their per-frame samples."""
 
     def __init__(self, stage: Usd.Stage, root: Sdf.Path, model: CrowdModel, fmt: str):
-        from ..normals import vertex_normals
-
         crowd = model.crowd
         self.model = model
         self.stage = stage
         self.rig_prims: dict[str, Sdf.Path] = {}
         self.animations: list[tuple[Usd.Attribute, Usd.Attribute, Usd.Attribute]] = []
         self.caches: list[list[tuple[Usd.Attribute, Usd.Attribute, Usd.Attribute, slice]]] = []
-        rig_weights = {name: rig.part_weights() for name, rig in crowd.rigs.items()}
         instances_path = root.AppendChild("instances")
         UsdGeom.Scope.Define(stage, instances_path)
         skel = fmt in ("skel", "both")
@@ -126,7 +123,6 @@ class _CrowdWriter:
             UsdGeom.Scope.Define(stage, rigs_path)
             for name, rig in crowd.rigs.items():
                 self.rig_prims[name] = self._define_rig(rigs_path.AppendChild(name), rig,
-                                                        rig_weights[name], vertex_normals,
                                                         crowd.rig_method(name))
             animations_path = root.AppendChild("animations")
             UsdGeom.Scope.Define(stage, animations_path)
@@ -153,8 +149,9 @@ class _CrowdWriter:
                 self.caches.append(self._define_caches(cache_root.AppendChild(inst.name), k,
                                                        rig))
 
-    def _define_rig(self, path: Sdf.Path, rig, weights, vertex_normals, method: str
-                    ) -> Sdf.Path:
+    def _define_rig(self, path: Sdf.Path, rig, method: str) -> Sdf.Path:
+        from ..normals import vertex_normals
+
         stage = self.stage
         prim = stage.CreateClassPrim(path)
         prim.SetTypeName("SkelRoot")
@@ -164,7 +161,7 @@ class _CrowdWriter:
         skel.CreateJointNamesAttr(Vt.TokenArray(list(skeleton.names)))
         skel.CreateBindTransformsAttr(gf_matrix_array(skeleton.bind_world))
         skel.CreateRestTransformsAttr(gf_matrix_array(skeleton.rest_local))
-        for part, w in zip(rig.parts, weights, strict=True):
+        for part, w in zip(rig.parts, rig.part_weights(), strict=True):
             usd_mesh = define_mesh(stage, path.AppendChild(part.name), part.mesh,
                                    normals=vertex_normals(part.mesh, device="cpu"))
             binding = UsdSkel.BindingAPI.Apply(usd_mesh.GetPrim())
