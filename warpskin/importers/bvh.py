@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import math
 import os
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,7 +37,7 @@ from ..character import Character, CharacterError, Clip
 from ..errors import WarpskinError
 from ..params import Keyframes
 from ..skeleton import Skeleton
-from ._names import unique_names
+from ._names import sanitize_names
 
 __all__ = ["load_bvh", "sanitize_names"]
 
@@ -56,18 +55,6 @@ class _Joint:
     offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
     channels: list[str] = field(default_factory=list)
     end_site: np.ndarray | None = None
-
-
-def sanitize_names(names: list[str]) -> list[str]:
-    """Unique identifiers for ``names``: other characters become ``_``; clashes get ``_2``, ``_3``.
-
-    A name starting with a digit (or empty) is prefixed with ``_``.
-    """
-    bases = []
-    for name in names:
-        base = re.sub(r"[^A-Za-z0-9_]", "_", name)
-        bases.append("_" + base if not base or base[0].isdigit() else base)
-    return unique_names(bases)
 
 
 class _Lines:

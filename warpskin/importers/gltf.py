@@ -37,7 +37,6 @@ What is read, following the glTF 2.0 specification where engines disagree:
 from __future__ import annotations
 
 import json
-import re
 import struct
 import warnings
 from pathlib import Path
@@ -53,7 +52,7 @@ from ..mesh import Mesh
 from ..skeleton import Skeleton, parent_first_order
 from ..weights import MAX_INFLUENCES, SkinWeights
 from ._gltf_accessors import AccessorReader
-from ._names import unique_names
+from ._names import identifier, unique_names
 
 __all__ = ["load_gltf", "read_gltf_document", "sample_channel"]
 
@@ -167,8 +166,8 @@ def _split_glb(path: Path, data: bytes) -> tuple[str, bytes | None]:
 
 
 def _identifier(text: str | None, fallback: str) -> str:
-    name = re.sub(r"[^A-Za-z0-9_]", "_", text or "") or fallback
-    return "_" + name if name[0].isdigit() else name
+    """:func:`identifier` of ``text``, or ``fallback`` (an identifier) when it is empty."""
+    return identifier(text) if text else fallback
 
 
 def _column_major(values: Any) -> np.ndarray:

@@ -39,7 +39,7 @@ from ..mesh import Mesh
 from ..params import Keyframes
 from ..skeleton import Skeleton
 from ..weights import MAX_INFLUENCES, SkinWeights
-from .bvh import sanitize_names
+from ._names import sanitize_names
 
 __all__ = ["load_usdskel"]
 
