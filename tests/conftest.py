@@ -47,10 +47,7 @@ def shared_file(*parts: str) -> Path:
     """
     path = SHARED_DATA.joinpath(*parts)
     if not path.exists():
-        message = f"shared data not available: {path}"
-        if os.environ.get("CI"):
-            pytest.fail(message + " (CI must run with shared/ beside the checkout)")
-        pytest.skip(message)
+        _shared_data_missing(path)
     return path
 
 
@@ -63,7 +60,12 @@ def require_shared_data() -> None:
     """Skip (locally) or fail (in CI) when ``../shared/data/meshes`` is not there."""
     if SHARED_MESHES.exists() and any(SHARED_MESHES.iterdir()):
         return
-    message = f"shared data not available: {SHARED_MESHES}"
+    _shared_data_missing(SHARED_MESHES)
+
+
+def _shared_data_missing(path: Path) -> None:
+    """Skip the test (locally) or fail it (in CI, which always has the shared data)."""
+    message = f"shared data not available: {path}"
     if os.environ.get("CI"):
         pytest.fail(message + " (CI must run with shared/ beside the checkout)")
     pytest.skip(message)
