@@ -589,7 +589,7 @@ class _Importer:
             # rig can fold it exactly instead of rounding it to half3 (warpskin.usd.skel)
             constant = _constant_keys(interp, values) if path == "scale" else None
             tracks.setdefault(joint, {})[path] = (
-                _ChannelValue(sampler, k) if constant is None else constant
+                _ChannelValue(sampler, k, _PATH_WIDTH[path]) if constant is None else constant
             )
         names = self.skeleton.names
         animation = SkeletonAnimation(
@@ -789,10 +789,10 @@ def _slerp(a: np.ndarray, b: np.ndarray, u: np.ndarray) -> np.ndarray:
 class _ChannelValue:
     """One channel of a :class:`_ClipSampler` as a function of time (a JointTrack component)."""
 
-    def __init__(self, sampler: _ClipSampler, row: int):
+    def __init__(self, sampler: _ClipSampler, row: int, width: int):
         self.sampler = sampler
         self.row = row
-        self.width = 4 if any(g[1] and row in g[2] for g in sampler.groups) else 3
+        self.width = width
 
     def __call__(self, time: float) -> np.ndarray:
         return self.sampler.sample(float(time))[self.row, : self.width]
