@@ -133,7 +133,7 @@ def _check_disk_space(scene, output, fmt: str | None) -> None:
     path = Path(output)
     frames = scene.timeline.frame_count
     need = estimate_frame_bytes(scene, choose_format(scene, fmt), path.suffix) * frames
-    folder = path.parent if str(path.parent) else Path(".")
+    folder = path.parent  # "." for a bare file name
     try:
         free = shutil.disk_usage(folder).free
     except OSError:
