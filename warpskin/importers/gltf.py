@@ -275,9 +275,8 @@ class _Importer:
                     out.add(int(ch.target.node))
         return out
 
-    def build_skeleton(self, skins: list[int]) -> None:
+    def build_skeleton(self, skins: list[int], animated: set[int]) -> None:
         doc_skins = self.doc.skins or []
-        animated = self.animated_nodes()
         bind_inverse: dict[int, tuple[int, np.ndarray]] = {}
         joint_nodes: set[int] = set()
         self.skin_joints: dict[int, list[int]] = {}
@@ -622,9 +621,9 @@ class _Importer:
             skins = list(range(len(doc_skins)))
         if not skins:
             raise NoRigError(f"{self.path}: has no skin (not a rigged character)")
-        self.build_skeleton(skins)
-        rigid = []
         animated = self.animated_nodes()
+        self.build_skeleton(skins, animated)
+        rigid = []
         for i in unskinned:
             j = i
             while j >= 0 and j not in self.joint_of_node and j not in animated:
