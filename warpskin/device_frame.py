@@ -49,6 +49,7 @@ from .skinning import (
     sort_influences,
 )
 from .timeline import Timeline
+from .transforms import quat_sign_continuous
 from .weights import SkinWeights
 
 __all__ = ["DeviceClip", "DeviceFrame", "Oscillation", "compile_clip"]
@@ -281,10 +282,8 @@ def compile_clip(
         times = _bake_times(animation, timeline, names[baked[0]])
         trs = [animation.sample_trs(time) for time in times]
         for j in baked:
-            q = np.array([frame[1][j] for frame in trs])
-            for f in range(1, len(q)):  # sign-continuous keys: slerp takes the short arc anyway
-                if np.dot(q[f], q[f - 1]) < 0.0:
-                    q[f] = -q[f]
+            # sign-continuous keys: slerp takes the short arc anyway
+            q = quat_sign_continuous([frame[1][j] for frame in trs])
             start_t, n = tables.add(times, [frame[0][j] for frame in trs])
             start_r, _ = tables.add(times, q)
             start_s, _ = tables.add(times, [frame[2][j] for frame in trs])
