@@ -247,12 +247,10 @@ class SkelRigWriter:
         self._parents = np.asarray(skeleton.parents)
         bone_count = int(np.count_nonzero(self._parents >= 0))
         if bones and bone_count:
-            if len(objects) == 1:
-                size = first.mesh.diagonal
-            else:  # the bounding box of all the meshes
-                lo = np.min([obj.mesh.bounds[0] for obj in objects], axis=0)
-                hi = np.max([obj.mesh.bounds[1] for obj in objects], axis=0)
-                size = float(np.linalg.norm(hi - lo))
+            # the bounding box of all the meshes (one mesh: its own diagonal)
+            lo = np.min([obj.mesh.bounds[0] for obj in objects], axis=0)
+            hi = np.max([obj.mesh.bounds[1] for obj in objects], axis=0)
+            size = float(np.linalg.norm(hi - lo))
             helpers = UsdGeom.Xform.Define(stage, path.AppendChild("helpers"))
             helpers.CreatePurposeAttr(UsdGeom.Tokens.guide)
             self.bones = BoneCurvesWriter(stage, helpers.GetPath().AppendChild("bones"), bone_count,
