@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import contextlib
 import math
 import sys
 import time
@@ -151,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
     check_usd_path(args.output)
     _check_frames_and_fps(args.frames, args.fps)
     device = resolve_device(args.device)
-    meters = getattr(args, "meters_per_unit", None)
+    meters = args.meters_per_unit
     if meters is not None and not (math.isfinite(meters) and meters > 0):
         raise WarpskinError(f"--meters-per-unit must be a finite number > 0, got {meters}")
     from ..character import is_rig_path
@@ -159,7 +160,7 @@ def run(args: argparse.Namespace) -> int:
     if is_rig_path(args.scene):
         return _run_rig(args, device, meters)
     for option in ("clip", "weights"):
-        if getattr(args, option, None) is not None:
+        if getattr(args, option) is not None:
             raise WarpskinError(f"--{option} applies to rig files (.glb, .gltf, .bvh, .usd*), "
                                 f"not to scene {args.scene!r}")
     options = parse_options(args.options)
@@ -168,12 +169,10 @@ def run(args: argparse.Namespace) -> int:
             raise WarpskinError(
                 f"scene {args.scene!r} has no skinning method option; drop --method")
         options["method"] = args.method
-    if getattr(args, "weld", False):
-        from ..io import weld_on_load
+    from ..io import weld_on_load
 
-        with weld_on_load():  # the scene's meshes welded as build_scene reads them
-            scene = load_scene(args.scene, **options)
-    else:
+    # --weld: the scene's meshes welded as build_scene reads them
+    with weld_on_load() if args.weld else contextlib.nullcontext():
         scene = load_scene(args.scene, **options)
     if args.frames is not None or args.fps is not None:
         try:
