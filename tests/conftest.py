@@ -69,3 +69,20 @@ def _shared_data_missing(path: Path) -> None:
     if os.environ.get("CI"):
         pytest.fail(message + " (CI must run with shared/ beside the checkout)")
     pytest.skip(message)
+
+
+def cancelled_normal_count(mesh) -> int:
+    """Numpy reference of the orientation report's ``cancelled_normals``: vertices in a face of
+    non-zero area whose area-weighted face normals sum to ~0 (within ``CANCELLED_NORMALS``)."""
+    from warpskin.normals import CANCELLED_NORMALS
+
+    p, f = mesh.points, mesh.faces
+    cross = np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]])
+    length = np.linalg.norm(cross, axis=1)
+    corners = f.ravel()
+    v = mesh.vertex_count
+    total = np.bincount(corners, weights=np.repeat(length, 3), minlength=v)
+    summed = np.stack([np.bincount(corners, weights=np.repeat(cross[:, k], 3), minlength=v)
+                       for k in range(3)], axis=1)
+    cancelled = (total > 0) & (np.linalg.norm(summed, axis=1) <= CANCELLED_NORMALS * total)
+    return int(np.count_nonzero(cancelled))

@@ -303,7 +303,9 @@ def test_one_shot_path_builds_only_the_star_and_matches_the_device_mesh_path(
 
 
 def test_orientation_report_kernel_matches_the_numpy_counts(awkward, bumpy, rng):
-    from warpskin.normals import _cancelled_normal_count, _orientation_report
+    from conftest import cancelled_normal_count
+
+    from warpskin.normals import _orientation_report
     from warpskin.topology import misoriented_edges
 
     faces = bumpy.faces.copy()
@@ -317,7 +319,7 @@ def test_orientation_report_kernel_matches_the_numpy_counts(awkward, bumpy, rng)
         report = _orientation_report(mesh)
         assert report == {
             "misoriented_edges": misoriented_edges(mesh.faces, mesh.vertex_count).shape[0],
-            "cancelled_normals": _cancelled_normal_count(mesh),
+            "cancelled_normals": cancelled_normal_count(mesh),
         }
     assert _orientation_report(meshes[2])["misoriented_edges"] > 0
     assert _orientation_report(meshes[3])["cancelled_normals"] == bumpy.vertex_count

@@ -6,11 +6,11 @@ import warnings
 import numpy as np
 import pytest
 import trimesh
+from conftest import cancelled_normal_count
 
 from warpskin.errors import MeshError, MeshWarning
 from warpskin.mesh import Mesh
 from warpskin.normals import (
-    _cancelled_normal_count,
     _orientation_report,
     check_orientation,
     compute_vertex_normals,
@@ -89,7 +89,7 @@ def test_one_shot_report_matches_the_references_and_the_star_kernel(meshes):
         assert report == expected, name
         assert _orientation_report(mesh) == expected, name  # the star kernel (other points)
         assert expected["misoriented_edges"] == len(mesh.topology.misoriented_edges), name
-        assert expected["cancelled_normals"] == _cancelled_normal_count(mesh), name
+        assert expected["cancelled_normals"] == cancelled_normal_count(mesh), name
         cached = compute_vertex_normals(mesh.to_device("cpu")).numpy()
         np.testing.assert_array_equal(one_shot, cached, err_msg=name)  # same bits
         counts[name] = expected

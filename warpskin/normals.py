@@ -362,9 +362,11 @@ def _orientation_report(mesh: Mesh) -> dict:
     """:func:`check_orientation`'s counts from one kernel over the 1-star (CPU, float64 sums).
 
     ``misoriented_edges`` equals ``len(topology.misoriented_edges(faces, V))``;
-    ``cancelled_normals`` is :func:`_cancelled_normal_count`'s test on each vertex's face
-    cross products taken at the vertex (equal up to float64 rounding, far below the 1e-6
-    tolerance), at a fraction of the numpy sorts' and bincounts' cost.
+    ``cancelled_normals`` counts the vertices in a face of non-zero area whose face cross
+    products, taken at the vertex, sum to at most :data:`CANCELLED_NORMALS` times the sum of
+    their lengths: equal, up to float64 rounding far below that tolerance, to the numpy
+    bincounts of each face's own cross product (``cancelled_normal_count`` of the tests), at a
+    fraction of their cost.
     """
     device = wp.get_device("cpu")
     _, faces, star_offsets, star_faces = _vertex_star(mesh, device)
@@ -378,20 +380,6 @@ def _orientation_report(mesh: Mesh) -> dict:
                     outputs=[targets, repeated, cancelled], device=device)
     return {"misoriented_edges": int(repeated.numpy().sum(dtype=np.int64)),
             "cancelled_normals": int(np.count_nonzero(cancelled.numpy()))}
-
-
-def _cancelled_normal_count(mesh: Mesh) -> int:
-    """Vertices in a face of non-zero area whose area-weighted face normals sum to ~0."""
-    p, f = mesh.points, mesh.faces
-    cross = np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]])
-    length = np.linalg.norm(cross, axis=1)
-    corners = f.ravel()
-    v = mesh.vertex_count
-    total = np.bincount(corners, weights=np.repeat(length, 3), minlength=v)
-    summed = np.stack([np.bincount(corners, weights=np.repeat(cross[:, k], 3), minlength=v)
-                       for k in range(3)], axis=1)
-    cancelled = (total > 0) & (np.linalg.norm(summed, axis=1) <= CANCELLED_NORMALS * total)
-    return int(np.count_nonzero(cancelled))
 
 
 def _warn_isolated(isolated: int) -> None:
