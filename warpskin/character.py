@@ -15,7 +15,6 @@ Conventions:
 
 from __future__ import annotations
 
-import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,9 +22,10 @@ from pathlib import Path
 import numpy as np
 
 from .animation import SkeletonAnimation
-from .errors import WarpskinError
+from .errors import ParamError, WarpskinError
 from .mesh import Mesh
 from .skeleton import Skeleton
+from .timeline import Timeline
 from .weights import SkinWeights
 
 __all__ = [
@@ -97,6 +97,23 @@ class Clip:
     def default_frames(self, fps: float) -> int:
         """Frames ``0 .. round(duration · fps)``: that count plus one."""
         return int(round(self.duration * fps)) + 1
+
+    def timeline(self, fps: float | None = None, frames: int | None = None) -> Timeline:
+        """The bake timeline: frame ``k`` samples clip time ``k / fps``.
+
+        Args:
+            fps: Frames per second (the clip's own rate, else 24).
+            frames: Frame count (default :meth:`default_frames`).
+
+        Raises:
+            CharacterError: For an fps or frame count :class:`~warpskin.timeline.Timeline`
+                refuses.
+        """
+        try:
+            rate = Timeline(1, (self.frame_rate or 24.0) if fps is None else fps).fps
+            return Timeline(self.default_frames(rate) if frames is None else frames, rate)
+        except ParamError as exc:
+            raise CharacterError(str(exc)) from None
 
 
 @dataclass(eq=False)
@@ -200,27 +217,17 @@ class Character:
         """
         from .deform.skin import Skinning
         from .scene import Scene
-        from .timeline import Timeline
 
         if not self.meshes:
             raise CharacterError(
                 f"{self._where()}: has no mesh (motion only): write it with --format skel"
             )
         chosen = self.clip(clip)
-        if fps is None:
-            fps = chosen.frame_rate or 24.0
-        if not (isinstance(fps, (int, float)) and math.isfinite(fps) and fps > 0):
-            raise CharacterError(f"fps must be a finite number > 0, got {fps!r}")
-        if frames is None:
-            frames = chosen.default_frames(fps)
         if weights not in WEIGHT_SOURCES:
             raise CharacterError(
                 f"unknown weight source {weights!r}; expected one of {list(WEIGHT_SOURCES)}"
             )
-        try:
-            timeline = Timeline(int(frames), float(fps))
-        except ValueError as exc:
-            raise CharacterError(str(exc)) from None
+        timeline = chosen.timeline(fps, frames)
         scene = Scene(
             f"{self.name}_{chosen.name}" if self.clips else self.name,
             timeline=timeline,
@@ -237,15 +244,12 @@ class Character:
             )
         for binding, computed in zip(self.meshes, shared, strict=True):
             use_file = weights == "file" and binding.weights is not None
-            options = dict(weight_options or {})
-            if not use_file and weights != "distance":
-                options["method"] = weights
             skinning = Skinning(
                 self.skeleton,
                 chosen.animation,
                 binding.weights if use_file else computed,
                 method=method or binding.method or "lbs",
-                weight_options=options,
+                weight_options=weight_options,
             )
             scene.add(binding.mesh, skinning=skinning, name=binding.name,
                       transform=binding.transform)

@@ -30,7 +30,6 @@ from ..animation import _trs_matrices
 from ..atomic import atomic_write_path
 from ..character import Character, CharacterError
 from ..scene import prim_name
-from ..timeline import Timeline
 from .bake import BakeResult, _save, _writing
 from .helpers import BoneCurvesWriter, bone_curve_points
 from .skel import SkelAnimationWriter
@@ -39,14 +38,11 @@ from .stage import check_usd_path, create_stage
 __all__ = ["write_skeleton_animation"]
 
 
-def _positive(name: str, value, *, integer: bool = False):
+def _positive(name: str, value) -> float:
     ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
-    if ok:
-        ok = math.isfinite(float(value)) and value > 0 and (not integer or value == int(value))
-    if not ok:
-        kind = "an integer >= 1" if integer else "a finite number > 0"
-        raise CharacterError(f"{name} must be {kind}, got {value!r}")
-    return int(value) if integer else float(value)
+    if not (ok and math.isfinite(float(value)) and value > 0):
+        raise CharacterError(f"{name} must be a finite number > 0, got {value!r}")
+    return float(value)
 
 
 def _end_site_points(character: Character, world: np.ndarray) -> np.ndarray:
@@ -93,15 +89,11 @@ def write_skeleton_animation(
     start = _time.perf_counter()
     path = check_usd_path(path)
     chosen = character.clip(clip)
-    if fps is None:
-        fps = chosen.frame_rate or 24.0
-    fps = _positive("fps", fps)
-    frames = _positive("frames", chosen.default_frames(fps) if frames is None else frames,
-                       integer=True)
+    timeline = chosen.timeline(fps, frames)
+    fps, frames = timeline.fps, timeline.frame_count
     units = _positive("meters_per_unit",
                       character.meters_per_unit if meters_per_unit is None else meters_per_unit)
     animation = chosen.animation
-    timeline = Timeline(frames, fps)
     result = BakeResult(path=path, format="skel", frames=frames, vertices=0, device="cpu",
                         evaluated=False, setup_seconds=_time.perf_counter() - start)
     if not character.meshes:
