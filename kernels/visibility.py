@@ -15,6 +15,8 @@ per bone. No atomics.
 
 import warp as wp
 
+from .weights import closest_point_on_segment
+
 #: Most joints sharing a vertex's nearest visible distance that are kept (ties).
 MAX_TIES = 4
 
@@ -22,17 +24,6 @@ MAX_TIES = 4
 NO_DISTANCE = wp.constant(1.0e30)
 
 vec_ties_i = wp.types.vector(length=MAX_TIES, dtype=wp.int32)
-
-
-@wp.func
-def closest_point_on_segment(p: wp.vec3, a: wp.vec3, b: wp.vec3) -> wp.vec3:
-    """The point of the segment ``[a, b]`` nearest to ``p`` (``a`` when ``a == b``)."""
-    ab = b - a
-    length_sq = wp.dot(ab, ab)
-    s = wp.float32(0.0)
-    if length_sq > 0.0:
-        s = wp.clamp(wp.dot(p - a, ab) / length_sq, 0.0, 1.0)
-    return a + s * ab
 
 
 @wp.func

@@ -18,14 +18,20 @@ vec8i = wp.types.vector(length=MAX_INFLUENCES, dtype=wp.int32)
 
 
 @wp.func
-def distance_to_segment(p: wp.vec3, a: wp.vec3, b: wp.vec3) -> float:
-    """Euclidean distance from ``p`` to the segment ``[a, b]`` (a point when ``a == b``)."""
+def closest_point_on_segment(p: wp.vec3, a: wp.vec3, b: wp.vec3) -> wp.vec3:
+    """The point of the segment ``[a, b]`` nearest to ``p`` (``a`` when ``a == b``)."""
     ab = b - a
     length_sq = wp.dot(ab, ab)
     s = wp.float32(0.0)
     if length_sq > 0.0:
         s = wp.clamp(wp.dot(p - a, ab) / length_sq, 0.0, 1.0)
-    return wp.length(p - (a + s * ab))
+    return a + s * ab
+
+
+@wp.func
+def distance_to_segment(p: wp.vec3, a: wp.vec3, b: wp.vec3) -> float:
+    """Euclidean distance from ``p`` to the segment ``[a, b]`` (a point when ``a == b``)."""
+    return wp.length(p - closest_point_on_segment(p, a, b))
 
 
 @wp.func
