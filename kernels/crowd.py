@@ -39,14 +39,9 @@ from .skinning import (
     linear_part,
     transform_normal,
 )
+from .tracks import half_round
 
 wp.set_module_options({"enable_backward": False})  # forward only: halves the compile time
-
-
-@wp.func
-def half_round(x: float) -> float:
-    """``x`` rounded to the nearest float16 (UsdSkel stores scales as ``half3``)."""
-    return wp.float32(wp.float16(x))
 
 
 @wp.func
