@@ -42,13 +42,13 @@ from collections.abc import Callable
 
 import numpy as np
 import warp as wp
-from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
+from pxr import Sdf, Usd, UsdGeom, UsdSkel, Vt
 
 from ..atomic import atomic_write_path
 from ..crowd import Crowd, CrowdModel
 from ..errors import SceneError
 from .bake import JOINT_FRAME_BYTES, POINT_FRAME_BYTES, BakeResult, _frame_range, _save, _writing
-from .skel import SKINNING_METHOD_TOKENS
+from .skel import bind_skin_weights
 from .stage import (
     check_usd_path,
     create_stage,
@@ -164,18 +164,7 @@ class _CrowdWriter:
         for part, w in zip(rig.parts, rig.part_weights(), strict=True):
             usd_mesh = define_mesh(stage, path.AppendChild(part.name), part.mesh,
                                    normals=vertex_normals(part.mesh, device="cpu"))
-            binding = UsdSkel.BindingAPI.Apply(usd_mesh.GetPrim())
-            binding.CreateSkeletonRel().SetTargets([skel.GetPath()])
-            k = w.influence_count
-            values = np.asarray(w.joint_weights, dtype=np.float64)
-            sums = values.sum(axis=1, keepdims=True)
-            values = values / np.where(sums > 0, sums, 1.0)  # UsdSkel does not normalize
-            binding.CreateJointIndicesPrimvar(False, k).Set(
-                Vt.IntArray.FromNumpy(np.ascontiguousarray(w.joint_indices, np.int32).ravel()))
-            binding.CreateJointWeightsPrimvar(False, k).Set(
-                Vt.FloatArray.FromNumpy(np.ascontiguousarray(values, np.float32).ravel()))
-            binding.CreateGeomBindTransformAttr(Gf.Matrix4d(1.0))
-            binding.CreateSkinningMethodAttr(SKINNING_METHOD_TOKENS[method])
+            bind_skin_weights(usd_mesh, skel.GetPath(), w, method)
         return path
 
     def _define_caches(self, path: Sdf.Path, index: int, rig) -> list:

@@ -278,6 +278,21 @@ def _bind_mesh(stage: Usd.Stage, path: Sdf.Path, obj: SceneObject,
     mesh = obj.mesh
     usd_mesh = define_mesh(stage, path, mesh, normals=_rest_normals(mesh),
                            display_color=obj.display_color)
+    bind_skin_weights(usd_mesh, skeleton_path, weights, method)
+    return usd_mesh
+
+
+def bind_skin_weights(usd_mesh: UsdGeom.Mesh, skeleton_path: Sdf.Path, weights: Any,
+                      method: str) -> None:
+    """Bind ``usd_mesh`` to the Skeleton at ``skeleton_path`` with ``weights``.
+
+    Args:
+        usd_mesh: A mesh in skeleton space (``geomBindTransform`` is the identity).
+        skeleton_path: The Skeleton prim.
+        weights: :class:`~warpskin.weights.SkinWeights` indexing the skeleton's own joint
+            order (no ``skel:joints`` subset); written normalized (UsdSkel does not normalize).
+        method: ``"lbs"`` or ``"dqs"`` (``skel:skinningMethod``).
+    """
     binding = UsdSkel.BindingAPI.Apply(usd_mesh.GetPrim())
     binding.CreateSkeletonRel().SetTargets([skeleton_path])
     k = weights.influence_count
@@ -291,7 +306,6 @@ def _bind_mesh(stage: Usd.Stage, path: Sdf.Path, obj: SceneObject,
     )
     binding.CreateGeomBindTransformAttr(Gf.Matrix4d(1.0))
     binding.CreateSkinningMethodAttr(SKINNING_METHOD_TOKENS[method])
-    return usd_mesh
 
 
 def _rest_normals(mesh) -> np.ndarray | None:
