@@ -64,7 +64,7 @@ def run(cmd: list[str], env: dict[str, str]) -> tuple[float, subprocess.Complete
     start = time.perf_counter()
     done = subprocess.run(cmd, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - start
-    if done.returncode not in (0,):
+    if done.returncode != 0:
         sys.exit(f"{' '.join(cmd)} failed ({done.returncode}):\n{done.stderr}")
     return wall, done
 
@@ -130,7 +130,8 @@ def main() -> None:
             ok = same_frames(folder / "dragon.usda", single, args.frames, args.check_every)
             rows.append((f"batch, {workers} worker{'s' if workers > 1 else ''}", wall,
                          summary["seconds"], result, workers, ok))
-            shutil.rmtree(folder)
+            if not args.keep:  # each take is ~5 GB: free the disk before the next one
+                shutil.rmtree(folder)
     finally:
         print(f"load after: {uptime()}")
         if not args.keep:
