@@ -39,7 +39,6 @@ from .skinning import (
     linear_part,
     transform_normal,
 )
-from .tracks import half_round
 
 wp.set_module_options({"enable_backward": False})  # forward only: halves the compile time
 
@@ -133,8 +132,7 @@ def sample_crowd_pose_kernel(
     b = (a + count) & NON_NEGATIVE
     t = wp.lerp(sample_translation[a], sample_translation[b], w)
     r = sign * wp.normalize(wp.quat_slerp(sample_rotation[a], sample_rotation[b], w))
-    s0 = wp.lerp(sample_scale[a], sample_scale[b], w)
-    s = wp.vec3(half_round(s0[0]), half_round(s0[1]), half_round(s0[2]))
+    s = wp.lerp(sample_scale[a], sample_scale[b], w)  # exact: never rounded to half3
     joint_translation_out[g] = t
     joint_rotation_out[g] = r
     joint_scale_out[g] = s

@@ -128,12 +128,6 @@ def sample_channel(
 
 
 @wp.func
-def half_round(x: float) -> float:
-    """``x`` rounded through float16 (what a UsdSkel ``half3[]`` scale stores)."""
-    return float(wp.float16(x))
-
-
-@wp.func
 def trs_matrix(t: wp.vec4, q_in: wp.vec4, s: wp.vec4) -> wp.mat44:
     """``T · R · S`` with ``q`` normalized here (column vectors; ``q = (x, y, z, w)``)."""
     q = wp.normalize(q_in)
@@ -208,5 +202,4 @@ def sample_joint_tracks_kernel(
     r = wp.normalize(r)
     if channels[j, 9] != 0:
         r = quat_multiply4(joint_rest_rotation[j], r)
-    s = wp.vec4(half_round(s[0]), half_round(s[1]), half_round(s[2]), 0.0)
-    joint_local_out[j] = trs_matrix(t, r, s)
+    joint_local_out[j] = trs_matrix(t, r, s)  # the scale exact, as the host samples it

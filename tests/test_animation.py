@@ -234,10 +234,9 @@ def slerp_reference(times, quats, t):
 
 
 def trs_reference(t, q, s):
-    """T · R · S with the scale stored as UsdSkel stores it: IEEE half floats."""
-    half = np.asarray(np.broadcast_to(s, (3,)), dtype=np.float16).astype(np.float64)
+    """T · R · S, the scale exact (never rounded: what a point cache must reproduce)."""
     m = np.eye(4)
-    m[:3, :3] = Rotation.from_quat(q).as_matrix() * half
+    m[:3, :3] = Rotation.from_quat(q).as_matrix() * np.broadcast_to(s, (3,))
     m[:3, 3] = t
     return m
 
@@ -324,8 +323,8 @@ def test_every_track_kind_sampled_at_once_matches_joint_by_joint_reference(chain
     for t in (-0.5, 0.0, 0.1, 0.25, 0.4, 0.5, 0.6, 0.77, 0.9, 1.0, 1.5):
         local = anim.sample_local(t)
         np.testing.assert_allclose(local, reference(t), atol=1e-12, err_msg=f"t = {t}")
-        # rest joints: the rest transform, with the rest scale as a half float (USD's value)
-        np.testing.assert_allclose(local[[0, 11]], chain.rest_local[[0, 11]], rtol=1e-3)
+        # rest joints: the rest transform itself
+        np.testing.assert_array_equal(local[[0, 11]], chain.rest_local[[0, 11]])
         tr, rot, sc = anim.sample_trs(t)
         np.testing.assert_allclose(np.linalg.norm(rot, axis=1), 1.0, atol=1e-12)
         for j in range(chain.joint_count):
@@ -384,9 +383,8 @@ def test_vectorized_sampling_errors_name_the_joint(skel):
         SkeletonAnimation(skel, {"root": JointTrack(rotation=(np.inf, 0, 0, 1))})
 
 
-def test_scales_are_sampled_as_the_half_floats_usd_stores(skel):
-    half = 1.2998046875  # the float16 nearest to 1.3 (a UsdSkel SkelAnimation's half3 scale)
-    assert float(np.float16(1.3)) == half
+def test_scales_are_sampled_exactly_never_as_half_floats(skel):
+    assert float(np.float16(1.3)) == 1.2998046875  # what a half3 would hold instead
     rest = (
         Skeleton.builder()
         .joint("root")
@@ -400,15 +398,33 @@ def test_scales_are_sampled_as_the_half_floats_usd_stores(skel):
         SkeletonAnimation(rest, {"root": JointTrack(matrix=lambda t: ((0, 0, 0), quat_z(0), 1.3))}),
     ):
         _, _, scales = anim.sample_trs(0.5)
-        np.testing.assert_array_equal(scales[0], half)  # the animated root
-        # the rest arm's constant uniform 1.3 is exact: the rig writer folds it (fixed_scales)
+        np.testing.assert_allclose(scales[0], 1.3, rtol=1e-15)  # the animated root, exact
         np.testing.assert_array_equal(scales[1], 1.3)
+        # the rest arm's constant uniform 1.3 is folded by the rig writer (fixed_scales)
         np.testing.assert_array_equal(anim.fixed_scales()[1], 1.3)
         assert np.isnan(anim.fixed_scales()[0]).all()
         local = anim.sample_local(0.5)
-        np.testing.assert_allclose(local[0, :3, :3], np.eye(3) * half, atol=1e-15)
+        np.testing.assert_allclose(local[0, :3, :3], np.eye(3) * 1.3, rtol=1e-15, atol=1e-15)
         np.testing.assert_allclose(local[1, :3, :3], np.eye(3) * 1.3, atol=1e-15)
         np.testing.assert_array_equal(local[1, :3, 3], [1, 0, 0])
+
+
+def test_scale_keys_constant_to_float32_jitter_are_a_fixed_scale():
+    rest = Skeleton.builder().joint("root").joint("arm", "root", translation=(1, 0, 0)).build()
+    value = np.float32(0.687415)
+    ulp = np.spacing(value)
+    jittered = np.array([value, value + ulp, value - ulp, value, value + 2 * ulp], np.float32)
+    keys = Keyframes(np.linspace(0, 1, 5), np.repeat(jittered.astype(np.float64)[:, None], 3, 1))
+    anim = SkeletonAnimation(rest, {"root": JointTrack(scale=keys)})
+    np.testing.assert_array_equal(anim.fixed_scales()[0], float(value))  # the first key's
+    # the points still see every key exactly as the file gives it
+    np.testing.assert_array_equal(anim.sample_trs(0.25)[2][0], float(jittered[1]))
+    # a real change (1e-5 relative, ~80 ulps) is animated, not fixed
+    moving = jittered.astype(np.float64)
+    moving[2] *= 1 + 1e-5
+    anim = SkeletonAnimation(rest, {"root": JointTrack(scale=Keyframes(np.linspace(0, 1, 5),
+                                                                          moving))})
+    assert np.isnan(anim.fixed_scales()[0]).all()
 
 
 def test_sheared_procedural_matrices_raise_at_sample_time(skel):

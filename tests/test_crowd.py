@@ -89,7 +89,7 @@ def reference_local(clip: CrowdClip, clip_time: float) -> np.ndarray:
     tb, rb, sb = clip.animation.sample_trs(times[lo + 1])
     t = ta + w * (tb - ta)
     r = slerp(ra, rb, w)
-    s = (sa + w * (sb - sa)).astype(np.float16).astype(np.float64)
+    s = sa + w * (sb - sa)  # exact: the points never see the rig's half3 rounding
     local = np.repeat(np.eye(4)[None], len(t), axis=0)
     local[:, :3, :3] = Rotation.from_quat(r).as_matrix() * s[:, None, :]
     local[:, :3, 3] = t

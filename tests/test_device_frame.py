@@ -102,7 +102,7 @@ def _reference_local(rest, t):
     """(J, 4, 4) float64 local transforms of :func:`_rig`'s clip at normalized time ``t``."""
     local = rest.copy()
     local[0] = _trs(_lerp_keys([0, 0.5, 1], [[0, 0, 0], [1, 2, 3], [0, 1, 0]], t), [0, 0, 0, 1], 1)
-    scale = np.float16(np.interp(t, [0, 1], [1.0, 1.3])).astype(float)  # UsdSkel's half3
+    scale = np.interp(t, [0, 1], [1.0, 1.3])  # exact: never rounded to UsdSkel's half3
     local[1] = _trs(rest[1, :3, 3], _slerp_keys(np.array(ROT_KEYS[0]), ROT_KEYS[1], t), scale)
     q_arm = _qmul(_quat([0, 0, 1], 0.6), _quat([1, 1, 0], np.interp(t, [0, 1], [0.0, 2.0])))
     local[2] = _trs(rest[2, :3, 3], q_arm, 1)

@@ -82,16 +82,25 @@ def test_usd_skinning_reproduces_baked_points(tmp_path, method, scaled):
     scene = skinned_scene(method, placement=placement, scaled=scaled)
     path = tmp_path / f"rig_{method}.usdc"
     result = bake_scene(scene, path, device="cpu", format="both")
-    assert result.format == "both" and not result.notes
+    assert result.format == "both"
     assert [i for i in validate_file(path) if i.severity == "error"] == []
     ours = baked_points(path, f"/skel_{method}/tube/baked").astype(np.float64)
     theirs = usd_skinned_points(path, f"/skel_{method}/tube", FRAMES)
     size = scene.objects[0].mesh.diagonal
     assert np.abs(ours[-1] - ours[0]).max() > 0.1 * size  # the pose really changes
-    for frame in range(FRAMES):
-        error = np.abs(theirs[frame] - ours[frame]).max()
-        assert error <= 1e-5 * size, f"frame {frame}: {error / size:.2e} of the mesh size"
-    if scaled:  # USD plays the half-float scales it stores: 1.3 is 1.2998046875
+    # the point cache is exact; USD plays the rig's half3 scales (1.3 is 1.2998046875)
+    error = np.linalg.norm(theirs - ours, axis=2).max()
+    if not scaled:
+        assert not result.notes and result.rig_scale_deviation == 0.0
+        assert error <= 1e-5 * size, f"{error / size:.2e} of the mesh size"
+    else:  # the rig's deviation is measured, reported and advised on
+        assert error > 1e-5 * size  # really off: the half3 scales cannot hold the spine's
+        deviation = result.rig_scale_deviation
+        tolerance = {"lbs": 1e-6 * size, "dqs": 0.5 * error}[method]  # LBS: the same formula
+        assert abs(deviation - error) <= tolerance, (deviation, error)
+        assert len(result.notes) == 1 and "--format both" in result.notes[0]
+        assert f"{deviation:.3g}" in result.notes[0]
+    if scaled:
         stage = Usd.Stage.Open(str(path))
         anim = UsdSkel.Animation(stage.GetPrimAtPath(f"/skel_{method}/tube/animation"))
         spine = list(anim.GetJointsAttr().Get()).index("root/spine")

@@ -20,13 +20,14 @@ once and composes all matrices at once. Only Python-function components are call
 joint. Changing :attr:`SkeletonAnimation.tracks` after construction is picked up at the next
 sample.
 
-A UsdSkel ``SkelAnimation`` stores scales as ``half3[]``. A joint whose scale never changes
-and has one magnitude on its three axes (``1.4547``, a mirror ``(-1, 1, 1)``, both together:
-:meth:`SkeletonAnimation.fixed_scales`) is sampled exactly: the rig writer folds that scale
-into the written translations and bind transforms (``warpskin.usd.skel``), so USD plays it to
-float precision. Every other sampled scale (animated, non-uniform, or a procedural track's) is
-rounded through float16 (:func:`half_scales`) before it is used: the points warpskin skins then
-equal what USD plays from the exported rig (a scale of 1.3 is 1.2998046875 in both). A
+Sampling is exact: every scale is used as the tracks give it, never rounded, so a point cache
+reproduces the source. A UsdSkel ``SkelAnimation`` stores scales as ``half3[]``, so the rig
+writer (``warpskin.usd.skel``) folds what it can hold exactly: a joint whose scale is constant
+(keys equal to within float32 jitter, :data:`CONSTANT_SCALE_TOLERANCE`) with one magnitude on
+its three axes (``1.4547``, a mirror ``(-1, 1, 1)``, both together:
+:meth:`SkeletonAnimation.fixed_scales`) is folded into the written translations and bind
+transforms, so USD plays it to float precision; any other scale the rig rounds through float16
+(:func:`half_scales`) and measures what that moves the points by. A
 procedural ``(4, 4)`` matrix must be shear-free (:func:`warpskin.skeleton.matrix_shear` at
 most :data:`~warpskin.skeleton.SHEAR_TOLERANCE`): it is decomposed into translation, rotation
 and scale like UsdSkel stores it, and a sheared one raises
@@ -48,6 +49,7 @@ from .skeleton import SHEAR_TOLERANCE, Skeleton, matrix_shear
 from .timeline import FrameTime, Timeline
 
 __all__ = [
+    "CONSTANT_SCALE_TOLERANCE",
     "AxisAngleRotation",
     "JointTrack",
     "RotationKeys",
@@ -151,7 +153,9 @@ class JointTrack:
         rotation: Quaternion ``(x, y, z, w)``: constant, :class:`RotationKeys` or function of
             time; None keeps the rest rotation.
         scale: Number or ``(3,)``: constant, Keyframes or function of time; None keeps the
-            rest scale.
+            rest scale. A function may carry a ``fixed_value`` attribute (``(3,)``): the value
+            it holds to :data:`CONSTANT_SCALE_TOLERANCE`, which the rig writer then folds
+            exactly (the points still see what the function returns).
         matrix: Procedural track ``f(time)`` returning a ``(4, 4)`` local transform or a
             ``(translation, rotation, scale)`` tuple; replaces the three components.
         relative_rotation: Apply ``rotation`` after the rest rotation (``q_rest ⊗ q``) instead
@@ -192,8 +196,11 @@ def _trs_from_value(
     return m
 
 
-#: Relative difference under which a scale's three magnitudes count as one (uniform scale).
-UNIFORM_SCALE_TOLERANCE = 1e-12
+#: Relative difference under which scale values count as one: four float32 ulps (4.8e-7).
+#: Scale keys that differ from the first key by less are a constant scale (exporters write a
+#: constant channel in float32, with jitter in the last bits: the Panda3D panda's root holds
+#: 0.687415 ± 1.2e-7), and three magnitudes within it are a uniform scale.
+CONSTANT_SCALE_TOLERANCE = 4.0 * float(np.finfo(np.float32).eps)
 
 
 def half_scales(scales: np.ndarray) -> np.ndarray:
@@ -420,35 +427,34 @@ class _TrackSampler:
         self._rotation = np.empty_like(self.rotation.values)
         self._scale = np.empty_like(self.scale.values)
         self._find_fixed_scales()
-        # rounded rest joints: their rest matrix, recomposed where USD's half scale differs
-        rounded = set(self.round_rows.tolist())
-        self._rest_half = [
-            (j, transforms.trs_matrix(rest_t[j], rest_r[j], half_scales(rest_s[j])))
-            for j in self.rest_set
-            if j in rounded and not np.array_equal(half_scales(rest_s[j]), rest_s[j])
-        ]
 
     def _find_fixed_scales(self) -> None:
-        """Set :attr:`fixed_scales` (NaN rows: not fixed) and :attr:`round_rows`."""
+        """Set :attr:`fixed_scales` (NaN rows: not fixed)."""
         fixed = np.array(self.scale.values)  # constants: the rest scale or a track's constant
-        varying = {row for row, _ in self.scale.calls} | set(self.matrix_rows)
+        varying = set(self.matrix_rows)
+        for row, fn in self.scale.calls:  # a function may declare the constant it holds
+            value = getattr(fn, "fixed_value", None)
+            if value is None:
+                varying.add(row)
+            else:
+                fixed[row] = value
         for row, _, values in self.scale._lerp:
-            if (values == values[0]).all():  # keys that all hold one value (exporters do that)
+            # keys that all hold one value, to float32 jitter (exporters write such channels)
+            if (np.abs(values - values[0]) <= CONSTANT_SCALE_TOLERANCE * np.abs(values[0])).all():
                 fixed[row] = values[0]
             else:
                 varying.add(row)
         size = np.abs(fixed)
-        uniform = np.abs(size - size[:, :1]) <= UNIFORM_SCALE_TOLERANCE * size[:, :1]
+        uniform = np.abs(size - size[:, :1]) <= CONSTANT_SCALE_TOLERANCE * size[:, :1]
         exact = uniform.all(axis=1) & (size[:, 0] > 0)
         exact[sorted(varying)] = False
         fixed[~exact] = np.nan
         self.fixed_scales = fixed
-        self.round_rows = np.flatnonzero(~exact)
 
     def _check(self, time: float) -> None:
         t = self.translation.values[self.rows]
         r = self.rotation.values[self.rows]
-        s = self._scale[self.rows]  # as rounded to float16 (overflow: inf)
+        s = self._scale[self.rows]
         norm = np.linalg.norm(r, axis=1)
         ok = np.isfinite(t).all(1) & np.isfinite(r).all(1) & np.isfinite(s).all(1)
         ok &= norm >= 1e-12
@@ -461,13 +467,12 @@ class _TrackSampler:
     def sample(self, time: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(J, 3)`` translations, ``(J, 4)`` unit quaternions, ``(J, 3)`` scales at ``time``.
 
-        Rows of matrix tracks keep their rest values (see :meth:`matrices`). Scales are
-        rounded through float16 (:func:`half_scales`). The arrays are reused by the next call.
+        Rows of matrix tracks keep their rest values (see :meth:`matrices`). Scales are exact
+        (never rounded). The arrays are reused by the next call.
         """
         t = self.translation.sample(time)
         s = self._scale
         s[...] = self.scale.sample(time)
-        s[self.round_rows] = half_scales(s[self.round_rows])  # what UsdSkel stores and plays
         r = self._rotation
         r[...] = self.rotation.sample(time)  # constant rows are kept unchanged in the channel
         if len(self.axis_rows):
@@ -493,11 +498,9 @@ class _TrackSampler:
             out[self.rows] = self._matrices
         if len(self.rest_rows):
             out[self.rest_rows] = rest_local[self.rest_rows]
-            for j, m in self._rest_half:
-                out[j] = m
         for j, v in self.matrices(time).items():
             t, r, s = _matrix_trs(self.names[j], v, time) if isinstance(v, np.ndarray) else v
-            out[j] = transforms.trs_matrix(t, r, half_scales(s))
+            out[j] = transforms.trs_matrix(t, r, s)
 
 
 class _TrackDict(dict):
@@ -614,12 +617,12 @@ class SkeletonAnimation:
         """Scales sampled exactly: constant in time, one magnitude on the three axes.
 
         The UsdSkel rig writer folds them into translations and bind transforms instead of
-        storing them as ``half3`` (see the module docstring); every other scale is sampled
-        rounded through float16.
+        storing them as ``half3`` (see the module docstring). Keys within
+        :data:`CONSTANT_SCALE_TOLERANCE` of the first count as constant (the first key's value).
 
         Returns:
             ``(J, 3)`` float64: the joint's constant scale, or a row of NaN where the scale is
-            animated, non-uniform or procedural (sampled through :func:`half_scales`).
+            animated, non-uniform or procedural (the rig stores it as ``half3``).
         """
         return self._sampler().fixed_scales.copy()
 
@@ -628,9 +631,9 @@ class SkeletonAnimation:
 
         Returns:
             ``(translations (J, 3), rotations (J, 4) unit quaternions (x, y, z, w),
-            scales (J, 3))`` float64 (new arrays). Scales are rounded through float16
-            (:func:`half_scales`), as UsdSkel stores them, except :meth:`fixed_scales`. A
-            procedural ``(4, 4)`` is decomposed (SkeletonError if it is sheared).
+            scales (J, 3))`` float64 (new arrays), exact as sampled (the rig writer rounds
+            what it stores as ``half3``). A procedural ``(4, 4)`` is decomposed (SkeletonError
+            if it is sheared).
         """
         sampler = self._sampler()
         value = self.time_value(time)
@@ -649,7 +652,6 @@ class SkeletonAnimation:
                         f"joint {name!r}: non-finite or zero transform at time {value}"
                     )
                 r[j] /= norm
-        s[sampler.matrix_rows] = half_scales(s[sampler.matrix_rows])
         return t, r, s
 
     def sample_timeline(self, timeline: Timeline) -> dict[str, np.ndarray]:

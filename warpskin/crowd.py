@@ -417,7 +417,7 @@ def sample_clip_table(clip: CrowdClip) -> tuple[np.ndarray, np.ndarray, np.ndarr
     Returns:
         ``(translations (S, J, 3), rotations (S, J, 4), scales (S, J, 3))`` float64 at
         :meth:`CrowdClip.sample_times`; rotations sign-continuous along the samples, scales
-        float16-rounded (:meth:`SkeletonAnimation.sample_trs`).
+        exact (:meth:`SkeletonAnimation.sample_trs`).
     """
     times = clip.sample_times()
     joints = clip.animation.skeleton.joint_count

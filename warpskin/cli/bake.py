@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import ast
 import contextlib
+import json
 import math
 import sys
 import time
@@ -58,6 +59,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--preview", action="store_true",
                         help="also render a PNG preview next to the output")
     parser.add_argument("--no-progress", action="store_true", help="never show a progress bar")
+    parser.add_argument("--json", action="store_true",
+                        help="print the summary as one JSON object (path, format, frames, "
+                             "timings, notes, rig_scale_deviation) instead of text")
     parser.set_defaults(func=run)
 
 
@@ -214,6 +218,19 @@ def _run_rig(args: argparse.Namespace, device, meters: float | None) -> int:
     return _bake_and_report(args, scene, device)
 
 
+def _summary(result, scene) -> dict:
+    """The bake's summary as JSON-ready values (what the text summary prints)."""
+    return {
+        "path": str(result.path), "format": result.format, "frames": result.frames,
+        "fps": scene.timeline.fps, "vertices": result.vertices, "bytes": result.file_size,
+        "device": result.device, "evaluated": result.evaluated,
+        "seconds": {"total": result.total_seconds, "setup": result.setup_seconds,
+                    "evaluate": result.evaluate_seconds, "write": result.write_seconds,
+                    "save": result.save_seconds},
+        "notes": list(result.notes), "rig_scale_deviation": result.rig_scale_deviation,
+    }
+
+
 def _write_motion(args: argparse.Namespace, character, meters: float | None) -> int:
     """``--format skel`` of a character without mesh: Skeleton + SkelAnimation (+ bones)."""
     try:
@@ -233,9 +250,12 @@ def _bake_and_report(args: argparse.Namespace, scene, device) -> int:
     from ..usd import bake_scene
 
     _check_disk_space(scene, args.output, args.format)
-    progress = ProgressBar(f"baking {scene.name}", enabled=not args.no_progress)
+    progress = ProgressBar(f"baking {scene.name}", enabled=not (args.no_progress or args.json))
     result = bake_scene(scene, args.output, device=device, format=args.format, progress=progress)
     frames = result.frames
+    if args.json:
+        print(json.dumps(_summary(result, scene)))
+        return 0
     print(f"wrote {result.path} ({result.format}, {frames} frames at {scene.timeline.fps:g} fps, "
           f"{result.vertices} vertices, {_size(result.file_size)})")
     evaluate = (f"evaluate {1000 * result.evaluate_seconds / frames:.2f}" if result.evaluated

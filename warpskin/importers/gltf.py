@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 
 from .. import transforms
-from ..animation import JointTrack, SkeletonAnimation
+from ..animation import CONSTANT_SCALE_TOLERANCE, JointTrack, SkeletonAnimation
 from ..character import Character, CharacterError, CharacterWarning, Clip, NoRigError, SkinBinding
 from ..errors import WarpskinError
 from ..mesh import Mesh
@@ -587,9 +587,13 @@ class _Importer:
             # a scale keyed with one value (3ds Max exports): a constant, so that the UsdSkel
             # rig can fold it exactly instead of rounding it to half3 (warpskin.usd.skel)
             constant = _constant_keys(interp, values) if path == "scale" else None
-            tracks.setdefault(joint, {})[path] = (
-                _ChannelValue(sampler, k, _PATH_WIDTH[path]) if constant is None else constant
-            )
+            component = constant
+            if constant is None:
+                component = _ChannelValue(sampler, k, _PATH_WIDTH[path])
+                if path == "scale":  # constant but for float32 jitter: the rig may fold it
+                    component.fixed_value = _constant_keys(interp, values,
+                                                           CONSTANT_SCALE_TOLERANCE)
+            tracks.setdefault(joint, {})[path] = component
         names = self.skeleton.names
         animation = SkeletonAnimation(
             self.skeleton,
@@ -651,14 +655,20 @@ class _Importer:
         )
 
 
-def _constant_keys(interpolation: str, values: np.ndarray) -> np.ndarray | None:
-    """The one value every key of a channel holds (zero tangents for CUBICSPLINE), or None."""
+def _constant_keys(interpolation: str, values: np.ndarray,
+                   tolerance: float = 0.0) -> np.ndarray | None:
+    """The one value every key of a channel holds (zero tangents for CUBICSPLINE), or None.
+
+    With ``tolerance``, keys within that relative difference of the first key count as one.
+    """
     if interpolation == "CUBICSPLINE":
         keys = values.reshape(-1, 3, values.shape[1])
         if keys[:, 0].any() or keys[:, 2].any():
             return None
         values = keys[:, 1]
-    return values[0].astype(np.float64) if (values == values[0]).all() else None
+    first = values[0].astype(np.float64)
+    same = np.abs(values - first) <= tolerance * np.abs(first)
+    return first if same.all() else None
 
 
 def _frame_rate(times: np.ndarray) -> float | None:
@@ -792,6 +802,8 @@ class _ChannelValue:
         self.sampler = sampler
         self.row = row
         self.width = width
+        #: A scale channel constant to float32 jitter: its value (a rig folds it), else None.
+        self.fixed_value: np.ndarray | None = None
 
     def __call__(self, time: float) -> np.ndarray:
         return self.sampler.sample(float(time))[self.row, : self.width]

@@ -90,6 +90,9 @@ class BakeResult:
         notes: Remarks for the user (e.g. a rig that does not reproduce the scene alone).
         evaluated: False when only UsdSkel rigs were written: they need no evaluated points
             (USD skins them at playback), so frames were not evaluated on the device.
+        rig_scale_deviation: Largest distance (scene units) by which a rig's points, as USD
+            plays them from ``half3`` scales, leave the exact points (0: none rounded); a note
+            tells where it exceeds 1e-6 of the diagonal.
     """
 
     path: Path
@@ -105,6 +108,7 @@ class BakeResult:
     file_size: int = 0
     notes: list[str] = field(default_factory=list)
     evaluated: bool = True
+    rig_scale_deviation: float = 0.0
 
     @property
     def ms_per_frame(self) -> float:
@@ -577,6 +581,11 @@ def _bake_into(scene, path, fmt, model, state, evaluator, result, progress, expl
             result.write_seconds += t2 - t1
             if progress is not None:
                 progress(frame_time.frame - frames.start + 1, len(frames))
+        for rig in rigs:  # what half3 scales cost the rig, against the exact points
+            result.rig_scale_deviation = max(result.rig_scale_deviation, rig.scale_deviation)
+            note = rig.scale_note()
+            if note is not None:
+                result.notes.append(note)
         _save(stage, path, result)
         del stage
 

@@ -11,17 +11,20 @@ What is written (all under the ``SkelRoot``, which carries the objects' placemen
   ``restTransforms`` (local rest), with ``skel:animationSource`` → ``animation``;
 * ``animation`` (``UsdSkel.Animation``): ``translations``, ``rotations`` and ``scales`` of every
   joint time-sampled at every frame (a missing ``scales`` makes UsdSkel fall back to the rest
-  pose, so all three are always written). ``scales`` is ``half3[]`` in the schema: warpskin
-  samples animated and non-uniform scales already rounded through float16
-  (:func:`warpskin.animation.half_scales`), so the written value is exactly the one skinned.
-  A constant uniform scale that float16 cannot hold (``1.4547``, its reciprocal, with or
-  without mirrored axes: :meth:`~warpskin.animation.SkeletonAnimation.fixed_scales`) is
-  sampled exactly and *folded* (:func:`scale_folds`): joint ``j`` gets a uniform factor ``E_j``
+  pose, so all three are always written). ``scales`` is ``half3[]`` in the schema, while
+  warpskin samples (and a point cache stores) every scale exact. A constant uniform scale
+  (constant to float32 jitter; ``1.4547``, its reciprocal, with or without mirrored axes:
+  :meth:`~warpskin.animation.SkeletonAnimation.fixed_scales`) is *folded*
+  (:func:`scale_folds`): joint ``j`` gets a uniform factor ``E_j``
   (its scale over the float16 written, times its parent's factor), the skeleton is written
   with world transforms ``W_j · E_j⁻¹``: translations ``E_parent · t``, scales
   ``E_parent · s / E_j`` (exactly the float16 value), rest ``E_parent · L_j · E_j⁻¹`` and
   bind ``B_j · E_j⁻¹``. The skinning matrices ``W_j · E_j⁻¹ · (B_j · E_j⁻¹)⁻¹ = W_j · B_j⁻¹``
-  are unchanged, so USD plays the source's own skinning to float precision (LBS and DQS);
+  are unchanged, so USD plays the source's own skinning to float precision (LBS and DQS).
+  Any other scale (animated, non-uniform) is stored rounded through float16; the writer
+  measures, at every frame where that rounding changes a value, how far it moves the rig's
+  skinned points from the exact ones (:attr:`SkelRigWriter.scale_deviation`; the bake reports
+  it, advising ``--format both`` to keep the exact points beside the rig);
 * ``mesh``, or one mesh per object named after it (``UsdGeom.Mesh`` +
   ``UsdSkel.BindingAPI``): rest points and normals without time
   samples, ``primvars:skel:jointIndices`` / ``jointWeights`` (vertex interpolation, elementSize
@@ -41,7 +44,7 @@ from typing import Any
 import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 
-from ..animation import half_scales
+from ..animation import _trs_matrices, half_scales
 from ..errors import SceneError
 from ..scene import SceneObject
 from ..timeline import FrameTime
@@ -49,8 +52,9 @@ from ..transforms import quat_sign_continuous
 from .helpers import BoneCurvesWriter, bone_curve_points
 from .stage import define_mesh, gf_matrix_array, set_transform, vec3f_array
 
-__all__ = ["SKINNING_METHOD_TOKENS", "SkelAnimationWriter", "SkelRigWriter", "folded_skeleton",
-           "rig_parts", "scale_folds"]
+__all__ = ["SCALE_DEVIATION_NOTED", "SKINNING_METHOD_TOKENS", "SkelAnimationWriter",
+           "SkelRigWriter", "folded_skeleton", "rig_parts", "scale_folds",
+           "skinned_point_deviation"]
 
 #: warpskin skinning method → UsdSkel ``skel:skinningMethod`` token.
 SKINNING_METHOD_TOKENS = {"lbs": "classicLinear", "dqs": "dualQuaternion"}
@@ -131,10 +135,18 @@ class SkelAnimationWriter:
     ``jointNames``, bind and rest transforms with exact constant scales folded (module
     docstring), the ``skel:animationSource``, and per frame the folded translations, sign-
     continuous rotations and ``half3`` scales.
+
+    Attributes:
+        played_skinning: After :meth:`write_frame`: ``(J, 4, 4)`` skinning matrices
+            (world · inverse bind) that USD plays from the frame as written, where the
+            ``half3`` rounding changed a scale at that frame; None where it changed none (USD
+            then plays the exact skinning to float precision).
     """
 
     def __init__(self, stage: Usd.Stage, path: Sdf.Path, skeleton: Any, animation: Any):
         self.animation = animation
+        self.skeleton = skeleton
+        self.played_skinning: np.ndarray | None = None
         joints = Vt.TokenArray(list(skeleton.joint_paths))
         skel = UsdSkel.Skeleton.Define(stage, path.AppendChild("skeleton"))
         skel.CreateJointsAttr(joints)
@@ -145,6 +157,7 @@ class SkelAnimationWriter:
         parents = np.asarray(skeleton.parents)
         self._inherited = np.where(parents >= 0, self._folds[np.maximum(parents, 0)], 1.0)
         bind, rest = folded_skeleton(skeleton, self._folds)
+        self._played_inverse_bind = np.linalg.inv(bind)
         skel.CreateBindTransformsAttr(gf_matrix_array(bind))
         skel.CreateRestTransformsAttr(gf_matrix_array(rest))
         # No guide purpose on the Skeleton: some importers (older Blender) drop guide prims and
@@ -181,7 +194,15 @@ class SkelAnimationWriter:
         # Gf.Quatf's memory layout is (x, y, z, w) (imaginary first), the same as warpskin's.
         self._rotations.Set(Vt.QuatfArray.FromNumpy(np.ascontiguousarray(rotations, np.float32)),
                             code)
-        self._scales.Set(Vt.Vec3hArray.FromNumpy(np.ascontiguousarray(scales, np.float16)), code)
+        halves = np.ascontiguousarray(scales, np.float16)
+        self._scales.Set(Vt.Vec3hArray.FromNumpy(halves), code)
+        self.played_skinning = None
+        played_scales = halves.astype(np.float64)
+        if not np.array_equal(played_scales, scales):  # what USD plays differs: keep it
+            local = np.empty((len(scales), 4, 4))
+            _trs_matrices(translations, rotations, played_scales, local)
+            world = self.skeleton.world_transforms(local)
+            self.played_skinning = world @ self._played_inverse_bind
         return raw
 
 
@@ -243,6 +264,7 @@ class SkelRigWriter:
         ]
         self.usd_mesh = self.usd_meshes[0]
 
+        self.scale_deviation = 0.0
         self.bones = None
         self._parents = np.asarray(skeleton.parents)
         bone_count = int(np.count_nonzero(self._parents >= 0))
@@ -257,12 +279,74 @@ class SkelRigWriter:
                                           width=0.004 * size)
 
     def write_frame(self, frame: float, time: FrameTime) -> None:
-        """Time-sample every joint's local translation, rotation and scale at ``time``."""
+        """Time-sample every joint's local translation, rotation and scale at ``time``.
+
+        Where the ``half3`` scales change what USD plays, :attr:`scale_deviation` grows to the
+        largest distance (scene units, skeleton space) by which the rig's linear-blend skinned
+        points then leave the exact ones (the point cache's), over the frames written so far.
+        """
         self._joints.write_frame(frame, time)
+        played = self._joints.played_skinning
+        if self.bones is None and played is None:
+            return
+        world = self.skeleton.world_transforms(self.animation.sample_local(time))
         if self.bones is not None:
-            local = self.animation.sample_local(time)
-            world = self.skeleton.world_transforms(local)
             self.bones.write_frame(frame, bone_curve_points(world, self._parents))
+        if played is not None:
+            delta = played - world @ self.skeleton.inverse_bind
+            for obj in self.objects:
+                deviation = skinned_point_deviation(delta, obj.mesh.points, obj.skinning.weights)
+                self.scale_deviation = max(self.scale_deviation, deviation)
+
+    def scale_note(self) -> str | None:
+        """A remark for the user where the ``half3`` scales move the rig's points, else None.
+
+        The deviation is given in scene units and relative to the meshes' diagonal; below
+        1e-6 of the diagonal (float precision) there is nothing to say.
+        """
+        lo = np.min([obj.mesh.bounds[0] for obj in self.objects], axis=0)
+        hi = np.max([obj.mesh.bounds[1] for obj in self.objects], axis=0)
+        diagonal = float(np.linalg.norm(hi - lo)) or 1.0
+        relative = self.scale_deviation / diagonal
+        if relative <= SCALE_DEVIATION_NOTED:
+            return None
+        names = ", ".join(obj.name for obj in self.objects)
+        return (f"{names}: the rig stores animated or non-uniform joint scales as half3, which "
+                f"moves its points up to {self.scale_deviation:.3g} ({relative:.2g} of the "
+                "diagonal) from the exact point cache; bake with --format both to keep the "
+                "exact points beside the rig")
+
+
+#: Rig deviation (relative to the meshes' diagonal) above which the bake says so.
+SCALE_DEVIATION_NOTED = 1e-6
+
+
+def skinned_point_deviation(delta: np.ndarray, points: np.ndarray, weights: Any) -> float:
+    """Largest ``‖Σ_k w_k · ΔM_{j_k} · [p, 1]‖`` over the vertices (LBS of a matrix change).
+
+    The displacement linear-blend skinning gives the points for a change ``delta`` of the
+    skinning matrices.
+
+    Args:
+        delta: ``(J, 4, 4)`` change of the skinning matrices (world · inverse bind).
+        points: ``(V, 3)`` rest points in skeleton space.
+        weights: :class:`~warpskin.weights.SkinWeights` (``joint_indices``, ``joint_weights``
+            ``(V, K)``; normalized here, as the rig writes them).
+
+    Returns:
+        The largest point displacement, in the points' units.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    indices = np.asarray(weights.joint_indices)
+    values = np.asarray(weights.joint_weights, dtype=np.float64)
+    sums = values.sum(axis=1, keepdims=True)
+    values = values / np.where(sums > 0, sums, 1.0)
+    moved = np.zeros_like(points)
+    for k in range(indices.shape[1]):
+        m = delta[indices[:, k]]
+        moved += values[:, k, None] * (np.einsum("vij,vj->vi", m[:, :3, :3], points)
+                                       + m[:, :3, 3])
+    return float(np.linalg.norm(moved, axis=1).max()) if len(points) else 0.0
 
 
 def _bind_mesh(stage: Usd.Stage, path: Sdf.Path, obj: SceneObject,
