@@ -34,6 +34,11 @@ def placement(yaw: float, offset, scale: float = 1.0) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def rigs():
+    return make_rigs()
+
+
+def make_rigs() -> tuple[CrowdRig, CrowdRig]:
+    """The pig (trot clip) and the candy wrapper (twist clip, not looping)."""
     pig = Mesh.load(data_path("pig.off"))
     pig_skeleton, pig_animation = make_pig_rig()
     pig_rig = CrowdRig("pig", pig_skeleton, [pig],

@@ -59,6 +59,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--preview", action="store_true",
                         help="also render a PNG preview next to the output")
     parser.add_argument("--no-progress", action="store_true", help="never show a progress bar")
+    parser.add_argument("--instancing", choices=("instanceable", "none"),
+                        help="crowds, skel format: instanceable references of the shared rig "
+                             "(default; usdview, Omniverse) or none (per-instance bindings, "
+                             "which Blender plays)")
     parser.add_argument("--json", action="store_true",
                         help="print the summary as one JSON object (path, format, frames, "
                              "timings, notes, rig_scale_deviation) instead of text")
@@ -251,7 +255,8 @@ def _bake_and_report(args: argparse.Namespace, scene, device) -> int:
 
     _check_disk_space(scene, args.output, args.format)
     progress = ProgressBar(f"baking {scene.name}", enabled=not (args.no_progress or args.json))
-    result = bake_scene(scene, args.output, device=device, format=args.format, progress=progress)
+    result = bake_scene(scene, args.output, device=device, format=args.format, progress=progress,
+                        instancing=args.instancing)
     frames = result.frames
     if args.json:
         print(json.dumps(_summary(result, scene)))

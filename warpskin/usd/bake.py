@@ -462,6 +462,7 @@ def bake_scene(
     progress: Callable[[int, int], None] | None = None,
     model: Model | None = None,
     frame_range: tuple[int, int] | None = None,
+    instancing: str | None = None,
 ) -> BakeResult:
     """Evaluate every frame of ``scene`` and write it to ``path`` (.usda, .usdc or .usd).
 
@@ -475,6 +476,8 @@ def bake_scene(
         frame_range: ``(start, stop)``: bake only frames ``start .. stop − 1`` of the scene's
             timeline, at their absolute time codes (the stage's start and end time codes are
             ``start`` and ``stop − 1``); a chunk of a longer take. None: every frame.
+        instancing: Crowds only: ``"instanceable"`` (default) or ``"none"``
+            (:func:`warpskin.usd.crowd.bake_crowd`); a SceneError for other scenes.
 
     Returns:
         A :class:`BakeResult`.
@@ -491,7 +494,9 @@ def bake_scene(
         from .crowd import bake_crowd
 
         return bake_crowd(scene, path, device=device, format=format, progress=progress,
-                          model=model, frame_range=frame_range)
+                          model=model, frame_range=frame_range, instancing=instancing)
+    if instancing is not None:
+        raise SceneError(f"{scene.name}: instancing applies to crowds; this scene is not one")
     start = _time.perf_counter()
     path = check_usd_path(path)
     fmt = choose_format(scene, format)

@@ -19,9 +19,19 @@ Layout of a baked crowd (``/<crowd>`` is the default prim)::
 This is how UsdSkel shares a rig among many characters: the rig's Skeleton and meshes are
 written once and referenced by every instance (instanceable, so a renderer shares the
 prototype too), and ``skel:animationSource`` on each instance's SkelRoot binds that
-instance's own animation to the skeleton below it. Format ``"points"`` instead writes a point
-cache per instance and mesh (``/instances/<instance>/<mesh>``, crowd-space points, normals
-and extent every frame, topology once).
+instance's own animation to the skeleton below it.
+
+Not every client plays that: Blender (5.0) imports instanceable prims as collection instances
+of the one prototype, whose skeleton has no animation, so every instance stands in the rest
+pose. ``instancing="none"`` writes the form every UsdSkel client plays: the same shared rig
+prims and references (the rig's data is still written once), but the instances are not
+instanceable, and each instance's own ``skeleton`` (an ``over`` through the reference) carries
+its ``skel:animationSource``, so an importer that looks for the animation on the Skeleton
+finds it there (docs/CROWDS.md: which client plays which form).
+
+Format ``"points"`` instead writes a point cache per instance and mesh
+(``/instances/<instance>/<mesh>``, crowd-space points, normals and extent every frame,
+topology once).
 
 The SkelAnimations hold exactly the joint poses the crowd kernels sampled (copied back once
 per frame), so USD's own skinning (``UsdSkel.BakeSkinning`` / the skinning query, with the
@@ -58,10 +68,15 @@ from .stage import (
     vec3f_array,
 )
 
-__all__ = ["CROWD_FORMATS", "bake_crowd", "crowd_format", "estimate_crowd_frame_bytes"]
+__all__ = ["CROWD_FORMATS", "CROWD_INSTANCING", "bake_crowd", "crowd_format",
+           "estimate_crowd_frame_bytes"]
 
 #: Formats of a crowd bake: UsdSkel instancing, point caches, or both.
 CROWD_FORMATS = ("skel", "points", "both")
+
+#: How a crowd's skel instances are written: instanceable references of the shared rig
+#: (renderers share the prototype) or plain references with per-instance bindings (Blender).
+CROWD_INSTANCING = ("instanceable", "none")
 
 
 def crowd_format(requested: str | None) -> str:
@@ -108,7 +123,8 @@ def _host(array: wp.array, staging: dict, key: str) -> np.ndarray:
 class _CrowdWriter:
     """The prims of one crowd bake and their per-frame samples."""
 
-    def __init__(self, stage: Usd.Stage, root: Sdf.Path, model: CrowdModel, fmt: str):
+    def __init__(self, stage: Usd.Stage, root: Sdf.Path, model: CrowdModel, fmt: str,
+                 instancing: str = "instanceable"):
         crowd = model.crowd
         self.model = model
         self.stage = stage
@@ -141,10 +157,15 @@ class _CrowdWriter:
                                         anim.CreateRotationsAttr(), anim.CreateScalesAttr()))
                 prim = stage.DefinePrim(instances_path.AppendChild(inst.name))
                 prim.GetReferences().AddInternalReference(self.rig_prims[inst.rig])
-                prim.SetInstanceable(True)
                 set_transform(UsdGeom.Xformable(prim), inst.transform)
                 UsdSkel.BindingAPI.Apply(prim).CreateAnimationSourceRel().SetTargets(
                     [anim.GetPath()])
+                if instancing == "instanceable":
+                    prim.SetInstanceable(True)
+                else:  # the instance's own skeleton names its animation (module docstring)
+                    skeleton = stage.OverridePrim(prim.GetPath().AppendChild("skeleton"))
+                    UsdSkel.BindingAPI.Apply(skeleton).CreateAnimationSourceRel().SetTargets(
+                        [anim.GetPath()])
             if cache_root is not None:
                 self.caches.append(self._define_caches(cache_root.AppendChild(inst.name), k,
                                                        rig))
@@ -217,6 +238,7 @@ def bake_crowd(
     progress: Callable[[int, int], None] | None = None,
     model: CrowdModel | None = None,
     frame_range: tuple[int, int] | None = None,
+    instancing: str | None = None,
 ) -> BakeResult:
     """Evaluate every frame of ``crowd`` and write it to ``path`` (.usda or .usdc).
 
@@ -231,17 +253,24 @@ def bake_crowd(
         frame_range: ``(start, stop)``: bake only frames ``start .. stop − 1`` of the crowd's
             timeline, at their absolute time codes (a chunk of a longer take). None: every
             frame.
+        instancing: ``"instanceable"`` (default) or ``"none"`` (:data:`CROWD_INSTANCING`;
+            the module docstring says which clients play which).
 
     Returns:
         A :class:`~warpskin.usd.bake.BakeResult`.
 
     Raises:
         OutputError: If the output cannot be written.
-        SceneError: For an unknown format or a frame range outside the timeline.
+        SceneError: For an unknown format or instancing, or a frame range outside the
+            timeline.
     """
     start = _time.perf_counter()
     path = check_usd_path(path)
     fmt = crowd_format(format)
+    instancing = "instanceable" if instancing is None else instancing
+    if instancing not in CROWD_INSTANCING:
+        raise SceneError(f"unknown instancing {instancing!r}; expected one of "
+                         f"{', '.join(CROWD_INSTANCING)}")
     frames = _frame_range(crowd, frame_range)
     model = model if model is not None else crowd.finalize(device)
     timeline = crowd.timeline
@@ -260,7 +289,7 @@ def bake_crowd(
                                    meters_per_unit=crowd.meters_per_unit)
         if crowd.description:
             root.SetDocumentation(crowd.description)
-        writer = _CrowdWriter(stage, root.GetPath(), model, fmt)
+        writer = _CrowdWriter(stage, root.GetPath(), model, fmt, instancing)
         staging: dict = {}
         for frame_time in map(timeline.at, frames):
             t0 = _time.perf_counter()
