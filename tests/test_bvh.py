@@ -222,7 +222,8 @@ def test_cmu_file_counts_and_poses():
     assert clip.frame_rate == 120.0  # Frame Time: .0083333
     assert clip.duration == pytest.approx(2751 / 120.0)
     assert character.info() == {"joints": 31, "max_influences": 0,
-                                "clips": [{"name": "cmu_01_01", "duration": clip.duration}]}
+                                "clips": [{"name": "cmu_01_01", "duration": clip.duration}],
+                                "blend_shapes": []}
     assert len(character.end_sites) == 7
     names, parents, offsets, channels, data = cmu_reference()
     assert data.shape == (2752, 6 + 30 * 3)

@@ -112,7 +112,8 @@ def test_scene_defaults_and_requests(tmp_path):
     with pytest.raises(CharacterError, match="fps must be a finite number > 0"):
         character.scene(fps=0)
     assert character.info() == {"joints": 3, "max_influences": 2,
-                                "clips": [{"name": "a", "duration": 1.0}]}
+                                "clips": [{"name": "a", "duration": 1.0}],
+                                "blend_shapes": []}
 
 
 def test_distance_weights_replace_the_files(tmp_path):

@@ -34,7 +34,7 @@ def test_info_json_has_the_rig_block(capsys):
     assert code == 0, err
     info = json.loads(out)
     assert info["vertices"] == 3014
-    assert set(info["rig"]) == {"joints", "max_influences", "clips"}
+    assert set(info["rig"]) == {"joints", "max_influences", "clips", "blend_shapes"}
     assert info["rig"]["joints"] == 54 and info["rig"]["max_influences"] == 3
     (clip,) = info["rig"]["clips"]
     assert clip["name"] == "Epileptisch" and clip["duration"] == pytest.approx(3.3, abs=1e-6)

@@ -550,23 +550,6 @@ def test_errors_of_the_document(tmp_path):
         load_character(plain)
 
 
-def test_morph_targets_and_weight_channels_warn_once(tmp_path):
-    b = GltfBuilder()
-    root, mid, tip = chain_rig(b)
-    delta = b.accessor(np.zeros((10, 3)))
-    b.doc["meshes"][0]["primitives"][0]["targets"] = [{"POSITION": delta}]
-    b.animation([(3, "weights", [0.0, 1.0], np.array([[0.0], [1.0]]), "LINEAR"),
-                 (mid, "rotation", [0.0, 1.0], [quat_z(0), quat_z(1)], "LINEAR")])
-    path = b.write(tmp_path / "morph.gltf")
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        character = load_character(path)
-    messages = [str(w.message) for w in caught if issubclass(w.category, CharacterWarning)]
-    assert sum("morph targets are not imported" in m for m in messages) == 1
-    assert sum("weight channels" in m for m in messages) == 1
-    assert character.clips[0].duration == 1.0
-
-
 def test_cuda_and_cpu_skin_the_same(device):
     path = rigged("simple_skin.gltf")
     character = load_character(path)

@@ -183,7 +183,8 @@ def test_a_hand_written_rig_bakes_as_openusd_skins_it(tmp_path, device):
     assert (clip.name, clip.frame_rate, clip.start) == ("Wave", 30.0, pytest.approx(10 / 30))
     assert clip.duration == pytest.approx(3 / 30)
     assert character.info() == {"joints": 3, "max_influences": 2,
-                                "clips": [{"name": "Wave", "duration": clip.duration}]}
+                                "clips": [{"name": "Wave", "duration": clip.duration}],
+                                "blend_shapes": []}
 
     scene = character.scene()
     assert scene.timeline.frame_count == 4 and scene.timeline.fps == 30.0

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from .animation import SkeletonAnimation
+from .blendshapes import BlendShape, MorphWeights
 from .errors import ParamError, WarpskinError
 from .mesh import Mesh
 from .skeleton import Skeleton
@@ -67,6 +68,9 @@ class SkinBinding:
             the spec ignores a skinned mesh node's own transform).
         method: The file's skinning method (``"lbs"``/``"dqs"``: UsdSkel
             ``skel:skinningMethod``), or None when the file does not say (glTF: LBS).
+        blend_shapes: The mesh's blend shapes (glTF morph targets), applied before skinning.
+        default_weights: ``(S,)`` their weights where a clip does not animate them (glTF's
+            mesh or node ``weights``; zeros when the file gives none).
     """
 
     name: str
@@ -74,6 +78,8 @@ class SkinBinding:
     weights: SkinWeights | None = None
     transform: np.ndarray = field(default_factory=lambda: np.eye(4))
     method: str | None = None
+    blend_shapes: list[BlendShape] = field(default_factory=list)
+    default_weights: np.ndarray | None = None
 
 
 @dataclass(eq=False)
@@ -86,6 +92,8 @@ class Clip:
         duration: Length in seconds (the last key's time from the start; 0 for a pose).
         start: Time of the clip's first key in the source file (seconds).
         frame_rate: The source's own sample rate (frames per second), when it has one.
+        morph_weights: ``{mesh name: MorphWeights}``: the blend-shape weights the clip
+            animates, per :class:`SkinBinding` name (time from the clip's start).
     """
 
     name: str
@@ -93,6 +101,7 @@ class Clip:
     duration: float
     start: float = 0.0
     frame_rate: float | None = None
+    morph_weights: dict[str, MorphWeights] = field(default_factory=dict)
 
     def default_frames(self, fps: float) -> int:
         """Frames ``0 .. round(duration · fps)``: that count plus one."""
@@ -189,6 +198,8 @@ class Character:
             "joints": self.joint_count,
             "max_influences": self.max_influences,
             "clips": [{"name": c.name, "duration": c.duration} for c in self.clips],
+            "blend_shapes": [{"mesh": b.name, "name": shape.name, "vertices": len(shape.indices)}
+                             for b in self.meshes for shape in b.blend_shapes],
         }
 
     def scene(
@@ -244,12 +255,15 @@ class Character:
             )
         for binding, computed in zip(self.meshes, shared, strict=True):
             use_file = weights == "file" and binding.weights is not None
+            shape_weights = chosen.morph_weights.get(binding.name, binding.default_weights)
             skinning = Skinning(
                 self.skeleton,
                 chosen.animation,
                 binding.weights if use_file else computed,
                 method=method or binding.method or "lbs",
                 weight_options=weight_options,
+                blend_shapes=binding.blend_shapes,
+                blend_weights=shape_weights if binding.blend_shapes else None,
             )
             scene.add(binding.mesh, skinning=skinning, name=binding.name,
                       transform=binding.transform)

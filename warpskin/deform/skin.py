@@ -7,6 +7,10 @@ FK, (for DQS) the dual quaternion conversion and the skinning kernel — no devi
 On CUDA an event recorded after the copy keeps the next frame from overwriting the pinned
 array before the copy has read it.
 
+Blend shapes (``blend_shapes=``, glTF morph targets) move the rest points first: the frame's
+weights are uploaded the same way and :class:`~warpskin.blendshapes.DeviceBlendShapes`
+rewrites the moved vertices of a shaped copy of the rest points, which is then skinned.
+
 Four influences per vertex run the ``wp.vec4i`` / ``wp.vec4`` kernels
 (:func:`warpskin.skinning.influence_views`). DQS checks per frame whether every skinning matrix
 is rigid and then runs the pure dual quaternion kernel (no stretch blend): on the CPU from the
@@ -31,13 +35,14 @@ warns once (:class:`MirroredJointWarning`) when a DQS pose has one; use LBS for 
 from __future__ import annotations
 
 import warnings
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
 import warp as wp
 
 from ..animation import SkeletonAnimation
+from ..blendshapes import BlendShape, DeviceBlendShapes, MorphWeights
 from ..errors import SkeletonError
 from ..kernels import skinning as skinning_kernels
 from ..launch import launch_elements
@@ -63,6 +68,35 @@ class MirroredJointWarning(UserWarning):
     """DQS of a pose with mirrored skinning matrices (they blend unlike OpenUSD's DQS)."""
 
 
+class _HostUpload:
+    """A host array copied into a device array every frame, without allocation.
+
+    On the CPU the host array is the device array itself. On CUDA it is a pinned buffer, and
+    an event recorded after each copy keeps the next frame from overwriting the buffer before
+    the copy has read it (not under a capture, which only records the copy).
+    """
+
+    def __init__(self, target: wp.array):
+        self.target = target
+        self.done: wp.Event | None = None
+        if target.device.is_cpu:
+            self.staging = target
+        else:
+            self.staging = wp.empty(target.shape, dtype=target.dtype, device="cpu", pinned=True)
+            self.done = wp.Event(target.device)
+        self.view = self.staging.numpy()
+
+    def send(self, values: np.ndarray) -> None:
+        tracked = self.done is not None and not self.target.device.is_capturing
+        if tracked:  # the previous frame's copy must have read the pinned buffer
+            wp.synchronize_event(self.done)
+        self.view[...] = values
+        if self.staging is not self.target:
+            wp.copy(self.target, self.staging)
+            if tracked:
+                wp.record_event(self.done)
+
+
 class Skinning(Deformer):
     """Skin the mesh with a skeleton, its animation and skinning weights.
 
@@ -76,6 +110,11 @@ class Skinning(Deformer):
             ``falloff``, ``power``, ``radius``, ``leaf_length``, ``deforming`` ...).
         joint_helper_radius: Radius (metres) of the spheres :meth:`helpers` draws at the posed
             joints; none are drawn when None.
+        blend_shapes: The mesh's blend shapes (:class:`~warpskin.blendshapes.BlendShape`),
+            applied to the rest points before skinning.
+        blend_weights: Their weights: a :class:`~warpskin.blendshapes.MorphWeights`
+            (sampled at the animation's time value: seconds for imported clips), a function
+            of that time returning ``(S,)``, or ``(S,)`` constants (default: zeros).
 
     Attributes:
         weights: The :class:`SkinWeights` in use (set by :meth:`bind` when computed).
@@ -93,6 +132,8 @@ class Skinning(Deformer):
         method: str = "lbs",
         weight_options: Mapping[str, Any] | None = None,
         joint_helper_radius: float | None = None,
+        blend_shapes: Sequence[BlendShape] = (),
+        blend_weights: MorphWeights | Callable[[float], Any] | Any = None,
     ):
         if not isinstance(skeleton, Skeleton):
             raise SkeletonError("Skinning needs a warpskin.skeleton.Skeleton")
@@ -105,6 +146,31 @@ class Skinning(Deformer):
         self.weight_options = dict(weight_options or {})
         self.joint_helper_radius = joint_helper_radius
         self.device_skeleton: DeviceSkeleton | None = None
+        self.blend_shapes = list(blend_shapes)
+        self.blend_weights = blend_weights
+        self._blend: DeviceBlendShapes | None = None
+        if self.blend_shapes and not isinstance(blend_weights, MorphWeights) and not callable(
+                blend_weights):
+            constant = self.shape_weights(0.0)  # checks the count now
+            self.blend_weights = constant
+        elif isinstance(blend_weights, MorphWeights) and (
+                blend_weights.shape_count != len(self.blend_shapes)):
+            raise SkeletonError(f"{blend_weights.shape_count} animated weights for "
+                                f"{len(self.blend_shapes)} blend shapes")
+
+    def shape_weights(self, time_value: float) -> np.ndarray:
+        """``(S,)`` float64 blend-shape weights at the animation's time value ``time_value``."""
+        source = self.blend_weights
+        count = len(self.blend_shapes)
+        if isinstance(source, MorphWeights):
+            return source.sample(time_value)
+        values = source(time_value) if callable(source) else (
+            np.zeros(count) if source is None else source)
+        values = np.asarray(values, dtype=np.float64).reshape(-1)
+        if values.shape != (count,) or not np.isfinite(values).all():
+            raise SkeletonError(f"blend-shape weights must be {count} finite numbers, got "
+                                f"{values.tolist()}")
+        return values
 
     def bind(self, mesh: Mesh, device: wp.context.Device | str | None = None) -> None:
         super().bind(mesh, device)
@@ -136,29 +202,20 @@ class Skinning(Deformer):
         bind_negative = np.linalg.det(np.asarray(self.skeleton.bind_world)[:, :3, :3]) < 0
         self._bind_parity = bind_negative.astype(np.int64)
         self._mirror_warned = False
-        self._copy_done: wp.Event | None = None
-        if self.device.is_cpu:
-            self._staging = self.device_skeleton.local
-        else:
-            self._staging = wp.empty(count, dtype=wp.mat44, device="cpu", pinned=True)
-            self._copy_done = wp.Event(self.device)
-        self._staging_view = self._staging.numpy()
+        self._local_upload = _HostUpload(self.device_skeleton.local)
+        if self.blend_shapes:
+            rest = wp.array(np.asarray(mesh.points, dtype=np.float32), dtype=wp.vec3,
+                            device=self.device)
+            self._blend = DeviceBlendShapes(self.blend_shapes, rest)
+            self._weight_upload = _HostUpload(self._blend.weights)
 
     def pose(self, time: FrameTime) -> None:
         """Sample the animation at ``time``; run FK into :attr:`device_skeleton` (no allocation)."""
         if self.device_skeleton is None:
             raise SkeletonError("Skinning.bind must be called before apply")
         self.animation.sample_local(time, out=self._local64)
-        dev = self.device_skeleton
-        tracked = self._copy_done is not None and not self.device.is_capturing
-        if tracked:  # the previous frame's copy must have read the pinned buffer
-            wp.synchronize_event(self._copy_done)
-        self._staging_view[...] = self._local64
-        if self._staging is not dev.local:
-            wp.copy(dev.local, self._staging)
-            if tracked:
-                wp.record_event(self._copy_done)
-        dev.update()
+        self._local_upload.send(self._local64)
+        self.device_skeleton.update()
 
     def _skin_is_rigid(self) -> bool:
         """Whether every current skinning matrix is rigid (host check, no device copy)."""
@@ -186,6 +243,9 @@ class Skinning(Deformer):
 
     def apply(self, points_in: wp.array, points_out: wp.array, time: FrameTime) -> None:
         self.pose(time)
+        if self._blend is not None:  # blend shapes move the rest points before skinning
+            self._weight_upload.send(self.shape_weights(self.animation.time_value(time)))
+            points_in = self._blend.apply()
         skin = self.device_skeleton.skin
         dq = None
         rigid = aligned = False

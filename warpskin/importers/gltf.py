@@ -28,9 +28,16 @@ What is read, following the glTF 2.0 specification where engines disagree:
   clip starts at 0 s); ``translation``/``rotation``/``scale`` channels on skeleton nodes with
   ``LINEAR`` (slerp for rotations), ``STEP`` and ``CUBICSPLINE`` samplers (Hermite, tangents
   scaled by the key interval, quaternions normalized after), values held outside the keys.
-  ``weights`` (morph) channels are ignored with a warning.
-* **Not read**: morph targets, materials, textures, cameras, lights (warned once where they
-  would change the result: morph targets, materials); files requiring extensions other than
+  ``weights`` channels animate the morph targets of the node's mesh (the same three
+  samplers; ``Clip.morph_weights`` per mesh).
+* **Morph targets**: each primitive's ``targets`` (POSITION and NORMAL displacements, dense or
+  sparse accessors) become :class:`~warpskin.blendshapes.BlendShape` s of its
+  :class:`~warpskin.character.SkinBinding` (only the vertices a target moves are kept), named
+  by ``mesh.extras.targetNames`` when given; default weights from the node's ``weights``, else
+  the mesh's, else zeros. They are applied before skinning. Other target attributes
+  (TANGENT, colours) are ignored with a warning.
+* **Not read**: materials, textures, cameras, lights (warned once where they would change the
+  result: materials); files requiring extensions other than
   ``KHR_mesh_quantization`` and ``KHR_materials_*``/``KHR_texture_*`` are refused.
 """
 
@@ -46,6 +53,7 @@ import numpy as np
 
 from .. import transforms
 from ..animation import CONSTANT_SCALE_TOLERANCE, JointTrack, SkeletonAnimation
+from ..blendshapes import BlendShape, MorphWeights
 from ..character import Character, CharacterError, CharacterWarning, Clip, NoRigError, SkinBinding
 from ..errors import WarpskinError
 from ..mesh import Mesh
@@ -115,6 +123,9 @@ def read_gltf_document(path: str | Path) -> tuple[Any, bytes | None]:
             doc = pygltflib.GLTF2.gltf_from_json(text)
     except Exception as exc:  # noqa: BLE001 - pygltflib raises anything on odd JSON
         raise CharacterError(f"{path}: invalid glTF document: {exc}") from None
+    for node, raw_node in zip(doc.nodes or [], raw.get("nodes") or [], strict=False):
+        # pygltflib's Node drops a node's morph target weights: keep them beside it
+        node.weights = raw_node.get("weights") if isinstance(raw_node, dict) else None
     return doc, glb_bin
 
 
@@ -198,6 +209,8 @@ class _Importer:
         self.reader = AccessorReader(self.doc, path, glb_bin)
         self.warn = _Warner(path)
         self.nodes = self.doc.nodes or []
+        #: node index → the SkinBindings of its mesh's primitives that have morph targets
+        self.morph_bindings: dict[int, list[SkinBinding]] = {}
 
     def error(self, message: str) -> CharacterError:
         return CharacterError(f"{self.path}: {message}")
@@ -392,8 +405,6 @@ class _Importer:
             k = np.arange(max(len(idx) - 2, 0))
             faces = np.stack([np.full(len(k), idx[0] if len(idx) else 0), idx[k + 1],
                               idx[k + 2]], axis=1)
-        if prim.targets:
-            self.warn("morph", f"{what}: morph targets are not imported (the base shape is)")
         try:
             return Mesh(points, faces, name=name, source=self.path)
         except WarpskinError as exc:
@@ -501,24 +512,77 @@ class _Importer:
                     continue
                 if prim.material is not None:
                     self.warn("material", "materials are not imported")
+                shapes = self.primitive_blend_shapes(m, p, prim, mesh, geometry.vertex_count)
                 if joint is None:
                     weights = self.primitive_weights(m, p, prim, node.skin, geometry.vertex_count)
                 else:
-                    geometry = self._rigid_points(geometry, i, joint)
+                    linear = self._rigid_matrix(i, joint)[:3, :3]
+                    geometry = geometry.with_points(
+                        transforms.transform_points(self._rigid_matrix(i, joint), geometry.points))
+                    shapes = [_transformed_shape(shape, linear) for shape in shapes]
                     weights = SkinWeights.rigid(np.full(geometry.vertex_count, joint))
-                out.append(SkinBinding(name, geometry, weights))
+                defaults = None
+                if shapes:
+                    defaults = self.default_morph_weights(i, m, mesh, len(shapes))
+                out.append(SkinBinding(name, geometry, weights, blend_shapes=shapes,
+                                       default_weights=defaults))
+                if shapes:
+                    self.morph_bindings.setdefault(i, []).append(out[-1])
                 names.append(_identifier(name, "mesh"))
         for binding, name in zip(out, unique_names(names), strict=True):
             binding.name = name
             binding.mesh.name = name
         return out
 
-    def _rigid_points(self, mesh: Mesh, node: int, joint: int) -> Mesh:
-        """Vertices of an unskinned mesh on node ``node`` carried by ``joint``, in bind space."""
+    def _rigid_matrix(self, node: int, joint: int) -> np.ndarray:
+        """``(4, 4)`` from an unskinned mesh node ``node`` carried by ``joint`` to bind space."""
         joint_node = self.skeleton_nodes[int(self.skeleton.source_index[joint])]
-        m = self.skeleton.bind_world[joint] @ np.linalg.inv(self.world[joint_node]) @ \
+        return self.skeleton.bind_world[joint] @ np.linalg.inv(self.world[joint_node]) @ \
             self.world[node]
-        return mesh.with_points(transforms.transform_points(m, mesh.points))
+
+    # morph targets
+    def primitive_blend_shapes(self, m: int, p: int, prim: Any, mesh: Any,
+                               count: int) -> list[BlendShape]:
+        """The primitive's morph targets (POSITION and NORMAL displacements, dense or sparse)."""
+        targets = prim.targets or []
+        if not targets:
+            return []
+        names = _target_names(mesh, len(targets))
+        shapes = []
+        for t, target in enumerate(targets):
+            what = f"mesh {m} primitive {p} morph target {t}"
+            offsets = {}
+            for attribute in ("POSITION", "NORMAL"):
+                index = _target_attribute(target, attribute)
+                if index is None:
+                    continue
+                values = self.reader.read(index)
+                if values.shape != (count, 3) or not np.isfinite(values).all():
+                    raise self.error(f"{what}: {attribute} accessor {index} must hold {count} "
+                                     f"finite VEC3 displacements, has shape {values.shape}")
+                offsets[attribute] = values
+            if "POSITION" not in offsets:
+                offsets["POSITION"] = np.zeros((count, 3))
+            unknown = sorted(set(_target_keys(target)) - {"POSITION", "NORMAL"})
+            if unknown:
+                self.warn("target_attributes", f"{what}: morph target attributes "
+                          f"{', '.join(unknown)} are not imported (POSITION and NORMAL are)")
+            shapes.append(BlendShape.from_dense(names[t], offsets["POSITION"],
+                                                offsets.get("NORMAL")))
+        return shapes
+
+    def default_morph_weights(self, node: int, m: int, mesh: Any, count: int) -> np.ndarray:
+        """The node's ``weights``, else the mesh's, else zeros (glTF 2.0 §3.7.2.2)."""
+        raw = getattr(self.nodes[node], "weights", None)
+        for source, what in ((raw, f"node {node}"), (mesh.weights, f"mesh {m}")):
+            if source is None:
+                continue
+            values = np.asarray(source, dtype=np.float64).reshape(-1)
+            if values.shape != (count,) or not np.isfinite(values).all():
+                raise self.error(f"{what}: weights must be {count} finite numbers (one per "
+                                 f"morph target), got {list(source)}")
+            return values
+        return np.zeros(count)
 
     # animations
     def clips(self) -> list[Clip]:
@@ -531,9 +595,38 @@ class _Importer:
             clip.name = name
         return out
 
+    def morph_channel(self, a: int, c: int, ch: Any, samplers: list, morph: dict,
+                      all_times: list) -> None:
+        """Read a ``weights`` channel into ``morph[node] = (interpolation, times, (K·, S))``."""
+        what = f"animation {a} channel {c}"
+        node = int(ch.target.node)
+        bindings = self.morph_bindings.get(node)
+        if not bindings:  # no imported mesh with morph targets on that node
+            return
+        if not 0 <= ch.sampler < len(samplers):
+            raise self.error(f"{what}: sampler {ch.sampler} does not exist")
+        sampler = samplers[ch.sampler]
+        interpolation = sampler.interpolation or "LINEAR"
+        if interpolation not in ("LINEAR", "STEP", "CUBICSPLINE"):
+            raise self.error(f"{what}: unknown interpolation {interpolation!r}")
+        times = self.reader.read(sampler.input)[:, 0]
+        values = self.reader.read(sampler.output)
+        count = len(bindings[0].blend_shapes)
+        per_key = 3 if interpolation == "CUBICSPLINE" else 1
+        if values.shape[1] != 1 or values.shape[0] != per_key * len(times) * count:
+            raise self.error(f"{what}: output accessor {sampler.output} holds "
+                             f"{values.size} values; {per_key * len(times) * count} morph "
+                             f"weights expected ({len(times)} keys × {count} targets)")
+        if not (np.isfinite(times).all() and np.isfinite(values).all()) or (
+                np.diff(times) <= 0).any():
+            raise self.error(f"{what}: morph weight keys must be finite, times increasing")
+        all_times.append(times)
+        morph[node] = (interpolation, times, values.reshape(-1, count))
+
     def clip(self, a: int, anim: Any) -> Clip:
         samplers = anim.samplers or []
         channels: dict[tuple[int, str], tuple[str, np.ndarray, np.ndarray]] = {}
+        morph: dict[int, tuple[str, np.ndarray, np.ndarray]] = {}
         all_times = []
         for c, ch in enumerate(anim.channels or []):
             what = f"animation {a} channel {c}"
@@ -541,7 +634,7 @@ class _Importer:
             if target is None or target.node is None:
                 continue
             if target.path == "weights":
-                self.warn("weights", "morph target weight channels are not imported")
+                self.morph_channel(a, c, ch, samplers, morph, all_times)
                 continue
             if target.path not in _PATH_WIDTH:
                 continue
@@ -601,8 +694,12 @@ class _Importer:
             time_unit="seconds",
         )
         rate = _frame_rate(np.concatenate(all_times) - start) if all_times else None
+        morph_weights = {}
+        for node, (interp, times, values) in morph.items():
+            for binding in self.morph_bindings[node]:  # every primitive of the node's mesh
+                morph_weights[binding.name] = MorphWeights(times - start, values, interp)
         return Clip(anim.name or f"animation{a}", animation, end - start, start=start,
-                    frame_rate=rate)
+                    frame_rate=rate, morph_weights=morph_weights)
 
     def run(self) -> Character:
         self.node_hierarchy()
@@ -653,6 +750,38 @@ class _Importer:
             meters_per_unit=1.0,
             source_names=self.source_names,
         )
+
+
+def _target_keys(target: Any) -> list[str]:
+    """Attribute names of a morph target (pygltflib Attributes or a plain dict)."""
+    if isinstance(target, dict):
+        return [k for k, v in target.items() if v is not None]
+    return [k for k, v in vars(target).items() if v is not None and not k.startswith("_")]
+
+
+def _target_attribute(target: Any, name: str) -> int | None:
+    value = target.get(name) if isinstance(target, dict) else getattr(target, name, None)
+    return None if value is None else int(value)
+
+
+def _target_names(mesh: Any, count: int) -> list[str]:
+    """Morph target names: ``mesh.extras.targetNames``, else ``target<k>`` (unique)."""
+    extras = mesh.extras if isinstance(mesh.extras, dict) else {}
+    given = extras.get("targetNames")
+    names = [str(n) for n in given] if isinstance(given, list) and len(given) == count else []
+    names = names or [f"target{k}" for k in range(count)]
+    return unique_names([_identifier(n, f"target{k}") for k, n in enumerate(names)])
+
+
+def _transformed_shape(shape: BlendShape, linear: np.ndarray) -> BlendShape:
+    """``shape`` with its offsets carried by the 3×3 ``linear``.
+
+    Normal offsets go by its inverse transpose, left unnormalized (they are displacements).
+    """
+    normals = shape.normal_offsets
+    if normals is not None:
+        normals = normals @ np.linalg.inv(linear)
+    return BlendShape(shape.name, shape.indices, shape.offsets @ linear.T, normals)
 
 
 def _constant_keys(interpolation: str, values: np.ndarray,

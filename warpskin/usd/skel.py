@@ -30,7 +30,14 @@ What is written (all under the ``SkelRoot``, which carries the objects' placemen
   samples, ``primvars:skel:jointIndices`` / ``jointWeights`` (vertex interpolation, elementSize
   K, weights normalized), ``primvars:skel:geomBindTransform`` (identity: the mesh is in the
   skeleton's space), ``skel:skinningMethod`` ``classicLinear`` (LBS) or ``dualQuaternion``
-  (DQS), and ``skel:skeleton`` → ``skeleton``.
+  (DQS), and ``skel:skeleton`` → ``skeleton``;
+* blend shapes (glTF morph targets, :class:`~warpskin.blendshapes.BlendShape`): one
+  ``UsdSkel.BlendShape`` child of the mesh per shape (``offsets``, ``pointIndices``,
+  ``normalOffsets`` when the shape has them), listed in the mesh's ``skel:blendShapes`` /
+  ``skel:blendShapeTargets``; the ``animation`` gets ``blendShapes`` (the same tokens: the
+  shape's name, prefixed ``<mesh>_`` when several meshes of the rig have shapes) and
+  ``blendShapeWeights`` at every frame, so UsdSkel applies them before skinning as warpskin
+  does.
 
 USD's own skinning of this rig (``UsdSkel.BakeSkinning``, ``UsdSkelSkinningQuery``) reproduces
 warpskin's skinned points; ``tests/test_usd_skel.py`` checks it at every frame.
@@ -263,6 +270,17 @@ class SkelRigWriter:
             for obj, name in zip(objects, mesh_names, strict=True)
         ]
         self.usd_mesh = self.usd_meshes[0]
+        self._shaped = [obj for obj in objects if obj.skinning.blend_shapes]
+        self._blend_weights = None
+        if self._shaped:
+            prefix = len(self._shaped) > 1
+            tokens = []
+            for obj, name, usd_mesh in zip(objects, mesh_names, self.usd_meshes, strict=True):
+                if obj.skinning.blend_shapes:
+                    tokens += _bind_blend_shapes(stage, usd_mesh, obj.skinning.blend_shapes,
+                                                 f"{name}_" if prefix else "")
+            self.anim.CreateBlendShapesAttr(Vt.TokenArray(tokens))
+            self._blend_weights = self.anim.CreateBlendShapeWeightsAttr()
 
         self.scale_deviation = 0.0
         self.bones = None
@@ -286,6 +304,12 @@ class SkelRigWriter:
         points then leave the exact ones (the point cache's), over the frames written so far.
         """
         self._joints.write_frame(frame, time)
+        if self._blend_weights is not None:
+            weights = np.concatenate([
+                obj.skinning.shape_weights(self.animation.time_value(time))
+                for obj in self._shaped])
+            self._blend_weights.Set(Vt.FloatArray.FromNumpy(weights.astype(np.float32)),
+                                    Usd.TimeCode(frame))
         played = self._joints.played_skinning
         if self.bones is None and played is None:
             return
@@ -364,6 +388,24 @@ def _bind_mesh(stage: Usd.Stage, path: Sdf.Path, obj: SceneObject,
                            display_color=obj.display_color)
     bind_skin_weights(usd_mesh, skeleton_path, weights, method)
     return usd_mesh
+
+
+def _bind_blend_shapes(stage: Usd.Stage, usd_mesh: UsdGeom.Mesh, shapes: Sequence[Any],
+                       prefix: str) -> list[str]:
+    """One ``BlendShape`` child of ``usd_mesh`` per shape, bound to it; returns their tokens."""
+    binding = UsdSkel.BindingAPI(usd_mesh.GetPrim())
+    tokens, targets = [], []
+    for shape in shapes:
+        prim = UsdSkel.BlendShape.Define(stage, usd_mesh.GetPath().AppendChild(shape.name))
+        prim.CreateOffsetsAttr(vec3f_array(shape.offsets))
+        prim.CreatePointIndicesAttr(Vt.IntArray.FromNumpy(np.ascontiguousarray(shape.indices)))
+        if shape.normal_offsets is not None:
+            prim.CreateNormalOffsetsAttr(vec3f_array(shape.normal_offsets))
+        tokens.append(prefix + shape.name)
+        targets.append(prim.GetPath())
+    binding.CreateBlendShapesAttr(Vt.TokenArray(tokens))
+    binding.CreateBlendShapeTargetsRel().SetTargets(targets)
+    return tokens
 
 
 def bind_skin_weights(usd_mesh: UsdGeom.Mesh, skeleton_path: Sdf.Path, weights: Any,
