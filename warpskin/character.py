@@ -264,8 +264,15 @@ def is_rig_path(path: str | os.PathLike) -> bool:
     return Path(path).suffix.lower() in RIG_SUFFIXES
 
 
-def load_character(path: str | os.PathLike, **options) -> Character:
+def load_character(path: str | os.PathLike, *, allow_outside_uris: bool = False,
+                   **options) -> Character:
     """Import a rigged character or motion capture: ``.gltf``/``.glb``, ``.bvh``, ``.usd*``.
+
+    Args:
+        path: The rig file.
+        allow_outside_uris: glTF: read buffers (and accept image URIs) outside the file's
+            folder (absolute paths, ``..``); off by default, as rig files come from strangers.
+        **options: Passed to the format's loader.
 
     Raises:
         CharacterError: For a missing, unreadable or invalid file (one line naming the file).
@@ -279,8 +286,10 @@ def load_character(path: str | os.PathLike, **options) -> Character:
     if not path.is_file():
         raise CharacterError(f"{path}: no such file")
     if suffix in (".gltf", ".glb"):
-        from .importers.gltf import load_gltf as loader
-    elif suffix == ".bvh":
+        from .importers.gltf import load_gltf
+
+        return load_gltf(path, allow_outside_uris=allow_outside_uris, **options)
+    if suffix == ".bvh":
         from .importers.bvh import load_bvh as loader
     else:
         from .importers.usdskel import load_usdskel as loader

@@ -58,6 +58,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--preview", action="store_true",
                         help="also render a PNG preview next to the output")
     parser.add_argument("--no-progress", action="store_true", help="never show a progress bar")
+    parser.add_argument("--allow-outside-uris", action="store_true",
+                        help="glTF rigs: read buffers outside the file's folder (absolute "
+                        "paths, ..); refused by default (docs/IMPORT.md)")
     parser.set_defaults(func=run)
 
 
@@ -194,7 +197,7 @@ def _run_rig(args: argparse.Namespace, device, meters: float | None) -> int:
 
     if args.options:
         raise WarpskinError("--set applies to scene files, not to rig files")
-    character = load_character(args.scene)
+    character = load_character(args.scene, allow_outside_uris=args.allow_outside_uris)
     if not character.meshes:
         if args.format not in (None, "skel"):
             raise WarpskinError(

@@ -26,6 +26,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--curvature", action="store_true",
                         help="add Gaussian and mean curvature statistics and the total "
                         "angle defect")
+    parser.add_argument("--allow-outside-uris", action="store_true",
+                        help="glTF rigs: read buffers outside the file's folder (absolute "
+                        "paths, ..); refused by default (docs/IMPORT.md)")
     parser.set_defaults(func=run)
 
 
@@ -55,13 +58,13 @@ def mesh_summary(mesh) -> dict:
     }
 
 
-def _rig_summary(path: str):
+def _rig_summary(path: str, *, allow_outside_uris: bool = False):
     """``(merged mesh or None, rig block)`` of a rig file; None, None for a glTF without skin."""
     from ..character import NoRigError, load_character
     from ..mesh import Mesh
 
     try:
-        character = load_character(path)
+        character = load_character(path, allow_outside_uris=allow_outside_uris)
     except NoRigError:
         return None, None
     mesh = None
@@ -82,7 +85,8 @@ def run(args: argparse.Namespace) -> int:
 
     rig = mesh = None
     if is_rig_path(args.mesh):
-        mesh, rig = _rig_summary(args.mesh)
+        mesh, rig = _rig_summary(args.mesh,
+                                 allow_outside_uris=getattr(args, "allow_outside_uris", False))
     if rig is None:
         mesh, _ = read_mesh(args.mesh, weld=getattr(args, "weld", False))
     summary = mesh_summary(mesh) if mesh is not None else {}  # no mesh: motion capture

@@ -9,8 +9,9 @@ Every accessor form of the spec (§3.6, §5.1) is read:
 * matrix columns padded to 4 bytes (``MAT2`` of bytes, ``MAT3`` of bytes or shorts);
 * sparse accessors (indices + values replacing rows of the base data);
 * accessors without ``bufferView`` (zeros, possibly with sparse rows);
-* buffers from a GLB's ``BIN`` chunk, ``data:`` URIs (base64 or percent-encoded) or files next
-  to the ``.gltf`` (percent-decoded relative URIs).
+* buffers from a GLB's ``BIN`` chunk, ``data:`` URIs (base64 or percent-encoded) or files in
+  the ``.gltf``'s folder (percent-decoded relative URIs, checked by
+  :mod:`warpskin.importers._gltf_uri`: nothing outside the folder unless allowed).
 
 Bounds are checked before any view is made; a bad file raises
 :class:`~warpskin.character.CharacterError` naming the file, the accessor and the problem.
@@ -18,15 +19,13 @@ Bounds are checked before any view is made; a bad file raises
 
 from __future__ import annotations
 
-import base64
-import binascii
-import urllib.parse
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..character import CharacterError
+from ._gltf_uri import decode_data_uri, resolve_file_uri
 
 __all__ = ["AccessorReader", "COMPONENT_DTYPES", "TYPE_SHAPES"]
 
@@ -78,12 +77,16 @@ class AccessorReader:
         doc: The parsed document (``pygltflib.GLTF2``).
         path: The file, for error messages and relative buffer URIs.
         glb_bin: The GLB ``BIN`` chunk (buffer 0 without a URI), or None.
+        allow_outside_uris: Read buffer files outside the file's folder (absolute paths,
+            ``..``); off by default, see :mod:`warpskin.importers._gltf_uri`.
     """
 
-    def __init__(self, doc: Any, path: Path, glb_bin: bytes | None = None):
+    def __init__(self, doc: Any, path: Path, glb_bin: bytes | None = None, *,
+                 allow_outside_uris: bool = False):
         self.doc = doc
         self.path = Path(path)
         self.glb_bin = glb_bin
+        self.allow_outside_uris = allow_outside_uris
         self._buffers: dict[int, bytes] = {}
         self._cache: dict[tuple[int, bool], np.ndarray] = {}
 
@@ -100,34 +103,29 @@ class AccessorReader:
             raise self.error(f"buffer {index} does not exist ({len(buffers)} buffers)")
         buffer = buffers[index]
         uri = buffer.uri
+        length = buffer.byteLength
+        if not isinstance(length, int) or isinstance(length, bool) or length < 0:
+            raise self.error(f"buffer {index}: missing or negative byteLength")
         if uri is None:
             if index != 0 or self.glb_bin is None:
                 raise self.error(
                     f"buffer {index} has no uri and is not the binary chunk of a GLB"
                 )
             data = self.glb_bin
+        elif not isinstance(uri, str):
+            raise self.error(f"buffer {index}: uri must be a string, got {uri!r}")
         elif uri.startswith("data:"):
-            header, sep, payload = uri.partition(",")
-            if not sep:
-                raise self.error(f"buffer {index}: malformed data URI (no ',')")
-            try:
-                if header.endswith(";base64"):
-                    data = base64.b64decode(payload, validate=False)
-                else:
-                    data = urllib.parse.unquote_to_bytes(payload)
-            except (binascii.Error, ValueError) as exc:
-                raise self.error(f"buffer {index}: bad base64 data URI: {exc}") from None
+            data = decode_data_uri(uri, self.path, f"buffer {index}")
         else:
-            file = self.path.parent / urllib.parse.unquote(uri)
+            file = resolve_file_uri(uri, self.path, f"buffer {index}",
+                                    allow_outside=self.allow_outside_uris)
             if not file.is_file():
                 raise self.error(f"buffer {index}: file {uri!r} not found (looked for {file})")
             try:
-                data = file.read_bytes()
+                with open(file, "rb") as stream:  # the declared bytes, not a whole big file
+                    data = stream.read(min(length, file.stat().st_size))
             except OSError as exc:
                 raise self.error(f"buffer {index}: cannot read {file}: {exc.strerror}") from None
-        length = buffer.byteLength
-        if length is None or length < 0:
-            raise self.error(f"buffer {index}: missing or negative byteLength")
         if len(data) < length:
             raise self.error(
                 f"buffer {index}: byteLength is {length} but it holds only {len(data)} bytes "

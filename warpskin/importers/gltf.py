@@ -52,6 +52,7 @@ from ..mesh import Mesh
 from ..skeleton import Skeleton, parent_first_order
 from ..weights import MAX_INFLUENCES, SkinWeights
 from ._gltf_accessors import AccessorReader
+from ._gltf_uri import check_image_uris
 from ._names import identifier, unique_names
 
 __all__ = ["load_gltf", "read_gltf_document", "sample_channel"]
@@ -192,10 +193,12 @@ class _Warner:
 
 
 class _Importer:
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, *, allow_outside_uris: bool = False):
         self.path = path
         self.doc, glb_bin = read_gltf_document(path)
-        self.reader = AccessorReader(self.doc, path, glb_bin)
+        self.reader = AccessorReader(self.doc, path, glb_bin,
+                                     allow_outside_uris=allow_outside_uris)
+        check_image_uris(self.doc, path, allow_outside=allow_outside_uris)
         self.warn = _Warner(path)
         self.nodes = self.doc.nodes or []
 
@@ -797,11 +800,17 @@ class _ChannelValue:
         return self.sampler.sample(float(time))[self.row, : self.width]
 
 
-def load_gltf(path: str | Path) -> Character:
+def load_gltf(path: str | Path, *, allow_outside_uris: bool = False) -> Character:
     """Import a glTF 2.0 character (``.gltf`` or ``.glb``); see the module docstring.
+
+    Args:
+        path: The ``.gltf`` or ``.glb`` file.
+        allow_outside_uris: Read buffers (and accept image URIs) outside the file's folder:
+            absolute paths and ``..``. Off by default: rig files come from strangers
+            (:mod:`warpskin.importers._gltf_uri`). Schemes other than ``data:`` stay refused.
 
     Raises:
         CharacterError: For a file that cannot be read as a rigged glTF character (one line
             naming the file and the problem).
     """
-    return _Importer(Path(path)).run()
+    return _Importer(Path(path), allow_outside_uris=allow_outside_uris).run()
