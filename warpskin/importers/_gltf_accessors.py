@@ -8,13 +8,16 @@ Every accessor form of the spec (§3.6, §5.1) is read:
 * ``byteStride`` interleaving (a strided view of the buffer, copied once);
 * matrix columns padded to 4 bytes (``MAT2`` of bytes, ``MAT3`` of bytes or shorts);
 * sparse accessors (indices + values replacing rows of the base data);
-* accessors without ``bufferView`` (zeros, possibly with sparse rows);
+* accessors without ``bufferView`` (zeros, possibly with sparse rows), at most
+  :data:`MAX_ZERO_VALUES` values per file (their size is not bounded by any bytes in the file);
 * buffers from a GLB's ``BIN`` chunk, ``data:`` URIs (base64 or percent-encoded) or files in
   the ``.gltf``'s folder (percent-decoded relative URIs, checked by
   :mod:`warpskin.importers._gltf_uri`: nothing outside the folder unless allowed).
 
-Bounds are checked before any view is made; a bad file raises
-:class:`~warpskin.character.CharacterError` naming the file, the accessor and the problem.
+Bounds are checked before any view is made or any array allocated (an accessor over a
+``bufferView`` holds at most what the view's bytes hold, so memory follows the file's size);
+a bad file raises :class:`~warpskin.character.CharacterError` naming the file, the accessor
+and the problem.
 """
 
 from __future__ import annotations
@@ -27,7 +30,8 @@ import numpy as np
 from ..character import CharacterError
 from ._gltf_uri import decode_data_uri, resolve_file_uri
 
-__all__ = ["AccessorReader", "COMPONENT_DTYPES", "TYPE_SHAPES"]
+__all__ = ["AccessorReader", "COMPONENT_DTYPES", "COMPONENT_NAMES", "MAX_ZERO_VALUES",
+           "TYPE_SHAPES"]
 
 #: glTF componentType → little-endian numpy dtype.
 COMPONENT_DTYPES = {
@@ -38,6 +42,13 @@ COMPONENT_DTYPES = {
     5125: np.dtype("<u4"),
     5126: np.dtype("<f4"),
 }
+#: glTF componentType → its name in the spec.
+COMPONENT_NAMES = {5120: "BYTE", 5121: "UNSIGNED_BYTE", 5122: "SHORT", 5123: "UNSIGNED_SHORT",
+                   5125: "UNSIGNED_INT", 5126: "FLOAT"}
+#: Most values (elements × components, all accessors of one file together) that accessors
+#: without a ``bufferView`` may fill with zeros: 2²⁵, 256 MiB as float64. Such an accessor costs
+#: memory no byte of the file pays for, so a 2 kB file could otherwise ask for terabytes.
+MAX_ZERO_VALUES = 2**25
 #: glTF accessor type → ``(columns, rows)`` of one element (column-major for matrices).
 TYPE_SHAPES = {
     "SCALAR": (1, 1),
@@ -89,6 +100,7 @@ class AccessorReader:
         self.allow_outside_uris = allow_outside_uris
         self._buffers: dict[int, bytes] = {}
         self._cache: dict[tuple[int, bool], np.ndarray] = {}
+        self._zero_values = 0
 
     def error(self, message: str) -> CharacterError:
         return CharacterError(f"{self.path}: {message}")
@@ -191,6 +203,12 @@ class AccessorReader:
             raise self.error(f"{what}: missing or negative count")
         components, column_bytes, padded, element = _layout(acc.type, dtype)
         if acc.bufferView is None:
+            self._zero_values += count * components
+            if self._zero_values > MAX_ZERO_VALUES:
+                raise self.error(
+                    f"{what}: {count} {acc.type} elements without a bufferView (zeros) are over "
+                    f"the limit of {MAX_ZERO_VALUES} such values per file (MAX_ZERO_VALUES)"
+                )
             values = np.zeros((count, components), dtype=dtype)
         else:
             data, stride = self.buffer_view(acc.bufferView, what)

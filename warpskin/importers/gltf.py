@@ -2,9 +2,10 @@
 
 What is read, following the glTF 2.0 specification where engines disagree:
 
-* **Document**: parsed by pygltflib; the GLB container (magic, version, chunk lengths) is
-  checked here first so a truncated or foreign file gets a one-line error. Accessors are
-  decoded with numpy views (:mod:`warpskin.importers._gltf_accessors`).
+* **Document**: the JSON is parsed once (:mod:`warpskin.importers._gltf_json`: size, value
+  count and depth limits, every read field type-checked); the GLB container (magic, version,
+  chunk lengths) is checked here first so a truncated or foreign file gets a one-line error.
+  Accessors are decoded with numpy views (:mod:`warpskin.importers._gltf_accessors`).
 * **Nodes**: ``matrix`` (column-major, 16 numbers) or ``translation``/``rotation`` (x, y, z,
   w)/``scale``. The default scene (``scene``, else scene 0, else every root node) is imported.
 * **Skeleton**: the joints of every skin used by a skinned mesh node, plus their non-joint
@@ -36,7 +37,6 @@ What is read, following the glTF 2.0 specification where engines disagree:
 
 from __future__ import annotations
 
-import json
 import struct
 import warnings
 from pathlib import Path
@@ -45,13 +45,15 @@ from typing import Any
 import numpy as np
 
 from .. import transforms
-from ..animation import JointTrack, SkeletonAnimation
+from ..animation import JointTrack, SkeletonAnimation, _trs_matrices
 from ..character import Character, CharacterError, CharacterWarning, Clip, NoRigError, SkinBinding
 from ..errors import WarpskinError
 from ..mesh import Mesh
 from ..skeleton import Skeleton, parent_first_order
 from ..weights import MAX_INFLUENCES, SkinWeights
-from ._gltf_accessors import AccessorReader
+from ._float32 import FLOAT32_MAX, first_beyond_float32
+from ._gltf_accessors import COMPONENT_NAMES, AccessorReader
+from ._gltf_json import MAX_JSON_BYTES, document_from_json, parse_json
 from ._gltf_uri import check_image_uris
 from ._names import identifier, unique_names
 
@@ -72,50 +74,49 @@ _PATH_WIDTH = {"translation": 3, "rotation": 4, "scale": 3}
 
 
 def read_gltf_document(path: str | Path) -> tuple[Any, bytes | None]:
-    """Parse a ``.gltf`` or ``.glb`` file.
+    """Parse a ``.gltf`` or ``.glb`` file: the JSON once, within the limits of ``_gltf_json``.
 
     Returns:
-        ``(pygltflib.GLTF2, BIN chunk bytes or None)``.
+        ``(document, BIN chunk bytes or None)``; the document is a
+        :class:`~warpskin.importers._gltf_json.GltfObject` with pygltflib's ``GLTF2`` field
+        names (absent fields read as None).
 
     Raises:
-        CharacterError: Truncated or wrong-magic GLB, invalid JSON, not glTF 2.0, or a
-            required extension warpskin cannot honour.
+        CharacterError: Truncated or wrong-magic GLB, invalid JSON, JSON over a limit, not
+            glTF 2.0, a field of the wrong type, or a required extension warpskin cannot
+            honour.
     """
-    import pygltflib
-
     path = Path(path)
+    is_glb = path.suffix.lower() == ".glb"
     try:
+        size = path.stat().st_size
+        if not is_glb and size > MAX_JSON_BYTES:  # refused before reading it
+            raise CharacterError(f"{path}: glTF JSON of {size} bytes is over the limit of "
+                                 f"{MAX_JSON_BYTES} (MAX_JSON_BYTES); use .glb or .bin buffers")
         data = path.read_bytes()
     except OSError as exc:
         raise CharacterError(f"{path}: cannot read: {exc.strerror or exc}") from None
     glb_bin = None
-    if path.suffix.lower() == ".glb" or data[:4] == _GLB_MAGIC:
+    if is_glb or data[:4] == _GLB_MAGIC:
         text, glb_bin = _split_glb(path, data)
     else:
         try:
             text = data.decode("utf-8-sig")
         except UnicodeDecodeError:
             raise CharacterError(f"{path}: not a glTF JSON file (not UTF-8 text)") from None
-    try:
-        raw = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise CharacterError(f"{path}: invalid glTF JSON: {exc}") from None
-    if not isinstance(raw, dict):
-        raise CharacterError(f"{path}: invalid glTF JSON: the top level is not an object")
-    version = str((raw.get("asset") or {}).get("version", ""))
+    del data
+    raw = parse_json(text, path)
+    del text
+    version = raw.get("asset", {}).get("version", "") if isinstance(raw.get("asset"), dict) \
+        else ""
+    version = str(version)
     if not version.startswith("2."):
         raise CharacterError(f"{path}: glTF version {version or '?'!s}; only glTF 2.0 is read")
-    required = raw.get("extensionsRequired") or []
-    unsupported = [e for e in required if e not in _SUPPORTED_REQUIRED
+    doc = document_from_json(raw, path)
+    unsupported = [e for e in doc.extensionsRequired if e not in _SUPPORTED_REQUIRED
                    and not e.startswith(_SUPPORTED_PREFIXES)]
     if unsupported:
         raise CharacterError(f"{path}: requires unsupported glTF extensions: {unsupported}")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            doc = pygltflib.GLTF2.gltf_from_json(text)
-    except Exception as exc:  # noqa: BLE001 - pygltflib raises anything on odd JSON
-        raise CharacterError(f"{path}: invalid glTF document: {exc}") from None
     return doc, glb_bin
 
 
@@ -150,6 +151,9 @@ def _split_glb(path: Path, data: bytes) -> tuple[str, bytes | None]:
         if chunk == 0 and kind != _CHUNK_JSON:
             raise CharacterError(f"{path}: GLB's first chunk is not JSON")
         if kind == _CHUNK_JSON and text is None:
+            if size > MAX_JSON_BYTES:
+                raise CharacterError(f"{path}: GLB JSON chunk of {size} bytes is over the "
+                                     f"limit of {MAX_JSON_BYTES} (MAX_JSON_BYTES)")
             try:
                 text = body.decode("utf-8")
             except UnicodeDecodeError:
@@ -217,36 +221,77 @@ class _Importer:
                     raise self.error(f"node {c} has two parents ({int(parent[c])} and {i})")
                 parent[c] = i
         self.parent = parent
-        self.local = np.empty((count, 4, 4))
-        for i, node in enumerate(self.nodes):
-            self.local[i] = self._node_matrix(i, node)
+        self.local = self._node_matrices()
         order = parent_first_order(  # parents before children, cycles reported
             parent, lambda cycle: self.error(f"node hierarchy has a cycle through node {cycle[0]}")
         )
-        self.world = np.empty_like(self.local)
-        for i in order:
-            p = parent[i]
-            self.world[i] = self.local[i] if p < 0 else self.world[p] @ self.local[i]
+        self.world = self._global_matrices(order)
+        bad = first_beyond_float32(self.world)
+        if bad is not None:
+            i = bad[0]
+            raise self.error(
+                f"node {i} ({self.nodes[i].name or 'unnamed'}): its global transform holds "
+                f"{self.world[bad]:.4g}, beyond the float32 range (±{FLOAT32_MAX:.4g}) of USD "
+                "and the device"
+            )
         self.order = order
         self.names = [n.name for n in self.nodes]
 
-    def _node_matrix(self, i: int, node: Any) -> np.ndarray:
-        if node.matrix is not None:
-            m = np.asarray(node.matrix, dtype=np.float64)
-            if m.shape != (16,) or not np.isfinite(m).all():
+    def _node_matrices(self) -> np.ndarray:
+        """``(N, 4, 4)`` local matrices of every node, computed together (no per-node numpy)."""
+        count = len(self.nodes)
+        t = np.zeros((count, 3))
+        r = np.zeros((count, 4))
+        r[:, 3] = 1.0
+        s = np.ones((count, 3))
+        matrices: dict[int, Any] = {}
+        for i, node in enumerate(self.nodes):
+            fields = vars(node)
+            if fields.get("matrix") is not None:
+                if len(node.matrix) != 16:
+                    raise self.error(f"node {i}: matrix must be 16 finite numbers")
+                matrices[i] = node.matrix
+                continue
+            for values, out, width in ((fields.get("translation"), t, 3),
+                                       (fields.get("rotation"), r, 4),
+                                       (fields.get("scale"), s, 3)):
+                if values is not None:
+                    if len(values) != width:
+                        raise self.error(f"node {i}: translation/rotation/scale need 3/4/3 "
+                                         "numbers")
+                    out[i] = values
+        finite = np.isfinite(t).all(axis=1) & np.isfinite(r).all(axis=1) & \
+            np.isfinite(s).all(axis=1)
+        if not finite.all():
+            raise self.error(f"node {int(np.argmin(finite))}: translation/rotation/scale must "
+                             "be finite")
+        norm = np.linalg.norm(r, axis=1)
+        if (norm < 1e-12).any():
+            raise self.error(f"node {int(np.argmax(norm < 1e-12))}: rotation quaternion is zero")
+        local = np.empty((count, 4, 4))
+        _trs_matrices(t, r / norm[:, None], s, local)
+        for i, values in matrices.items():
+            m = np.asarray(values, dtype=np.float64)
+            if not np.isfinite(m).all():
                 raise self.error(f"node {i}: matrix must be 16 finite numbers")
-            return _column_major(m)
-        t = np.asarray(node.translation if node.translation is not None else [0, 0, 0], float)
-        r = np.asarray(node.rotation if node.rotation is not None else [0, 0, 0, 1], float)
-        s = np.asarray(node.scale if node.scale is not None else [1, 1, 1], float)
-        if t.shape != (3,) or r.shape != (4,) or s.shape != (3,):
-            raise self.error(f"node {i}: translation/rotation/scale need 3/4/3 numbers")
-        if not (np.isfinite(t).all() and np.isfinite(r).all() and np.isfinite(s).all()):
-            raise self.error(f"node {i}: translation/rotation/scale must be finite")
-        norm = np.linalg.norm(r)
-        if norm < 1e-12:
-            raise self.error(f"node {i}: rotation quaternion is zero")
-        return transforms.trs_matrix(t, r / norm, s)
+            local[i] = _column_major(m)
+        return local
+
+    def _global_matrices(self, order: list[int]) -> np.ndarray:
+        """``(N, 4, 4)`` global matrices: one batched product per depth of the node tree."""
+        parent = self.parent
+        depth = np.zeros(len(order), dtype=np.int64)
+        for i in order:
+            if parent[i] >= 0:
+                depth[i] = depth[parent[i]] + 1
+        world = self.local.copy()
+        by_depth = np.argsort(depth, kind="stable")
+        bounds = np.searchsorted(depth[by_depth], np.arange(1, int(depth.max(initial=0)) + 2))
+        with np.errstate(over="ignore", invalid="ignore"):  # overflow is reported by the caller
+            for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
+                level = by_depth[lo:hi]
+                world[level] = world[parent[level]] @ self.local[level]
+        return world
 
     def scene_nodes(self) -> set[int]:
         scenes = self.doc.scenes or []
@@ -361,6 +406,21 @@ class _Importer:
         self.skeleton_nodes = nodes
         self.joint_of_node = {i: int(self.skeleton.stored_index[k]) for i, k in index.items()}
 
+    def warn_joints_outside_scene(self, skins: list[int], in_scene: set[int]) -> None:
+        """glTF-Validator's NODE_SKIN_NO_SCENE: joints that are not in the imported scene.
+
+        The spec defines a joint's transform by the node tree alone (its global transform), so
+        such joints are kept and posed exactly as the nodes say; the file is only suspicious.
+        """
+        for s in skins:
+            outside = [j for j in self.skin_joints[s] if j not in in_scene]
+            if outside:
+                listed = ", ".join(str(j) for j in outside[:5]) + (", ..." if len(outside) > 5
+                                                                   else "")
+                self.warn(f"noscene{s}", f"skin {s}: joint nodes {listed} are not in the scene "
+                          "(glTF-Validator NODE_SKIN_NO_SCENE); their node-tree transforms are "
+                          "used, as the spec defines joint transforms")
+
     # meshes
     def primitive_mesh(self, m: int, p: int, prim: Any, name: str) -> Mesh | None:
         what = f"mesh {m} primitive {p}"
@@ -419,6 +479,7 @@ class _Importer:
         tolerance = _WEIGHT_SUM_TOLERANCE
         columns_j, columns_w = [], []
         for n, ji, wi in sets:
+            self._check_skin_accessors(what, n, ji, wi)
             joints = self.reader.read(ji, raw=True)
             weights = self.reader.read(wi)
             if joints.shape != (count, 4) or weights.shape != (count, 4):
@@ -437,19 +498,21 @@ class _Importer:
                     f"{what}: vertex {v} has a negative or NaN weight in WEIGHTS_{n} "
                     f"({weights[v, c]})"
                 )
-            out = (joints >= len(joints_skin)) & (weights > 0)
+            out = ((joints >= len(joints_skin)) | (joints < 0)) & (weights > 0)
             if out.any():
                 v, c = np.argwhere(out)[0]
                 raise self.error(
-                    f"{what}: vertex {v} JOINTS_{n} index {int(joints[v, c])} >= the skin's "
-                    f"joint count {len(joints_skin)}"
+                    f"{what}: vertex {v} JOINTS_{n} index {int(joints[v, c])} "
+                    + ("is negative" if joints[v, c] < 0 else
+                       f">= the skin's joint count {len(joints_skin)}")
                 )
             columns_j.append(joints)
             columns_w.append(weights)
         joints = np.concatenate(columns_j, axis=1)
         weights = np.concatenate(columns_w, axis=1)
-        weights = np.where(joints < len(joints_skin), weights, 0.0)
-        joints = np.where(joints < len(joints_skin), joints, 0)
+        inside = (joints >= 0) & (joints < len(joints_skin))
+        weights = np.where(inside, weights, 0.0)
+        joints = np.where(inside, joints, 0)
         sums = weights.sum(axis=1)
         zero = sums <= 0
         if zero.any():
@@ -483,6 +546,26 @@ class _Importer:
         joints = np.where(weights > 0, joints, joints[:, :1])
         node_to_joint = np.array([self.joint_of_node[j] for j in joints_skin], dtype=np.int32)
         return SkinWeights(node_to_joint[joints], weights)
+
+    def _check_skin_accessors(self, what: str, n: int, joints: int, weights: int) -> None:
+        """JOINTS_n / WEIGHTS_n component types as the spec's Meshes section allows them."""
+        accessors = self.doc.accessors
+        for name, index in ((f"JOINTS_{n}", joints), (f"WEIGHTS_{n}", weights)):
+            if not 0 <= index < len(accessors):
+                raise self.error(f"{what}: {name} accessor {index} does not exist")
+            acc = accessors[index]
+            kind = COMPONENT_NAMES.get(acc.componentType, str(acc.componentType))
+            if name[0] == "J":
+                ok = acc.componentType in (5121, 5123) and not acc.normalized
+                allowed = "UNSIGNED_BYTE or UNSIGNED_SHORT (not normalized)"
+            else:
+                ok = acc.componentType == 5126 or (acc.componentType in (5121, 5123)
+                                                   and acc.normalized)
+                allowed = "FLOAT, or normalized UNSIGNED_BYTE / UNSIGNED_SHORT"
+            if not ok:
+                normalized = " normalized" if acc.normalized else ""
+                raise self.error(f"{what}: {name} accessor {index} is{normalized} {kind}; the "
+                                 f"glTF spec allows {allowed}")
 
     def bindings(self, skinned: list[int], rigid: list[tuple[int, int]]) -> list[SkinBinding]:
         out: list[SkinBinding] = []
@@ -572,6 +655,14 @@ class _Importer:
             node = int(target.node)
             if not 0 <= node < len(self.nodes):
                 raise self.error(f"{what}: target node {node} does not exist")
+            if target.path == "rotation":
+                keys = values[1::3] if interpolation == "CUBICSPLINE" else values
+                zero = np.linalg.norm(keys, axis=1) < 1e-12
+                if zero.any():
+                    raise self.error(
+                        f"{what}: rotation key {int(np.argmax(zero))} (node {node}, "
+                        f"{self.names[node] or 'unnamed'}) is a zero quaternion"
+                    )
             if node not in self.joint_of_node:
                 continue  # a node that does not move the skeleton (e.g. a mesh node)
             key = (self.joint_of_node[node], target.path)
@@ -626,6 +717,7 @@ class _Importer:
             raise NoRigError(f"{self.path}: has no skin (not a rigged character)")
         animated = self.animated_nodes()
         self.build_skeleton(skins, animated)
+        self.warn_joints_outside_scene(skins, in_scene)
         rigid = []
         for i in unskinned:
             j = i
