@@ -4,6 +4,8 @@ Each subcommand lives in its own module of this package and defines ``register(s
 which adds its parser and sets ``func(args) -> int``; modules are discovered automatically and
 listed in the order of their ``ORDER`` constant. Errors a user can cause (bad files, bad
 options) are :class:`~warpskin.errors.WarpskinError`: they print one line and exit with 2.
+Anything else is a bug: one line ``warpskin: internal error: <type>: <message>`` and exit 1;
+``warpskin --debug COMMAND ...`` prints the traceback instead. Ctrl-C exits 130, SIGTERM 143.
 """
 
 from __future__ import annotations
@@ -28,6 +30,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="warpskin",
         description="Deform and animate triangle meshes with Warp; export time-sampled USD.",
     )
+    parser.add_argument("--debug", action="store_true",
+                        help="print the traceback of an internal error (a bug) instead of one line")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     modules = []
     for info in pkgutil.iter_modules(__path__):
@@ -73,6 +77,16 @@ def _init_warp_without_driver_notice() -> None:
             sys.stderr.write(line)
 
 
+def _one_line(exc: BaseException, limit: int = 300) -> str:
+    """``<type>: <message>`` of ``exc`` on one line, at most ``limit`` characters."""
+    try:
+        message = " ".join(str(exc).split())
+    except Exception:  # noqa: BLE001 - a message that cannot even be printed
+        message = ""
+    text = f"{type(exc).__name__}: {message}" if message else type(exc).__name__
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the process exit status."""
     parser = build_parser()
@@ -97,6 +111,15 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("warpskin: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # noqa: BLE001 - the net: a bug is one line, never a traceback
+        if args.debug:
+            import traceback
+
+            traceback.print_exc()
+        else:
+            print(f"warpskin: internal error: {_one_line(exc)} (a bug; rerun as "
+                  "'warpskin --debug ...' for the traceback)", file=sys.stderr)
+        return EXIT_FAILURE
     finally:
         if previous is not None:
             import signal

@@ -101,11 +101,23 @@ def open_stage(path: str | os.PathLike) -> Usd.Stage:
     try:
         stage = Usd.Stage.Open(str(path), load=Usd.Stage.LoadAll)
     except Exception as exc:  # pxr raises Tf.ErrorException with a multi-line text
-        reason = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
-        raise UsdReadError(f"{path}: cannot open USD file: {reason}") from None
+        raise UsdReadError(f"{path}: cannot open USD file: {_error_reason(exc)}") from None
     if stage is None:
         raise UsdReadError(f"{path}: cannot open USD file")
     return stage
+
+
+def _error_reason(exc: Exception) -> str:
+    """The last line of a pxr error, or what is known when its text cannot be decoded.
+
+    pxr's ``Tf.ErrorException`` decodes the parser's message as UTF-8 only when printed; for
+    a binary file named ``.usda`` the message quotes the undecodable bytes.
+    """
+    try:
+        text = str(exc).strip()
+    except UnicodeError:
+        return "it is not USD text (bytes that are not UTF-8: a binary file named .usda?)"
+    return text.splitlines()[-1].strip() if text else type(exc).__name__
 
 
 def stage_up_axis(stage: Usd.Stage) -> str:
