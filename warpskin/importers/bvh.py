@@ -8,7 +8,9 @@ What is read:
   channels ``Xrotation Yrotation Zrotation``; 6 channels on any joint, not only the root).
   ``End Site`` blocks are not joints: their offset is kept in :attr:`Character.end_sites`
   and drawn as the end of a bone curve (the CMU file keeps its 31 joints).
-* ``MOTION``: ``Frames: N``, ``Frame Time: dt`` and ``N`` lines of one number per channel.
+* ``MOTION``: ``Frames: N``, ``Frame Time: dt`` and ``N`` lines of one number per channel,
+  parsed by numpy's C reader (``np.loadtxt`` on the open file: no per-value Python string;
+  a bad line is located afterwards, on the error path only). Values must fit float32.
   Euler angles are degrees, applied in the listed order to column vectors: ``CHANNELS 3
   Zrotation Yrotation Xrotation`` means ``R = Rz · Ry · Rx``. Position channels add to the
   ``OFFSET`` (the Biovision convention, also three.js's): translation = offset + channel.
@@ -20,15 +22,18 @@ exactly. Frame ``k`` is at ``k / frame_rate`` seconds; a frame rate within 1e-4 
 an integer is taken as that integer (``Frame Time: .0083333`` is 120 frames per second).
 
 Joint names that are not identifiers (``mixamorig:Hips``, ``Left Arm``) are sanitized to
-unique identifiers (``mixamorig_Hips``, ``Left_Arm``). Errors name the file and line.
+unique identifiers (``mixamorig_Hips``, ``Left_Arm``). The file is read as UTF-8 with an
+optional byte-order mark (``utf-8-sig``). Errors name the file and line.
 """
 
 from __future__ import annotations
 
 import math
 import os
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 
@@ -37,6 +42,7 @@ from ..character import Character, CharacterError, Clip
 from ..errors import WarpskinError
 from ..params import Keyframes
 from ..skeleton import Skeleton
+from ._float32 import FLOAT32_MAX, first_beyond_float32
 from ._names import sanitize_names
 
 __all__ = ["load_bvh", "sanitize_names"]
@@ -58,23 +64,29 @@ class _Joint:
 
 
 class _Lines:
-    """Token lines of the file with their 1-based line numbers, skipping blank lines."""
+    """Token lines of an open text stream with their 1-based line numbers, skipping blanks.
 
-    def __init__(self, path: Path, lines: list[str]):
+    Lines are read one at a time, so the frame block after the header is never split into
+    Python strings (:func:`_read_frames` hands the rest of the stream to numpy).
+    """
+
+    def __init__(self, path: Path, stream: TextIO):
         self.path = path
-        self.lines = lines
+        self.stream = stream
         self.k = 0
 
     def error(self, line: int, message: str) -> CharacterError:
         return CharacterError(f"{self.path}:{line}: {message}")
 
     def next(self, what: str) -> tuple[int, list[str]]:
-        while self.k < len(self.lines):
+        while True:
+            text = self.stream.readline()
+            if not text:
+                raise self.error(self.k, f"unexpected end of file (expected {what})")
             self.k += 1
-            tokens = self.lines[self.k - 1].split()
+            tokens = text.split()
             if tokens:
                 return self.k, tokens
-        raise self.error(len(self.lines), f"unexpected end of file (expected {what})")
 
 
 def _numbers(src: _Lines, line: int, tokens: list[str], count: int, what: str) -> np.ndarray:
@@ -87,6 +99,9 @@ def _numbers(src: _Lines, line: int, tokens: list[str], count: int, what: str) -
         raise src.error(line, f"{what}: {bad!r} is not a number") from None
     if not np.isfinite(values).all():
         raise src.error(line, f"{what}: values must be finite, got {' '.join(tokens)}")
+    if first_beyond_float32(values) is not None:
+        raise src.error(line, f"{what}: {' '.join(tokens)} is beyond the float32 range "
+                        f"(±{FLOAT32_MAX:.4g})")
     return values
 
 
@@ -211,39 +226,64 @@ def _parse_motion(src: _Lines, channel_count: int) -> tuple[np.ndarray, float, i
     if not (math.isfinite(frame_time) and frame_time > 0):
         raise src.error(line, f"Frame Time must be > 0 seconds, got {tokens[2]}")
     first = src.k + 1
-    rest = src.lines[src.k :]
-    numbers = [k for k, text in enumerate(rest) if text.strip()]
-    if len(numbers) != frame_count:
-        where = first + (numbers[frame_count] if len(numbers) > frame_count else len(rest))
-        raise src.error(
-            where, f"Frames: {frame_count} but the file has {len(numbers)} frame lines"
-        )
-    if frame_count == 0:
-        return np.zeros((0, channel_count)), frame_time, first
-    counts = [len(rest[k].split()) for k in numbers]
-    wrong = [n for n, c in zip(numbers, counts, strict=True) if c != channel_count]
-    if wrong:
-        n = wrong[0]
-        raise src.error(
-            first + n,
-            f"frame line has {len(rest[n].split())} values, expected {channel_count} "
-            "(one per channel)",
-        )
-    text = " ".join(rest[k] for k in numbers)
-    try:
-        data = np.array(text.split(), dtype=np.float64)
-    except ValueError:
-        for n in numbers:
-            for token in rest[n].split():
-                if not _is_number(token):
-                    raise src.error(first + n, f"{token!r} is not a number") from None
-        raise  # pragma: no cover - some token failed above
-    data = data.reshape(frame_count, channel_count)
-    finite = np.isfinite(data).all(axis=1)
-    if not finite.all():
-        n = numbers[int(np.argmin(finite))]
-        raise src.error(first + n, "frame line has a non-finite value")
-    return data, frame_time, first
+    return _read_frames(src, first, frame_count, channel_count), frame_time, first
+
+
+def _read_frames(src: _Lines, first: int, frame_count: int, channel_count: int) -> np.ndarray:
+    """The frame block, parsed by numpy's C reader straight from the stream.
+
+    No per-value Python strings; any problem is located line by line, on the error path only.
+    """
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # "loadtxt: input contained no data"
+        try:
+            data = np.loadtxt(src.stream, dtype=np.float64, comments=None, ndmin=2)
+        except ValueError:
+            data = None
+    if data is not None and frame_count == 0 and data.size == 0:
+        return np.zeros((0, channel_count))
+    if data is None or data.shape != (frame_count, channel_count) \
+            or first_beyond_float32(data) is not None:
+        raise _frame_error(src, first, frame_count, channel_count)
+    return data
+
+
+def _frame_error(src: _Lines, first: int, frame_count: int, channel_count: int
+                 ) -> CharacterError:
+    """The first bad frame line, found by reading the frame block again line by line."""
+    def frame_lines(blank: bool = False):  # (line number, tokens) of the lines from ``first``
+        with open(src.path, encoding="utf-8-sig", errors="replace") as stream:
+            for k, text in enumerate(stream, start=1):
+                tokens = text.split() if k >= first else None
+                if tokens or (blank and k >= first):
+                    yield k, tokens
+
+    count, last, extra = 0, first - 1, None
+    for k, tokens in frame_lines(blank=True):
+        last = k
+        if tokens:
+            count += 1
+            if count == frame_count + 1:
+                extra = k
+    if count != frame_count:
+        where = extra if extra is not None else last + 1
+        return src.error(where, f"Frames: {frame_count} but the file has {count} frame lines")
+    for k, tokens in frame_lines():
+        if len(tokens) != channel_count:
+            return src.error(k, f"frame line has {len(tokens)} values, expected "
+                             f"{channel_count} (one per channel)")
+    for k, tokens in frame_lines():
+        for token in tokens:
+            if not _is_number(token):
+                return src.error(k, f"{token!r} is not a number")
+        values = np.array([float(t) for t in tokens])
+        if not np.isfinite(values).all():
+            return src.error(k, "frame line has a non-finite value")
+        bad = first_beyond_float32(values)
+        if bad is not None:
+            return src.error(k, f"frame line value {tokens[bad[0]]} is beyond the float32 "
+                             f"range (±{FLOAT32_MAX:.4g})")
+    return src.error(first, "frame block cannot be read")  # pragma: no cover
 
 
 def _axis_quats(axis: int, degrees: np.ndarray) -> np.ndarray:
@@ -279,14 +319,14 @@ def load_bvh(path: str | os.PathLike) -> Character:
         CharacterError: For an unreadable or malformed file (``file:line: problem``).
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8", errors="replace")
+    try:  # utf-8-sig: a byte-order mark is not part of "HIERARCHY"
+        with open(path, encoding="utf-8-sig", errors="replace") as stream:
+            src = _Lines(path, stream)
+            joints = _parse_hierarchy(src)
+            channel_count = sum(len(j.channels) for j in joints)
+            data, frame_time, _ = _parse_motion(src, channel_count)
     except OSError as exc:
         raise CharacterError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    src = _Lines(path, text.splitlines())
-    joints = _parse_hierarchy(src)
-    channel_count = sum(len(j.channels) for j in joints)
-    data, frame_time, _ = _parse_motion(src, channel_count)
 
     names = sanitize_names([j.name for j in joints])
     rest = np.repeat(np.eye(4)[None], len(joints), axis=0)
@@ -297,6 +337,12 @@ def load_bvh(path: str | os.PathLike) -> Character:
         skeleton = Skeleton(names, parents, rest, single_root=False)
     except WarpskinError as exc:
         raise CharacterError(f"{path}: {exc}") from None
+    with np.errstate(over="ignore", invalid="ignore"):
+        bad = first_beyond_float32(skeleton.bind_world[:, :3, 3])
+    if bad is not None:
+        joint = joints[int(skeleton.source_index[bad[0]])]
+        raise CharacterError(f"{path}:{joint.line}: joint {joint.name!r}: its OFFSETs add up to "
+                             f"a rest position beyond the float32 range (±{FLOAT32_MAX:.4g})")
 
     rate = frame_rate_of(frame_time)
     frame_count = data.shape[0]
@@ -317,7 +363,14 @@ def load_bvh(path: str | os.PathLike) -> Character:
                 for c, channel in enumerate(joint.channels):
                     if channel in _POSITION:
                         position[:, _POSITION[channel]] = values[:, c]
-                translation = Keyframes(times, joint.offset + position)
+                position += joint.offset
+                bad = first_beyond_float32(position)
+                if bad is not None:
+                    raise CharacterError(
+                        f"{path}: joint {joint.name!r}: OFFSET + position channels at frame "
+                        f"{bad[0]} are beyond the float32 range (±{FLOAT32_MAX:.4g})"
+                    )
+                translation = Keyframes(times, position)
             rotation_channels = [c for c, ch in enumerate(joint.channels) if ch in _ROTATION]
             if rotation_channels:
                 q = np.zeros((frame_count, 4))
