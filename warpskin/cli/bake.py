@@ -66,6 +66,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--json", action="store_true",
                         help="print the summary as one JSON object (path, format, frames, "
                              "timings, notes, rig_scale_deviation) instead of text")
+    parser.add_argument("--allow-outside-uris", action="store_true",
+                        help="glTF rigs: read buffers outside the file's folder (absolute "
+                        "paths, ..); refused by default (docs/IMPORT.md)")
     parser.set_defaults(func=run)
 
 
@@ -202,7 +205,7 @@ def _run_rig(args: argparse.Namespace, device, meters: float | None) -> int:
 
     if args.options:
         raise WarpskinError("--set applies to scene files, not to rig files")
-    character = load_character(args.scene)
+    character = load_character(args.scene, allow_outside_uris=args.allow_outside_uris)
     if not character.meshes:
         if args.format not in (None, "skel"):
             raise WarpskinError(

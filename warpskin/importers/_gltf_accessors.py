@@ -8,27 +8,30 @@ Every accessor form of the spec (§3.6, §5.1) is read:
 * ``byteStride`` interleaving (a strided view of the buffer, copied once);
 * matrix columns padded to 4 bytes (``MAT2`` of bytes, ``MAT3`` of bytes or shorts);
 * sparse accessors (indices + values replacing rows of the base data);
-* accessors without ``bufferView`` (zeros, possibly with sparse rows);
-* buffers from a GLB's ``BIN`` chunk, ``data:`` URIs (base64 or percent-encoded) or files next
-  to the ``.gltf`` (percent-decoded relative URIs).
+* accessors without ``bufferView`` (zeros, possibly with sparse rows), at most
+  :data:`MAX_ZERO_VALUES` values per file (their size is not bounded by any bytes in the file);
+* buffers from a GLB's ``BIN`` chunk, ``data:`` URIs (base64 or percent-encoded) or files in
+  the ``.gltf``'s folder (percent-decoded relative URIs, checked by
+  :mod:`warpskin.importers._gltf_uri`: nothing outside the folder unless allowed).
 
-Bounds are checked before any view is made; a bad file raises
-:class:`~warpskin.character.CharacterError` naming the file, the accessor and the problem.
+Bounds are checked before any view is made or any array allocated (an accessor over a
+``bufferView`` holds at most what the view's bytes hold, so memory follows the file's size);
+a bad file raises :class:`~warpskin.character.CharacterError` naming the file, the accessor
+and the problem.
 """
 
 from __future__ import annotations
 
-import base64
-import binascii
-import urllib.parse
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..character import CharacterError
+from ._gltf_uri import decode_data_uri, resolve_file_uri
 
-__all__ = ["AccessorReader", "COMPONENT_DTYPES", "TYPE_SHAPES"]
+__all__ = ["AccessorReader", "COMPONENT_DTYPES", "COMPONENT_NAMES", "MAX_ZERO_VALUES",
+           "TYPE_SHAPES"]
 
 #: glTF componentType → little-endian numpy dtype.
 COMPONENT_DTYPES = {
@@ -39,6 +42,13 @@ COMPONENT_DTYPES = {
     5125: np.dtype("<u4"),
     5126: np.dtype("<f4"),
 }
+#: glTF componentType → its name in the spec.
+COMPONENT_NAMES = {5120: "BYTE", 5121: "UNSIGNED_BYTE", 5122: "SHORT", 5123: "UNSIGNED_SHORT",
+                   5125: "UNSIGNED_INT", 5126: "FLOAT"}
+#: Most values (elements × components, all accessors of one file together) that accessors
+#: without a ``bufferView`` may fill with zeros: 2²⁵, 256 MiB as float64. Such an accessor costs
+#: memory no byte of the file pays for, so a 2 kB file could otherwise ask for terabytes.
+MAX_ZERO_VALUES = 2**25
 #: glTF accessor type → ``(columns, rows)`` of one element (column-major for matrices).
 TYPE_SHAPES = {
     "SCALAR": (1, 1),
@@ -78,14 +88,19 @@ class AccessorReader:
         doc: The parsed document (``pygltflib.GLTF2``).
         path: The file, for error messages and relative buffer URIs.
         glb_bin: The GLB ``BIN`` chunk (buffer 0 without a URI), or None.
+        allow_outside_uris: Read buffer files outside the file's folder (absolute paths,
+            ``..``); off by default, see :mod:`warpskin.importers._gltf_uri`.
     """
 
-    def __init__(self, doc: Any, path: Path, glb_bin: bytes | None = None):
+    def __init__(self, doc: Any, path: Path, glb_bin: bytes | None = None, *,
+                 allow_outside_uris: bool = False):
         self.doc = doc
         self.path = Path(path)
         self.glb_bin = glb_bin
+        self.allow_outside_uris = allow_outside_uris
         self._buffers: dict[int, bytes] = {}
         self._cache: dict[tuple[int, bool], np.ndarray] = {}
+        self._zero_values = 0
 
     def error(self, message: str) -> CharacterError:
         return CharacterError(f"{self.path}: {message}")
@@ -100,34 +115,29 @@ class AccessorReader:
             raise self.error(f"buffer {index} does not exist ({len(buffers)} buffers)")
         buffer = buffers[index]
         uri = buffer.uri
+        length = buffer.byteLength
+        if not isinstance(length, int) or isinstance(length, bool) or length < 0:
+            raise self.error(f"buffer {index}: missing or negative byteLength")
         if uri is None:
             if index != 0 or self.glb_bin is None:
                 raise self.error(
                     f"buffer {index} has no uri and is not the binary chunk of a GLB"
                 )
             data = self.glb_bin
+        elif not isinstance(uri, str):
+            raise self.error(f"buffer {index}: uri must be a string, got {uri!r}")
         elif uri.startswith("data:"):
-            header, sep, payload = uri.partition(",")
-            if not sep:
-                raise self.error(f"buffer {index}: malformed data URI (no ',')")
-            try:
-                if header.endswith(";base64"):
-                    data = base64.b64decode(payload, validate=False)
-                else:
-                    data = urllib.parse.unquote_to_bytes(payload)
-            except (binascii.Error, ValueError) as exc:
-                raise self.error(f"buffer {index}: bad base64 data URI: {exc}") from None
+            data = decode_data_uri(uri, self.path, f"buffer {index}")
         else:
-            file = self.path.parent / urllib.parse.unquote(uri)
+            file = resolve_file_uri(uri, self.path, f"buffer {index}",
+                                    allow_outside=self.allow_outside_uris)
             if not file.is_file():
                 raise self.error(f"buffer {index}: file {uri!r} not found (looked for {file})")
             try:
-                data = file.read_bytes()
+                with open(file, "rb") as stream:  # the declared bytes, not a whole big file
+                    data = stream.read(min(length, file.stat().st_size))
             except OSError as exc:
                 raise self.error(f"buffer {index}: cannot read {file}: {exc.strerror}") from None
-        length = buffer.byteLength
-        if length is None or length < 0:
-            raise self.error(f"buffer {index}: missing or negative byteLength")
         if len(data) < length:
             raise self.error(
                 f"buffer {index}: byteLength is {length} but it holds only {len(data)} bytes "
@@ -193,6 +203,12 @@ class AccessorReader:
             raise self.error(f"{what}: missing or negative count")
         components, column_bytes, padded, element = _layout(acc.type, dtype)
         if acc.bufferView is None:
+            self._zero_values += count * components
+            if self._zero_values > MAX_ZERO_VALUES:
+                raise self.error(
+                    f"{what}: {count} {acc.type} elements without a bufferView (zeros) are over "
+                    f"the limit of {MAX_ZERO_VALUES} such values per file (MAX_ZERO_VALUES)"
+                )
             values = np.zeros((count, components), dtype=dtype)
         else:
             data, stride = self.buffer_view(acc.bufferView, what)
