@@ -8,7 +8,14 @@ import warp as wp
 from scipy.spatial.transform import Rotation
 
 from warpskin.errors import SkeletonError
-from warpskin.skeleton import Skeleton, compute_joint_world, matrix_shear
+from warpskin.skeleton import (
+    FK_WALK_DEPTH,
+    MAX_JOINT_PATH_DEPTH,
+    Skeleton,
+    compute_joint_world,
+    matrix_shear,
+    sum_up_chain,
+)
 
 
 def random_trs(rng, count, *, scale=True):
@@ -225,3 +232,71 @@ def test_sheared_rest_transforms_are_rejected_with_the_joint_and_the_shear():
     child[:3, :3] = Rotation.from_rotvec([0, 0, 0.7]).as_matrix()
     skel = Skeleton(["a", "b"], [None, "a"], np.stack([np.diag([3.0, 1.0, 1.0, 1.0]), child]))
     assert matrix_shear(skel.bind_world[1]) > 0.1
+
+
+def chain(count, rng):
+    """A chain of ``count`` joints ``j0 → j1 → …``: small random rotations and offsets."""
+    rest = np.repeat(np.eye(4)[None], count, axis=0)
+    rest[:, :3, :3] = Rotation.from_rotvec(rng.normal(0.0, 0.02, (count, 3))).as_matrix()
+    rest[:, :3, 3] = rng.uniform(-0.01, 0.01, (count, 3))
+    names = [f"j{k}" for k in range(count)]
+    return Skeleton(names, [None] + names[:-1], rest)
+
+
+def reference_chain_world(local):
+    """Float64 FK of a chain stored parent-first: ``world[k] = world[k - 1] @ local[k]``."""
+    world = np.empty_like(local)
+    world[0] = local[0]
+    for k in range(1, len(local)):
+        world[k] = world[k - 1] @ local[k]
+    return world
+
+
+@pytest.mark.parametrize("count", [FK_WALK_DEPTH + 1, FK_WALK_DEPTH + 2, 3 * FK_WALK_DEPTH])
+def test_fk_of_chains_up_to_and_past_the_walk_limit_matches_numpy(device, rng, count):
+    """Deeper than FK_WALK_DEPTH, FK runs one pass in parent-first order: same world/skin."""
+    skel = chain(count, rng)
+    pose = np.array(skel.rest_local)
+    pose[:, :3, 3] += rng.uniform(-0.01, 0.01, (count, 3))
+    world_ref = reference_chain_world(pose)
+    skin_ref = world_ref @ np.linalg.inv(reference_chain_world(np.asarray(skel.rest_local)))
+    dev = skel.to_device(device)
+    assert dev.in_order == (count - 1 > FK_WALK_DEPTH)
+    dev.local.assign(pose.astype(np.float32))
+    dev.update()
+    tol = 2e-6 * count * max(1.0, np.abs(world_ref).max())
+    np.testing.assert_allclose(dev.world.numpy(), world_ref, atol=tol)
+    np.testing.assert_allclose(dev.skin.numpy(), skin_ref, atol=tol)
+    world, skin = compute_joint_world(dev.parents, dev.local, dev.inverse_bind)  # one-shot API
+    np.testing.assert_array_equal(world.numpy(), dev.world.numpy())
+    np.testing.assert_array_equal(skin.numpy(), dev.skin.numpy())
+
+
+def test_depths_and_chain_sums_match_a_walk_to_the_root(rng):
+    for count in (1, 6, 50):
+        names, parents, rest = random_tree(rng, count)
+        skel = Skeleton(names, parents, rest)
+        values = rng.integers(0, 5, count)
+        walk_sum = np.empty(count, dtype=np.int64)
+        walk_depth = np.empty(count, dtype=np.int64)
+        for j in range(count):
+            total, depth, k = 0, -1, j
+            while k >= 0:
+                total += values[k]
+                depth += 1
+                k = skel.parents[k]
+            walk_sum[j], walk_depth[j] = total, depth
+        np.testing.assert_array_equal(sum_up_chain(skel.parents, values), walk_sum)
+        np.testing.assert_array_equal(skel.depths, walk_depth)
+
+
+def test_joint_paths_of_a_skeleton_deeper_than_usdskel_paths_allow_are_refused(rng):
+    """UsdSkel names joints by their full paths: J joints deep need J²/2 path elements."""
+    ok = chain(MAX_JOINT_PATH_DEPTH + 1, rng)  # deepest joint at depth MAX_JOINT_PATH_DEPTH
+    assert ok.joint_paths[-1].count("/") == MAX_JOINT_PATH_DEPTH
+    deep = chain(MAX_JOINT_PATH_DEPTH + 2, rng)
+    message = f"j{MAX_JOINT_PATH_DEPTH + 1}.*depth {MAX_JOINT_PATH_DEPTH + 1}.*{MAX_JOINT_PATH_DEPTH}"
+    with pytest.raises(SkeletonError, match=message):
+        deep.joint_paths  # noqa: B018
+    with pytest.raises(SkeletonError, match=r"^deep\.glb: .*at most"):
+        deep.check_joint_path_depth("deep.glb")

@@ -594,3 +594,44 @@ def test_dual_quat_buffers_are_reused(device, rng):
     assert convert_skin_dual_quats(mats, out=out) is out
     assert [a.ptr for a in (out.real, out.dual, out.stretch, out.rigid, out.packed)] == ptrs
     assert out.all_rigid()
+
+
+def test_binding_a_long_chain_takes_memory_linear_in_the_joints():
+    """Skinning.bind of a 3000-joint chain: no (J, J) table (3000² int64 would be 72 MB)."""
+    import tracemalloc
+
+    count = 3000
+    rest = np.repeat(np.eye(4)[None], count, axis=0)
+    rest[:, 1, 3] = 0.001
+    names = [f"j{k}" for k in range(count)]
+    skel = Skeleton(names, [None] + names[:-1], rest)
+    mesh = Mesh([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])
+    weights = SkinWeights(np.array([[0], [1], [count - 1]]), np.ones((3, 1)))
+    deformer = Skinning(skel, weights=weights, method="dqs")
+    tracemalloc.start()
+    try:
+        deformer.bind(mesh, "cpu")
+        points_in = mesh.to_device("cpu").points
+        points_out = wp.empty_like(points_in)
+        deformer.apply(points_in, points_out, Timeline(2, 24).at(1))
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 16 * 1024**2, f"peak {peak / 1024**2:.1f} MiB"
+    # rest pose; float32 FK sums 3000 offsets of 0.001 (rounding grows with the depth)
+    np.testing.assert_allclose(points_out.numpy(), mesh.points, atol=2e-6 * count)
+
+
+def test_dqs_mirror_warning_reads_the_parity_of_every_ancestor(pig):
+    """A mirror on the root flips every joint below it: the warning names descendants too."""
+    skel, anim = make_pig_rig()
+    root = skel.names[skel.roots[0]]
+    mirrored = SkeletonAnimation(skel, {root: JointTrack(scale=(-1.0, 1.0, 1.0))})
+    deformer = Skinning(skel, mirrored, method="dqs")
+    deformer.bind(pig, "cpu")
+    points_in = pig.to_device("cpu").points
+    with pytest.warns(MirroredJointWarning) as caught:
+        deformer.apply(points_in, wp.empty_like(points_in), 0.0)
+    assert len(caught) == 1
+    names = ", ".join(repr(n) for n in skel.names[:5])  # every joint mirrored; the first five
+    assert f"DQS of mirrored joints ({names}:" in str(caught[0].message)

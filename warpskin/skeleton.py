@@ -16,8 +16,14 @@ Build one with :meth:`Skeleton.builder`::
         .build()
     )
 
-Forward kinematics runs on the device (:func:`compute_joint_world`, one thread per joint
-walking up its parent chain) or on the host in float64 (:meth:`Skeleton.world_transforms`).
+Forward kinematics runs on the device (:func:`compute_joint_world`: one thread per joint
+walking up its parent chain, or for skeletons deeper than :data:`FK_WALK_DEPTH` one pass in
+parent-first order, so that the work stays linear in the joint count) or on the host in float64
+(:meth:`Skeleton.world_transforms`).
+
+UsdSkel names every joint by its full path from the root (``hip/spine/neck``), so the paths of a
+chain ``J`` joints deep hold ``J²/2`` names: :attr:`Skeleton.joint_paths` refuses skeletons deeper
+than :data:`MAX_JOINT_PATH_DEPTH` (the points output has no such limit).
 """
 
 from __future__ import annotations
@@ -36,12 +42,15 @@ from .kernels import skeleton as skeleton_kernels
 from .launch import launch_elements
 
 __all__ = [
+    "FK_WALK_DEPTH",
+    "MAX_JOINT_PATH_DEPTH",
     "DeviceSkeleton",
     "Skeleton",
     "SkeletonBuilder",
     "compute_joint_world",
     "decompose_local",
     "matrix_shear",
+    "sum_up_chain",
 ]
 
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
@@ -49,6 +58,37 @@ _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 MIN_DETERMINANT = 1e-12
 #: Largest :func:`matrix_shear` of a rest transform (UsdSkel stores joints as T · R · S).
 SHEAR_TOLERANCE = 1e-5
+#: Deepest joint (its number of ancestors) for which device FK walks each joint's chain in its
+#: own thread (``J × depth`` work, parallel); deeper skeletons run one pass in parent-first order.
+FK_WALK_DEPTH = 64
+#: Deepest joint :attr:`Skeleton.joint_paths` names: UsdSkel joint paths hold every ancestor's
+#: name, ``J × depth`` in all (a 20,000-joint chain: 200 million names, gigabytes of tokens).
+MAX_JOINT_PATH_DEPTH = 256
+
+
+def sum_up_chain(parents: Any, values: Any) -> np.ndarray:
+    """For each element, the sum of ``values`` over it and all its ancestors.
+
+    Pointer jumping: ``O(N log depth)`` work, ``O(N)`` memory.
+
+    Args:
+        parents: ``(N,)`` parent index of each element, negative for a root; no cycles.
+        values: ``(N,)`` integers.
+
+    Returns:
+        ``(N,)`` int64 sums (``values`` of ones give ``depth + 1``).
+    """
+    total = np.array(values, dtype=np.int64)
+    up = np.array(parents, dtype=np.int64)
+    live = np.flatnonzero(up >= 0)
+    for _ in range(len(up).bit_length() + 1):  # each pass doubles the span: log2(depth) passes
+        if not len(live):
+            return total
+        above = up[live]  # total[j]: sum over j up to up[j] (excluded)
+        total[live] += total[above]
+        up[live] = up[above]
+        live = live[up[live] >= 0]
+    raise SkeletonError("parent indices have a cycle")
 
 
 def matrix_shear(m: Any) -> float:
@@ -351,15 +391,36 @@ class Skeleton:
     @property
     def depths(self) -> np.ndarray:
         """``(J,)`` int32 depth of each joint (roots 0)."""
-        depth = np.zeros(self.joint_count, dtype=np.int32)
-        for j, p in enumerate(self.parents):
-            if p >= 0:
-                depth[j] = depth[p] + 1
-        return depth
+        return (sum_up_chain(self.parents, np.ones(self.joint_count)) - 1).astype(np.int32)
+
+    def check_joint_path_depth(self, where: str = "skeleton") -> None:
+        """Refuse a skeleton deeper than :data:`MAX_JOINT_PATH_DEPTH` (UsdSkel joint paths).
+
+        Args:
+            where: What to name first in the message (the rig file).
+
+        Raises:
+            SkeletonError: One line naming the deepest joint, its depth and the limit.
+        """
+        depths = self.depths
+        deepest = int(np.argmax(depths))
+        if depths[deepest] > MAX_JOINT_PATH_DEPTH:
+            raise SkeletonError(
+                f"{where}: joint {self.names[deepest]!r} is at depth {int(depths[deepest])}; "
+                "UsdSkel names every joint by its full path from the root, so a skeleton "
+                f"(--format skel or both) may be at most {MAX_JOINT_PATH_DEPTH} joints deep: "
+                "bake the point cache (--format points)"
+            )
 
     @property
     def joint_paths(self) -> list[str]:
-        """UsdSkel joint paths, e.g. ``hip/spine/neck`` (stored order)."""
+        """UsdSkel joint paths, e.g. ``hip/spine/neck`` (stored order).
+
+        Raises:
+            SkeletonError: Deeper than :data:`MAX_JOINT_PATH_DEPTH`
+                (:meth:`check_joint_path_depth`).
+        """
+        self.check_joint_path_depth()
         paths: list[str] = []
         for j, p in enumerate(self.parents):
             paths.append(self.names[j] if p < 0 else f"{paths[p]}/{self.names[j]}")
@@ -412,6 +473,7 @@ class Skeleton:
             local=wp.array(self.rest_local.astype(np.float32), dtype=wp.mat44, device=device),
             world=wp.zeros(count, dtype=wp.mat44, device=device),
             skin=wp.zeros(count, dtype=wp.mat44, device=device),
+            in_order=int(self.depths.max()) > FK_WALK_DEPTH,
         )
 
     def __repr__(self) -> str:
@@ -494,6 +556,8 @@ class DeviceSkeleton:
         local: ``(J,)`` ``wp.mat44`` local transforms of the current pose (input of FK).
         world: ``(J,)`` ``wp.mat44`` world transforms (output of FK).
         skin: ``(J,)`` ``wp.mat44`` skinning matrices (output of FK).
+        in_order: Run FK as one pass in parent-first order (deeper than
+            :data:`FK_WALK_DEPTH`) instead of one thread per joint.
     """
 
     device: wp.context.Device
@@ -502,6 +566,7 @@ class DeviceSkeleton:
     local: wp.array
     world: wp.array
     skin: wp.array
+    in_order: bool = False
 
     @property
     def joint_count(self) -> int:
@@ -515,6 +580,7 @@ class DeviceSkeleton:
             self.inverse_bind,
             world_out=self.world,
             skin_out=self.skin,
+            in_order=self.in_order,
         )
 
 
@@ -525,15 +591,21 @@ def compute_joint_world(
     *,
     world_out: wp.array | None = None,
     skin_out: wp.array | None = None,
+    in_order: bool | None = None,
 ) -> tuple[wp.array, wp.array]:
     """Forward kinematics on the device: world transforms and skinning matrices.
 
     Args:
-        parents: ``(J,)`` int32 parent indices (``-1`` for roots), any order without cycles.
+        parents: ``(J,)`` int32 parent indices (``-1`` for roots), any order without cycles
+            (parent-first for ``in_order``).
         local: ``(J,)`` ``wp.mat44`` local transforms.
         inverse_bind: ``(J,)`` ``wp.mat44`` inverse bind transforms.
         world_out: Optional ``(J,)`` ``wp.mat44`` output buffer for world transforms.
         skin_out: Optional ``(J,)`` ``wp.mat44`` output buffer for ``world · inverse_bind``.
+        in_order: One pass over the joints in stored order (``J`` work) instead of one thread
+            per joint walking to its root (``J × depth`` work). None: in order when every parent
+            precedes its child and the deepest joint is deeper than :data:`FK_WALK_DEPTH` (reads
+            ``parents`` back to the host).
 
     Returns:
         ``(world, skin)``: the two output arrays.
@@ -549,6 +621,21 @@ def compute_joint_world(
         world_out = wp.empty(count, dtype=wp.mat44, device=device)
     if skin_out is None:
         skin_out = wp.empty(count, dtype=wp.mat44, device=device)
+    if in_order is None:
+        host = parents.numpy()
+        in_order = bool(
+            (host < np.arange(count)).all()
+            and sum_up_chain(host, np.ones(count)).max() - 1 > FK_WALK_DEPTH
+        )
+    if in_order:
+        wp.launch(
+            skeleton_kernels.compute_joint_world_in_order_kernel,
+            dim=1,
+            inputs=[count, parents, local, inverse_bind],
+            outputs=[world_out, skin_out],
+            device=device,
+        )
+        return world_out, skin_out
     launch_elements(
         skeleton_kernels.compute_joint_world_kernel,
         count,

@@ -93,9 +93,14 @@ def quats_aligned(quats: np.ndarray, margin: float = ALIGNED_MARGIN) -> bool:
     Args:
         quats: ``(J, 4)`` host quaternions (unit length).
         margin: Required smallest dot product (guards against rounding near 0).
+
+    The ``J × J`` dot products are formed a block of rows at a time (at most ~1M at once), so
+    memory stays linear in ``J``.
     """
     q = np.asarray(quats, dtype=np.float32)
-    return q.shape[0] == 0 or bool((q @ q.T).min() > margin)
+    rows = max(1, (1 << 20) // max(len(q), 1))
+    return all((q[start : start + rows] @ q.T).min() > margin
+               for start in range(0, len(q), rows))
 
 
 def influence_views(joint_indices: wp.array, joint_weights: wp.array) -> tuple[wp.array, wp.array]:

@@ -42,7 +42,7 @@ from ..errors import SkeletonError
 from ..kernels import skinning as skinning_kernels
 from ..launch import launch_elements
 from ..mesh import Mesh
-from ..skeleton import DeviceSkeleton, Skeleton
+from ..skeleton import DeviceSkeleton, Skeleton, sum_up_chain
 from ..skinning import (
     RIGID_TOLERANCE,
     DualQuatBuffers,
@@ -127,12 +127,6 @@ class Skinning(Deformer):
         #: Whether the last :meth:`apply` with DQS ran the rigid (no stretch) kernel.
         self.last_rigid: bool | None = None
         self._local64 = np.empty((count, 4, 4))
-        parents = np.asarray(self.skeleton.parents)
-        ancestry = np.eye(count, dtype=np.int64)  # [j, a] = 1 where a is j or an ancestor of j
-        for j in range(count):  # parents before children
-            if parents[j] >= 0:
-                ancestry[j] += ancestry[parents[j]]
-        self._ancestry = ancestry
         bind_negative = np.linalg.det(np.asarray(self.skeleton.bind_world)[:, :3, :3]) < 0
         self._bind_parity = bind_negative.astype(np.int64)
         self._mirror_warned = False
@@ -171,7 +165,7 @@ class Skinning(Deformer):
         if self._mirror_warned:
             return
         local_negative = np.linalg.det(self._local64[:, :3, :3]) < 0
-        parity = (self._ancestry @ local_negative.astype(np.int64)) % 2  # world det < 0
+        parity = sum_up_chain(self.skeleton.parents, local_negative) % 2  # world det < 0
         mirrored = np.flatnonzero(parity != self._bind_parity)
         if len(mirrored):
             self._mirror_warned = True
