@@ -408,6 +408,24 @@ def blend_stretch4(idx: wp.vec4i, w: wp.vec4, joint_stretch: wp.array(dtype=wp.m
     )
 
 
+@wp.func
+def dqs_point(
+    i: int,
+    p: wp.vec3,
+    joint_indices: wp.array2d(dtype=wp.int32),
+    joint_weights: wp.array2d(dtype=wp.float32),
+    joint_real: wp.array(dtype=wp.quat),
+    joint_dual: wp.array(dtype=wp.quat),
+    joint_stretch: wp.array(dtype=wp.mat33),
+) -> wp.vec3:
+    """Vertex ``i``'s point ``p`` skinned by DQS with stretch: ``R̂ (Σ w_k S_k p) + t̂``."""
+    real, dual, stretch = blend_dual_quat(
+        i, joint_indices, joint_weights, joint_real, joint_dual, joint_stretch
+    )
+    t = 2.0 * (dual * wp.quat_inverse(real))
+    return wp.quat_rotate(real, stretch @ p) + wp.vec3(t[0], t[1], t[2])
+
+
 # -- DQS: points ----------------------------------------------------------------------------------
 
 
@@ -435,11 +453,9 @@ def skin_points_dqs_kernel(
         points_out: ``(V,)`` skinned positions.
     """
     i = element_offset + wp.tid()
-    real, dual, stretch = blend_dual_quat(
-        i, joint_indices, joint_weights, joint_real, joint_dual, joint_stretch
+    points_out[i] = dqs_point(
+        i, points[i], joint_indices, joint_weights, joint_real, joint_dual, joint_stretch
     )
-    t = 2.0 * (dual * wp.quat_inverse(real))
-    points_out[i] = wp.quat_rotate(real, stretch @ points[i]) + wp.vec3(t[0], t[1], t[2])
 
 
 @wp.kernel
@@ -522,6 +538,116 @@ def skin_points_dqs_rigid4_kernel(
     i = element_offset + wp.tid()
     blend = blend_dual_quat8(joint_indices[i], joint_weights[i], joint_dq, aligned)
     points_out[i] = dual_quat8_point(blend, points[i])
+
+
+@wp.kernel
+def dual_quat_flags_kernel(
+    element_offset: int,
+    joint_real: wp.array(dtype=wp.quat),
+    joint_rigid: wp.array(dtype=wp.int32),
+    aligned_margin: float,
+    flags_out: wp.array(dtype=wp.int32),
+):
+    """One thread per joint: clear the "all rigid" and "aligned" flags that joint breaks.
+
+    ``flags_out`` must hold ``(1, 1)`` before the launch; afterwards ``flags_out[0]`` is 1 iff
+    every joint is rigid (``joint_rigid``) and ``flags_out[1]`` is 1 iff every pair of rotation
+    quaternions has a dot product above ``aligned_margin`` (as
+    :func:`warpskin.skinning.quats_aligned`). Integer ``atomic_min`` only: the result does not
+    depend on scheduling.
+
+    Args:
+        element_offset: First joint of this launch.
+        joint_real: ``(J,)`` rotation quaternions from :func:`convert_skin_dual_quats_kernel`.
+        joint_rigid: ``(J,)`` its rigid flags.
+        aligned_margin: Smallest accepted pairwise dot product.
+        flags_out: ``(2,)`` ``(all rigid, aligned)``; only lowered.
+    """
+    j = element_offset + wp.tid()
+    if joint_rigid[j] == 0:
+        wp.atomic_min(flags_out, 0, 0)
+    q = joint_real[j]
+    for k in range(joint_real.shape[0]):
+        if not (wp.dot(q, joint_real[k]) > aligned_margin):
+            wp.atomic_min(flags_out, 1, 0)
+            break
+
+
+@wp.kernel
+def skin_points_dqs_auto_kernel(
+    element_offset: int,
+    points: wp.array(dtype=wp.vec3),
+    joint_indices: wp.array2d(dtype=wp.int32),
+    joint_weights: wp.array2d(dtype=wp.float32),
+    joint_real: wp.array(dtype=wp.quat),
+    joint_dual: wp.array(dtype=wp.quat),
+    joint_stretch: wp.array(dtype=wp.mat33),
+    flags: wp.array(dtype=wp.int32),
+    rigid_mode: int,
+    points_out: wp.array(dtype=wp.vec3),
+):
+    """:func:`skin_points_dqs_kernel` or, for rigid joints, :func:`skin_points_dqs_rigid_kernel`.
+
+    The choice is read on the device (same bits as the kernel it stands for), so no host copy
+    decides it and a captured graph takes the right one for every pose.
+
+    Args:
+        element_offset: First vertex of this launch.
+        points: ``(V,)`` bind-pose positions (metres).
+        joint_indices: ``(V, K)`` joint of each influence.
+        joint_weights: ``(V, K)`` weight of each influence (rows sum to 1).
+        joint_real: ``(J,)`` rotation quaternions.
+        joint_dual: ``(J,)`` dual parts.
+        joint_stretch: ``(J,)`` stretch matrices.
+        flags: ``(2,)`` from :func:`dual_quat_flags_kernel`; ``flags[0]`` 1 if all rigid.
+        rigid_mode: 1 rigid, 0 with stretch, −1 as ``flags[0]`` says.
+        points_out: ``(V,)`` skinned positions.
+    """
+    i = element_offset + wp.tid()
+    p = points[i]
+    if rigid_mode == 1 or (rigid_mode == -1 and flags[0] != 0):
+        real, dual = blend_rigid_dual_quat(i, joint_indices, joint_weights, joint_real, joint_dual)
+        points_out[i] = dual_quat_point(real, dual, p)
+    else:
+        points_out[i] = dqs_point(
+            i, p, joint_indices, joint_weights, joint_real, joint_dual, joint_stretch
+        )
+
+
+@wp.kernel
+def skin_points_dqs4_auto_kernel(
+    element_offset: int,
+    points: wp.array(dtype=wp.vec3),
+    joint_indices: wp.array(dtype=wp.vec4i),
+    joint_weights: wp.array(dtype=wp.vec4),
+    joint_dq: wp.array(dtype=dual_quat8),
+    joint_stretch: wp.array(dtype=wp.mat33),
+    flags: wp.array(dtype=wp.int32),
+    rigid_mode: int,
+    points_out: wp.array(dtype=wp.vec3),
+):
+    """:func:`skin_points_dqs4_kernel` or :func:`skin_points_dqs_rigid4_kernel`, chosen on device.
+
+    ``flags[1]`` (aligned) skips the pivot search as their ``aligned`` argument does.
+
+    Args:
+        element_offset: First vertex of this launch.
+        points: ``(V,)`` bind-pose positions (metres).
+        joint_indices: ``(V,)`` the four joints of each vertex.
+        joint_weights: ``(V,)`` their weights (rows sum to 1).
+        joint_dq: ``(J,)`` packed dual quaternions.
+        joint_stretch: ``(J,)`` stretch matrices.
+        flags: ``(2,)`` ``(all rigid, aligned)`` from :func:`dual_quat_flags_kernel`.
+        rigid_mode: 1 rigid, 0 with stretch, −1 as ``flags[0]`` says.
+        points_out: ``(V,)`` skinned positions.
+    """
+    i = element_offset + wp.tid()
+    idx = joint_indices[i]
+    w = joint_weights[i]
+    p = points[i]
+    if not (rigid_mode == 1 or (rigid_mode == -1 and flags[0] != 0)):
+        p = blend_stretch4(idx, w, joint_stretch) @ p
+    points_out[i] = dual_quat8_point(blend_dual_quat8(idx, w, joint_dq, flags[1]), p)
 
 
 # -- DQS: normals ---------------------------------------------------------------------------------

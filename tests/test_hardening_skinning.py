@@ -9,7 +9,7 @@ import warp as wp
 from warpskin.errors import SkeletonError
 from warpskin.mesh import Mesh
 from warpskin.skeleton import Skeleton
-from warpskin.skinning import skin_mesh, skin_normals, skin_points
+from warpskin.skinning import check, skin_mesh, skin_normals, skin_points
 from warpskin.weights import SkinWeights
 
 
@@ -48,7 +48,8 @@ def test_non_finite_matrix_is_refused(device, method):
     mats[1, 0, 3] = np.nan
     points, idx, w, mats = _inputs(device, matrices=mats)
     with pytest.raises(SkeletonError, match=r"skinning matrix 1 .*non-finite"):
-        skin_points(points, idx, w, mats, method=method)
+        skin_points(points, idx, w, mats, method=method)  # the CPU raises here
+        check(device)  # CUDA checks on the device and raises where the host waits
 
 
 def test_valid_inputs_still_skin(device):

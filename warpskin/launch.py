@@ -73,6 +73,26 @@ def _cpu_capture_active() -> bool:
     return getattr(warp_context.runtime, "_apic_capture", None) is not None
 
 
+@contextlib.contextmanager
+def outside_capture(device: wp.context.Device) -> Iterator[None]:
+    """Within this block, Warp work on ``device`` runs now, not into a capture in progress.
+
+    For state a captured graph reads but must not reset at every replay (an error record
+    initialized once): the capture is paused around the block and resumed after it.
+    Outside a capture the block simply runs.
+    """
+    if not device.is_capturing:
+        yield
+        return
+    from warp._src import context as warp_context  # private: no public pause in Warp 1.19
+
+    graph = warp_context.capture_pause(device)
+    try:
+        yield
+    finally:
+        warp_context.capture_resume(graph, device)
+
+
 def _get_pool() -> ThreadPoolExecutor:
     global _pool
     with _pool_lock:

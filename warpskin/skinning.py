@@ -12,17 +12,23 @@ Both read bind-pose points, ``(V, K)`` influences (:class:`warpskin.weights.Skin
   UsdSkel does), the dual quaternions are summed with weights, each flipped to the hemisphere of
   the most-weighted influence, normalized, and applied to ``p_s``. When every skinning matrix
   is rigid (orthonormal 3×3 block with ``det = +1``, within :data:`RIGID_TOLERANCE`) the
-  stretch is the identity and a pure dual quaternion kernel runs instead (``rigid=None``
-  reads per-joint flags the conversion kernel writes, on the host, per call).
+  stretch is the identity and the pure dual quaternion branch runs instead (``rigid=None``:
+  the kernel reads the per-joint flags the conversion kernel writes, reduced on the device).
 
 Four influences per vertex (the common case) run specialised kernels that read each vertex's
 indices and weights as one ``wp.vec4i`` / ``wp.vec4`` (zero-copy views of the ``(V, 4)``
-arrays); any other ``K`` runs the general kernels. For four-influence DQS the host also checks
-whether all joints' quaternions lie in one hemisphere (:func:`quats_aligned`); then no
-influence can be flipped and the kernel skips the pivot search (same result).
+arrays); any other ``K`` runs the general kernels. For four-influence DQS a device reduction
+also tells whether all joints' quaternions lie in one hemisphere (as :func:`quats_aligned`);
+then no influence can be flipped and the kernel skips the pivot search (same result).
 
 :func:`launch_skin` is the per-frame entry (no checks, no allocation); :func:`skin_points` and
-:func:`skin_normals` check their inputs, pick the layout and detect the fast paths.
+:func:`skin_normals` check their inputs, pick the layout and detect the fast paths, all on the
+device: no host copy per call, so they can be captured into a CUDA graph. Their checks
+(finite matrices, joint indices in range) write an error record that the host reads where it
+waits anyway: at once on the CPU (host memory), on CUDA at the first use of an index array
+outside a capture and otherwise at :func:`check` (called by :func:`skin_mesh` and by the
+bake's per-frame finiteness check). For DQS points the rigid and aligned shortcuts are flags
+set on the device (:func:`update_dual_quat_flags`) that the kernel reads.
 """
 
 from __future__ import annotations
@@ -34,8 +40,10 @@ import numpy as np
 import warp as wp
 
 from .errors import SkeletonError
+from .kernels import checks as check_kernels
 from .kernels import skinning as skinning_kernels
-from .launch import launch_elements
+from .kernels.checks import NO_ERROR
+from .launch import launch_elements, outside_capture, single_threaded
 from .mesh import Mesh, get_device
 from .skeleton import Skeleton
 from .weights import SkinWeights
@@ -45,6 +53,7 @@ __all__ = [
     "ALIGNED_MARGIN",
     "RIGID_TOLERANCE",
     "DualQuatBuffers",
+    "check",
     "check_method",
     "convert_skin_dual_quats",
     "influence_views",
@@ -54,6 +63,7 @@ __all__ = [
     "skin_mesh",
     "skin_normals",
     "skin_points",
+    "update_dual_quat_flags",
 ]
 
 METHODS = ("lbs", "dqs")
@@ -140,6 +150,8 @@ class DualQuatBuffers:
             :data:`RIGID_TOLERANCE`).
         packed: ``(J,)`` :data:`warpskin.kernels.skinning.dual_quat8` ``(q, d)`` per joint,
             read by the four-influence kernels.
+        flags: ``(2,)`` int32 ``(all rigid, aligned)`` as the public :func:`skin_points` sets
+            them on the device (:func:`update_dual_quat_flags`) for the kernel to read.
     """
 
     real: wp.array
@@ -147,6 +159,7 @@ class DualQuatBuffers:
     stretch: wp.array
     rigid: wp.array
     packed: wp.array
+    flags: wp.array
 
     def all_rigid(self) -> bool:
         """Whether every joint is rigid (reads :attr:`rigid` on the host; on CUDA a copy)."""
@@ -172,6 +185,7 @@ class DualQuatBuffers:
             stretch=wp.zeros(joint_count, dtype=wp.mat33, device=device),
             rigid=wp.zeros(joint_count, dtype=wp.int32, device=device),
             packed=wp.zeros(joint_count, dtype=skinning_kernels.dual_quat8, device=device),
+            flags=wp.zeros(2, dtype=wp.int32, device=device),
         )
 
 
@@ -202,10 +216,6 @@ def convert_skin_dual_quats(
     )
     return out
 
-
-#: Joint-index arrays already checked, with the matrix count they were checked against (once
-#: per binding: an array is checked again only against another matrix count).
-_checked_indices: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 #: Per argument of :func:`_as_array`: Warp dtype, numpy dtype, shape (None: any length) and
 #: the shape as error messages name it.
@@ -239,29 +249,186 @@ def _as_array(name: str, value, device) -> wp.array:
     return wp.array(array, dtype=dtype, device=device)
 
 
+def _new_record(device: wp.context.Device) -> wp.array:
+    """A ``(1,)`` int32 error record holding :data:`NO_ERROR`, set now even under a capture."""
+    with outside_capture(device):
+        return wp.full(1, NO_ERROR, dtype=wp.int32, device=device)
+
+
+class _IndexCheck:
+    """The device record of one joint-index array's range check against ``joint_count``."""
+
+    def __init__(self, joint_indices: wp.array, joint_count: int, captured: bool):
+        self.indices = weakref.ref(joint_indices)
+        self.joint_count = joint_count
+        self.width = joint_indices.shape[1]
+        #: Recorded into a capture: the kernel runs at each replay, so it is read at every check.
+        self.captured = captured
+        self.first_bad = _new_record(joint_indices.device)
+
+
+class _DeviceChecks:
+    """A device's error records of the public skinning calls, read at :func:`check`."""
+
+    def __init__(self, device: wp.context.Device):
+        self.device = device
+        #: ``(1,)`` smallest index of a non-finite skinning matrix since the last read.
+        self.matrix_first_bad = _new_record(device)
+        #: Whether a matrix check was launched since the last read (no read otherwise).
+        self.matrix_pending = False
+        #: Whether a matrix check was recorded into a capture (its replays write the record, so
+        #: every :func:`check` reads it).
+        self.matrix_captured = False
+        #: Index checks whose record has not been read clean yet (captured ones stay).
+        self.index_pending: list[_IndexCheck] = []
+
+
+def update_dual_quat_flags(dual_quats: DualQuatBuffers) -> wp.array:
+    """Set :attr:`DualQuatBuffers.flags` on the device from the rigid flags and quaternions.
+
+    ``flags[0]`` becomes 1 iff every joint is rigid (:meth:`DualQuatBuffers.all_rigid`),
+    ``flags[1]`` 1 iff :meth:`DualQuatBuffers.aligned` holds; no host copy (a fill and one
+    launch of ``J`` threads, both capturable).
+
+    Returns:
+        The ``(2,)`` flags array.
+    """
+    flags = dual_quats.flags
+    flags.fill_(1)
+    device = flags.device
+    with single_threaded():  # integer atomics: one CPU thread
+        launch_elements(skinning_kernels.dual_quat_flags_kernel, dual_quats.real.shape[0],
+                        inputs=[dual_quats.real, dual_quats.rigid, ALIGNED_MARGIN],
+                        outputs=[flags], device=device)
+    return flags
+
+
+#: Per device, the error records of the public calls.
+_device_checks: dict[str, _DeviceChecks] = {}
+
+#: Joint-index arrays already checked (or, under capture, recorded), with their record: an
+#: array is checked once per binding, again only against another matrix count.
+_checked_indices: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _checks_of(device: wp.context.Device) -> _DeviceChecks:
+    key = str(device)
+    checks = _device_checks.get(key)
+    if checks is None:
+        checks = _device_checks[key] = _DeviceChecks(device)
+    return checks
+
+
+def _matrix_error(first_bad: int) -> SkeletonError:
+    return SkeletonError(f"skinning matrix {first_bad} has a non-finite entry")
+
+
+def _index_error(record: _IndexCheck, flat: int) -> SkeletonError:
+    v, k = divmod(flat, record.width)
+    indices = record.indices()
+    value = "" if indices is None else f" {int(indices[v:v + 1].numpy()[0, k])}"
+    return SkeletonError(f"vertex {v} influence {k}: joint index{value} out of range for "
+                         f"{record.joint_count} skinning matrices")
+
+
+def _read_matrix_record(checks: _DeviceChecks) -> None:
+    """Raise for a recorded non-finite matrix, resetting the record (host waits for the device)."""
+    record = checks.matrix_first_bad
+    first_bad = int(record.numpy()[0])
+    checks.matrix_pending = False
+    if first_bad != NO_ERROR:
+        record.fill_(NO_ERROR)
+        raise _matrix_error(first_bad)
+
+
+def _read_index_record(checks: _DeviceChecks, record: _IndexCheck) -> None:
+    flat = int(record.first_bad.numpy()[0])
+    if flat != NO_ERROR:
+        record.first_bad.fill_(NO_ERROR)
+        indices = record.indices()
+        if indices is not None:
+            _checked_indices.pop(indices, None)  # checked again at its next use
+        if record in checks.index_pending:
+            checks.index_pending.remove(record)
+        raise _index_error(record, flat)
+    if not record.captured and record in checks.index_pending:
+        checks.index_pending.remove(record)
+
+
+def check(device: wp.context.Device | str | None = None) -> None:
+    """Raise what the public skinning calls on ``device`` recorded since the last check.
+
+    :func:`skin_points` and :func:`skin_normals` check their inputs on the device (a kernel
+    writes the first offending index into a one-int record; nothing is copied per call, so a
+    call can be captured into a CUDA graph). On the CPU, and on CUDA for a joint-index array's
+    first use outside a capture, the record is read at once and the call itself raises. A
+    non-finite matrix on CUDA is raised here, at the next point the host waits: this function,
+    :func:`skin_mesh` (which reads its result anyway) and the bake's per-frame finiteness check
+    call it. Waits for the device's stream when something is pending; free otherwise.
+
+    Args:
+        device: The Warp device (default: Warp's current device).
+
+    Raises:
+        SkeletonError: ``"skinning matrix J has a non-finite entry"`` or ``"vertex V influence
+            K: joint index X out of range for J skinning matrices"`` (the first one recorded;
+            the record is then cleared).
+    """
+    checks = _device_checks.get(str(wp.get_device(device)))
+    if checks is None or checks.device.is_capturing:
+        return
+    if checks.matrix_pending or checks.matrix_captured:
+        _read_matrix_record(checks)
+    for record in list(checks.index_pending):
+        _read_index_record(checks, record)
+
+
 def _check_joint_skin(joint_skin: wp.array) -> None:
-    """Raise :class:`SkeletonError` when a skinning matrix is not finite (host copy of J)."""
+    """Check every skinning matrix for finiteness on the device (no host copy on CUDA).
+
+    Raises:
+        SkeletonError: For a wrong dtype or an empty array; on the CPU (outside a capture) for
+            a non-finite matrix. On CUDA that error waits for :func:`check`.
+    """
     if joint_skin.ndim != 1 or joint_skin.dtype != wp.mat44:
         raise SkeletonError(f"joint_skin must be a (J,) wp.mat44 array, got {joint_skin.ndim}-D "
                             f"{getattr(joint_skin.dtype, '__name__', joint_skin.dtype)}")
     if joint_skin.shape[0] == 0:
         raise SkeletonError("no skinning matrices (joint_skin is empty)")
-    finite = np.isfinite(joint_skin.numpy().reshape(joint_skin.shape[0], 16)).all(axis=1)
-    if not finite.all():
-        raise SkeletonError(f"skinning matrix {int(np.argmin(finite))} has a non-finite entry")
+    device = joint_skin.device
+    checks = _checks_of(device)
+    with single_threaded():
+        launch_elements(check_kernels.check_joint_skin_kernel, joint_skin.shape[0],
+                        inputs=[joint_skin], outputs=[checks.matrix_first_bad], device=device)
+    checks.matrix_pending = True
+    if device.is_capturing:
+        checks.matrix_captured = True
+    elif device.is_cpu:  # host memory: reading it costs nothing
+        _read_matrix_record(checks)
 
 
 def _check_joint_indices(joint_indices: wp.array, joint_count: int) -> None:
-    """Raise unless every joint index is in ``[0, joint_count)``; once per array and count."""
-    if _checked_indices.get(joint_indices) == joint_count:
+    """Check every joint index against ``[0, joint_count)`` on the device, once per array.
+
+    Outside a capture the one-int record is read at once (the first call of a binding waits
+    for the device, so an out-of-range index never reaches a skinning kernel); under a capture
+    the check is recorded into the graph and read at :func:`check`.
+    """
+    record = _checked_indices.get(joint_indices)
+    if record is not None and record.joint_count == joint_count:
         return
-    idx = joint_indices.numpy()
-    bad = (idx < 0) | (idx >= joint_count)
-    if bad.any():
-        v, k = np.argwhere(bad)[0]
-        raise SkeletonError(f"vertex {v} influence {k}: joint index {idx[v, k]} out of range for "
-                            f"{joint_count} skinning matrices")
-    _checked_indices[joint_indices] = joint_count
+    device = joint_indices.device
+    capturing = device.is_capturing
+    record = _IndexCheck(joint_indices, joint_count, capturing)
+    with single_threaded():
+        launch_elements(check_kernels.check_joint_indices_kernel, joint_indices.shape[0],
+                        inputs=[joint_indices, joint_count], outputs=[record.first_bad],
+                        device=device)
+    checks = _checks_of(device)
+    checks.index_pending.append(record)
+    _checked_indices[joint_indices] = record
+    if not capturing:
+        _read_index_record(checks, record)
 
 
 def _check_influences(values: wp.array, joint_indices: wp.array, joint_weights: wp.array) -> None:
@@ -362,14 +529,24 @@ def _skin(
     _check_joint_indices(joint_indices, joint_skin.shape[0])
     if out is None:
         out = wp.empty_like(values)
-    aligned = False
     indices, weights = influence_views(joint_indices, joint_weights)
     if method == "dqs":
         if dual_quats is None:
             dual_quats = convert_skin_dual_quats(joint_skin)
-        if rigid is None and not normals:
-            rigid = dual_quats.all_rigid()
-        aligned = _is_packed(indices) and not normals and dual_quats.aligned()
+        if not normals:  # rigid and aligned decided on the device: no host copy
+            flags = update_dual_quat_flags(dual_quats)
+            rigid_mode = -1 if rigid is None else int(bool(rigid))
+            k = skinning_kernels
+            if _is_packed(indices):
+                kernel = k.skin_points_dqs4_auto_kernel
+                inputs = [values, indices, weights, dual_quats.packed, dual_quats.stretch]
+            else:
+                kernel = k.skin_points_dqs_auto_kernel
+                inputs = [values, indices, weights, dual_quats.real, dual_quats.dual,
+                          dual_quats.stretch]
+            launch_elements(kernel, values.shape[0], inputs=[*inputs, flags, rigid_mode],
+                            outputs=[out], device=values.device)
+            return out
     launch_skin(
         values,
         indices,
@@ -379,8 +556,6 @@ def _skin(
         method=method,
         normals=normals,
         dual_quats=dual_quats,
-        rigid=bool(rigid),
-        aligned=aligned,
     )
     return out
 
@@ -407,22 +582,26 @@ def skin_points(
         dual_quats: For DQS, buffers already filled by :func:`convert_skin_dual_quats` from
             ``joint_skin``; computed here (allocating) when None.
         rigid: For DQS: whether every skinning matrix is rigid (the stretch blend is then
-            skipped); None reads the flags of ``dual_quats`` on the host
-            (:meth:`DualQuatBuffers.all_rigid`; on CUDA a copy of ``J`` ints). Passing True
-            for scaled joints drops their stretch.
+            skipped); None lets the kernel read it from the flags of ``dual_quats``, set on
+            the device per call (:func:`update_dual_quat_flags`). Passing True for scaled
+            joints drops their stretch.
         out: Optional ``(V,)`` ``wp.vec3`` output (must not alias ``points``).
 
     Numpy arrays of those shapes are accepted too (uploaded to the device of the first
-    ``wp.array`` argument, else Warp's default device; allocating). Every joint index is
-    checked against the number of matrices once per index array (and matrix count), the
-    matrices for finiteness on every call (a host copy of ``J`` matrices).
+    ``wp.array`` argument, else Warp's default device; allocating). Nothing is copied to the
+    host per call, so a call can be captured into a CUDA graph: every joint index is checked
+    against the number of matrices once per index array (and matrix count) by a kernel whose
+    one-int record is read at once outside a capture; the matrices are checked for
+    finiteness on every call by a kernel of ``J`` threads, read at once on the CPU and, on
+    CUDA, at the next :func:`check` (:func:`skin_mesh` and the bake call it).
 
     Returns:
         ``(V,)`` skinned positions (``out`` when given).
 
     Raises:
-        SkeletonError: For a joint index outside ``[0, J)``, a non-finite skinning matrix,
-            mismatched shapes, or an argument that is neither a ``wp.array`` nor a numpy array.
+        SkeletonError: For a joint index outside ``[0, J)``, a non-finite skinning matrix (on
+            CUDA at :func:`check`), mismatched shapes, or an argument that is neither a
+            ``wp.array`` nor a numpy array.
     """
     return _skin(
         points,
@@ -495,7 +674,9 @@ def skin_mesh(
     dev.update()
     indices, values = weights.to_device(device)
     points = mesh.to_device(device).points
-    return skin_points(points, indices, values, dev.skin, method=method).numpy()
+    result = skin_points(points, indices, values, dev.skin, method=method).numpy()
+    check(device)  # the host has waited for the result: read the device checks too
+    return result
 
 
 def sort_influences(joint_indices: np.ndarray, joint_weights: np.ndarray):

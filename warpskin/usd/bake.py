@@ -53,6 +53,7 @@ from ..errors import OutputError, SceneError
 from ..kernels.finite import find_non_finite_points_kernel
 from ..launch import launch_elements
 from ..scene import Evaluator, Model, ObjectState, Scene, SceneObject
+from ..skinning import check as check_skinning
 from .helpers import BoneCurvesWriter, SphereHelperWriter, bone_curve_points
 from .points import PointCacheWriter
 from .stage import check_usd_path, create_stage, set_transform
@@ -205,6 +206,7 @@ def first_non_finite(points: wp.array, flags: wp.array | None = None) -> int:
     launch_elements(find_non_finite_points_kernel, blocks, inputs=[points, _FINITE_RUN],
                     outputs=[flags], device=points.device)
     found = flags.numpy()
+    check_skinning(points.device)  # the host has waited: raise what public skinning recorded
     bad = found[found >= 0]
     return int(bad[0]) if bad.size else -1
 
