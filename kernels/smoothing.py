@@ -2,12 +2,20 @@
 
 Weights live on the 1-ring CSR (one per directed edge ``i → j``, entry ``k`` of
 ``ring_vertices``). Every kernel gathers over a vertex's own ring or star; no atomics.
+
+The module is compiled without floating-point contraction (``fuse_fp=False``): each ``a·b + c``
+is a rounded product then a rounded sum on every device, so a kernel gives the same bits on the
+CPU and on CUDA, and the uniform kernel the same bits as the weighted one with unit weights
+(CUDA would otherwise fuse the two kernels' final blends into different multiply-adds, 1 ulp
+apart). The kernels are bound by memory traffic, not by the extra instructions.
 """
 
 import warp as wp
 
 from .curvature import cotangent
 from .indexing import NON_NEGATIVE
+
+wp.set_module_options({"fuse_fp": False})  # same bits on every device (see above)
 
 
 @wp.kernel

@@ -149,4 +149,49 @@ def test_device_frame(cow, method):
         frame.step()
         frames[device] = frame.points.numpy(), frame.normals.numpy()
     _close(frames["cpu"][0], frames["cuda:0"][0], cow.diagonal, f"{method} frame points")
-    _close(frames["cpu"][1], frames["cuda:0"][1], 1.0, f"{method} frame normals", tol=2e-6)
+    # The normals are computed from these points, which differ (transcendentals in the track
+    # sampling, multiply-adds fused differently): they may differ by what that difference
+    # and float32 rounding allow, per vertex (normal_agreement_bound), not by a fixed number.
+    points = frames["cpu"][0].astype(np.float64)
+    delta = np.linalg.norm(points - frames["cuda:0"][0], axis=1)
+    bound = normal_agreement_bound(points, cow.faces, delta)
+    gap = np.linalg.norm(frames["cpu"][1].astype(np.float64) - frames["cuda:0"][1], axis=1)
+    worst = int(np.argmax(gap / bound))
+    assert (gap <= bound).all(), (f"{method} frame normals: vertex {worst} differs by "
+                                  f"{gap[worst]:.2e} > bound {bound[worst]:.2e}")
+
+
+def normal_agreement_bound(points, faces, delta):
+    """Per vertex: how far two float32 area-weighted unit normals may lie apart.
+
+    ``N_i = Σ_f c_f`` with ``c_f = e1 × e2`` two edges of face ``f``; ``n_i = N_i / |N_i|``.
+    Moving each corner of ``f`` by at most ``δ_f`` (the largest of its three) moves an edge by
+    ``2δ_f``, so ``|δc_f| ≤ 2δ_f (|e1| + |e2|) + 4δ_f²``; float32 rounding on each device adds at most
+    ``~8u |e1| |e2|`` per face (two edge subtractions, the cross product's products and
+    difference, the sum; ``u = 2⁻²⁴``), twice (two devices). Normalizing amplifies a change
+    of ``N`` by at most ``2 / |N|``, plus ``4u`` per device for the division and square root.
+    The two longest edges bound ``|e1|``, ``|e2|`` whichever vertex the kernel starts from.
+
+    Args:
+        points: ``(V, 3)`` positions (float64 copy of one device's float32 points).
+        faces: ``(F, 3)`` triangles.
+        delta: ``(V,)`` distance between the two devices' positions of each vertex.
+
+    Returns:
+        ``(V,)`` bounds on ``|n_cpu − n_cuda|``.
+    """
+    u = 2.0 ** -24
+    tri = points[faces]
+    lengths = np.sort(np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2), axis=1)
+    long_sum = lengths[:, 1] + lengths[:, 2]
+    long_product = lengths[:, 1] * lengths[:, 2]
+    moved = np.asarray(delta, np.float64)[faces].max(axis=1)
+    per_face = 2.0 * moved * long_sum + 4.0 * moved**2 + 2.0 * 8.0 * u * long_product
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    total = np.zeros(len(points))
+    normal = np.zeros((len(points), 3))
+    for corner in range(3):
+        np.add.at(total, faces[:, corner], per_face)
+        np.add.at(normal, faces[:, corner], cross)
+    length = np.linalg.norm(normal, axis=1)
+    return 2.0 * total / np.maximum(length, 1e-300) + 8.0 * u

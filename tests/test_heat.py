@@ -460,8 +460,9 @@ def test_piece_that_sees_no_bone_falls_back_to_distance_weights(device):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", WeightsWarning)
         dist = compute_skin_weights(mesh, skeleton, method="distance", device=device)
+    # the same kernel on the same inputs (the fallback's epsilon is the whole mesh's): same bits
     np.testing.assert_array_equal(w.joint_indices[:8], dist.joint_indices[:8])
-    np.testing.assert_allclose(w.joint_weights[:8], dist.joint_weights[:8], atol=1e-6)
+    np.testing.assert_array_equal(w.joint_weights[:8], dist.joint_weights[:8])
 
 
 def test_weld_points_keeps_order_and_merges_within_tolerance():

@@ -479,13 +479,19 @@ def compute_heat_weights(
     fallback_rows = np.flatnonzero(~ok[inverse])
     t = time.perf_counter()
     if fallback_rows.size:  # only those vertices (a point cloud: one degenerate face)
-        cloud = Mesh(pts[fallback_rows], np.zeros((1, 3), dtype=np.int32), source=mesh.source)
+        # The cloud also holds the mesh's two bounding-box corners: its diagonal, which sets
+        # the falloff's epsilon, is then the mesh's own, and each row gets the very bits that
+        # compute_skin_weights gives the whole mesh (the corners' rows are dropped).
+        corners = mesh.bounds
+        cloud = Mesh(np.vstack([mesh.points[fallback_rows], corners]),
+                     np.zeros((1, 3), dtype=np.int32), source=mesh.source)
         distance_weights = compute_skin_weights(
             cloud, skeleton, method="distance", influences=k, leaf_length=leaf_length,
-            deforming=deforming, device=device, warn=False, **(fallback or {}),
+            deforming=deforming, points=np.vstack([pts[fallback_rows], corners]),
+            device=device, warn=False, **(fallback or {}),
         )
-        out_w[fallback_rows] = distance_weights.joint_weights
-        out_j[fallback_rows] = distance_weights.joint_indices
+        out_w[fallback_rows] = distance_weights.joint_weights[:-2]
+        out_j[fallback_rows] = distance_weights.joint_indices[:-2]
     weights = SkinWeights(out_j, out_w)
     seconds["fallback"] = time.perf_counter() - t
     seconds["total"] = time.perf_counter() - t_start
