@@ -15,9 +15,10 @@
 #   tools/device.sh setup    (last staging call) check every piece arrived, unpack Warp and the
 #                            wheels into /tmp/site, link the data, write /tmp/devenv.sh
 #   . /tmp/devenv.sh         exports PYTHONPATH, WARP_CACHE_PATH, WARPSKIN_SHARED_DATA ...
-#   tools/device.sh suite | profile | layouts | bench
+#   tools/device.sh suite | profile | layouts | bench | skinning | tools
 #                            the CUDA test suite, ncu over the LBS layouts, their timings, the
-#                            GPU benchmark section (logs and results under $OUT)
+#                            GPU benchmark section, public vs bare skinning with ncu over it,
+#                            every tool with --device run on cuda:0 (logs, results under $OUT)
 #
 # The machine stays warm only ~30 s between calls, so the plan's calls go back to back; each
 # call carries at most 64 MiB with the working tree, so the pieces are spread over the calls.
@@ -176,6 +177,41 @@ bench() {  # the GPU section of docs/BENCHMARKS.md
     2>&1 | tee "$OUT/bench.log" | tail -40
 }
 
+skinning() {  # issue 18: public vs bare skinning at 10M (both patterns), then ncu over them
+  local v=${VERTICES:-10000000}
+  { python3 tools/public_skinning.py --device cuda:0 --vertices "$v" --json "$OUT/public.json"
+    python3 tools/public_skinning.py --device cuda:0 --vertices "$v" --pattern random \
+      --mesh-vertices 1000000; } 2>&1 | tee "$OUT/public.log"
+  ncu --target-processes all --clock-control none -k 'regex:skin_(points|normals)' \
+    --section SpeedOfLight --section MemoryWorkloadAnalysis --section Occupancy \
+    --section LaunchStats --section WarpStateStats --section ComputeWorkloadAnalysis \
+    --section InstructionStats --section SchedulerStats --csv --page details \
+    python3 tools/public_skinning.py --device cuda:0 --profile --vertices "$v" "$@" \
+    > "$OUT/ncu_skinning.csv" 2> "$OUT/ncu_skinning.err"
+  echo "ncu: $(grep -c '"Duration"' "$OUT/ncu_skinning.csv") kernels profiled"
+  tail -3 "$OUT/ncu_skinning.err"
+}
+
+tools() {  # every tool with --device on cuda:0, small sizes (a crash check, not timings)
+  local t=/tmp/devtools; mkdir -p "$t"
+  set +e
+  for cmd in \
+    "bench.py --device cuda:0 --ops lbs,dqs,frame --sizes 10M --repeat 3 --docs $t/b.md" \
+    "lbs_layouts.py --device cuda:0 --vertices 1000000 --joints 64 --repeat 3" \
+    "bench_crowd.py --device cuda:0 --instances 100 --frames 3 --loop-instances 2" \
+    "candy_wrapper.py --device cuda:0 --plot $t/candy.png" \
+    "deformer_study.py --device cuda:0 --out $t" \
+    "membw.py --device cuda:0 --mib 256 --repeat 3" \
+    "plot_weights.py --device cuda:0 --out $t/w.png" \
+    "weights_study.py pig --device cuda:0 --repeats 1"; do
+    echo "== tools/$cmd"
+    # shellcheck disable=SC2086
+    timeout 240 python3 tools/$cmd 2>&1 | tail -6
+    echo "rc=${PIPESTATUS[0]}"
+  done 2>&1 | tee "$OUT/tools.log"
+  set -e
+}
+
 case "${1:-}" in
   pack) pack ;;
   plan) plan ;;
@@ -185,5 +221,7 @@ case "${1:-}" in
   profile) shift; profile "$@" ;;
   layouts) shift; layouts "$@" ;;
   bench) shift; bench "$@" ;;
-  *) sed -n '2,25p' "$0"; exit 2 ;;
+  skinning) shift; skinning "$@" ;;
+  tools) shift; tools "$@" ;;
+  *) sed -n '2,26p' "$0"; exit 2 ;;
 esac
