@@ -10,7 +10,10 @@ Per vertex the kernel keeps the nearest visible joint (the smallest distance ove
 visible segments) and every joint within a relative ``tie_tolerance`` of it (Baran & Popović
 share the heat source between equidistant bones). Segments are tried nearest first, so a
 vertex casts one ray when its nearest bone is visible (plus one per tie candidate), not one
-per bone. No atomics.
+per bone. With at most :data:`DISTANCE_CACHE` segments each vertex's distances are computed
+once and kept in a local vector (the ordered scan then compares cached values; more segments
+recompute them per step, same values): rays, not distances, are then the cost. A ray only needs
+a yes/no answer, so it is an any-hit query (it stops at the first face it meets).
 """
 
 import warp as wp
@@ -25,6 +28,11 @@ NO_DISTANCE = wp.constant(1.0e30)
 
 vec_ties_i = wp.types.vector(length=MAX_TIES, dtype=wp.int32)
 
+#: Most segments whose distances a vertex keeps in a local vector (more are recomputed).
+DISTANCE_CACHE = 64
+
+vec_distances = wp.types.vector(length=DISTANCE_CACHE, dtype=wp.float32)
+
 
 @wp.func
 def segment_unobstructed(mesh_id: wp.uint64, p: wp.vec3, q: wp.vec3, offset: float) -> bool:
@@ -36,8 +44,14 @@ def segment_unobstructed(mesh_id: wp.uint64, p: wp.vec3, q: wp.vec3, offset: flo
     if d <= 2.0 * offset:
         return True
     direction = (q - p) / d
-    hit = wp.mesh_query_ray(mesh_id, p + direction * offset, direction, d - 2.0 * offset)
-    return not hit.result
+    return not wp.mesh_query_ray_anyhit(mesh_id, p + direction * offset, direction,
+                                        d - 2.0 * offset)
+
+
+@wp.func
+def segment_distance(p: wp.vec3, a: wp.vec3, b: wp.vec3) -> float:
+    """Distance from ``p`` to its closest point on segment ``[a, b]`` (the kernel's one formula)."""
+    return wp.length(closest_point_on_segment(p, a, b) - p)
 
 
 @wp.kernel
@@ -86,12 +100,21 @@ def find_visible_bones_kernel(
     tie_j = vec_ties_i()
     last_d = wp.float32(-1.0)
     last_s = wp.int32(-1)
+    cached = segment_count <= DISTANCE_CACHE
+    distances = vec_distances()
+    if cached:
+        for s in range(segment_count):
+            distances[s] = segment_distance(p, segment_start[s], segment_end[s])
     for _step in range(segment_count):
         # the next segment in (distance, index) order after (last_d, last_s)
         next_d = wp.float32(NO_DISTANCE)
         next_s = wp.int32(-1)
         for s in range(segment_count):
-            d = wp.length(closest_point_on_segment(p, segment_start[s], segment_end[s]) - p)
+            d = wp.float32(0.0)
+            if cached:
+                d = distances[s]
+            else:
+                d = segment_distance(p, segment_start[s], segment_end[s])
             later = d > last_d or (d == last_d and s > last_s)
             if later and (d < next_d or next_s < 0):
                 next_d = d

@@ -166,8 +166,8 @@ def normal_agreement_bound(points, faces, delta):
 
     ``N_i = Σ_f c_f`` with ``c_f = e1 × e2`` two edges of face ``f``; ``n_i = N_i / |N_i|``.
     Moving each corner of ``f`` by at most ``δ_f`` (the largest of its three) moves an edge by
-    ``2δ_f``, so ``|δc_f| ≤ 2δ_f (|e1| + |e2|) + 4δ_f²``; float32 rounding on each device adds at most
-    ``~8u |e1| |e2|`` per face (two edge subtractions, the cross product's products and
+    ``2δ_f``, so ``|δc_f| ≤ 2δ_f (|e1| + |e2|) + 4δ_f²``; float32 rounding on each device adds
+    at most ``~8u |e1| |e2|`` per face (two edge subtractions, the cross product's products and
     difference, the sum; ``u = 2⁻²⁴``), twice (two devices). Normalizing amplifies a change
     of ``N`` by at most ``2 / |N|``, plus ``4u`` per device for the division and square root.
     The two longest edges bound ``|e1|``, ``|e2|`` whichever vertex the kernel starts from.

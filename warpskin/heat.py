@@ -95,6 +95,8 @@ class HeatReport:
         seconds: Wall-clock seconds per stage: ``weld``, ``visibility``, ``laplacian``,
             ``factor``, ``solve`` (including the top-K), ``fallback`` (distance weights),
             ``total``.
+        cpu_seconds: The same stages in CPU seconds of the whole process (every thread, the
+            launch pool's included): what the work costs whatever else the machine runs.
     """
 
     vertices: int = 0
@@ -104,6 +106,28 @@ class HeatReport:
     solved_joints: int = 0
     solver: str = ""
     seconds: dict = field(default_factory=dict)
+    cpu_seconds: dict = field(default_factory=dict)
+
+
+class _StageClock:
+    """Wall and process CPU seconds of consecutive stages into two dicts."""
+
+    def __init__(self):
+        self.seconds: dict[str, float] = {}
+        self.cpu_seconds: dict[str, float] = {}
+        self._start = self._last = (time.perf_counter(), time.process_time())
+
+    def stage(self, name: str) -> None:
+        """Close the stage running since the last call under ``name``."""
+        now = (time.perf_counter(), time.process_time())
+        self.seconds[name] = now[0] - self._last[0]
+        self.cpu_seconds[name] = now[1] - self._last[1]
+        self._last = now
+
+    def total(self) -> None:
+        now = (time.perf_counter(), time.process_time())
+        self.seconds["total"] = now[0] - self._start[0]
+        self.cpu_seconds["total"] = now[1] - self._start[1]
 
 
 def weld_points(points: np.ndarray, tolerance: float) -> tuple[np.ndarray, np.ndarray]:
@@ -372,8 +396,7 @@ def compute_heat_weights(
     """
     from .weights import compute_skin_weights
 
-    t_start = time.perf_counter()
-    seconds: dict[str, float] = {}
+    clock = _StageClock()
     k = int(influences)
     if not 1 <= k <= MAX_INFLUENCES:
         raise SkeletonError(f"influences must be in [1, {MAX_INFLUENCES}], got {influences}")
@@ -400,16 +423,14 @@ def compute_heat_weights(
     welded = Mesh(pts[representative], faces[keep].astype(np.int32), source=mesh.source)
     n = welded.vertex_count
     topo = welded.topology
-    seconds["weld"] = time.perf_counter() - t_start
+    clock.stage("weld")
 
     # 2. nearest visible bone
-    t = time.perf_counter()
     distance, nearest = find_visible_bones(welded, offsets, starts, ends,
                                            ray_offset=ray_offset, device=device)
-    seconds["visibility"] = time.perf_counter() - t
+    clock.stage("visibility")
 
     # 3. the symmetric system on the pieces that see a bone
-    t = time.perf_counter()
     matrix, mh = heat_system(welded, distance, heat_c=heat_c, device=device)
     labels = topo.component_labels
     pieces = int(labels.max()) + 1 if n else 0
@@ -420,17 +441,15 @@ def compute_heat_weights(
     index = np.flatnonzero(solvable)
     system = matrix[index][:, index].tocsr()
     ties = (nearest[index] >= 0).sum(axis=1)
-    seconds["laplacian"] = time.perf_counter() - t
+    clock.stage("laplacian")
 
     # 4. one factorization, a solve per block of joints with a heat source, running top-K
-    t = time.perf_counter()
     best_w = np.zeros((index.size, 0))
     best_j = np.zeros((index.size, 0), dtype=np.int64)
     sources = np.unique(nearest[index][nearest[index] >= 0])
     if index.size:
         factor = _factor(system, solver, where)
-        seconds["factor"] = time.perf_counter() - t
-        t = time.perf_counter()
+        clock.stage("factor")
         share = np.where(ties > 0, mh[index] / np.maximum(ties, 1), 0.0)
         column_of = np.full(skeleton.joint_count, -1, dtype=np.int64)
         width = max(4, min(_BLOCK, _BLOCK_VALUES // max(index.size, 1)))
@@ -447,8 +466,7 @@ def compute_heat_weights(
             solution = factor.solve(rhs)
             best_w, best_j = _top_k(best_w, best_j, solution, block, k)
     else:
-        seconds["factor"] = 0.0
-        t = time.perf_counter()
+        clock.stage("factor")
 
     # 5. clip, prune, renormalize, sort; rows with nothing left keep their nearest joint
     w = np.zeros((n, k))
@@ -471,13 +489,12 @@ def compute_heat_weights(
     w = np.take_along_axis(w, order, axis=1)
     j = np.take_along_axis(j, order, axis=1)
     j = np.where(w > 0, j, j[:, :1])
-    seconds["solve"] = time.perf_counter() - t
+    clock.stage("solve")
 
     # 6. back to the original vertices; distance weights where heat could not reach
     out_w = w[inverse].astype(np.float32)
     out_j = j[inverse].astype(np.int32)
     fallback_rows = np.flatnonzero(~ok[inverse])
-    t = time.perf_counter()
     if fallback_rows.size:  # only those vertices (a point cloud: one degenerate face)
         # The cloud also holds the mesh's two bounding-box corners: its diagonal, which sets
         # the falloff's epsilon, is then the mesh's own, and each row gets the very bits that
@@ -493,8 +510,8 @@ def compute_heat_weights(
         out_w[fallback_rows] = distance_weights.joint_weights[:-2]
         out_j[fallback_rows] = distance_weights.joint_indices[:-2]
     weights = SkinWeights(out_j, out_w)
-    seconds["fallback"] = time.perf_counter() - t
-    seconds["total"] = time.perf_counter() - t_start
+    clock.stage("fallback")
+    clock.total()
 
     if report is not None:
         report.vertices = count
@@ -503,7 +520,8 @@ def compute_heat_weights(
         report.fallback_vertices = int(fallback_rows.size)
         report.solved_joints = int(sources.size)
         report.solver = solver
-        report.seconds = seconds
+        report.seconds = clock.seconds
+        report.cpu_seconds = clock.cpu_seconds
     if warn:
         _warn_about(where, skeleton, weights, offsets, welded, count, distance, lit,
                     fallback_rows.size)

@@ -2,8 +2,9 @@
 
 Warp's CPU device runs a launch on a single thread, but the launch releases Python's GIL. For
 per-element kernels (one thread per vertex or per face, each writing only its own outputs) the
-element range can therefore be split over a small thread pool; every element is computed by the
-same code on the same inputs, so the result is bit-identical to one launch.
+element range can therefore be split over a small thread pool, in :data:`PIECES_PER_THREAD`
+pieces per thread that the threads take in turn; every element is computed by the same code on
+the same inputs, so the result is bit-identical to one launch.
 
 Kernels launched through :func:`launch_elements` take ``element_offset: int`` as their first
 parameter and compute element ``element_offset + wp.tid()``.
@@ -12,6 +13,7 @@ parameter and compute element ``element_offset + wp.tid()``.
 from __future__ import annotations
 
 import contextlib
+import itertools
 import os
 import threading
 from collections.abc import Iterator, Sequence
@@ -21,6 +23,11 @@ import warp as wp
 
 #: Below this many elements a CPU launch is not split (thread hand-off costs ~20 µs).
 SPLIT_THRESHOLD = 16384
+
+#: Pieces per thread of a split CPU launch, taken in turn by whichever thread is free: uneven
+#: kernels (rays, rings of different sizes) and a core taken by another process then leave no
+#: thread waiting on a slower one's fixed share.
+PIECES_PER_THREAD = 4
 
 _state = threading.local()
 _pool: ThreadPoolExecutor | None = None
@@ -129,17 +136,18 @@ def launch_elements(
         wp.launch(kernel, dim=count, inputs=[0, *inputs], outputs=list(outputs), device=device)
         _loaded.add(key)
         return
-    chunks = min(threads, max(1, count // (SPLIT_THRESHOLD // 2)))
-    bounds = [count * k // chunks for k in range(chunks + 1)]
+    pieces = min(threads * PIECES_PER_THREAD, max(1, count // (SPLIT_THRESHOLD // 2)))
+    bounds = [count * k // pieces for k in range(pieces + 1)]
+    taken = itertools.count()  # next() on it is atomic under the GIL: each piece runs once
 
-    def run(k: int) -> None:
-        start, stop = bounds[k], bounds[k + 1]
-        wp.launch(
-            kernel, dim=stop - start, inputs=[start, *inputs], outputs=list(outputs), device=device
-        )
+    def work() -> None:
+        while (k := next(taken)) < pieces:
+            start, stop = bounds[k], bounds[k + 1]
+            wp.launch(kernel, dim=stop - start, inputs=[start, *inputs], outputs=list(outputs),
+                      device=device)
 
     pool = _get_pool()
-    futures = [pool.submit(run, k) for k in range(1, chunks)]
-    run(0)
+    futures = [pool.submit(work) for _ in range(min(threads, pieces) - 1)]
+    work()
     for future in futures:
         future.result()
