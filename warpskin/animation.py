@@ -275,10 +275,13 @@ def _slerp_rows(a: np.ndarray, b: np.ndarray, u: np.ndarray) -> np.ndarray:
 
 def _quat_multiply_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise Hamilton products ``a ⊗ b`` of ``(n, 4)`` quaternions ``(x, y, z, w)``."""
-    av, aw, bv, bw = a[:, :3], a[:, 3:], b[:, :3], b[:, 3:]
-    out = np.empty_like(a)
-    out[:, :3] = aw * bv + bw * av + np.cross(av, bv)
-    out[:, 3] = aw[:, 0] * bw[:, 0] - np.einsum("ij,ij->i", av, bv)
+    ax, ay, az, aw = a[:, 0], a[:, 1], a[:, 2], a[:, 3]
+    bx, by, bz, bw = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[:, 0] = aw * bx + ax * bw + ay * bz - az * by
+    out[:, 1] = aw * by - ax * bz + ay * bw + az * bx
+    out[:, 2] = aw * bz + ax * by - ay * bx + az * bw
+    out[:, 3] = aw * bw - ax * bx - ay * by - az * bz
     return out
 
 

@@ -115,6 +115,20 @@ class Clip:
         except ParamError as exc:
             raise CharacterError(str(exc)) from None
 
+    def warped(self, *, speed: float = 1.0, offset: float = 0.0, loop: str | None = None,
+               **options) -> Clip:
+        """This clip time-warped: :func:`warpskin.motion.warp` (speed, offset, loop, ping-pong).
+
+        Args:
+            speed: Clip seconds per output second.
+            offset: Clip time at output time 0.
+            loop: None (held at the ends), ``"loop"`` or ``"pingpong"``.
+            options: ``duration``, ``fps``, ``up_axis``, ``root_motion``, ``name``.
+        """
+        from .motion.layering import warp
+
+        return warp(self, speed=speed, offset=offset, loop=loop, **options)
+
 
 @dataclass(eq=False)
 class Character:

@@ -241,6 +241,17 @@ def quat_sign_continuous(quats) -> np.ndarray:
         frame before it.
     """
     q = np.array(quats, dtype=np.float64)
-    for f in range(1, q.shape[0]):
-        q[f] = align_quat_signs(q[f], q[f - 1])
+    if q.shape[0] < 2:
+        return q
+    # frame f is flipped when its dot with the (already aligned) frame f - 1 is negative: the
+    # sign of frame f is the product of the raw dots' signs since the last zero dot (which
+    # keeps the frame as it is), computed for all frames at once
+    dots = np.einsum("f...k,f...k->f...", q[1:], q[:-1])
+    negative = np.concatenate([np.zeros_like(dots[:1], dtype=np.int64),
+                               np.cumsum(dots < 0, axis=0)])
+    index = np.arange(q.shape[0]).reshape((-1,) + (1,) * (dots.ndim - 1))
+    reset = np.concatenate([np.ones_like(dots[:1], dtype=bool), dots == 0])
+    last_reset = np.maximum.accumulate(np.where(reset, index, 0), axis=0)
+    parity = (negative - np.take_along_axis(negative, last_reset, axis=0)) % 2
+    q[parity == 1] *= -1.0
     return q
