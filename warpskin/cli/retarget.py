@@ -1,0 +1,90 @@
+"""``warpskin retarget MOTION --onto CHARACTER -o OUT.usda|.usdc``: play one rig's clip on another.
+
+MOTION and CHARACTER are anything :func:`warpskin.character.load_character` reads (BVH, glTF,
+UsdSkel, the skeleton-only USD this command writes for a bare skeleton). The clip is retargeted
+by :func:`warpskin.motion.retarget` (joints mapped by name unless ``--map MAP.toml`` says
+otherwise) and written like ``warpskin bake`` writes a rig's clip: a point cache, a UsdSkel
+rig or both for a character with meshes, a Skeleton + SkelAnimation for a bare skeleton
+(``--format skel``). ``--json`` prints one JSON object: the joint map (``mapped`` {target:
+source}, ``unmapped_target`` and ``unmapped_source`` {joint: reason}), ``root_scale``, the
+output and its frames.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import sys
+
+from ..errors import WarpskinError
+from ._common import resolve_device
+
+ORDER = 2
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "retarget",
+        help="play a clip of one rig (BVH, glTF, UsdSkel) on another character",
+        description="Retarget a clip of MOTION onto CHARACTER's skeleton (joints mapped by "
+        "name: Left/L/_l/.L sides; hips/pelvis, spine/back/chest, neck, head, shoulder/clavicle, "
+        "arm/upperarm, forearm/elbow, hand/wrist, upleg/thigh/hip, leg/knee/shin/calf, "
+        "foot/ankle, toe/toebase; a TOML [joints] table target = \"source\" overrides) and "
+        "write it as time-sampled USD. Frame k samples the source clip at k/FPS.",
+    )
+    parser.add_argument("motion", help="rig file with the clip (.bvh, .glb, .gltf, .usd*)")
+    parser.add_argument("--onto", required=True, metavar="CHARACTER",
+                        help="rig file that plays it (a mesh-less one, e.g. a BVH: --format skel)")
+    parser.add_argument("-o", "--output", required=True,
+                        help="output file, .usda (text), .usdc or .usd (binary)")
+    parser.add_argument("--clip", help="the source clip (default: the first)")
+    parser.add_argument("--map", metavar="MAP.toml",
+                        help="joint map overriding the automatic one: [joints] target = \"source\"")
+    parser.add_argument("--format", choices=("points", "skel", "both"),
+                        help="as in `warpskin bake` (default: skel for a skinned character)")
+    parser.add_argument("--method", choices=("lbs", "dqs"),
+                        help="skinning method (default: the character's own, else lbs)")
+    parser.add_argument("--fps", type=float,
+                        help="frames per second (default: the source clip's rate)")
+    parser.add_argument("--frames", type=int, help="number of frames (default: the whole clip)")
+    parser.add_argument("--device", default="cpu", help="Warp device: cpu (default) or cuda:0")
+    parser.add_argument("--json", action="store_true",
+                        help="print one JSON object (joint map, root scale, output) on stdout")
+    parser.add_argument("--preview", action="store_true",
+                        help="also render a PNG preview next to the output")
+    parser.add_argument("--no-progress", action="store_true", help="never show a progress bar")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..character import load_character
+    from ..motion import Retargeter, character_with_clip
+    from ..usd import check_usd_path
+    from .bake import _bake_and_report, _check_frames_and_fps, _write_motion
+
+    check_usd_path(args.output)
+    _check_frames_and_fps(args.frames, args.fps)
+    device = resolve_device(args.device)
+    source = load_character(args.motion)
+    target = load_character(args.onto)
+    if not target.meshes and args.format not in (None, "skel"):
+        raise WarpskinError(f"{args.onto}: has no mesh (a bare skeleton); --format "
+                            f"{args.format} needs one: use --format skel")
+    retargeter = Retargeter(source, target, args.map)
+    clip = retargeter.clip(args.clip, fps=args.fps, frames=args.frames)
+    played = character_with_clip(target, clip)
+    args.clip = clip.name
+    out = sys.stderr if args.json else sys.stdout
+    with contextlib.redirect_stdout(out):
+        if not target.meshes:
+            _write_motion(args, played, None)
+        else:
+            scene = played.scene(clip.name, fps=clip.frame_rate, method=args.method)
+            _bake_and_report(args, scene, device)
+    if args.json:
+        report = retargeter.report()
+        report.update(output=str(args.output), clip=clip.name, frames=clip.default_frames(
+            clip.frame_rate), fps=clip.frame_rate, hips=list(retargeter.hips))
+        print(json.dumps(report))
+    return 0
