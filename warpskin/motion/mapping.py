@@ -300,6 +300,12 @@ def map_joints(source: Skeleton, target: Skeleton, overrides: dict[str, str] | N
         if s and s not in snames:
             raise MotionError(f"{where}: source joint {s!r} (for {t!r}) is not in the source "
                               "skeleton")
+    given: dict[str, str] = {}
+    for t, s in overrides.items():
+        if s and s in given:
+            raise MotionError(f"{where}: source joint {s!r} is mapped to both {given[s]!r} and "
+                              f"{t!r}")
+        given[s] = t
     for t, s in overrides.items():  # an override frees its source from other target joints
         for other in [k for k, v in mapped.items() if v == s and k != t]:
             del mapped[other]
@@ -307,12 +313,6 @@ def map_joints(source: Skeleton, target: Skeleton, overrides: dict[str, str] | N
             mapped[t] = s
         else:
             mapped.pop(t, None)
-    seen: dict[str, str] = {}
-    for t, s in mapped.items():
-        if s in seen:
-            raise MotionError(f"{where}: source joint {s!r} is mapped to both {seen[s]!r} and "
-                              f"{t!r}")
-        seen[s] = t
     mapped = {n: mapped[n] for n in target.names if n in mapped}
     t_roles, s_roles = joint_roles(target), joint_roles(source)
     s_role_keys = {(r.role, r.side) for r in s_roles.values()}
