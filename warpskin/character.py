@@ -117,7 +117,7 @@ class Clip:
 
     def warped(self, *, speed: float = 1.0, offset: float = 0.0, loop: str | None = None,
                **options) -> Clip:
-        """This clip time-warped: :func:`warpskin.motion.warp` (speed, offset, loop, ping-pong).
+        """The clip time-warped: :func:`warpskin.motion.warp` (speed, offset, loop, ping-pong).
 
         Args:
             speed: Clip seconds per output second.

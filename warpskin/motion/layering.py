@@ -130,16 +130,22 @@ def crossfade(a: Clip, b: Clip, start: float, duration: float, *, fps: float | N
     times = _times(start + b.duration, rate)
     sa = sample_clip(a, times)
     sb = sample_clip(b, np.maximum(times - start, 0.0))
-    if root_motion:
-        roots = _roots(sa)
-        here = sample_clip(a, [start]).translations[0, roots]
-        shift = _ground(here - sb.translations[0, roots], up_axis)
-        sb.translations[:, roots] += shift
     if duration > 0:
         w = smoothstep((times - start) / duration)
+        w_step = smoothstep((times[1:] + times[:-1] - 2 * start) / (2 * duration))
     else:
         w = (times >= start).astype(np.float64)
+        w_step = w[1:]
     out = _blend(sa, sb, w)
+    if root_motion:  # ground-plane root motion blended as velocities, then integrated
+        roots = _roots(sa)
+        step_a = _ground(np.diff(sa.translations[:, roots], axis=0), up_axis)
+        step_b = _ground(np.diff(sb.translations[:, roots], axis=0), up_axis)
+        steps = step_a + w_step[:, None, None] * (step_b - step_a)
+        path = _ground(sa.translations[:1, roots], up_axis) + np.concatenate(
+            [np.zeros_like(steps[:1]), np.cumsum(steps, axis=0)])
+        height = out.translations[:, roots] - _ground(out.translations[:, roots], up_axis)
+        out.translations[:, roots] = path + height
     return clip_from_samples(name or f"{a.name}_to_{b.name}", out, frame_rate=rate)
 
 
