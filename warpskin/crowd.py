@@ -106,6 +106,8 @@ class CrowdClip:
     duration: float
     loop: bool = True
     samples: int | None = None
+    #: The :class:`~warpskin.character.Clip` it was made from by :meth:`CrowdRig.add_clip`.
+    source_clip: Any = field(default=None, repr=False)
 
     def sample_count(self) -> int:
         if self.samples is not None:
@@ -251,6 +253,31 @@ class CrowdRig:
         return cls(name or character.name, character.skeleton, parts, clips=crowd_clips,
                    method=method)
 
+    def add_clip(self, clip: Any) -> str:
+        """Register a clip made for some instances (a crossfade, a warp ...); returns its name.
+
+        Args:
+            clip: A :class:`CrowdClip`, or a :class:`~warpskin.character.Clip` (seconds;
+                played looping, as :meth:`from_character` does) of this rig's skeleton.
+                The same object registered twice is one clip; another clip of a taken name
+                gets ``_2``, ``_3`` ...
+        """
+        for name, known in self.clips.items():
+            if known is clip or known.source_clip is clip:
+                return name
+        if not isinstance(clip, CrowdClip):
+            source = clip
+            clip = CrowdClip(source.name, source.animation, float(source.duration),
+                             source_clip=source)
+        if clip.animation.skeleton is not self.skeleton:
+            raise CrowdError(f"rig {self.name!r}: clip {clip.name!r} animates another skeleton")
+        name, k = clip.name, 2
+        while name in self.clips:
+            name, k = f"{clip.name}_{k}", k + 1
+        clip.name = name
+        self.clips[name] = clip
+        return name
+
     @property
     def vertex_count(self) -> int:
         return sum(p.mesh.vertex_count for p in self.parts)
@@ -276,7 +303,9 @@ class CrowdInstance:
 
     Attributes:
         rig: Name of its :class:`CrowdRig`.
-        clip: Name of the rig's clip it plays.
+        clip: Name of the rig's clip it plays, or a clip of its own (a
+            :class:`~warpskin.character.Clip` or :class:`CrowdClip` of the rig's skeleton, e.g.
+            a :func:`warpskin.motion.crossfade`): registered with :meth:`CrowdRig.add_clip`.
         offset: Clip time at crowd time 0 (the clip's time unit).
         transform: ``(4, 4)`` root transform (column vectors), applied to the whole character.
         speed: Clip time units per crowd second.
@@ -362,6 +391,8 @@ class Crowd(Scene):
             known = ", ".join(self.rigs) or "none"
             raise CrowdError(f"instance {k}: unknown rig {inst.rig!r}; rigs: {known}")
         inst.rig = rig.name
+        if not isinstance(inst.clip, str):  # a clip of its own (warpskin.motion layering)
+            inst.clip = rig.add_clip(inst.clip)
         if inst.clip not in rig.clips:
             known = ", ".join(rig.clips)
             raise CrowdError(

@@ -47,6 +47,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--set", dest="options", action="append", default=[], metavar="KEY=VALUE",
                         help="option passed to the scene's build_scene (repeatable)")
     parser.add_argument("--clip", help="rig files: the clip to bake (default: the first)")
+    parser.add_argument("--then", action="append", metavar="CLIP",
+                        help="rig files: a clip that follows (repeatable; root motion continues)")
+    parser.add_argument("--crossfade", type=float, metavar="SECONDS",
+                        help="with --then: seconds each clip blends into the next (default 0.25)")
     parser.add_argument("--weights", choices=WEIGHT_SOURCES,
                         help="rig files: skinning weights, the file's own (default) or computed")
     parser.add_argument("--meters-per-unit", type=float,
@@ -159,7 +163,7 @@ def run(args: argparse.Namespace) -> int:
 
     if is_rig_path(args.scene):
         return _run_rig(args, device, meters)
-    for option in ("clip", "weights"):
+    for option in ("clip", "weights", "then", "crossfade"):
         if getattr(args, option) is not None:
             raise WarpskinError(f"--{option} applies to rig files (.glb, .gltf, .bvh, .usd*), "
                                 f"not to scene {args.scene!r}")
@@ -195,6 +199,8 @@ def _run_rig(args: argparse.Namespace, device, meters: float | None) -> int:
     if args.options:
         raise WarpskinError("--set applies to scene files, not to rig files")
     character = load_character(args.scene)
+    if args.then or args.crossfade is not None:
+        character = _sequence(args, character)
     if not character.meshes:
         if args.format not in (None, "skel"):
             raise WarpskinError(
@@ -212,6 +218,19 @@ def _run_rig(args: argparse.Namespace, device, meters: float | None) -> int:
     if meters is not None:
         scene.meters_per_unit = meters
     return _bake_and_report(args, scene, device)
+
+
+def _sequence(args: argparse.Namespace, character):
+    """``--clip A --then B [--crossfade S]``: the character with the sequence as its clip."""
+    from ..motion import sequence_clips
+
+    if not args.then:
+        raise WarpskinError("--crossfade applies with --then (a clip that follows --clip)")
+    character, joined = sequence_clips(character, args.clip, args.then,
+                                       crossfade=0.25 if args.crossfade is None else
+                                       args.crossfade)
+    args.clip = joined.name
+    return character
 
 
 def _write_motion(args: argparse.Namespace, character, meters: float | None) -> int:

@@ -7,7 +7,7 @@ name. Layering (:mod:`.layering`): :func:`crossfade`, :func:`sequence`, :func:`a
 """
 
 from .errors import MotionError
-from .layering import additive, crossfade, sequence, warp
+from .layering import additive, crossfade, sequence, sequence_clips, warp
 from .mapping import JointMapping, auto_map, load_joint_map, map_joints
 from .retarget import Retargeter, character_with_clip, retarget
 from .sampling import ClipSamples, clip_from_samples, sample_clip, world_poses
@@ -27,6 +27,7 @@ __all__ = [
     "retarget",
     "sample_clip",
     "sequence",
+    "sequence_clips",
     "warp",
     "world_poses",
 ]

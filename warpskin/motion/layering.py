@@ -36,7 +36,7 @@ from .errors import MotionError
 from .quats import qconj, qmul, qslerp
 from .sampling import ClipSamples, clip_from_samples, sample_clip
 
-__all__ = ["additive", "crossfade", "sequence", "smoothstep", "warp"]
+__all__ = ["additive", "crossfade", "sequence", "sequence_clips", "smoothstep", "warp"]
 
 _UP = {"X": 0, "Y": 1, "Z": 2}
 LOOP_MODES = (None, "loop", "pingpong")
@@ -296,3 +296,27 @@ def warp(clip: Clip, *, speed: float = 1.0, offset: float = 0.0, loop: str | Non
         samples.translations[:, roots] += cycles[:, None, None] * step[None]
     samples.times = times
     return clip_from_samples(name or clip.name, samples, frame_rate=rate)
+
+
+def sequence_clips(character, first: str | None, then: Sequence[str], *,
+                   crossfade: float = 0.25, fps: float | None = None):
+    """A copy of ``character`` whose only clip is ``first`` followed by the ``then`` clips.
+
+    What ``warpskin bake CHARACTER --clip walk --then run --crossfade 0.3`` bakes: the
+    :func:`sequence` of the named clips, with the character's up axis for the root motion.
+
+    Args:
+        character: A :class:`~warpskin.character.Character`.
+        first: The first clip's name (None: the character's first clip).
+        then: Names of the clips that follow, in order.
+        crossfade: Seconds each clip blends into the next.
+        fps: Sample rate (default the clips' highest frame rate).
+
+    Returns:
+        ``(character copy, the sequence clip)``.
+    """
+    from .retarget import character_with_clip
+
+    clips = [character.clip(first)] + [character.clip(name) for name in then]
+    joined = sequence(clips, crossfade=crossfade, fps=fps, up_axis=character.up_axis)
+    return character_with_clip(character, joined), joined
