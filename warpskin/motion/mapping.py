@@ -315,34 +315,29 @@ def map_joints(source: Skeleton, target: Skeleton, overrides: dict[str, str] | N
             mapped.pop(t, None)
     mapped = {n: mapped[n] for n in target.names if n in mapped}
     t_roles, s_roles = joint_roles(target), joint_roles(source)
-    s_role_keys = {(r.role, r.side) for r in s_roles.values()}
-    unmapped_target = {}
-    for j, name in enumerate(target.names):
-        if name in mapped:
-            continue
+    unmapped_target = _unmapped(target, set(mapped), t_roles, s_roles, "source")
+    for name in unmapped_target:
         if name in overrides:
-            reason = "unmapped by the map file"
-        elif j not in t_roles:
-            reason = "no naming rule matches"
-        elif (t_roles[j].role, t_roles[j].side) not in s_role_keys:
-            reason = f"the source has no {_role_text(t_roles[j])} joint"
-        else:
-            reason = f"another joint plays the {_role_text(t_roles[j])} (chain or tie)"
-        unmapped_target[name] = reason
-    used = set(mapped.values())
-    t_role_keys = {(r.role, r.side) for r in t_roles.values()}
-    unmapped_source = {}
-    for j, name in enumerate(source.names):
+            unmapped_target[name] = "unmapped by the map file"
+    unmapped_source = _unmapped(source, set(mapped.values()), s_roles, t_roles, "target")
+    return JointMapping(mapped, unmapped_target, unmapped_source, overrides)
+
+
+def _unmapped(skeleton: Skeleton, used: set[str], roles: dict[int, _Role],
+              other_roles: dict[int, _Role], other: str) -> dict[str, str]:
+    """``{joint: reason}`` for the joints of ``skeleton`` not in ``used``."""
+    other_keys = {(r.role, r.side) for r in other_roles.values()}
+    out = {}
+    for j, name in enumerate(skeleton.names):
         if name in used:
             continue
-        if j not in s_roles:
-            reason = "no naming rule matches"
-        elif (s_roles[j].role, s_roles[j].side) not in t_role_keys:
-            reason = f"the target has no {_role_text(s_roles[j])} joint"
+        if j not in roles:
+            out[name] = "no naming rule matches"
+        elif (roles[j].role, roles[j].side) not in other_keys:
+            out[name] = f"the {other} has no {_role_text(roles[j])} joint"
         else:
-            reason = f"another joint plays the {_role_text(s_roles[j])} (chain or tie)"
-        unmapped_source[name] = reason
-    return JointMapping(mapped, unmapped_target, unmapped_source, overrides)
+            out[name] = f"another joint plays the {_role_text(roles[j])} (chain or tie)"
+    return out
 
 
 def _role_text(role: _Role) -> str:

@@ -225,6 +225,16 @@ class Retargeter:
         h = min(hips or np.flatnonzero(mapped).tolist(), key=lambda j: (depth[j], j))
         self._hips = (int(h), int(self.pairs[h]))
         self.hips = (dst.names[h], src.names[self._hips[1]])
+        self._needs_world = np.zeros(count, bool)  # animated joints and their ancestors
+        for j in self.animated_joints():
+            while j >= 0 and not self._needs_world[j]:
+                self._needs_world[j] = True
+                j = int(dst.parents[j])
+        self._hips_chain = np.zeros(count, bool)
+        a = int(dst.parents[h])
+        while a >= 0:
+            self._hips_chain[a] = True
+            a = int(dst.parents[a])
         self.root_scale = (hip_height(target, self._hips[0], dst_pos)
                            / hip_height(source, self._hips[1], src_pos))
 
@@ -238,46 +248,50 @@ class Retargeter:
         """The target's local poses for source poses ``samples`` (same times)."""
         src, dst = self.source.skeleton, self.target.skeleton
         frames = samples.frame_count
-        src_rot, src_pos = world_poses(src, samples.rotations, samples.translations)
+        h, hs = self._hips
+        src_rot, src_pos = world_poses(src, samples.rotations, samples.translations,
+                                       positions_of=[hs])
         rest_t, rest_r, rest_s = self._dst_rest_trs
         c_inv = qconj(self._c)
         world_r = np.empty((frames, dst.joint_count, 4))
         world_p = np.empty((frames, dst.joint_count, 3))
         local_r = np.repeat(rest_r[None], frames, axis=0)
         local_t = np.repeat(rest_t[None], frames, axis=0)
-        h, hs = self._hips
         hips_pos = self._dst_rest_pos[h] + self.root_scale * qrotate(
             c_inv, src_pos[:, hs] - self._src_rest_pos[hs])
-        delta: dict[int, np.ndarray] = {}
+        identity_c = bool(np.allclose(self._c, (0.0, 0.0, 0.0, 1.0), rtol=0, atol=0))
+        mapped_world: dict[int, np.ndarray] = {}
 
-        def world_change(j: int) -> np.ndarray:
-            if j not in delta:
-                s = int(self.pairs[j])
-                rot = qmul(c_inv, qmul(src_rot[:, s], self._offset[j]))
-                delta[j] = qmul(rot, qconj(self._dst_rest_rot[j]))
-            return delta[j]
+        def mapped_rotation(j: int) -> np.ndarray:
+            """World rotation of mapped joint ``j`` (module docstring, step 2)."""
+            if j not in mapped_world:
+                rot = qmul(src_rot[:, int(self.pairs[j])], self._offset[j])
+                mapped_world[j] = rot if identity_c else qmul(c_inv, rot)
+            return mapped_world[j]
+
+        def change(j: int) -> np.ndarray:
+            return qmul(mapped_rotation(j), qconj(self._dst_rest_rot[j]))
 
         for j, p in enumerate(dst.parents):
+            if not self._needs_world[j]:
+                continue  # a rest joint with nothing animated below it
+            animated = self.pairs[j] >= 0 or j in self._shared
             if self.pairs[j] >= 0:
-                world_r[:, j] = qmul(world_change(j), self._dst_rest_rot[j])
+                world_r[:, j] = mapped_rotation(j)
             elif j in self._shared:
                 a, k, w = self._shared[j]
-                change = qslerp(world_change(a), world_change(k), w)
-                world_r[:, j] = qmul(change, self._dst_rest_rot[j])
+                world_r[:, j] = qmul(qslerp(change(a), change(k), w), self._dst_rest_rot[j])
             else:
-                world_r[:, j] = world_r[:, p] if p >= 0 else rest_r[j]
-                if p >= 0:
-                    world_r[:, j] = qmul(world_r[:, p], rest_r[j])
-            if self.pairs[j] >= 0 or j in self._shared:
+                world_r[:, j] = qmul(world_r[:, p], rest_r[j]) if p >= 0 else rest_r[j]
+            if animated:
                 local_r[:, j] = world_r[:, j] if p < 0 else qmul(qconj(world_r[:, p]),
                                                                  world_r[:, j])
             if j == h:
-                world_p[:, j] = hips_pos
                 if p < 0:
                     local_t[:, j] = hips_pos
                 else:
                     local_t[:, j] = qrotate(qconj(world_r[:, p]), hips_pos - world_p[:, p])
-            else:
+            elif self._hips_chain[j]:  # only the hips' ancestors' positions are needed
                 world_p[:, j] = local_t[:, j] if p < 0 else (
                     world_p[:, p] + qrotate(world_r[:, p], local_t[:, j]))
         scales = np.repeat(rest_s[None], frames, axis=0)

@@ -132,7 +132,7 @@ def sample_clip(clip: Clip, times=None, *, fps: float | None = None,
         timeline = clip.timeline(fps, frames)
         times = np.arange(timeline.frame_count) / timeline.fps
     times = np.atleast_1d(np.asarray(times, np.float64))
-    count, joints = times.size, skeleton.joint_count
+    count = times.size
     rest_t, rest_r, rest_s = skeleton.rest_trs()
     t = np.repeat(rest_t[None], count, axis=0)
     r = np.repeat(rest_r[None], count, axis=0)
@@ -162,12 +162,11 @@ def sample_clip(clip: Clip, times=None, *, fps: float | None = None,
     if fallback:  # a Python-function track somewhere: the animation's own sampler
         for k, time in enumerate(times):
             t[k], r[k], s[k] = animation.sample_trs(float(time))
-    del joints
     return ClipSamples(skeleton, times, t, quat_sign_continuous(r), s)
 
 
-def world_poses(skeleton: Skeleton, rotations: np.ndarray,
-                translations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def world_poses(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray, *,
+                positions_of=None) -> tuple[np.ndarray, np.ndarray]:
     """Forward kinematics of many frames: world rotations and joint positions.
 
     Scales are left out: each joint's world rotation is its parent's times its local one
@@ -178,20 +177,32 @@ def world_poses(skeleton: Skeleton, rotations: np.ndarray,
         rotations: ``(F, J, 4)`` local unit quaternions.
         translations: ``(F, J, 3)`` local translations.
 
+        positions_of: Stored indices of the joints whose positions are needed (their
+            ancestors' are computed too, the others' rows are left undefined); default all.
+
     Returns:
         ``(world rotations (F, J, 4), world positions (F, J, 3))`` float64.
     """
     from .quats import qrotate
 
+    parents = skeleton.parents
+    need = np.ones(skeleton.joint_count, bool)
+    if positions_of is not None:
+        need[:] = False
+        for j in positions_of:
+            while j >= 0 and not need[j]:
+                need[j] = True
+                j = int(parents[j])
     world_r = np.empty_like(rotations)
     world_p = np.empty_like(translations)
-    for j, p in enumerate(skeleton.parents):
+    for j, p in enumerate(parents):
         if p < 0:
             world_r[:, j] = rotations[:, j]
             world_p[:, j] = translations[:, j]
         else:
             world_r[:, j] = qmul(world_r[:, p], rotations[:, j])
-            world_p[:, j] = world_p[:, p] + qrotate(world_r[:, p], translations[:, j])
+            if need[j]:
+                world_p[:, j] = world_p[:, p] + qrotate(world_r[:, p], translations[:, j])
     return world_r, world_p
 
 
@@ -222,12 +233,10 @@ def clip_from_samples(name: str, samples: ClipSamples, *, joints=None, translate
     for j in chosen:
         j = int(j)
         translation = None
-        if j in translated or not np.allclose(samples.translations[:, j], rest_t[j],
-                                              rtol=0, atol=0):
+        if j in translated or (samples.translations[:, j] != rest_t[j]).any():
             translation = Keyframes(times, samples.translations[:, j])
         scale = None
-        if not np.array_equal(samples.scales[:, j], np.broadcast_to(rest_s[j],
-                                                                    samples.scales[:, j].shape)):
+        if (samples.scales[:, j] != rest_s[j]).any():
             scale = Keyframes(times, samples.scales[:, j])
         tracks[skeleton.names[j]] = JointTrack(
             translation=translation, rotation=RotationKeys(times, samples.rotations[:, j]),
