@@ -150,6 +150,9 @@ def test_ping_pong_is_symmetric_and_loop_continues_the_root(pig):
         got = sample_clip(looped, [cycle * d + x]).translations[0, body]
         want = sample_clip(walk, [x]).translations[0, body] + cycle * step
         np.testing.assert_allclose(got, want, atol=1e-12)
+    same = walk.warped(loop=True, duration=3 * d)  # True: the plain loop
+    np.testing.assert_allclose(sample_clip(same, [2.3]).translations,
+                               sample_clip(looped, [2.3]).translations, atol=1e-15)
     with pytest.raises(MotionError, match="loop must be one of"):
         warp(walk, loop="bounce")
     with pytest.raises(MotionError, match="speed 0 needs a duration"):

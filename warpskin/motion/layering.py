@@ -243,8 +243,9 @@ def warp(clip: Clip, *, speed: float = 1.0, offset: float = 0.0, loop: str | Non
         clip: The clip.
         speed: Clip seconds per output second (2: twice as fast; negative: backwards).
         offset: Clip time at output time 0.
-        loop: None (clip time clamped to ``[0, duration]``), ``"loop"`` (wrapped; the root
-            path continues cycle after cycle) or ``"pingpong"`` (forth and back).
+        loop: None or False (clip time clamped to ``[0, duration]``), ``"loop"`` or True
+            (wrapped; the root path continues cycle after cycle) or ``"pingpong"`` (forth and
+            back).
         duration: Output length in seconds (default: until the clip's end without a loop,
             one clip length of output time with one).
         fps: Sample rate (default the clip's frame rate, else 30).
@@ -260,6 +261,8 @@ def warp(clip: Clip, *, speed: float = 1.0, offset: float = 0.0, loop: str | Non
         MotionError: For an unknown loop mode, a non-finite speed or offset, or no duration
             with speed 0.
     """
+    if loop is True or loop is False:  # Clip.warped(loop=True): the plain loop
+        loop = "loop" if loop else None
     if loop not in LOOP_MODES:
         raise MotionError(f"loop must be one of {list(LOOP_MODES)}, got {loop!r}")
     speed = _check_number("speed", speed)

@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from pathlib import Path
 
 import numpy as np
 
@@ -345,6 +344,3 @@ def retarget(source: Character, target: Character, clip: str | Clip | None = Non
     """
     return Retargeter(source, target, mapping).clip(clip, fps=fps, frames=frames)
 
-
-def _source_path(character: Character) -> Path | None:  # pragma: no cover - helper for reports
-    return character.source
