@@ -39,6 +39,13 @@ def b_variant(a):
                        "RightArm": quat_from_axis_angle((0, 0, 1), down)})
 
 
+def cmu_hip_height(cmu) -> float:
+    """CMU's hips over its lowest rest joint or End Site (y up)."""
+    world = cmu.skeleton.world_transforms(cmu.skeleton.rest_local)
+    sites = [world[cmu.skeleton.index(n)] @ np.append(v, 1) for n, v in cmu.end_sites.items()]
+    return world[0, 1, 3] - min(world[:, 1, 3].min(), min(s[1] for s in sites))
+
+
 def reference_world(skeleton: Skeleton, clip, times) -> np.ndarray:
     """``(F, J, 4, 4)`` world transforms: the clip's own sampler and the skeleton's FK."""
     return np.stack([skeleton.world_transforms(clip.animation.sample_local(float(t)))
@@ -72,11 +79,7 @@ def test_report_says_why(cmu, human):
     assert report["unmapped_target"]["B_Eye_Left"] == "no naming rule matches"
     # hip heights: the human's pelvis over its lowest joint; CMU's hips over its lowest End Site
     hp = human.skeleton.bind_positions[:, 1]
-    cmu_world = cmu.skeleton.world_transforms(cmu.skeleton.rest_local)
-    sites = [cmu_world[cmu.skeleton.index(n)] @ np.append(v, 1) for n, v in
-             cmu.end_sites.items()]
-    lowest = min(cmu_world[:, 1, 3].min(), min(s[1] for s in sites))
-    expected = (hp[0] - hp.min()) / (cmu_world[0, 1, 3] - lowest)
+    expected = (hp[0] - hp.min()) / cmu_hip_height(cmu)
     assert report["root_scale"] == pytest.approx(expected, rel=1e-6)
 
 
@@ -100,9 +103,8 @@ def test_cmu_on_the_human_bones_point_like_the_source(cmu, human):
                                                                                           axis=1)
         assert np.arccos(np.clip(cos, -1, 1)).max() < 1e-6, (tj, tk)
     # the hips travel the source's path from rest, scaled by the root scale
-    pelvis = dst[:, hs.index("B_Root_Pelvis_L")] - hs.bind_world[0, :3, 3]
-    rest_pelvis = human.skeleton.world_transforms(human.skeleton.rest_local)[0, :3, 3]
-    pelvis = dst[:, 0] - rest_pelvis
+    rest_pelvis = hs.world_transforms(hs.rest_local)[hs.index("B_Root_Pelvis_L"), :3, 3]
+    pelvis = dst[:, hs.index("B_Root_Pelvis_L")] - rest_pelvis
     np.testing.assert_allclose(pelvis, retargeter.root_scale * src[:, 0], atol=1e-9)
 
 
@@ -115,7 +117,6 @@ def test_unmapped_joints_keep_rest_and_intermediates_share(cmu, human):
         np.testing.assert_allclose(local, hs.rest_local[hs.index(name)], atol=1e-12)
     # B_Spine2 sits between B_Spine1 and B_Spine3 (one level each): its world change from rest
     # is half-way (slerp 1/2) between theirs
-    t, r, _ = hs.rest_trs()
     world = hs.world_transforms(clip.animation.sample_local(0.8))
     rest = hs.world_transforms(hs.rest_local)
     from warpskin.transforms import quat_from_matrix, quat_slerp
@@ -203,3 +204,30 @@ def test_toml_map_overrides(cmu, human, tmp_path):
     assert report["unmapped_target"]["B_Spine3"] in ("unmapped by the map file",
                                                       "between mapped joints: shares their "
                                                       "rotation")
+
+
+def test_hips_below_a_ground_root_carry_the_root_motion(cmu):
+    from test_motion_mapping import humanoid
+
+    from warpskin.character import Character
+
+    body = humanoid("unreal")
+    names = ["root", *body.names]
+    parents = [None] + [body.names[p] if p >= 0 else "root" for p in body.parents]
+    rest = np.concatenate([np.eye(4)[None], body.rest_local])
+    rest[0, :3, 3] = (0.3, 0.0, -0.2)  # the ground root off the origin
+    target = Character("unreal", Skeleton(names, parents, rest))
+    r = Retargeter(cmu, target)
+    assert r.hips == ("pelvis", "Hips") and "root" in r.mapping.unmapped_target
+    clip = r.clip(fps=30, frames=30)
+    times = np.arange(0, 30, 6) / 30.0
+    dst = reference_world(target.skeleton, clip, times)
+    src = reference_world(cmu.skeleton, cmu.clips[0], times)
+    rest_world = target.skeleton.world_transforms(target.skeleton.rest_local)
+    pelvis = target.skeleton.index("pelvis")
+    expected = rest_world[pelvis, :3, 3] + r.root_scale * src[:, 0, :3, 3]  # CMU rest hips: 0
+    np.testing.assert_allclose(dst[:, pelvis, :3, 3], expected, atol=1e-9)
+    np.testing.assert_allclose(dst[:, 0], np.broadcast_to(rest_world[0], dst[:, 0].shape),
+                               atol=1e-12)  # the unmapped root keeps its rest
+    # hip height: the pelvis (y = 1) over the balls of the feet (y = 0), against CMU's
+    assert r.root_scale == pytest.approx(1.0 / cmu_hip_height(cmu), rel=1e-12)

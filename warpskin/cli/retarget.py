@@ -76,6 +76,12 @@ def run(args: argparse.Namespace) -> int:
     played = character_with_clip(target, clip)
     args.clip = clip.name
     out = sys.stderr if args.json else sys.stdout
+    mapping = retargeter.mapping
+    print(f"retargeted {clip.name!r} from {source.name} onto {target.name}: "
+          f"{len(mapping.mapped)} joints mapped, {len(mapping.unmapped_target)} target and "
+          f"{len(mapping.unmapped_source)} source joints left out (--json says why), hips "
+          f"{retargeter.hips[0]} <- {retargeter.hips[1]}, root scale "
+          f"{retargeter.root_scale:.4g}", file=out)
     with contextlib.redirect_stdout(out):
         if not target.meshes:
             _write_motion(args, played, None)
