@@ -231,3 +231,13 @@ def test_hips_below_a_ground_root_carry_the_root_motion(cmu):
                                atol=1e-12)  # the unmapped root keeps its rest
     # hip height: the pelvis (y = 1) over the balls of the feet (y = 0), against CMU's
     assert r.root_scale == pytest.approx(1.0 / cmu_hip_height(cmu), rel=1e-12)
+
+
+def test_retargeting_onto_itself_is_the_identity(cmu):
+    r = Retargeter(cmu, cmu)
+    assert r.root_scale == 1.0 and len(r.mapping.mapped) == 23  # auto_map: the named joints
+    full = retarget(cmu, cmu, mapping={n: n for n in cmu.skeleton.names}, fps=30, frames=40)
+    times = np.arange(40) / 30.0
+    want = reference_world(cmu.skeleton, cmu.clips[0], times)
+    got = reference_world(cmu.skeleton, full, times)
+    np.testing.assert_allclose(got, want, atol=1e-9)
