@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from motion_rigs import legs_skeleton, random_poses
 
-from warpskin import transforms
 from warpskin.motion import (
     IKError,
     LookAt,
@@ -18,36 +18,9 @@ from warpskin.motion import (
 from warpskin.skeleton import Skeleton
 
 
-def _legs() -> Skeleton:
-    """Pelvis with two legs (one with a twist joint between hip and knee), rest rotations."""
-    q = transforms.quat_from_axis_angle
-    return (
-        Skeleton.builder()
-        .joint("pelvis", translation=(0.0, 1.0, 0.0), rotation=q((0, 1, 0), 0.3))
-        .joint("hip_l", "pelvis", translation=(0.1, -0.05, 0.0), rotation=q((1, 0, 0), 0.2))
-        .joint("twist_l", "hip_l", translation=(0.0, -0.2, 0.0), rotation=q((0, 1, 0), 0.4))
-        .joint("knee_l", "twist_l", translation=(0.0, -0.25, 0.02), rotation=q((1, 0, 0), -0.3))
-        .joint("ankle_l", "knee_l", translation=(0.0, -0.4, 0.0), rotation=q((0, 0, 1), 0.1))
-        .joint("toe_l", "ankle_l", translation=(0.0, -0.05, 0.12))
-        .joint("hip_r", "pelvis", translation=(-0.1, -0.05, 0.0))
-        .joint("knee_r", "hip_r", translation=(0.0, -0.45, 0.0), rotation=q((1, 0, 0), -0.2))
-        .joint("ankle_r", "knee_r", translation=(0.0, -0.42, 0.0))
-        .build()
-    )
-
-
 def _chains(skel: Skeleton) -> list[TwoBoneChain]:
     return [TwoBoneChain.from_joints(skel, "hip_l", "knee_l", "ankle_l"),
             TwoBoneChain.from_end(skel, "ankle_r")]
-
-
-def _random_poses(skel: Skeleton, rng, count: int, spread: float = 0.5) -> np.ndarray:
-    poses = np.repeat(skel.rest_local[None], count, axis=0).copy()
-    for pose in poses:
-        for j in range(skel.joint_count):
-            turn = transforms.axis_angle_matrix4(rng.normal(size=3), rng.uniform(0, spread))
-            pose[j] = pose[j] @ turn
-    return poses
 
 
 def _positions(skel: Skeleton, local: np.ndarray) -> np.ndarray:
@@ -55,9 +28,9 @@ def _positions(skel: Skeleton, local: np.ndarray) -> np.ndarray:
 
 
 def test_two_bone_ik_matches_the_float64_reference(device, rng):
-    skel = _legs()
+    skel = legs_skeleton()
     chains = _chains(skel)
-    poses = _random_poses(skel, rng, 6)
+    poses = random_poses(skel, rng, 6)
     targets = np.stack([[_positions(skel, p)[c.end] + rng.normal(0, 0.3, 3) for c in chains]
                         for p in poses])  # some in reach, some not
     poles = targets + rng.normal(0, 0.5, targets.shape)
@@ -71,9 +44,9 @@ def test_two_bone_ik_matches_the_float64_reference(device, rng):
 
 
 def test_reachable_targets_are_reached_to_1e_4_of_the_limb(device, rng):
-    skel = _legs()
+    skel = legs_skeleton()
     chains = _chains(skel)
-    poses = _random_poses(skel, rng, 16)
+    poses = random_poses(skel, rng, 16)
     targets = np.empty((16, 2, 3))
     for i, pose in enumerate(poses):  # targets strictly inside the reach of each limb
         pos = _positions(skel, pose)
@@ -94,9 +67,9 @@ def test_reachable_targets_are_reached_to_1e_4_of_the_limb(device, rng):
 
 
 def test_a_target_at_the_end_effector_leaves_the_pose_unchanged(device, rng):
-    skel = _legs()
+    skel = legs_skeleton()
     chains = _chains(skel)
-    poses = _random_poses(skel, rng, 4)
+    poses = random_poses(skel, rng, 4)
     targets = np.stack([[_positions(skel, p)[c.end] for c in chains] for p in poses])
     out = solve_two_bone_ik(skel, poses, chains, targets, device=device)
     np.testing.assert_allclose(out, poses, atol=2e-5)
@@ -106,7 +79,7 @@ def test_a_target_at_the_end_effector_leaves_the_pose_unchanged(device, rng):
 
 
 def test_an_unreachable_target_straightens_the_limb_toward_it(device):
-    skel = _legs()
+    skel = legs_skeleton()
     chain = _chains(skel)[0]
     pos = skel.bind_positions
     direction = np.array([0.3, -1.0, 0.5]) / np.linalg.norm([0.3, -1.0, 0.5])
@@ -123,7 +96,7 @@ def test_an_unreachable_target_straightens_the_limb_toward_it(device):
 
 
 def test_too_close_a_target_folds_the_limb_to_its_shortest_reach(device):
-    skel = _legs()
+    skel = legs_skeleton()
     chain = _chains(skel)[1]
     pos = skel.bind_positions
     target = pos[chain.upper] + np.array([0.0, 0.0, 0.001])
@@ -135,7 +108,7 @@ def test_too_close_a_target_folds_the_limb_to_its_shortest_reach(device):
 
 
 def test_the_mid_joint_bends_toward_the_pole(device):
-    skel = _legs()
+    skel = legs_skeleton()
     chain = _chains(skel)[1]
     pos = skel.bind_positions
     target = pos[chain.upper] + np.array([0.0, -0.6, 0.1])
@@ -152,9 +125,9 @@ def test_the_mid_joint_bends_toward_the_pole(device):
 
 
 def test_end_rotation_weights_and_errors(device, rng):
-    skel = _legs()
+    skel = legs_skeleton()
     chains = _chains(skel)
-    pose = _random_poses(skel, rng, 1)[0]
+    pose = random_poses(skel, rng, 1)[0]
     world = skel.world_transforms(pose)
     targets = np.stack([world[c.end][:3, 3] + [0.05, 0.1, 0.0] for c in chains])
     kept = skel.world_transforms(solve_two_bone_ik(skel, pose, chains, targets, device=device))
@@ -175,10 +148,10 @@ def test_end_rotation_weights_and_errors(device, rng):
 
 
 def test_look_at_matches_the_reference_and_aims(device, rng):
-    skel = _legs()
+    skel = legs_skeleton()
     looks = [LookAt.of(skel, "toe_l", (0.0, 0.0, 1.0)),
              LookAt.of(skel, "ankle_r", (1.0, 0.0, 0.0), max_angle=0.2)]
-    poses = _random_poses(skel, rng, 3)
+    poses = random_poses(skel, rng, 3)
     targets = rng.normal(0, 2.0, (3, 2, 3))
     out = solve_look_at(skel, poses, looks, targets, device=device)
     for i, pose in enumerate(poses):
