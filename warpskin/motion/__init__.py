@@ -3,6 +3,7 @@
 The integrator merges this list with the retargeting and clip-layering exports.
 """
 
+from .gradients import FitResult, PoseModel, fit_pose, fk_batches, pose_local
 from .ik import (
     IKError,
     LookAt,
@@ -13,13 +14,24 @@ from .ik import (
     solve_two_bone_ik,
     two_bone_ik_reference,
 )
+from .ik_solver import IKResult, IKTarget, quat_exp, quat_log, solve_ik
 
 __all__ = [
+    "FitResult",
     "IKError",
+    "IKResult",
+    "IKTarget",
     "LookAt",
+    "PoseModel",
     "TwoBoneChain",
     "TwoBoneIK",
+    "fit_pose",
+    "fk_batches",
     "look_at_reference",
+    "pose_local",
+    "quat_exp",
+    "quat_log",
+    "solve_ik",
     "solve_look_at",
     "solve_two_bone_ik",
     "two_bone_ik_reference",

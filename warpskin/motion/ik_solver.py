@@ -185,7 +185,7 @@ def solve_ik(
     limits: Mapping[int | str, tuple[Any, Any]] | None = None,
     iterations: int = 50,
     damping: float = 1e-2,
-    tolerance: float = 1e-7,
+    tolerance: float = 1e-6,
     device: wp.context.Device | str | None = None,
 ) -> IKResult:
     """Damped least-squares IK with Jacobians from ``wp.Tape`` over the device FK.
@@ -200,7 +200,8 @@ def solve_ik(
             joint's rest rotation (radians, joint frame).
         iterations: Most iterations.
         damping: Initial ``λ`` (metres).
-        tolerance: Stop when every residual component is below this.
+        tolerance: Stop when every residual component is below this (float32 FK: about
+            1e-7 of the skeleton's size is noise).
         device: Warp device.
     """
     if not targets:
