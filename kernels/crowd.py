@@ -56,6 +56,26 @@ def trs_matrix(t: wp.vec3, r: wp.quat, s: wp.vec3) -> wp.mat44:
     )
 
 
+@wp.func
+def clip_sample_position(
+    time: float, offset: float, speed: float, duration: float, loop: int, samples: int
+) -> float:
+    """Position in a clip's table (``0 .. S − 1``) of clip time ``offset + speed · time``.
+
+    Looping clips wrap the clip time into ``[0, duration)``, others clamp it; a pose
+    (``duration`` 0) is at 0.
+    """
+    position = wp.float32(0.0)
+    if duration > 0.0:
+        u = (offset + speed * time) / duration
+        if loop != 0:
+            u = u - wp.floor(u)
+        else:
+            u = wp.clamp(u, 0.0, 1.0)
+        position = u * float(samples - 1)
+    return position
+
+
 @wp.kernel
 def sample_crowd_pose_kernel(
     element_offset: int,
@@ -109,24 +129,19 @@ def sample_crowd_pose_kernel(
     samples = clip_sample_count[c]
     duration = clip_duration[c]
     count = clip_joint_count[c]
-    position = wp.float32(0.0)
+    position = clip_sample_position(time, instance_clip_offset[i], instance_speed[i], duration,
+                                    clip_loop[c], samples)
     sign = wp.float32(1.0)
-    if duration > 0.0:
-        u = (instance_clip_offset[i] + instance_speed[i] * time) / duration
-        if clip_loop[c] != 0:
-            cycles = wp.floor(u)
-            u = u - cycles
-            # the table is sign-continuous along its samples; where its last and first samples
-            # of this joint lie in opposite hemispheres, every other cycle is negated, so the
-            # sign depends only on the clip time and stays continuous across a wrap
-            first = (clip_sample_start[c] + j) & NON_NEGATIVE
-            last = (first + (samples - 1) * count) & NON_NEGATIVE
-            if wp.dot(sample_rotation[first], sample_rotation[last]) < 0.0:
-                if (int(cycles) & 1) != 0:
-                    sign = -1.0
-        else:
-            u = wp.clamp(u, 0.0, 1.0)
-        position = u * float(samples - 1)
+    if duration > 0.0 and clip_loop[c] != 0:
+        cycles = wp.floor((instance_clip_offset[i] + instance_speed[i] * time) / duration)
+        # the table is sign-continuous along its samples; where its last and first samples
+        # of this joint lie in opposite hemispheres, every other cycle is negated, so the
+        # sign depends only on the clip time and stays continuous across a wrap
+        first = (clip_sample_start[c] + j) & NON_NEGATIVE
+        last = (first + (samples - 1) * count) & NON_NEGATIVE
+        if wp.dot(sample_rotation[first], sample_rotation[last]) < 0.0:
+            if (int(cycles) & 1) != 0:
+                sign = -1.0
     lo = wp.clamp(int(wp.floor(position)), 0, samples - 2)
     w = wp.clamp(position - float(lo), 0.0, 1.0)
     a = (clip_sample_start[c] + lo * count + j) & NON_NEGATIVE

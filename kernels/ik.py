@@ -21,7 +21,8 @@ head's forward axis) onto the direction to a target, limited to a largest angle.
 
 import warp as wp
 
-from .skinning import linear_part
+from .crowd import clip_sample_position
+from .skinning import affine_point, linear_part
 
 wp.set_module_options({"enable_backward": False})  # forward only: halves the compile time
 
@@ -222,3 +223,61 @@ def solve_look_at_kernel(
         turn = wp.quat_from_axis_angle(axis, limited)
     turned = rotate_about(wj, turn, origin)
     joint_local_out[j] = wp.inverse(world_or_identity(joint_world, look_parent[k])) @ turned
+
+
+@wp.kernel
+def sample_crowd_pins_kernel(
+    element_offset: int,
+    time: float,
+    chain_instance: wp.array(dtype=wp.int32),
+    chain_foot: wp.array(dtype=wp.int32),
+    instance_table: wp.array(dtype=wp.int32),
+    instance_clip_offset: wp.array(dtype=wp.float32),
+    instance_speed: wp.array(dtype=wp.float32),
+    instance_root: wp.array(dtype=wp.mat44),
+    table_start: wp.array(dtype=wp.int32),
+    table_samples: wp.array(dtype=wp.int32),
+    table_feet: wp.array(dtype=wp.int32),
+    table_duration: wp.array(dtype=wp.float32),
+    table_loop: wp.array(dtype=wp.int32),
+    pin_position: wp.array(dtype=wp.vec3),
+    pin_weight: wp.array(dtype=wp.float32),
+    chain_target_out: wp.array(dtype=wp.vec3),
+    chain_weight_out: wp.array(dtype=wp.float32),
+):
+    """One thread per crowd leg: its foot's pin and weight at the instance's clip time.
+
+    Pin tables are sampled like the crowd's pose tables (same clip times, lerped between
+    samples); pins are in skeleton space and placed by the instance's root transform.
+
+    Args:
+        element_offset: First leg of this launch.
+        time: Crowd time (seconds).
+        chain_instance: ``(C,)`` instance of each leg.
+        chain_foot: ``(C,)`` the leg's foot number within its rig.
+        instance_table: ``(N,)`` pin table of each instance's clip.
+        instance_clip_offset / instance_speed: ``(N,)`` as the crowd's.
+        instance_root: ``(N,)`` placement of each instance.
+        table_start: ``(T,)`` first row of each table (row = sample · feet + foot).
+        table_samples: ``(T,)`` samples ``S ≥ 2``.
+        table_feet: ``(T,)`` feet per sample.
+        table_duration / table_loop: ``(T,)`` the clip's duration and looping.
+        pin_position: ``(R,)`` pins (skeleton space, metres).
+        pin_weight: ``(R,)`` pin weights in ``[0, 1]`` (0: the foot is free).
+        chain_target_out: ``(C,)`` the legs' targets (crowd space).
+        chain_weight_out: ``(C,)`` their weights.
+    """
+    k = element_offset + wp.tid()
+    i = chain_instance[k]
+    c = instance_table[i]
+    samples = table_samples[c]
+    feet = table_feet[c]
+    position = clip_sample_position(time, instance_clip_offset[i], instance_speed[i],
+                                    table_duration[c], table_loop[c], samples)
+    lo = wp.clamp(int(wp.floor(position)), 0, samples - 2)
+    w = wp.clamp(position - float(lo), 0.0, 1.0)
+    a = table_start[c] + lo * feet + chain_foot[k]
+    b = a + feet
+    pin = wp.lerp(pin_position[a], pin_position[b], w)
+    chain_target_out[k] = affine_point(instance_root[i], pin)
+    chain_weight_out[k] = wp.lerp(pin_weight[a], pin_weight[b], w)

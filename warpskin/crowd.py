@@ -620,6 +620,15 @@ class CrowdModel:
                      self.joint_scales],
             device=self.device,
         )
+        self.update_world()
+        self.time = seconds
+
+    def update_world(self) -> None:
+        """FK of :attr:`joint_local` (one launch; DQS crowds: one more for the dual quaternions).
+
+        :meth:`pose` calls it; call it again after changing the local poses (IK).
+        """
+        k = crowd_kernels
         launch_elements(
             k.compute_crowd_joint_world_kernel, self.joint_count,
             inputs=[self.joint_parent, self.joint_instance, self.instance_root, self.joint_local,
@@ -635,7 +644,6 @@ class CrowdModel:
                 outputs=[dq.real, dq.dual, dq.stretch, dq.rigid, dq.packed],
                 device=self.device,
             )
-        self.time = seconds
 
     def skin(self) -> None:
         """Skin every instance's vertices with the current pose (one launch).

@@ -3,6 +3,16 @@
 The integrator merges this list with the retargeting and clip-layering exports.
 """
 
+from .footlock import (
+    CrowdFootLock,
+    FootContacts,
+    FootLockResult,
+    clip_from_locals,
+    detect_contacts,
+    find_feet,
+    foot_sliding,
+    lock_feet,
+)
 from .gradients import FitResult, PoseModel, fit_pose, fk_batches, pose_local
 from .ik import (
     IKError,
@@ -17,6 +27,14 @@ from .ik import (
 from .ik_solver import IKResult, IKTarget, quat_exp, quat_log, solve_ik
 
 __all__ = [
+    "CrowdFootLock",
+    "FootContacts",
+    "FootLockResult",
+    "clip_from_locals",
+    "detect_contacts",
+    "find_feet",
+    "foot_sliding",
+    "lock_feet",
     "FitResult",
     "IKError",
     "IKResult",

@@ -167,14 +167,37 @@ class TwoBoneIK:
         if not self.chains:
             raise IKError("two-bone IK needs at least one chain")
         starts = np.zeros(1, np.int64) if joint_start is None else np.asarray(joint_start)
-        self.device = wp.get_device(device)
         joints, parents = _flat_chain_tables(skeleton, self.chains, starts)
+        self._tables(joints, parents, wp.get_device(device), keep_end_rotation)
+
+    @classmethod
+    def from_tables(cls, chain_joints: np.ndarray, chain_parents: np.ndarray, *,
+                    device: wp.context.Device | str | None = None,
+                    keep_end_rotation: bool = True) -> TwoBoneIK:
+        """Chains given as ``(C, 3)`` flat joint and parent indices (several rigs of a crowd).
+
+        Raises:
+            IKError: If two chains share a joint.
+        """
+        joints = np.asarray(chain_joints, np.int32).reshape(-1, 3)
+        if len(np.unique(joints)) < joints.size:
+            raise IKError("two-bone chains solved together must not share joints")
+        self = cls.__new__(cls)
+        self.skeleton = None
+        self.chains = []
+        self._tables(joints, np.asarray(chain_parents, np.int32).reshape(-1, 3),
+                     wp.get_device(device), keep_end_rotation)
+        return self
+
+    def _tables(self, joints: np.ndarray, parents: np.ndarray, device,
+                keep_end_rotation: bool) -> None:
+        self.device = device
         self.count = joints.shape[0]
-        self.chain_joints = wp.array(joints, dtype=wp.vec3i, device=self.device)
-        self.chain_parents = wp.array(parents, dtype=wp.vec3i, device=self.device)
-        self.targets = wp.zeros(self.count, dtype=wp.vec3, device=self.device)
-        self.poles = wp.zeros(self.count, dtype=wp.vec3, device=self.device)
-        self.weights = wp.ones(self.count, dtype=wp.float32, device=self.device)
+        self.chain_joints = wp.array(joints, dtype=wp.vec3i, device=device)
+        self.chain_parents = wp.array(parents, dtype=wp.vec3i, device=device)
+        self.targets = wp.zeros(self.count, dtype=wp.vec3, device=device)
+        self.poles = wp.zeros(self.count, dtype=wp.vec3, device=device)
+        self.weights = wp.ones(self.count, dtype=wp.float32, device=device)
         self.keep_end_rotation = bool(keep_end_rotation)
 
     def apply(self, joint_world: wp.array, joint_local: wp.array, *,
