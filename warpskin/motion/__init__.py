@@ -1,12 +1,39 @@
-"""Animate, not only replay: retargeting and clip layering (h19a); IK and gradients (h19b).
+"""Animate, not only replay: retargeting, clip layering, IK, foot locking and gradients.
 
 Retargeting (:mod:`.retarget`, :mod:`.mapping`): :func:`retarget` plays a clip of one
 character on another (other names, proportions, rest pose); :func:`auto_map` pairs joints by
 name. Layering (:mod:`.layering`): :func:`crossfade`, :func:`sequence`, :func:`additive`,
 :func:`warp` (also :meth:`warpskin.character.Clip.warped`). See ``docs/MOTION.md``.
+
+IK (:mod:`.ik`, :mod:`.ik_solver`): analytic two-bone IK and look-at batched in one launch,
+a damped least-squares solver for any joints with Jacobians from ``wp.Tape``; foot locking
+(:mod:`.footlock`); gradients of skinned points through FK + LBS (:mod:`.gradients`). See
+``docs/MOTION_IK.md``.
 """
 
 from .errors import MotionError
+from .footlock import (
+    CrowdFootLock,
+    FootContacts,
+    FootLockResult,
+    clip_from_locals,
+    detect_contacts,
+    find_feet,
+    foot_sliding,
+    lock_feet,
+)
+from .gradients import FitResult, PoseModel, fit_pose, fk_batches, pose_local
+from .ik import (
+    IKError,
+    LookAt,
+    TwoBoneChain,
+    TwoBoneIK,
+    look_at_reference,
+    solve_look_at,
+    solve_two_bone_ik,
+    two_bone_ik_reference,
+)
+from .ik_solver import IKResult, IKTarget, quat_exp, quat_log, solve_ik
 from .layering import additive, crossfade, sequence, sequence_clips, warp
 from .mapping import JointMapping, auto_map, load_joint_map, map_joints
 from .retarget import Retargeter, character_with_clip, retarget
@@ -14,23 +41,46 @@ from .sampling import ClipSamples, clip_from_samples, sample_clip, world_poses
 
 __all__ = [
     "ClipSamples",
+    "CrowdFootLock",
+    "FitResult",
+    "FootContacts",
+    "FootLockResult",
+    "IKError",
+    "IKResult",
+    "IKTarget",
     "JointMapping",
+    "LookAt",
     "MotionError",
+    "PoseModel",
     "Retargeter",
+    "TwoBoneChain",
+    "TwoBoneIK",
     "additive",
     "auto_map",
     "character_with_clip",
+    "clip_from_locals",
     "clip_from_samples",
     "crossfade",
+    "detect_contacts",
+    "find_feet",
+    "fit_pose",
+    "fk_batches",
+    "foot_sliding",
     "load_joint_map",
+    "lock_feet",
+    "look_at_reference",
     "map_joints",
+    "pose_local",
+    "quat_exp",
+    "quat_log",
     "retarget",
     "sample_clip",
     "sequence",
     "sequence_clips",
+    "solve_ik",
+    "solve_look_at",
+    "solve_two_bone_ik",
+    "two_bone_ik_reference",
     "warp",
     "world_poses",
 ]
-
-# -- IK, foot locking, gradients (h19b: motion/ik.py, motion/gradients.py) ----------------------
-# h19b adds its imports and extends __all__ here.
