@@ -18,6 +18,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -133,6 +134,8 @@ class Character:
         source_names: ``{joint name: name in the file}`` where the file's names were not
             unique identifiers (glTF node names may be anything; unnamed nodes are
             ``"node <index>"``).
+        springs: Spring bones (:class:`warpskin.dynamics.SpringSet`, from a file's
+            ``VRMC_springBone`` extension or set by hand), or None.
     """
 
     name: str
@@ -144,6 +147,7 @@ class Character:
     meters_per_unit: float = 1.0
     end_sites: dict[str, np.ndarray] = field(default_factory=dict)
     source_names: dict[str, str] = field(default_factory=dict)
+    springs: Any = None
 
     @property
     def joint_count(self) -> int:
