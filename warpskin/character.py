@@ -260,7 +260,7 @@ class Character:
         return scene
 
 
-RIG_SUFFIXES = (".gltf", ".glb", ".bvh", ".usd", ".usda", ".usdc", ".usdz")
+RIG_SUFFIXES = (".gltf", ".glb", ".vrm", ".bvh", ".usd", ".usda", ".usdc", ".usdz")
 
 
 def is_rig_path(path: str | os.PathLike) -> bool:
@@ -269,7 +269,7 @@ def is_rig_path(path: str | os.PathLike) -> bool:
 
 
 def load_character(path: str | os.PathLike, **options) -> Character:
-    """Import a rigged character or motion capture: ``.gltf``/``.glb``, ``.bvh``, ``.usd*``.
+    """Import a rigged character or motion capture: ``.gltf``/``.glb``/``.vrm``, ``.bvh``, ``.usd*``.
 
     Raises:
         CharacterError: For a missing, unreadable or invalid file (one line naming the file).
@@ -282,7 +282,7 @@ def load_character(path: str | os.PathLike, **options) -> Character:
         )
     if not path.is_file():
         raise CharacterError(f"{path}: no such file")
-    if suffix in (".gltf", ".glb"):
+    if suffix in (".gltf", ".glb", ".vrm"):
         from .importers.gltf import load_gltf as loader
     elif suffix == ".bvh":
         from .importers.bvh import load_bvh as loader

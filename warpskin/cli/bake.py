@@ -49,6 +49,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--clip", help="rig files: the clip to bake (default: the first)")
     parser.add_argument("--weights", choices=WEIGHT_SOURCES,
                         help="rig files: skinning weights, the file's own (default) or computed")
+    parser.add_argument("--no-dynamics", action="store_true",
+                        help="rig files: play the clip without simulating the file's spring "
+                        "bones (VRMC_springBone)")
+    parser.add_argument("--substeps", type=int, default=1,
+                        help="rig files with springs: simulation steps per frame (default 1: "
+                        "dt = 1/FPS)")
+    parser.add_argument("--settle", type=float, default=0.0, metavar="SECONDS",
+                        help="rig files with springs: seconds simulated on the clip's first pose "
+                        "before frame 0 (default 0)")
     parser.add_argument("--meters-per-unit", type=float,
                         help="the stage's metersPerUnit (default: the scene's or the file's "
                         "units; BVH files are often in centimetres: 0.01)")
@@ -163,6 +172,9 @@ def run(args: argparse.Namespace) -> int:
         if getattr(args, option) is not None:
             raise WarpskinError(f"--{option} applies to rig files (.glb, .gltf, .bvh, .usd*), "
                                 f"not to scene {args.scene!r}")
+    if args.no_dynamics or args.substeps != 1 or args.settle != 0:
+        raise WarpskinError("--no-dynamics, --substeps and --settle apply to rig files with "
+                            f"spring bones, not to scene {args.scene!r}")
     options = parse_options(args.options)
     if args.method is not None:
         if "method" not in scene_options(args.scene):
@@ -195,6 +207,11 @@ def _run_rig(args: argparse.Namespace, device, meters: float | None) -> int:
     if args.options:
         raise WarpskinError("--set applies to scene files, not to rig files")
     character = load_character(args.scene)
+    if character.springs and not args.no_dynamics:  # the clip with its springs simulated
+        from ..dynamics import simulate_clip
+
+        character = simulate_clip(character, args.clip, fps=args.fps, frames=args.frames,
+                                  substeps=args.substeps, settle=args.settle, device=device)
     if not character.meshes:
         if args.format not in (None, "skel"):
             raise WarpskinError(

@@ -2,7 +2,8 @@
 
 For a rig file (``.glb``/``.gltf`` with a skin, ``.bvh``, ``.usd*``) the counts are those of
 its meshes together, plus a ``rig`` block: ``{"joints", "max_influences", "clips": [{"name",
-"duration"}]}`` (durations in seconds).
+"duration"}]}`` (durations in seconds), and for a file with spring bones (VRMC_springBone) a
+``springs`` list: ``[{"joints": [joint names], "colliders": n}]``.
 """
 
 from __future__ import annotations
@@ -73,7 +74,10 @@ def _rig_summary(path: str):
             offset += binding.mesh.vertex_count
         mesh = Mesh(np.concatenate(points), np.concatenate(faces), name=character.name,
                     source=path)
-    return mesh, character.info()
+    rig = character.info()
+    if character.springs:
+        rig["springs"] = character.springs.summary()
+    return mesh, rig
 
 
 def run(args: argparse.Namespace) -> int:
@@ -95,7 +99,10 @@ def run(args: argparse.Namespace) -> int:
                      if isinstance(value, dict) else value for key, value in stats.items()}
         summary.update(stats)
     if rig is not None:
+        springs = rig.pop("springs", None)
         summary["rig"] = rig
+        if springs is not None:
+            summary["springs"] = springs
     if args.json:
         print(json.dumps(summary))
         return 0
@@ -112,5 +119,8 @@ def run(args: argparse.Namespace) -> int:
             clips = ", ".join(f"{c['name']} ({c['duration']:.3g} s)" for c in value["clips"])
             value = (f"{value['joints']} joints, up to {value['max_influences']} influences, "
                      f"clips: {clips or 'none'}")
+        elif key == "springs":
+            value = "; ".join(f"{' > '.join(s['joints'])} ({s['colliders']} colliders)"
+                              for s in value)
         print(f"  {key.replace('_', ' '):<{width}}  {value}")
     return 0

@@ -51,6 +51,7 @@ from ..errors import WarpskinError
 from ..mesh import Mesh
 from ..skeleton import Skeleton, parent_first_order
 from ..weights import MAX_INFLUENCES, SkinWeights
+from . import vrm_springs
 from ._gltf_accessors import AccessorReader
 from ._names import identifier, unique_names
 
@@ -275,7 +276,8 @@ class _Importer:
                     out.add(int(ch.target.node))
         return out
 
-    def build_skeleton(self, skins: list[int], animated: set[int]) -> None:
+    def build_skeleton(self, skins: list[int], animated: set[int], extra: set[int] = frozenset()
+                       ) -> None:
         doc_skins = self.doc.skins or []
         bind_inverse: dict[int, tuple[int, np.ndarray]] = {}
         joint_nodes: set[int] = set()
@@ -320,6 +322,7 @@ class _Importer:
                     bind_inverse[j] = (s, m)
             joint_nodes.update(joints)
             self.skin_joints[s] = joints
+        joint_nodes.update(extra)  # nodes other parts need as joints (vrm_springs)
         # non-joint ancestors: kept when animated or not the identity
         members = set(joint_nodes)
         for j in joint_nodes:
@@ -619,10 +622,13 @@ class _Importer:
         skins = sorted({self.nodes[i].skin for i in skinned})
         if not skins:
             skins = list(range(len(doc_skins)))
-        if not skins:
+        springs = vrm_springs.spring_extension(self.doc.extensionsUsed, self.doc.extensions,
+                                               self.path)  # VRMC_springBone: a rig even unskinned
+        spring_nodes = vrm_springs.spring_nodes(springs, len(self.nodes))
+        if not skins and not spring_nodes:
             raise NoRigError(f"{self.path}: has no skin (not a rigged character)")
         animated = self.animated_nodes()
-        self.build_skeleton(skins, animated)
+        self.build_skeleton(skins, animated, spring_nodes)
         rigid = []
         for i in unskinned:
             j = i
@@ -648,6 +654,9 @@ class _Importer:
             up_axis="Y",
             meters_per_unit=1.0,
             source_names=self.source_names,
+            springs=vrm_springs.read_springs(
+                springs, lambda i: self.skeleton.names[self.joint_of_node[i]], len(self.nodes),
+                self.path),
         )
 
 
