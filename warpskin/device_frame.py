@@ -320,6 +320,10 @@ class DeviceFrame:
         graph: On CUDA, capture the frame as a CUDA graph (False: launch kernel by kernel).
         frame_step: Frames the clock advances per :meth:`step` (0 holds the frame: each step
             recomputes it, as a benchmark wants).
+        springs: Spring bones (:class:`warpskin.dynamics.SpringSet`) stepped in the frame,
+            after the clip's sampling, as a real-time player does: one step of
+            ``max(frame_step, 1) / fps`` seconds per :meth:`step`, from the rest state under
+            frame 0's pose (the clock's wrap does not reset them).
 
     Attributes:
         points: ``(V,)`` ``wp.vec3`` skinned positions of the last frame stepped.
@@ -343,6 +347,7 @@ class DeviceFrame:
         device: wp.context.Device | str | None = None,
         graph: bool = True,
         frame_step: int = 1,
+        springs=None,
     ):
         if animation.skeleton is not skeleton:
             raise SkeletonError("the animation belongs to another skeleton")
@@ -376,6 +381,13 @@ class DeviceFrame:
             self._time_per_frame = 1.0 / max(frames - 1, 1)
         else:
             self._time_per_frame = 1.0 / float(timeline.fps)
+        self._springs = None
+        if springs:
+            from .dynamics.model import SpringModel
+
+            self._springs = SpringModel(skeleton, springs, device)
+            self._spring_state, self._spring_next = self._springs.state(), self._springs.state()
+            self._spring_dt = max(self._frame_step, 1) / float(timeline.fps)
         self._graph = None
         if graph and device.is_cuda:
             self._record()  # load every module outside the capture
@@ -383,6 +395,10 @@ class DeviceFrame:
             with wp.ScopedCapture(device=device) as capture:
                 self._record()
             self._graph = capture.graph
+        if self._springs is not None:  # rest state under frame 0's pose
+            self.clock_time.zero_()
+            self.clip.launch(self.clock_time, self.skeleton_buffers.local)
+            self._springs.init(self._spring_state, self.skeleton_buffers)
         self.seek(0)
 
     @property
@@ -408,13 +424,17 @@ class DeviceFrame:
         )
         sk = self.skeleton_buffers
         self.clip.launch(self.clock_time, sk.local)
-        launch_elements(
-            skeleton_kernels.compute_joint_world_kernel,
-            sk.joint_count,
-            inputs=[sk.parents, sk.local, sk.inverse_bind],
-            outputs=[sk.world, sk.skin],
-            device=device,
-        )
+        if self._springs is not None:  # the step ends with FK of the simulated pose
+            self._springs.step(self._spring_state, self._spring_next, self._spring_dt, sk)
+            self._spring_state.assign(self._spring_next)
+        else:
+            launch_elements(
+                skeleton_kernels.compute_joint_world_kernel,
+                sk.joint_count,
+                inputs=[sk.parents, sk.local, sk.inverse_bind],
+                outputs=[sk.world, sk.skin],
+                device=device,
+            )
         dq = None
         if self.method == "dqs":
             dq = self._dual_quats
