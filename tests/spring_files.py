@@ -52,7 +52,8 @@ def write_spring_file(path: Path, *, frames: int = 301, fps: float = 60.0,
     t2 = b.node("tail2", parent=t1, translation=(0, 0.15, 0))
     b.node("tail3", parent=t2, translation=(0, 0.15, 0))
     if mesh:
-        box = np.array([[x, y, z] for x in (-0.02, 0.02) for y in (0.0, 0.1) for z in (-0.02, 0.02)])
+        box = np.array([[x, y, z] for x in (-0.02, 0.02) for y in (0.0, 0.1)
+                        for z in (-0.02, 0.02)])
         world = transforms.compose(
             transforms.translation_matrix((0, 1.58, -0.1)),
             transforms.axis_angle_matrix4((1, 0, 0), 2.4))

@@ -173,7 +173,8 @@ class ReferenceRig:
             joint["current"] = point(np.linalg.inv(center_world), tail)
             initial_world_inv = np.linalg.inv(parent @ rest_local)
             d = point(initial_world_inv, tail)
-            q = quat_mul(self.rest[bone][1], from_unit_vectors(joint["axis"], d / np.linalg.norm(d)))
+            d = d / np.linalg.norm(d)
+            q = quat_mul(self.rest[bone][1], from_unit_vectors(joint["axis"], d))
             self.rotation[bone] = q
             local[bone] = compose(self.rest[bone][0], q, self.rest[bone][2])
             world[bone] = parent @ local[bone]

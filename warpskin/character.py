@@ -269,7 +269,7 @@ def is_rig_path(path: str | os.PathLike) -> bool:
 
 
 def load_character(path: str | os.PathLike, **options) -> Character:
-    """Import a rigged character or motion capture: ``.gltf``/``.glb``/``.vrm``, ``.bvh``, ``.usd*``.
+    """Import a rigged character or motion capture: glTF (``.gltf``/``.glb``/``.vrm``), BVH, USD.
 
     Raises:
         CharacterError: For a missing, unreadable or invalid file (one line naming the file).

@@ -101,7 +101,7 @@ class Jiggle(Deformer):
                         device=self.device)
 
     def step(self, points: wp.array, points_out: wp.array, dt: float) -> None:
-        """Advance ``dt`` seconds toward the skinned ``points``; blended result in ``points_out``."""
+        """Advance ``dt`` seconds toward the skinned ``points``; the blend is ``points_out``."""
         launch_elements(
             kernels.jiggle_vertices_kernel, points.shape[0],
             inputs=[self.substeps, float(dt) / self.substeps, float(self.stiffness),

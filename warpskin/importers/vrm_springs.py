@@ -131,11 +131,13 @@ class _Reader:
 
     def collider(self, c: int, collider: Any) -> Collider | None:
         what = f"collider {c}"
-        node = _node(collider.get("node"), self.node_count) if isinstance(collider, dict) \
-            else None
+        if not isinstance(collider, dict):
+            _warn(self.path, f"{what} is not an object; skipped")
+            return None
+        node = _node(collider.get("node"), self.node_count)
         if node is None:
-            _warn(self.path, f"{what} refers to node {collider.get('node') if isinstance(collider, dict) else None!r}, "
-                  "which does not exist; skipped")
+            _warn(self.path, f"{what} refers to node {collider.get('node')!r}, which does not "
+                  "exist; skipped")
             return None
         joint = self.joint_name(node)
         ext = (collider.get("extensions") or {}).get(EXTENDED_COLLIDER)
