@@ -349,3 +349,40 @@ def test_a_tip_simulates_the_last_joint(device):
     tip = transforms.transform_points(world[5], np.array([[0, 0.1, 0]]))[0]
     bone = tip - world[5][:3, 3]
     assert np.allclose(bone / np.linalg.norm(bone), [0, -1, 0], atol=1e-3)
+
+
+def test_step_allocates_nothing_and_replays_from_a_capture(monkeypatch):
+    """A step records into a graph (CPU capture here; CUDA in the device frame) and replays."""
+    from warpskin.launch import single_threaded
+
+    skel = skeleton()
+    springs = spring_set([HAIR, BRAID])
+    model = SpringModel(skel, springs, "cpu")
+    dev = skel.to_device("cpu")
+    a, b = model.state(), model.state()
+    model.init(a, dev)
+    rest = dev.world.numpy().copy()
+    allocations = []
+    for method in ("_init_new", "_init_from_data"):
+        original = getattr(wp.array, method)
+
+        def counting(self, *args, _original=original, _method=method, **kwargs):
+            allocations.append(_method)
+            return _original(self, *args, **kwargs)
+
+        monkeypatch.setattr(wp.array, method, counting)
+    with single_threaded(), wp.ScopedCapture(device="cpu") as capture:
+        model.step(a, b, 1 / 60, dev)
+        a.assign(b)
+    monkeypatch.undo()
+    assert allocations == []
+    for _ in range(30):
+        wp.capture_launch(capture.graph)
+    replayed = dev.world.numpy().copy()
+    assert np.abs(replayed - rest).max() > 0.01  # the replays stepped (gravity pulls the hair)
+    c, d = model.state(), model.state()
+    model.init(c, dev)
+    for _ in range(30):
+        model.step(c, d, 1 / 60, dev)
+        c.assign(d)
+    assert np.array_equal(dev.world.numpy(), replayed)

@@ -275,3 +275,31 @@ def test_reference_with_and_without_colliders_differ(tmp_path):
     without = reference_positions(spring_file(tmp_path, "n.glb", frames=300, colliders=False),
                                   60, 300, tmp_path)
     assert np.abs(with_c - without).max() > 0.01
+
+
+def test_the_shared_humans_ponytail_swings(tmp_path):
+    """Python springs on any joints: B_PTail1..3 of the shared human, baked through the CLI path."""
+    from conftest import shared_file
+
+    from warpskin.dynamics import SpringChain, SpringSet
+
+    character = load_character(shared_file("rigged", "bcn_human.glb"))
+    names = ["B_PTail1", "B_PTail2", "B_PTail3"]
+    character.springs = SpringSet([SpringChain(names, tip=(0.05, 0, 0), stiffness=0.6,
+                                               drag=0.2, gravity_power=0.4)])
+    simulated = simulate_clip(character, fps=24.0, frames=40)
+    skeleton = character.skeleton
+    tail = skeleton.index("B_PTail3")
+    gaps, lengths = [], []
+    for k in range(40):
+        world = skeleton.world_transforms(simulated.clip().animation.sample_local(k / 24))
+        kinematic = skeleton.world_transforms(character.clip().animation.sample_local(k / 24))
+        gaps.append(np.linalg.norm(world[tail, :3, 3] - kinematic[tail, :3, 3]))
+        lengths.append(np.linalg.norm(world[tail, :3, 3] - world[tail - 1, :3, 3]))
+        others = [j for j, n in enumerate(skeleton.names) if n not in names]
+        assert np.allclose(world[others], kinematic[others], atol=1e-9)  # only the ponytail
+    assert max(gaps) > 0.02
+    rest = np.linalg.norm(skeleton.rest_local[tail][:3, 3])
+    assert np.allclose(lengths, rest, rtol=1e-4)
+    scene = simulated.scene(fps=24.0, frames=3)  # the meshes follow (a Scene, as for any clip)
+    assert len(scene.objects) == len(character.meshes)
