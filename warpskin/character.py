@@ -18,6 +18,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -156,6 +157,8 @@ class Character:
         source_names: ``{joint name: name in the file}`` where the file's names were not
             unique identifiers (glTF node names may be anything; unnamed nodes are
             ``"node <index>"``).
+        springs: Spring bones (:class:`warpskin.dynamics.SpringSet`, from a file's
+            ``VRMC_springBone`` extension or set by hand), or None.
     """
 
     name: str
@@ -167,6 +170,7 @@ class Character:
     meters_per_unit: float = 1.0
     end_sites: dict[str, np.ndarray] = field(default_factory=dict)
     source_names: dict[str, str] = field(default_factory=dict)
+    springs: Any = None
 
     @property
     def joint_count(self) -> int:
@@ -284,7 +288,7 @@ class Character:
         return scene
 
 
-RIG_SUFFIXES = (".gltf", ".glb", ".bvh", ".usd", ".usda", ".usdc", ".usdz")
+RIG_SUFFIXES = (".gltf", ".glb", ".vrm", ".bvh", ".usd", ".usda", ".usdc", ".usdz")
 
 
 def is_rig_path(path: str | os.PathLike) -> bool:
@@ -294,7 +298,7 @@ def is_rig_path(path: str | os.PathLike) -> bool:
 
 def load_character(path: str | os.PathLike, *, allow_outside_uris: bool = False,
                    **options) -> Character:
-    """Import a rigged character or motion capture: ``.gltf``/``.glb``, ``.bvh``, ``.usd*``.
+    """Import a rigged character or motion capture: glTF (``.gltf``/``.glb``/``.vrm``), BVH, USD.
 
     Args:
         path: The rig file.
@@ -313,7 +317,7 @@ def load_character(path: str | os.PathLike, *, allow_outside_uris: bool = False,
         )
     if not path.is_file():
         raise CharacterError(f"{path}: no such file")
-    if suffix in (".gltf", ".glb"):
+    if suffix in (".gltf", ".glb", ".vrm"):
         from .importers.gltf import load_gltf
 
         return load_gltf(path, allow_outside_uris=allow_outside_uris, **options)
