@@ -15,6 +15,7 @@ import sys
 import time
 
 from ..errors import WarpskinError
+from ..exporters import is_gltf_path
 from ._common import DeviceError, resolve_device  # noqa: F401 - DeviceError re-exported
 
 ORDER = 1
@@ -34,7 +35,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("scene", help="scene file (.py), bundled scene name or rig file")
     parser.add_argument("-o", "--output", required=True,
-                        help="output file, .usda (text), .usdc or .usd (binary)")
+                        help="output file, .usda (text), .usdc or .usd (binary); .glb or "
+                        ".gltf: glTF 2.0 (docs/GLTF.md)")
     parser.add_argument("--frames", type=int, help="number of frames (default: the scene's)")
     parser.add_argument("--fps", type=float, help="frames per second (default: the scene's)")
     parser.add_argument("--device", default="cpu", help="Warp device: cpu (default) or cuda:0")
@@ -58,6 +60,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--preview", action="store_true",
                         help="also render a PNG preview next to the output")
     parser.add_argument("--no-progress", action="store_true", help="never show a progress bar")
+    from ..exporters.command import add_arguments as add_gltf_arguments
+
+    add_gltf_arguments(parser)
     parser.set_defaults(func=run)
 
 
@@ -145,11 +150,13 @@ def _check_disk_space(scene, output, fmt: str | None) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..exporters.command import check_gltf_options
     from ..scenes import load_scene, scene_errors, scene_options
     from ..timeline import Timeline
     from ..usd import check_usd_path
 
-    check_usd_path(args.output)
+    if not check_gltf_options(args):  # glTF output: warpskin.exporters.command
+        check_usd_path(args.output)
     _check_frames_and_fps(args.frames, args.fps)
     device = resolve_device(args.device)
     meters = args.meters_per_unit
@@ -195,6 +202,10 @@ def _run_rig(args: argparse.Namespace, device, meters: float | None) -> int:
     if args.options:
         raise WarpskinError("--set applies to scene files, not to rig files")
     character = load_character(args.scene)
+    if is_gltf_path(args.output):
+        from ..exporters.command import bake_rig_gltf
+
+        return bake_rig_gltf(args, character, device, meters)
     if not character.meshes:
         if args.format not in (None, "skel"):
             raise WarpskinError(
@@ -230,6 +241,10 @@ def _write_motion(args: argparse.Namespace, character, meters: float | None) -> 
 
 
 def _bake_and_report(args: argparse.Namespace, scene, device) -> int:
+    if is_gltf_path(args.output):
+        from ..exporters.command import bake_scene_gltf
+
+        return bake_scene_gltf(args, scene, device)
     from ..usd import bake_scene
 
     _check_disk_space(scene, args.output, args.format)

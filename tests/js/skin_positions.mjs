@@ -1,0 +1,45 @@
+// three.js under Node: load a .glb with GLTFLoader, play one animation with AnimationMixer and
+// write the world positions of every mesh's vertices at the given times, as three.js computes
+// them for drawing (morph targets, then SkinnedMesh bone transforms: Mesh.getVertexPosition).
+// Usage: node tests/js/skin_positions.mjs FILE.glb ANIMATION_INDEX OUT.bin TIME [TIME ...]
+// OUT.bin: float64 little-endian, times × (meshes in traversal order) × vertices × 3.
+// A JSON line on stdout names the meshes and their vertex counts.
+import fs from 'node:fs';
+import * as THREE from 'three';
+import { GLTFLoader } from 'three/examples/jsm/loaders/GLTFLoader.js';
+
+const [file, animationIndex, out, ...timeArgs] = process.argv.slice(2);
+const bytes = fs.readFileSync(file);
+const data = bytes.buffer.slice(bytes.byteOffset, bytes.byteOffset + bytes.byteLength);
+const gltf = await new Promise((resolve, reject) => new GLTFLoader().parse(data, '', resolve, reject));
+const scene = gltf.scene;
+const meshes = [];
+scene.traverse((object) => { if (object.isMesh) meshes.push(object); });
+const mixer = new THREE.AnimationMixer(scene);
+const index = Number(animationIndex);
+if (index >= 0) {
+  const action = mixer.clipAction(gltf.animations[index]);
+  action.setLoop(THREE.LoopOnce, 1);
+  action.clampWhenFinished = true; // the last key is held at the clip's end, not wrapped to 0
+  action.play();
+}
+const values = [];
+const vertex = new THREE.Vector3();
+for (const time of timeArgs.map(Number)) {
+  mixer.setTime(time);
+  scene.updateMatrixWorld(true);
+  for (const mesh of meshes) {
+    const count = mesh.geometry.attributes.position.count;
+    for (let i = 0; i < count; i++) {
+      mesh.getVertexPosition(i, vertex);
+      vertex.applyMatrix4(mesh.matrixWorld);
+      values.push(vertex.x, vertex.y, vertex.z);
+    }
+  }
+}
+fs.writeFileSync(out, Buffer.from(new Float64Array(values).buffer));
+process.stdout.write(JSON.stringify({
+  meshes: meshes.map((m) => ({ name: m.name, vertices: m.geometry.attributes.position.count,
+    skinned: Boolean(m.isSkinnedMesh) })),
+  animations: gltf.animations.map((a) => ({ name: a.name, duration: a.duration })),
+}) + '\n');
