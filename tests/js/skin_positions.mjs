@@ -2,8 +2,9 @@
 // write the world positions of every mesh's vertices at the given times, as three.js computes
 // them for drawing (morph targets, then SkinnedMesh bone transforms: Mesh.getVertexPosition).
 // Usage: node tests/js/skin_positions.mjs FILE.glb ANIMATION_INDEX OUT.bin TIME [TIME ...]
-// OUT.bin: float64 little-endian, times × (meshes in traversal order) × vertices × 3.
-// A JSON line on stdout names the meshes and their vertex counts.
+// OUT.bin: float64 little-endian; per time, the vertices of every mesh (traversal order), then
+// the world position of every other named node (joints): times × (vertices + nodes) × 3.
+// A JSON line on stdout names the meshes (with their vertex counts) and the nodes.
 import fs from 'node:fs';
 import * as THREE from 'three';
 import { GLTFLoader } from 'three/examples/jsm/loaders/GLTFLoader.js';
@@ -14,7 +15,11 @@ const data = bytes.buffer.slice(bytes.byteOffset, bytes.byteOffset + bytes.byteL
 const gltf = await new Promise((resolve, reject) => new GLTFLoader().parse(data, '', resolve, reject));
 const scene = gltf.scene;
 const meshes = [];
-scene.traverse((object) => { if (object.isMesh) meshes.push(object); });
+const nodes = [];
+scene.traverse((object) => {
+  if (object.isMesh) meshes.push(object);
+  else if (object !== scene && object.name) nodes.push(object);
+});
 const mixer = new THREE.AnimationMixer(scene);
 const index = Number(animationIndex);
 if (index >= 0) {
@@ -36,10 +41,15 @@ for (const time of timeArgs.map(Number)) {
       values.push(vertex.x, vertex.y, vertex.z);
     }
   }
+  for (const node of nodes) {
+    vertex.setFromMatrixPosition(node.matrixWorld);
+    values.push(vertex.x, vertex.y, vertex.z);
+  }
 }
 fs.writeFileSync(out, Buffer.from(new Float64Array(values).buffer));
 process.stdout.write(JSON.stringify({
   meshes: meshes.map((m) => ({ name: m.name, vertices: m.geometry.attributes.position.count,
     skinned: Boolean(m.isSkinnedMesh) })),
+  nodes: nodes.map((n) => n.name),
   animations: gltf.animations.map((a) => ({ name: a.name, duration: a.duration })),
 }) + '\n');
