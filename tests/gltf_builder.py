@@ -407,3 +407,34 @@ def reference_skinned_points(path: str | Path, t: float, animation: int | None =
             k += 1
         out[n] = skinned / total[:, None]
     return out
+
+
+def reference_morph_points(path, t: float, animation: int = 0) -> dict:
+    """``{node: (V, 3)}`` world points of every morph-target mesh node's first primitive.
+
+    ``base + Σ_i w_i · delta_i`` with the node's ``weights`` channel of ``animation`` sampled
+    at ``t`` (LINEAR), then the node's global transform (glTF 2.0 §3.7.2.2).
+    """
+    doc, buffers = reference_document(path)
+    world = reference_globals(doc, buffers, animation, t)
+    anim = doc["animations"][animation]
+    out = {}
+    for n, node in enumerate(doc["nodes"]):
+        mesh = doc["meshes"][node["mesh"]] if "mesh" in node else None
+        if mesh is None or "targets" not in mesh["primitives"][0]:
+            continue
+        primitive = mesh["primitives"][0]
+        weights = np.array(mesh["weights"], float)
+        for channel in anim["channels"]:
+            if channel["target"] == {"node": n, "path": "weights"}:
+                sampler = anim["samplers"][channel["sampler"]]
+                times = reference_accessor(doc, buffers, sampler["input"])[:, 0]
+                values = reference_accessor(doc, buffers, sampler["output"])
+                weights = reference_sample("LINEAR", "weights", times,
+                                           values.reshape(len(times), -1), t)
+        points = reference_accessor(doc, buffers, primitive["attributes"]["POSITION"])
+        for w, target in zip(weights, primitive["targets"], strict=True):
+            if w:
+                points = points + w * reference_accessor(doc, buffers, target["POSITION"])
+        out[n] = points @ world[n][:3, :3].T + world[n][:3, 3]
+    return out

@@ -17,7 +17,7 @@ from gltf_builder import (
     reference_accessor,
     reference_document,
     reference_globals,
-    reference_sample,
+    reference_morph_points,
     reference_skinned_points,
 )
 
@@ -237,34 +237,6 @@ def test_cli_refuses_options_of_the_other_output(tmp_path, capsys, args, message
 
 
 # -- morph targets ------------------------------------------------------------------------------
-
-
-def reference_morph_points(path, t: float, animation: int = 0) -> dict:
-    """``{node: (V, 3)}`` world points of every morph mesh: base + Σ weights · deltas, then the
-    node's global transform (glTF 2.0 §3.7.2.2), the weights sampled from the file."""
-    doc, buffers = reference_document(path)
-    world = reference_globals(doc, buffers, animation, t)
-    anim = doc["animations"][animation]
-    out = {}
-    for n, node in enumerate(doc["nodes"]):
-        mesh = doc["meshes"][node["mesh"]] if "mesh" in node else None
-        if mesh is None or "targets" not in mesh["primitives"][0]:
-            continue
-        primitive = mesh["primitives"][0]
-        weights = np.array(mesh["weights"], float)
-        for channel in anim["channels"]:
-            if channel["target"] == {"node": n, "path": "weights"}:
-                sampler = anim["samplers"][channel["sampler"]]
-                times = reference_accessor(doc, buffers, sampler["input"])[:, 0]
-                values = reference_accessor(doc, buffers, sampler["output"])
-                weights = reference_sample("LINEAR", "weights", times,
-                                           values.reshape(len(times), -1), t)
-        points = reference_accessor(doc, buffers, primitive["attributes"]["POSITION"])
-        for w, target in zip(weights, primitive["targets"], strict=True):
-            if w:
-                points = points + w * reference_accessor(doc, buffers, target["POSITION"])
-        out[n] = placed(world[n], points)
-    return out
 
 
 def check_morph_frames(path, scene, frames) -> None:

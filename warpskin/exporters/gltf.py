@@ -53,6 +53,7 @@ __all__ = [
     "GltfExportResult",
     "export_gltf",
     "export_motion_gltf",
+    "export_point_cache_gltf",
     "is_gltf_path",
     "stage_to_gltf",
 ]
@@ -304,6 +305,16 @@ class _Animation:
                 if not at_rest[n]:
                     self.add_channel(node, path, stored[:, n])
 
+    def add_frame_weights(self, node: int, first: int, targets: int) -> None:
+        """A ``weights`` channel of ``node``: frame ``k`` shows target ``first + k`` alone.
+
+        ``targets`` is the mesh's target count; the other targets are 0 at every key.
+        """
+        count = self.timeline.frame_count
+        keys = np.zeros((count, targets), np.float32)
+        keys[np.arange(count), first + np.arange(count)] = 1.0
+        self.add_channel(node, "weights", keys.ravel())
+
     def finish(self) -> None:
         if self.json["channels"]:
             self.doc.add("animations", self.json)
@@ -319,6 +330,36 @@ def sample_clip(animation, timeline) -> dict[str, np.ndarray]:
     return {"translation": np.stack(t),
             "rotation": transforms.quat_sign_continuous(np.stack(r)),
             "scale": np.stack(s)}
+
+
+def add_morph_node(doc: GltfDocument, name: str, mesh, rest_normals: np.ndarray,
+                   clips: Sequence[tuple[np.ndarray, np.ndarray]], clip_names: Sequence[str],
+                   matrix: np.ndarray, *, color: np.ndarray | None = None) -> int:
+    """A node with ``mesh`` and one morph target per frame of every clip; returns the node.
+
+    Args:
+        doc: The document.
+        name: Node and mesh name.
+        mesh: The rest mesh (base shape).
+        rest_normals: ``(V, 3)`` normals of the rest mesh.
+        clips: Per clip ``((F, V, 3) points, (F, V, 3) normals)`` of every frame.
+        clip_names: One name per clip (target names ``frame_<k>``, or ``<clip>_<k>``).
+        matrix: The node's transform (placement in glTF axes and units).
+        color: Optional ``(V, 3)`` vertex colours.
+    """
+    base = np.asarray(mesh.points, np.float32)
+    base_normals = _unit_normals(rest_normals)
+    targets, target_names = [], []
+    for (points, normals), clip in zip(clips, clip_names, strict=True):
+        for f in range(len(points)):
+            targets.append({"POSITION": np.asarray(points[f], np.float32) - base,
+                            "NORMAL": _unit_normals(normals[f]) - base_normals})
+            target_names.append(f"{clip}_{f}" if len(clip_names) > 1 else f"frame_{f}")
+    index = add_mesh(doc, name, mesh, base_normals, targets=targets,
+                     target_names=target_names, color=color)
+    node = {"name": name, "mesh": index}
+    node.update(_trs_fields(matrix))
+    return doc.add("nodes", node)
 
 
 # -- scenes ------------------------------------------------------------------------------------
@@ -431,33 +472,20 @@ def export_gltf(
             roots.append(doc.add("nodes", {"name": obj.name, "mesh": mesh, "skin": rig.skin}))
         roots.extend(rig_roots)
     morph_nodes = {}
-    target_total = 0
     for k in morphed:
         obj = first.objects[k]
-        base = np.asarray(obj.mesh.points, np.float32)
-        base_normals = _unit_normals(_rest_normals(obj))
-        targets, target_names = [], []
-        for c, clip in enumerate(names):
-            points, normals = frames[c][k]
-            for f in range(len(points)):
-                targets.append({"POSITION": points[f] - base,
-                                "NORMAL": _unit_normals(normals[f]) - base_normals})
-                target_names.append(f"{clip}_{f}" if len(names) > 1 else f"frame_{f}")
-        mesh = add_mesh(doc, obj.name, obj.mesh, base_normals, targets=targets,
-                        target_names=target_names, color=obj.display_color)
-        node = {"name": obj.name, "mesh": mesh}
-        node.update(_trs_fields(conversion @ obj.transform))
-        morph_nodes[k] = doc.add("nodes", node)
+        morph_nodes[k] = add_morph_node(doc, obj.name, obj.mesh, _rest_normals(obj),
+                                        [frames[c][k] for c in range(len(scenes))], names,
+                                        conversion @ obj.transform, color=obj.display_color)
         roots.append(morph_nodes[k])
-        target_total += len(targets)
+    per_mesh = sum(scene.timeline.frame_count for scene in scenes)
     doc.add("scenes", {"name": first.name, "nodes": roots})
     doc.json["scene"] = 0
 
     result = GltfExportResult(path=path, joints=sum(r.skeleton.joint_count for r in rigs.values()),
                               skinned_meshes=len(skinned), morph_meshes=len(morphed),
-                              morph_targets=target_total)
+                              morph_targets=per_mesh * len(morphed))
     offset = 0  # first target of the clip (every morph mesh has one per frame of every clip)
-    per_mesh = sum(scene.timeline.frame_count for scene in scenes)
     for scene, clip in zip(scenes, names, strict=True):
         animation = _Animation(doc, clip, scene.timeline)
         for rig in rigs.values():
@@ -467,9 +495,7 @@ def export_gltf(
                               {"translation": t, "rotation": r, "scale": s})
         count = scene.timeline.frame_count
         for k in morphed:
-            keys = np.zeros((count, per_mesh), np.float32)
-            keys[np.arange(count), offset + np.arange(count)] = 1.0
-            animation.add_channel(morph_nodes[k], "weights", keys.ravel())
+            animation.add_frame_weights(morph_nodes[k], offset, per_mesh)
         offset += count
         result.frames += count
         result.clips.append(clip)
@@ -564,6 +590,53 @@ def export_motion_gltf(character, path: str | os.PathLike, *, clips: Sequence[st
         animation.finish()
         result.clips.append(clip.name)
         result.frames += timeline.frame_count
+    result.files = doc.write(path, embed=embed)
+    result.file_size = sum(f.stat().st_size for f in result.files)
+    result.seconds = _time.perf_counter() - start
+    return result
+
+
+# -- point caches read back (a baked USD) ------------------------------------------------------
+
+
+def export_point_cache_gltf(meshes: Sequence[tuple[str, object, np.ndarray]],
+                            path: str | os.PathLike, *, fps: float, name: str = "scene",
+                            up_axis: str = "Y", meters_per_unit: float = 1.0,
+                            embed: bool = False) -> GltfExportResult:
+    """Meshes with given points per frame as morph-target animation (one target per frame).
+
+    Args:
+        meshes: ``(name, rest Mesh, (F, V, 3) points per frame)`` each, one frame count.
+        path: ``.glb`` or ``.gltf`` output.
+        fps: Frames per second (frame ``k`` at ``k / fps`` seconds).
+        name: Scene and animation name.
+        up_axis: ``"Y"`` or ``"Z"`` of the points.
+        meters_per_unit: Units of the points.
+        embed: ``.gltf``: embed the buffer.
+    """
+    from ..normals import vertex_normals
+    from ..timeline import Timeline
+
+    start = _time.perf_counter()
+    path = Path(path)
+    count = len(meshes[0][2])
+    timeline = Timeline(count, fps)
+    conversion = stage_to_gltf(up_axis, meters_per_unit)
+    doc = GltfDocument()
+    nodes = []
+    for label, mesh, points in meshes:
+        normals = np.stack([vertex_normals(mesh, np.asarray(p, np.float64), device="cpu")
+                            for p in points])
+        nodes.append(add_morph_node(doc, label, mesh, vertex_normals(mesh, device="cpu"),
+                                    [(points, normals)], [name], conversion))
+    doc.add("scenes", {"name": name, "nodes": nodes})
+    doc.json["scene"] = 0
+    animation = _Animation(doc, name, timeline)
+    for node in nodes:
+        animation.add_frame_weights(node, 0, count)
+    animation.finish()
+    result = GltfExportResult(path=path, clips=[name], frames=count, morph_meshes=len(nodes),
+                              morph_targets=count * len(nodes))
     result.files = doc.write(path, embed=embed)
     result.file_size = sum(f.stat().st_size for f in result.files)
     result.seconds = _time.perf_counter() - start
