@@ -30,7 +30,9 @@ if (index >= 0) {
 }
 const values = [];
 const vertex = new THREE.Vector3();
+const action = index >= 0 ? mixer.existingAction(gltf.animations[index]) : null;
 for (const time of timeArgs.map(Number)) {
+  if (action) action.paused = false; // a clamped LoopOnce action pauses at its end
   mixer.setTime(time);
   scene.updateMatrixWorld(true);
   for (const mesh of meshes) {
