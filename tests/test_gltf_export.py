@@ -162,10 +162,10 @@ def test_joint_indices_widen_to_unsigned_short_past_256_joints():
 # -- skinned scenes -----------------------------------------------------------------------------
 
 
-def test_skinned_scene_matches_warpskin_by_the_spec_formulas(tmp_path):
+def test_skinned_scene_matches_warpskin_by_the_spec_formulas(tmp_path, device):
     scene = two_bone_scene(frames=5)
     path = tmp_path / "twist.glb"
-    result = export_gltf(scene, path)
+    result = export_gltf(scene, path, device=device)  # weights computed on the device
     assert (result.skinned_meshes, result.morph_meshes, result.joints) == (1, 0, 2)
     doc, buffers = reference_document(path)
     skeleton = scene.objects[0].skinning.skeleton
@@ -251,10 +251,10 @@ def check_morph_frames(path, scene, frames) -> None:
             assert np.abs(theirs - expected).max() < 1e-6 * diagonal
 
 
-def test_deformer_scene_exports_one_target_per_frame_keyed_exactly(tmp_path):
+def test_deformer_scene_exports_one_target_per_frame_keyed_exactly(tmp_path, device):
     scene = load_scene("vertex_wave", frames=4)
     path = tmp_path / "wave.gltf"
-    result = export_gltf(scene, path)
+    result = export_gltf(scene, path, device=device)  # frames evaluated on the device
     assert (result.morph_meshes, result.morph_targets, result.skinned_meshes) == (1, 4, 0)
     doc, buffers = reference_document(path)
     (mesh,) = doc["meshes"]

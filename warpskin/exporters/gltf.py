@@ -285,16 +285,17 @@ class _Animation:
         self.json["channels"].append({"sampler": len(self.json["samplers"]) - 1,
                                       "target": {"node": node, "path": path}})
 
-    def add_trs(self, nodes: Sequence[int], values: dict[str, np.ndarray],
-                rest: dict[str, np.ndarray]) -> None:
-        """Translation/rotation/scale channels of joint ``nodes``.
+    def add_trs(self, nodes: Sequence[int], skeleton, values: dict[str, np.ndarray]) -> None:
+        """Translation/rotation/scale channels of the joint ``nodes`` of ``skeleton``.
 
         Args:
-            nodes: Node index of each joint.
-            values: ``{"translation": (F, N, 3), "rotation": (F, N, 4), "scale": (F, N, 3)}``.
-            rest: The nodes' own values ``{path: (N, D)}``; a channel holding them at every
-                frame (in float32) is left out.
+            nodes: Node index of each joint (stored order).
+            skeleton: The skeleton; a channel holding a joint's rest value (the node's own
+                TRS) at every frame, in float32, is left out.
+            values: ``{"translation": (F, J, 3), "rotation": (F, J, 4), "scale": (F, J, 3)}``.
         """
+        rest = dict(zip(("translation", "rotation", "scale"),
+                        decompose_local(skeleton.rest_local), strict=True))
         for path in ("translation", "rotation", "scale"):
             keyed = values[path]
             stored = _unit_quats(keyed) if path == "rotation" else keyed.astype(np.float32)
@@ -489,10 +490,9 @@ def export_gltf(
     for scene, clip in zip(scenes, names, strict=True):
         animation = _Animation(doc, clip, scene.timeline)
         for rig in rigs.values():
-            t, r, s = decompose_local(rig.skeleton.rest_local)
             clip_animation = scene.objects[rig.objects[0]].skinning.animation
-            animation.add_trs(rig.nodes, sample_clip(clip_animation, scene.timeline),
-                              {"translation": t, "rotation": r, "scale": s})
+            animation.add_trs(rig.nodes, rig.skeleton,
+                              sample_clip(clip_animation, scene.timeline))
         count = scene.timeline.frame_count
         for k in morphed:
             animation.add_frame_weights(morph_nodes[k], offset, per_mesh)
@@ -500,7 +500,13 @@ def export_gltf(
         result.frames += count
         result.clips.append(clip)
         animation.finish()
-    result.files = doc.write(path, embed=embed)
+    return _finish(doc, result, embed, start)
+
+
+def _finish(doc: GltfDocument, result: GltfExportResult, embed: bool,
+            start: float) -> GltfExportResult:
+    """Write ``doc`` to ``result.path``; fill in the files, their size and the wall time."""
+    result.files = doc.write(result.path, embed=embed)
     result.file_size = sum(f.stat().st_size for f in result.files)
     result.seconds = _time.perf_counter() - start
     return result
@@ -580,20 +586,15 @@ def export_motion_gltf(character, path: str | os.PathLike, *, clips: Sequence[st
     doc.add("scenes", {"name": character.name, "nodes": roots})
     doc.json["scene"] = 0
     result = GltfExportResult(path=path, joints=skeleton.joint_count)
-    t, r, s = decompose_local(skeleton.rest_local)
     for name in clips:
         clip = character.clip(name)
         timeline = clip.timeline(fps, frames)
         animation = _Animation(doc, clip.name, timeline)
-        animation.add_trs(nodes, sample_clip(clip.animation, timeline),
-                          {"translation": t, "rotation": r, "scale": s})
+        animation.add_trs(nodes, skeleton, sample_clip(clip.animation, timeline))
         animation.finish()
         result.clips.append(clip.name)
         result.frames += timeline.frame_count
-    result.files = doc.write(path, embed=embed)
-    result.file_size = sum(f.stat().st_size for f in result.files)
-    result.seconds = _time.perf_counter() - start
-    return result
+    return _finish(doc, result, embed, start)
 
 
 # -- point caches read back (a baked USD) ------------------------------------------------------
@@ -637,7 +638,4 @@ def export_point_cache_gltf(meshes: Sequence[tuple[str, object, np.ndarray]],
     animation.finish()
     result = GltfExportResult(path=path, clips=[name], frames=count, morph_meshes=len(nodes),
                               morph_targets=count * len(nodes))
-    result.files = doc.write(path, embed=embed)
-    result.file_size = sum(f.stat().st_size for f in result.files)
-    result.seconds = _time.perf_counter() - start
-    return result
+    return _finish(doc, result, embed, start)
