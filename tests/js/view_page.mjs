@@ -9,8 +9,7 @@ const [url, outDir, frameA, frameB] = process.argv.slice(2);
 const browser = await chromium.launch({
   executablePath: process.env.CHROMIUM || '/usr/bin/chromium',
   args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-background-networking',
-    '--disable-component-update', '--disable-sync', '--no-first-run',
-    '--enable-unsafe-swiftshader', '--use-angle=swiftshader'],
+    '--disable-component-update', '--disable-sync', '--no-first-run'],
 });
 const report = { console: [], pageErrors: [], requests: [], frames: {} };
 try {

@@ -26,7 +26,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     parser = subparsers.add_parser(
         "bake",
-        help="evaluate a scene and write it as time-sampled USD",
+        help="evaluate a scene and write it as time-sampled USD or glTF",
         description="Evaluate every frame of a scene on a Warp device and write a USD point cache, "
         "a UsdSkel rig, or both. SCENE is a path to a scene file or the name of a bundled scene "
         "(see `warpskin scenes`), or a rig file (.glb, .gltf, .bvh, .usd, .usda, .usdc) whose "

@@ -519,7 +519,10 @@ def _rest_normals(obj) -> np.ndarray:
 
 
 def _evaluate(scenes, objects: list[int], device, progress) -> list[dict[int, tuple]]:
-    """Bind every scene on ``device``; evaluate each frame of the ``objects`` to morph.
+    """Bind the scenes on ``device``; evaluate each frame of the ``objects`` to morph.
+
+    The first scene is always bound (automatic skin weights are computed then); the others
+    only when there is something to evaluate.
 
     Returns:
         Per scene ``{object: ((F, V, 3) float32 points, (F, V, 3) float32 normals)}``.
@@ -532,9 +535,12 @@ def _evaluate(scenes, objects: list[int], device, progress) -> list[dict[int, tu
     total = sum(s.timeline.frame_count for s in scenes) if objects else 0
     done = 0
     out = []
-    for scene in scenes:
-        model = scene.finalize(device)
+    for number, scene in enumerate(scenes):
         frames: dict[int, tuple] = {}
+        if number and not objects:  # the first scene's binding gave the skins their weights
+            out.append(frames)
+            continue
+        model = scene.finalize(device)
         if objects:
             state = model.state()
             evaluator = Evaluator(model)
