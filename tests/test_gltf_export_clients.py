@@ -283,3 +283,22 @@ def test_blender_imports_the_export(tmp_path):
     meshes = [o for o in bpy.data.objects if o.type == "MESH"]
     armatures = [o for o in bpy.data.objects if o.type == "ARMATURE"]
     assert len(meshes) == 3 and len(armatures) == 1 and bpy.data.actions
+
+
+def test_three_js_plays_every_clip_of_an_all_clips_export(tmp_path):
+    from test_gltf_export import two_clip_character
+
+    from warpskin.exporters.gltf import export_gltf
+
+    character = two_clip_character()
+    scenes = [character.scene(c.name, fps=24) for c in character.clips]
+    path = tmp_path / "clips.glb"
+    export_gltf(scenes, path, clip_names=[c.name for c in character.clips])
+    for number, scene in enumerate(scenes):
+        frames = sample_frames(scene)
+        expected = warpskin_world(scene, frames)
+        got, summary = three_positions(path, [f / 24 for f in frames], tmp_path, number)
+        assert [a["name"] for a in summary["animations"]] == ["bend", "twist"]
+        vertices = got[:, :expected.shape[1]]  # then the joints
+        assert np.abs(vertices - expected).max() < 1e-5 * world_diagonal(expected)
+        assert np.abs(expected - expected[:1]).max() > 1e-3 * world_diagonal(expected)
