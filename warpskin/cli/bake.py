@@ -16,6 +16,7 @@ import sys
 import time
 
 from ..errors import WarpskinError
+from ..exporters import is_gltf_path
 from ._common import DeviceError, resolve_device  # noqa: F401 - DeviceError re-exported
 
 ORDER = 1
@@ -26,7 +27,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     parser = subparsers.add_parser(
         "bake",
-        help="evaluate a scene and write it as time-sampled USD",
+        help="evaluate a scene and write it as time-sampled USD or glTF",
         description="Evaluate every frame of a scene on a Warp device and write a USD point cache, "
         "a UsdSkel rig, or both. SCENE is a path to a scene file or the name of a bundled scene "
         "(see `warpskin scenes`), or a rig file (.glb, .gltf, .bvh, .usd, .usda, .usdc) whose "
@@ -35,7 +36,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("scene", help="scene file (.py), bundled scene name or rig file")
     parser.add_argument("-o", "--output", required=True,
-                        help="output file, .usda (text), .usdc or .usd (binary)")
+                        help="output file, .usda (text), .usdc or .usd (binary); .glb or "
+                        ".gltf: glTF 2.0 (docs/GLTF.md)")
     parser.add_argument("--frames", type=int, help="number of frames (default: the scene's)")
     parser.add_argument("--fps", type=float, help="frames per second (default: the scene's)")
     parser.add_argument("--device", default="cpu", help="Warp device: cpu (default) or cuda:0")
@@ -82,6 +84,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--allow-outside-uris", action="store_true",
                         help="glTF rigs: read buffers outside the file's folder (absolute "
                         "paths, ..); refused by default (docs/IMPORT.md)")
+    from ..exporters.command import add_arguments as add_gltf_arguments
+
+    add_gltf_arguments(parser)
     parser.set_defaults(func=run)
 
 
@@ -169,11 +174,13 @@ def _check_disk_space(scene, output, fmt: str | None) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..exporters.command import check_gltf_options
     from ..scenes import load_scene, scene_errors, scene_options
     from ..timeline import Timeline
     from ..usd import check_usd_path
 
-    check_usd_path(args.output)
+    if not check_gltf_options(args):  # glTF output: warpskin.exporters.command
+        check_usd_path(args.output)
     _check_frames_and_fps(args.frames, args.fps)
     device = resolve_device(args.device)
     meters = args.meters_per_unit
@@ -229,6 +236,10 @@ def _run_rig(args: argparse.Namespace, device, meters: float | None) -> int:
                                   substeps=args.substeps, settle=args.settle, device=device)
     if args.then or args.crossfade is not None:
         character = _sequence(args, character)
+    if is_gltf_path(args.output):
+        from ..exporters.command import bake_rig_gltf
+
+        return bake_rig_gltf(args, character, device, meters)
     if not character.meshes:
         if args.format not in (None, "skel"):
             raise WarpskinError(
@@ -290,6 +301,10 @@ def _write_motion(args: argparse.Namespace, character, meters: float | None) -> 
 
 
 def _bake_and_report(args: argparse.Namespace, scene, device) -> int:
+    if is_gltf_path(args.output):
+        from ..exporters.command import bake_scene_gltf
+
+        return bake_scene_gltf(args, scene, device)
     from ..usd import bake_scene
 
     _check_disk_space(scene, args.output, args.format)
