@@ -18,6 +18,7 @@ from warpskin.crowd import Crowd, CrowdClip, CrowdInstance, CrowdRig
 from warpskin.mesh import Mesh
 from warpskin.motion import crossfade
 from warpskin.scenes import data_path
+from warpskin.timeline import Timeline
 
 
 def skel_animation(path):
@@ -118,7 +119,7 @@ def test_bake_then_crossfade(capsys, tmp_path):
     assert_one_line_error(code, err, "--then applies to rig files")
 
 
-def test_crowd_instances_play_their_own_layered_clips():
+def test_crowd_instances_play_their_own_layered_clips(tmp_path):
     skeleton, walk, run_clip = pig_walk_run()
     blends = [crossfade(walk, run_clip, start, 0.3) for start in (0.6, 1.2)]
     pig = CrowdRig("pig", skeleton, [Mesh.load(data_path("pig.off"))],
@@ -135,3 +136,11 @@ def test_crowd_instances_play_their_own_layered_clips():
             clip = blends[0] if inst.clip == "walk_to_run" else blends[1]
             ref = world_positions(skeleton, clip, [inst.offset + seconds])[0]
             np.testing.assert_allclose(world[model.joint_slice(k), :3, 3], ref, atol=2e-5)
+    # and the crowd writer gives every instance its own clip's animation
+    from warpskin.usd import bake_scene
+    from warpskin.usd.validate import validate_file
+
+    crowd.timeline = Timeline(3, 10.0)
+    path = tmp_path / "herd.usda"
+    bake_scene(crowd, path, device="cpu", format="skel")
+    assert [str(i) for i in validate_file(path) if i.severity == "error"] == []

@@ -44,6 +44,7 @@ Typical use::
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -265,7 +266,9 @@ class CrowdRig:
         for name, known in self.clips.items():
             if known is clip or known.source_clip is clip:
                 return name
-        if not isinstance(clip, CrowdClip):
+        if isinstance(clip, CrowdClip):
+            clip = dataclasses.replace(clip, source_clip=clip)  # renamed below, not the caller's
+        else:
             source = clip
             clip = CrowdClip(source.name, source.animation, float(source.duration),
                              source_clip=source)
