@@ -77,6 +77,7 @@ def test_report_says_why(cmu, human):
     assert report["unmapped_source"]["LThumb"] == "no naming rule matches"
     assert report["unmapped_target"]["B_Spine2"] == "between mapped joints: shares their rotation"
     assert report["unmapped_target"]["B_Eye_Left"] == "no naming rule matches"
+    assert report["unmapped_target"]["B_LowerPelvis"].startswith("a branch between mapped")
     # hip heights: the human's pelvis over its lowest joint; CMU's hips over its lowest End Site
     hp = human.skeleton.bind_positions[:, 1]
     expected = (hp[0] - hp.min()) / cmu_hip_height(cmu)

@@ -215,6 +215,9 @@ class Retargeter:
                 k = below[j][0]
                 w = (depth[j] - depth[a]) / (depth[k] - depth[a])
                 self._shared[int(j)] = (a, int(k), float(w))
+            elif a >= 0 and len(below[j]) > 1:
+                self.mapping.unmapped_target[dst.names[j]] = (
+                    "a branch between mapped joints: keeps its rest under its parent")
         self.shared = [dst.names[j] for j in self._shared]
         for name in self.shared:
             self.mapping.unmapped_target[name] = "between mapped joints: shares their rotation"
