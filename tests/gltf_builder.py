@@ -222,6 +222,37 @@ class GltfBuilder:
         return path
 
 
+def strip_mesh(rows: int) -> tuple[np.ndarray, np.ndarray]:
+    """A 0.5-wide strip up +y from 0 to 2: ``rows`` rows of two vertices, two triangles a row."""
+    points = np.array([[x, y, 0.0] for y in np.linspace(0.0, 2.0, rows) for x in (-0.25, 0.25)])
+    faces = np.array([[2 * i + a, 2 * i + b, 2 * i + c] for i in range(rows - 1)
+                      for a, b, c in ((0, 1, 3), (0, 3, 2))])
+    return points, faces
+
+
+def chain_strip(b: GltfBuilder, points: np.ndarray, faces: np.ndarray) -> tuple:
+    """Joints root → mid → tip at y = 0, 1, 2 and the strip ``points`` weighted linearly
+    between the two joints around each vertex.
+
+    Returns:
+        ``(joint nodes [root, mid, tip], mesh index, (3, 4, 4) inverse bind matrices)``; the
+        caller makes the skin and the mesh node (after adding targets, say).
+    """
+    root = b.node("root")
+    mid = b.node("mid", parent=root, translation=(0.0, 1.0, 0.0))
+    tip = b.node("tip", parent=mid, translation=(0.0, 1.0, 0.0))
+    joints = np.zeros((len(points), 4), int)
+    weights = np.zeros((len(points), 4))
+    for v, (_, y, _) in enumerate(points):
+        j = min(int(y), 1)
+        joints[v, :2] = (j, j + 1)
+        weights[v, :2] = (1 - (y - j), y - j)
+    mesh = b.mesh(points, faces, joints=[joints], weights=[weights], name="strip")
+    bind = np.stack([np.eye(4)] * 3)
+    bind[:, 1, 3] = [0.0, -1.0, -2.0]
+    return [root, mid, tip], mesh, bind
+
+
 def glb_bytes(doc: dict, blob: bytes) -> bytes:
     """A GLB container: header, JSON chunk (space padded), BIN chunk (zero padded)."""
     text = json.dumps(doc).encode()

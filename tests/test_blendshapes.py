@@ -12,7 +12,13 @@ import json
 import numpy as np
 import pytest
 import warp as wp
-from gltf_builder import GltfBuilder, reference_sample, reference_skinned_points
+from gltf_builder import (
+    GltfBuilder,
+    chain_strip,
+    reference_sample,
+    reference_skinned_points,
+    strip_mesh,
+)
 from pxr import Gf, Usd, UsdGeom, UsdSkel
 
 import warpskin
@@ -27,9 +33,7 @@ from warpskin.character import CharacterError
 from warpskin.cli import main
 from warpskin.usd import bake_scene, baked_points
 
-STRIP = np.array([[x, y, 0.0] for y in np.linspace(0.0, 2.0, 5) for x in (-0.25, 0.25)])
-STRIP_FACES = np.array([[2 * i + a, 2 * i + b, 2 * i + c] for i in range(4)
-                        for a, b, c in ((0, 1, 3), (0, 3, 2))])
+STRIP, STRIP_FACES = strip_mesh(5)
 
 
 def random_shapes(rng, vertex_count: int, count: int) -> list[BlendShape]:
@@ -102,16 +106,7 @@ def morph_rig(path, *, interpolation="LINEAR", sparse=False, animate_joint=True,
               node_weights=None):
     """root → mid → tip up +y, a strip bound to them, two morph targets on the strip."""
     b = GltfBuilder()
-    root = b.node("root")
-    mid = b.node("mid", parent=root, translation=(0.0, 1.0, 0.0))
-    tip = b.node("tip", parent=mid, translation=(0.0, 1.0, 0.0))
-    joints = np.zeros((len(STRIP), 4), int)
-    weights = np.zeros((len(STRIP), 4))
-    for v, (_, y, _) in enumerate(STRIP):
-        j = min(int(y), 1)
-        joints[v, :2] = (j, j + 1)
-        weights[v, :2] = (1 - (y - j), y - j)
-    mesh = b.mesh(STRIP, STRIP_FACES, joints=[joints], weights=[weights], name="strip")
+    (root, mid, tip), mesh, bind = chain_strip(b, STRIP, STRIP_FACES)
     bulge = np.zeros((len(STRIP), 3))
     bulge[4:6] = [[-0.2, 0.0, 0.3], [0.2, 0.0, 0.3]]  # the middle row bulges out
     tip_bend = np.zeros((len(STRIP), 3))
@@ -134,8 +129,6 @@ def morph_rig(path, *, interpolation="LINEAR", sparse=False, animate_joint=True,
     primitive["targets"] = targets
     b.doc["meshes"][mesh]["weights"] = [0.25, 0.0]
     b.doc["meshes"][mesh]["extras"] = {"targetNames": ["bulge", "tip bend"]}
-    bind = np.stack([np.eye(4)] * 3)
-    bind[1, 1, 3], bind[2, 1, 3] = -1.0, -2.0
     node = b.node("strip", mesh=mesh, skin=b.skin([root, mid, tip], bind))
     if node_weights is not None:
         b.doc["nodes"][node]["weights"] = node_weights

@@ -13,7 +13,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
-from gltf_builder import GltfBuilder, reference_skinned_points
+from gltf_builder import GltfBuilder, chain_strip, reference_skinned_points, strip_mesh
 from pxr import Usd, UsdGeom, UsdSkel
 from usd_checks import usd_skinned_points
 
@@ -24,9 +24,7 @@ from warpskin.usd import bake_scene, baked_points
 ROOT_SCALE = np.float32(0.687415)
 FPS = 8.0
 FRAMES = 9  # 0 .. 1 s
-STRIP = np.array([[x, y, 0.0] for y in np.linspace(0.0, 2.0, 9) for x in (-0.25, 0.25)])
-STRIP_FACES = np.array([[2 * i + a, 2 * i + b, 2 * i + c] for i in range(8)
-                        for a, b, c in ((0, 1, 3), (0, 3, 2))])
+STRIP, STRIP_FACES = strip_mesh(9)
 
 
 def _quat_x(angle: float) -> list[float]:
@@ -37,19 +35,7 @@ def panda_like_rig(path, *, child_scale: bool = True):
     """root (jittered constant scale 0.687415) → mid (rotating; animated non-uniform scale) →
     tip, a strip mesh bound to the three; 1 s of animation keyed at 9 times."""
     b = GltfBuilder()
-    root = b.node("root", translation=(0.0, 0.0, 0.0))
-    mid = b.node("mid", parent=root, translation=(0.0, 1.0, 0.0))
-    tip = b.node("tip", parent=mid, translation=(0.0, 1.0, 0.0))
-    joints = np.zeros((len(STRIP), 4), int)
-    weights = np.zeros((len(STRIP), 4))
-    for v, (_, y, _) in enumerate(STRIP):
-        j = min(int(y), 1)
-        joints[v, :2] = (j, j + 1)
-        weights[v, :2] = (1 - (y - j), y - j)
-    mesh = b.mesh(STRIP, STRIP_FACES, joints=[joints], weights=[weights], name="strip")
-    bind = np.stack([np.eye(4)] * 3)
-    for k, y in enumerate((0.0, 1.0, 2.0)):
-        bind[k, 1, 3] = -y
+    (root, mid, tip), mesh, bind = chain_strip(b, STRIP, STRIP_FACES)
     b.node("strip", mesh=mesh, skin=b.skin([root, mid, tip], bind))
     times = np.linspace(0.0, 1.0, FRAMES)
     ulp = np.spacing(ROOT_SCALE)
