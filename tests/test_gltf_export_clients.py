@@ -275,14 +275,51 @@ def test_warpskin_reads_the_export_back_and_bakes_the_same(case, tmp_path):
 # -- Blender ---------------------------------------------------------------------------------------
 
 
-def test_blender_imports_the_export(tmp_path):
+def blender_world(bpy, names: set[str], frame: int) -> np.ndarray:
+    """World points of the mesh objects called ``names`` at ``frame``, evaluated by Blender."""
+    bpy.context.scene.frame_set(frame)
+    graph = bpy.context.evaluated_depsgraph_get()
+    rows = []
+    for obj in sorted((o for o in bpy.data.objects if o.type == "MESH" and o.name in names),
+                      key=lambda o: o.name):
+        evaluated = obj.evaluated_get(graph)
+        mesh = evaluated.to_mesh()
+        points = np.array([v.co[:] for v in mesh.vertices], dtype=np.float64)
+        world = np.array(evaluated.matrix_world, dtype=np.float64)
+        rows.append(points @ world[:3, :3].T + world[:3, 3])
+        evaluated.to_mesh_clear()
+    return np.concatenate(rows)
+
+
+@pytest.mark.parametrize("case", [RIGS[0], SKELETAL[2], DEFORMERS[-1]], ids=lambda c: c.name)
+def test_blender_plays_the_export_like_warpskin(case, tmp_path):
+    """Blender's glTF importer (bpy): frame k plays warpskin's frame k, to 1e-5 of the size.
+
+    Blender is Z-up: its importer turns glTF's (x, y, z) into (x, −z, y). Its vertex order is
+    its own, so the points are compared as sets (nearest neighbours, both ways).
+    """
     bpy = pytest.importorskip("bpy")
-    path = export(RIGS[0], tmp_path)
+    from scipy.spatial import cKDTree
+
+    path = export(case, tmp_path)
+    scene = case.scene()
+    frames = sample_frames(scene)
+    expected = warpskin_world(scene, frames)
+    expected = np.stack([expected[..., 0], -expected[..., 2], expected[..., 1]], axis=-1)
+    size = world_diagonal(expected)
     bpy.ops.wm.read_factory_settings(use_empty=True)
+    fps = scene.timeline.fps
+    bpy.context.scene.render.fps = round(fps)
+    bpy.context.scene.render.fps_base = round(fps) / fps
     assert bpy.ops.import_scene.gltf(filepath=str(path)) == {"FINISHED"}
-    meshes = [o for o in bpy.data.objects if o.type == "MESH"]
-    armatures = [o for o in bpy.data.objects if o.type == "ARMATURE"]
-    assert len(meshes) == 3 and len(armatures) == 1 and bpy.data.actions
+    names = {obj.name for obj in scene.objects}
+    for k, frame in enumerate(frames):
+        got = blender_world(bpy, names, frame)
+        assert got.shape == expected[k].shape
+        apart = max(cKDTree(got).query(expected[k])[0].max(),
+                    cKDTree(expected[k]).query(got)[0].max())
+        assert apart < 1e-5 * size, f"frame {frame}: {apart / size:.3g} of the diagonal"
+    assert np.abs(expected - expected[:1]).max() > 1e-3 * size
 
 
 def test_three_js_plays_every_clip_of_an_all_clips_export(tmp_path):
