@@ -143,6 +143,14 @@ def test_usd_rig_becomes_a_skinned_gltf(tmp_path):
     assert len(doc["skins"]) == 1 and doc["animations"]
 
 
+def test_usd_dqs_rig_is_shown_as_morph_targets(tmp_path):
+    usd = tmp_path / "wrapper.usdc"
+    bake("candy_wrapper", "--frames", "3", "--method", "dqs", "-o", str(usd))
+    doc, _ = reference_document(prepare_asset(usd, tmp_path).files["model.glb"])
+    assert "skins" not in doc
+    assert len(doc["meshes"][0]["primitives"][0]["targets"]) == 3
+
+
 def test_cli_prints_the_url_and_stops_cleanly_on_ctrl_c(human_glb):
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     process = subprocess.Popen([sys.executable, "-m", "warpskin", "view", str(human_glb),
