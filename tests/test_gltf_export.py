@@ -330,6 +330,14 @@ def test_all_clips_each_an_animation_of_the_same_skin(tmp_path):
         assert np.abs(got - points).max() < 1e-6 * diagonal
 
 
+def test_clips_of_other_objects_are_refused(tmp_path):
+    with pytest.raises(GltfExportError, match="the same objects"):
+        export_gltf([two_bone_scene(), load_scene("vertex_wave", frames=2)], tmp_path / "x.glb")
+    with pytest.raises(GltfExportError, match="not skinned by the first clip's skeleton"):
+        export_gltf([two_bone_scene(), two_bone_scene()], tmp_path / "x.glb")
+    assert not list(tmp_path.iterdir())
+
+
 def test_cli_all_clips_and_clip_choice(tmp_path, capsys):
     character = two_clip_character()
     source = tmp_path / "clips.glb"

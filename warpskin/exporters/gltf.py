@@ -450,6 +450,13 @@ def export_gltf(
         rig = rigs.setdefault(_rig_key(obj), _Rig(obj.skinning.skeleton,
                                                   conversion @ obj.transform, []))
         rig.objects.append(k)
+    for scene in scenes[1:]:
+        for k in skinned:
+            obj = scene.objects[k]
+            if not obj.skin_only or obj.skinning.skeleton is not first.objects[k].skinning.skeleton:
+                raise GltfExportError(f"scene {scene.name!r}: object {obj.name!r} is not skinned "
+                                      "by the first clip's skeleton; clips of one glTF share "
+                                      "their skins")
     morphed = [k for k in range(len(first.objects)) if k not in skinned]
     frames = _evaluate(scenes, morphed, device, progress)  # binds every scene (weights)
 
