@@ -212,6 +212,15 @@ def test_dqs_is_refused_with_one_line_or_baked_as_morph_targets(tmp_path):
     check_morph_frames(tmp_path / "dqs.glb", scene, [0, 1, 2])
 
 
+def test_a_skinning_with_blend_shapes_goes_out_as_morph_targets(tmp_path):
+    """Until the shapes are written as the skin's own targets, their frames are baked."""
+    scene = two_bone_scene(frames=3)
+    scene.objects[0].skinning.blend_shapes = ["a shape"]  # what the deformer carries
+    result = export_gltf(scene, tmp_path / "shaped.glb")
+    assert (result.skinned_meshes, result.morph_meshes) == (0, 1)
+    check_morph_frames(tmp_path / "shaped.glb", scene, [0, 2])
+
+
 def test_cli_refuses_dqs_to_gltf_with_one_line(tmp_path, capsys):
     out = tmp_path / "dqs.glb"
     code = main(["bake", "candy_wrapper", "--frames", "2", "--method", "dqs", "-o", str(out),

@@ -377,6 +377,16 @@ class _Rig:
     skin: int | None = None
 
 
+def _as_skin(obj) -> bool:
+    """Whether ``obj`` is written as a glTF skin: skinned and nothing else deforms it.
+
+    A skinning that also applies blend shapes (a ``blend_shapes`` list on the deformer) is
+    written as per-frame morph targets for now, so that clients still show warpskin's frames;
+    its shapes can go out as the skin's own targets through :func:`add_mesh`'s ``targets``.
+    """
+    return obj.skin_only and not getattr(obj.skinning, "blend_shapes", None)
+
+
 def _check_exportable(scene, morph: bool) -> None:
     from ..crowd import Crowd
 
@@ -388,7 +398,7 @@ def _check_exportable(scene, morph: bool) -> None:
     if morph:
         return
     for obj in scene.objects:
-        if obj.skin_only and obj.skinning.method == "dqs":
+        if _as_skin(obj) and obj.skinning.method == "dqs":
             raise GltfExportError(
                 f"{obj.name}: dual-quaternion skinning cannot be written as a glTF skin (glTF "
                 "skins with linear blending only); use --method lbs, or --gltf-morph to bake "
@@ -443,7 +453,7 @@ def export_gltf(
             raise GltfExportError(f"scene {scene.name!r}: clips of one glTF need the same objects")
     names = list(clip_names) if clip_names is not None else [s.name for s in scenes]
     conversion = stage_to_gltf(first.up_axis, first.meters_per_unit)
-    skinned = [k for k, obj in enumerate(first.objects) if obj.skin_only and not morph]
+    skinned = [k for k, obj in enumerate(first.objects) if _as_skin(obj) and not morph]
     rigs: dict[tuple, _Rig] = {}
     for k in skinned:
         obj = first.objects[k]
@@ -453,7 +463,7 @@ def export_gltf(
     for scene in scenes[1:]:
         for k in skinned:
             obj = scene.objects[k]
-            if not obj.skin_only or obj.skinning.skeleton is not first.objects[k].skinning.skeleton:
+            if not _as_skin(obj) or obj.skinning.skeleton is not first.objects[k].skinning.skeleton:
                 raise GltfExportError(f"scene {scene.name!r}: object {obj.name!r} is not skinned "
                                       "by the first clip's skeleton; clips of one glTF share "
                                       "their skins")
