@@ -387,3 +387,21 @@ def test_crowd_is_refused(tmp_path):
     crowd = load_scene("crowd", rows=1, columns=1, frames=2)
     with pytest.raises(GltfExportError, match="crowd"):
         export_gltf(crowd, tmp_path / "crowd.glb")
+
+
+def test_bake_reporting_reused_with_other_arguments_writes_gltf(tmp_path, capsys):
+    """A command reusing the bake's report with its own arguments (``warpskin retarget``)."""
+    import argparse
+
+    from warpskin.cli.bake import _bake_and_report, _write_motion
+
+    out = tmp_path / "twist.glb"
+    args = argparse.Namespace(output=str(out), no_progress=True, clip=None, fps=None,
+                              frames=None)
+    assert _bake_and_report(args, two_bone_scene(frames=2), "cpu") == 0
+    assert reference_document(out)[0]["skins"]
+    skeleton = Skeleton(["hips"], [-1], [np.eye(4)])
+    motion = Character("still", skeleton, [])
+    args.output = str(tmp_path / "still.gltf")
+    assert _write_motion(args, motion, None) == 0
+    assert "1 joints, no mesh" in capsys.readouterr().out

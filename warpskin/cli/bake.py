@@ -227,6 +227,10 @@ def _run_rig(args: argparse.Namespace, device, meters: float | None) -> int:
 
 def _write_motion(args: argparse.Namespace, character, meters: float | None) -> int:
     """``--format skel`` of a character without mesh: Skeleton + SkelAnimation (+ bones)."""
+    if is_gltf_path(args.output):
+        from ..exporters.command import write_motion_gltf
+
+        return write_motion_gltf(args, character, meters)
     try:
         from ..usd.skel_only import write_skeleton_animation
     except ImportError as exc:

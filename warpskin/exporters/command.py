@@ -2,7 +2,9 @@
 
 :mod:`warpskin.cli.bake` adds these options (:func:`add_arguments`) and hands a glTF output
 here: a scene (:func:`bake_scene_gltf`), the clips of a rig file (:func:`bake_rig_gltf`) or a
-character without mesh (joint nodes and animations only).
+character without mesh (:func:`write_motion_gltf`: joint nodes and animations only). Options
+this module adds are read with defaults, so a command that reuses the bake's reporting with
+its own arguments (``warpskin retarget``) gets glTF output too.
 """
 
 from __future__ import annotations
@@ -12,7 +14,8 @@ import argparse
 from ..errors import WarpskinError
 from . import is_gltf_path
 
-__all__ = ["add_arguments", "bake_rig_gltf", "bake_scene_gltf", "check_gltf_options"]
+__all__ = ["add_arguments", "bake_rig_gltf", "bake_scene_gltf", "check_gltf_options",
+           "write_motion_gltf"]
 
 _GLTF_ONLY = ("all_clips", "gltf_morph", "gltf_embed")
 _USD_ONLY = ("format", "preview")
@@ -54,11 +57,14 @@ def bake_scene_gltf(args: argparse.Namespace, scene, device, *, clip_names=None)
     from .gltf import export_gltf
 
     scenes = scene if isinstance(scene, list) else [scene]
-    if args.all_clips and clip_names is None:
+    if getattr(args, "all_clips", False) and clip_names is None:
         raise WarpskinError("--all-clips applies to rig files (.glb, .gltf, .bvh, .usd*)")
-    progress = ProgressBar(f"baking {scenes[0].name}", enabled=not args.no_progress)
-    result = export_gltf(scenes, args.output, device=device, morph=args.gltf_morph,
-                         embed=args.gltf_embed, clip_names=clip_names, progress=progress)
+    progress = ProgressBar(f"baking {scenes[0].name}",
+                           enabled=not getattr(args, "no_progress", False))
+    result = export_gltf(scenes, args.output, device=device,
+                         morph=getattr(args, "gltf_morph", False),
+                         embed=getattr(args, "gltf_embed", False), clip_names=clip_names,
+                         progress=progress)
     parts = []
     if result.skinned_meshes:
         parts.append(f"{result.skinned_meshes} skinned meshes, {result.joints} joints")
@@ -78,21 +84,31 @@ def bake_rig_gltf(args: argparse.Namespace, character, device, meters: float | N
 
     ``meters``: ``--meters-per-unit`` (None: the file's units).
     """
-    from .gltf import export_motion_gltf
-
-    if args.all_clips and args.clip is not None:
+    all_clips = getattr(args, "all_clips", False)
+    if all_clips and args.clip is not None:
         raise WarpskinError("give --clip or --all-clips, not both")
-    clips = [c.name for c in character.clips] if args.all_clips and character.clips \
-        else [args.clip]
     if meters is not None:
         character.meters_per_unit = meters
     if not character.meshes:
-        result = export_motion_gltf(character, args.output, clips=clips, fps=args.fps,
-                                    frames=args.frames, embed=args.gltf_embed)
-        print(f"wrote {result.path} (glTF, {result.joints} joints, no mesh; clips "
-              f"{', '.join(repr(c) for c in result.clips)}, {result.frames} frames)")
-        return 0
+        return write_motion_gltf(args, character, None)
+    clips = [c.name for c in character.clips] if all_clips and character.clips else [args.clip]
     scenes = [character.scene(name, fps=args.fps, frames=args.frames, method=args.method,
-                              weights=args.weights or "file") for name in clips]
+                              weights=getattr(args, "weights", None) or "file")
+              for name in clips]
     names = [character.clip(name).name for name in clips]
     return bake_scene_gltf(args, scenes, device, clip_names=names)
+
+
+def write_motion_gltf(args: argparse.Namespace, character, meters: float | None) -> int:
+    """A character without mesh (BVH): joint nodes and its clip(s) as animations."""
+    from .gltf import export_motion_gltf
+
+    if meters is not None:
+        character.meters_per_unit = meters
+    all_clips = getattr(args, "all_clips", False)
+    clips = [c.name for c in character.clips] if all_clips and character.clips else [args.clip]
+    result = export_motion_gltf(character, args.output, clips=clips, fps=args.fps,
+                                frames=args.frames, embed=getattr(args, "gltf_embed", False))
+    print(f"wrote {result.path} (glTF, {result.joints} joints, no mesh; clips "
+          f"{', '.join(repr(c) for c in result.clips)}, {result.frames} frames)")
+    return 0
