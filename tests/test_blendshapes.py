@@ -242,3 +242,35 @@ def test_usdskel_plays_the_blend_shapes_as_warpskin_bakes_them(tmp_path, method)
         assert np.abs(theirs - ours[f]).max() <= 1e-5 * size, f"frame {f}"
     moved = np.abs(ours[4] - ours[0]).max()
     assert moved > 0.05 * size  # the weights really animate something
+
+
+# -- glTF export: the shapes go back out as the skin's own morph targets --------------------
+
+
+def test_blend_shapes_survive_gltf_export_for_the_validator_three_and_warpskin(tmp_path):
+    from test_gltf_export_clients import Case, assert_valid, check_three
+
+    path, offsets, _ = morph_rig(tmp_path / "morph.gltf", interpolation="CUBICSPLINE")
+    fps, frames = 8.0, 9
+    out = tmp_path / "morph_out.glb"
+    assert main(["bake", str(path), "-o", str(out), "--fps", str(fps), "--frames",
+                 str(frames), "--no-progress"]) == 0
+    back = warpskin.load_character(out)
+    (binding,) = back.meshes
+    assert [s.name for s in binding.blend_shapes] == ["bulge", "tip_bend"]
+    for shape, dense in zip(binding.blend_shapes, offsets, strict=True):
+        np.testing.assert_allclose(shape.dense(len(STRIP)), dense, atol=1e-7)
+    # warpskin's own bake of the export = the source's bake (weights keyed at every frame)
+    ours, _ = bake_points(path, fps, frames, tmp_path / "a.usdc")
+    again = warpskin.load_character(out).scene(fps=fps, frames=frames)
+    bake_scene(again, tmp_path / "b.usdc", device="cpu", format="both")
+    stage = Usd.Stage.Open(str(tmp_path / "b.usdc"))
+    baked = next(p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh) and p.GetName() == "baked")
+    theirs = baked_points(tmp_path / "b.usdc", str(baked.GetPath())).astype(np.float64)
+    size = float(np.ptp(ours.reshape(-1, 3), axis=0).max())
+    assert np.abs(theirs - ours).max() <= 1e-6 * size
+    # the Khronos validator and three.js (morph targets, then the bone transform)
+    assert_valid(out)
+    case = Case("morph", [], lambda: warpskin.load_character(path).scene(fps=fps,
+                                                                         frames=frames))
+    check_three(case, out, tmp_path)

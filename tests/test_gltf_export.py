@@ -330,6 +330,14 @@ def test_all_clips_each_an_animation_of_the_same_skin(tmp_path):
         assert np.abs(got - points).max() < 1e-6 * diagonal
 
 
+def test_clips_of_other_objects_are_refused(tmp_path):
+    with pytest.raises(GltfExportError, match="the same objects"):
+        export_gltf([two_bone_scene(), load_scene("vertex_wave", frames=2)], tmp_path / "x.glb")
+    with pytest.raises(GltfExportError, match="not skinned by the first clip's skeleton"):
+        export_gltf([two_bone_scene(), two_bone_scene()], tmp_path / "x.glb")
+    assert not list(tmp_path.iterdir())
+
+
 def test_cli_all_clips_and_clip_choice(tmp_path, capsys):
     character = two_clip_character()
     source = tmp_path / "clips.glb"
@@ -370,3 +378,21 @@ def test_crowd_is_refused(tmp_path):
     crowd = load_scene("crowd", rows=1, columns=1, frames=2)
     with pytest.raises(GltfExportError, match="crowd"):
         export_gltf(crowd, tmp_path / "crowd.glb")
+
+
+def test_bake_reporting_reused_with_other_arguments_writes_gltf(tmp_path, capsys):
+    """A command reusing the bake's report with its own arguments (``warpskin retarget``)."""
+    import argparse
+
+    from warpskin.cli.bake import _bake_and_report, _write_motion
+
+    out = tmp_path / "twist.glb"
+    args = argparse.Namespace(output=str(out), no_progress=True, clip=None, fps=None,
+                              frames=None)
+    assert _bake_and_report(args, two_bone_scene(frames=2), "cpu") == 0
+    assert reference_document(out)[0]["skins"]
+    skeleton = Skeleton(["hips"], [-1], [np.eye(4)])
+    motion = Character("still", skeleton, [])
+    args.output = str(tmp_path / "still.gltf")
+    assert _write_motion(args, motion, None) == 0
+    assert "1 joints, no mesh" in capsys.readouterr().out

@@ -377,6 +377,41 @@ class _Rig:
     skin: int | None = None
 
 
+def _as_skin(obj) -> bool:
+    """Whether ``obj`` is written as a glTF skin: skinned and nothing else deforms it.
+
+    Blend shapes the skinning applies (glTF morph targets brought in) go out as the skin's own
+    morph targets (:func:`_shape_targets`), their weights keyed at every frame.
+    """
+    return obj.skin_only
+
+
+def _shape_targets(skinning, vertex_count: int) -> tuple[list[dict], list[str]]:
+    """The skinning's blend shapes as glTF targets: dense POSITION (and NORMAL) deltas.
+
+    NORMAL is written for every target when any shape has normal offsets (zeros elsewhere),
+    so that all targets carry the same attributes.
+    """
+    shapes = skinning.blend_shapes
+    with_normals = any(shape.normal_offsets is not None for shape in shapes)
+    targets = []
+    for shape in shapes:
+        target = {"POSITION": shape.dense(vertex_count)}
+        if with_normals:
+            normals = np.zeros((vertex_count, 3))
+            if shape.normal_offsets is not None:
+                normals[shape.indices] = shape.normal_offsets
+            target["NORMAL"] = normals
+        targets.append(target)
+    return targets, [shape.name for shape in shapes]
+
+
+def _shape_weight_keys(skinning, timeline) -> np.ndarray:
+    """``(F, S)`` float32 blend-shape weights at every frame of ``timeline``."""
+    return np.stack([skinning.shape_weights(skinning.animation.time_value(time))
+                     for time in timeline]).astype(np.float32)
+
+
 def _check_exportable(scene, morph: bool) -> None:
     from ..crowd import Crowd
 
@@ -388,7 +423,7 @@ def _check_exportable(scene, morph: bool) -> None:
     if morph:
         return
     for obj in scene.objects:
-        if obj.skin_only and obj.skinning.method == "dqs":
+        if _as_skin(obj) and obj.skinning.method == "dqs":
             raise GltfExportError(
                 f"{obj.name}: dual-quaternion skinning cannot be written as a glTF skin (glTF "
                 "skins with linear blending only); use --method lbs, or --gltf-morph to bake "
@@ -443,18 +478,26 @@ def export_gltf(
             raise GltfExportError(f"scene {scene.name!r}: clips of one glTF need the same objects")
     names = list(clip_names) if clip_names is not None else [s.name for s in scenes]
     conversion = stage_to_gltf(first.up_axis, first.meters_per_unit)
-    skinned = [k for k, obj in enumerate(first.objects) if obj.skin_only and not morph]
+    skinned = [k for k, obj in enumerate(first.objects) if _as_skin(obj) and not morph]
     rigs: dict[tuple, _Rig] = {}
     for k in skinned:
         obj = first.objects[k]
         rig = rigs.setdefault(_rig_key(obj), _Rig(obj.skinning.skeleton,
                                                   conversion @ obj.transform, []))
         rig.objects.append(k)
+    for scene in scenes[1:]:
+        for k in skinned:
+            obj = scene.objects[k]
+            if not _as_skin(obj) or obj.skinning.skeleton is not first.objects[k].skinning.skeleton:
+                raise GltfExportError(f"scene {scene.name!r}: object {obj.name!r} is not skinned "
+                                      "by the first clip's skeleton; clips of one glTF share "
+                                      "their skins")
     morphed = [k for k in range(len(first.objects)) if k not in skinned]
     frames = _evaluate(scenes, morphed, device, progress)  # binds every scene (weights)
 
     doc = GltfDocument()
     roots: list[int] = []
+    skin_nodes: dict[int, int] = {}
     for number, rig in enumerate(rigs.values()):
         label = "rig" if len(rigs) == 1 else f"rig_{number + 1}"
         rig.nodes, rig_roots, common = add_skeleton(doc, rig.skeleton, rig.placement, label)
@@ -467,10 +510,16 @@ def export_gltf(
         rig.skin = doc.add("skins", skin)
         for k in rig.objects:
             obj = first.objects[k]
+            targets, target_names = _shape_targets(obj.skinning, obj.mesh.vertex_count)
             mesh = add_mesh(doc, obj.name, obj.mesh, _rest_normals(obj),
                             weights=obj.skinning.weights, joint_count=rig.skeleton.joint_count,
+                            targets=targets, target_names=target_names,
                             color=obj.display_color)
-            roots.append(doc.add("nodes", {"name": obj.name, "mesh": mesh, "skin": rig.skin}))
+            if targets:  # the mesh's default weights: the first clip's at its first frame
+                doc.json["meshes"][mesh]["weights"] = [
+                    float(w) for w in _shape_weight_keys(obj.skinning, first.timeline)[0]]
+            skin_nodes[k] = doc.add("nodes", {"name": obj.name, "mesh": mesh, "skin": rig.skin})
+            roots.append(skin_nodes[k])
         roots.extend(rig_roots)
     morph_nodes = {}
     for k in morphed:
@@ -493,6 +542,11 @@ def export_gltf(
             clip_animation = scene.objects[rig.objects[0]].skinning.animation
             animation.add_trs(rig.nodes, rig.skeleton,
                               sample_clip(clip_animation, scene.timeline))
+            for k in rig.objects:
+                skinning = scene.objects[k].skinning
+                if skinning.blend_shapes:
+                    animation.add_channel(skin_nodes[k], "weights",
+                                          _shape_weight_keys(skinning, scene.timeline).ravel())
         count = scene.timeline.frame_count
         for k in morphed:
             animation.add_frame_weights(morph_nodes[k], offset, per_mesh)
