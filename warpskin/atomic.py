@@ -1,14 +1,24 @@
-"""Write outputs atomically: to a temporary file in the destination folder, then rename."""
+"""Write outputs atomically: to a temporary file in the destination folder, then rename.
+
+Interrupts: SIGINT (Ctrl-C) and SIGTERM (:func:`raise_on_sigterm`) become exceptions in the main
+thread, which :class:`atomic_write_path` answers by removing its temporary file and every file
+whose name starts with the temporary's stem (USD's save writes its own temporary,
+``.<name>.<random>.XXXXXX``, beside ours and renames it onto ours). :func:`deferred_signals`
+holds the two signals back over a span that must not be cut (a library's save, the rename) and
+delivers them right after it.
+"""
 
 from __future__ import annotations
 
 import os
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
 
 from .errors import OutputError
 
-__all__ = ["Terminated", "atomic_write_path", "raise_on_sigterm"]
+__all__ = ["Terminated", "atomic_write_path", "deferred_signals", "raise_on_sigterm",
+           "remove_temporaries"]
 
 
 class Terminated(KeyboardInterrupt):
@@ -41,10 +51,79 @@ def raise_on_sigterm():
     return signal.signal(signal.SIGTERM, _raise_terminated)
 
 
+@contextmanager
+def deferred_signals():
+    """Hold SIGINT and SIGTERM back inside the block; deliver the first one after it.
+
+    Inside, an arriving signal is only recorded. On leaving (normally or by an exception),
+    the previous handlers come back and a recorded signal is delivered to them: Python's
+    default SIGINT handler raises ``KeyboardInterrupt``, :func:`raise_on_sigterm`'s raises
+    :class:`Terminated`, a default (``SIG_DFL``) handler ends the process as the signal would
+    have, an ignored one stays ignored. Off the main thread (where Python cannot set handlers
+    and signals are not delivered to Python code anyway) this does nothing. Re-entrant: an
+    inner block leaves the signals to the outer one.
+    """
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread() or _deferring:
+        yield
+        return
+    arrived: list[int] = []
+
+    def record(signum, frame) -> None:
+        arrived.append(signum)
+
+    wanted = (signal.SIGINT, signal.SIGTERM)
+    previous = {}
+    _deferring.append(True)
+    try:
+        for signum in wanted:
+            previous[signum] = signal.signal(signum, record)
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        _deferring.pop()
+        if arrived:
+            _deliver(arrived[0], previous.get(arrived[0]))
+
+
+#: Non-empty while a :func:`deferred_signals` block is open (main thread only).
+_deferring: list[bool] = []
+
+
+def _deliver(signum: int, handler) -> None:
+    """Run what ``handler`` (a ``signal.signal`` value) would have done for ``signum``."""
+    import signal
+
+    if callable(handler):
+        handler(signum, None)
+    elif handler == signal.SIG_DFL:
+        os.kill(os.getpid(), signum)  # the handler is back: ends the process as it would have
+    # SIG_IGN (or None: a handler set outside Python): nothing to do
+
+
+def remove_temporaries(tmp: Path) -> None:
+    """Delete ``tmp`` and every file beside it whose name is ``tmp``'s stem plus ``.…``.
+
+    Those are the temporaries a library writing ``tmp`` made next to it (USD's save writes
+    ``<stem>.XXXXXX`` and renames it onto ``tmp``). The stem carries
+    :func:`tempfile.mkstemp`'s random part, so no other file matches.
+    """
+    tmp.unlink(missing_ok=True)
+    for leftover in tmp.parent.glob(f"{tmp.stem}.*"):
+        if leftover.is_file():
+            leftover.unlink(missing_ok=True)
+
+
 class atomic_write_path:  # noqa: N801 - used like open()
     """Context manager yielding a temporary path that is renamed onto ``path`` on success.
 
-    On an exception the temporary file is removed and ``path`` is left as it was.
+    On an exception (``KeyboardInterrupt`` and :class:`Terminated` included) the temporary
+    file and the temporaries of whatever wrote it (:func:`remove_temporaries`) are removed and
+    ``path`` is left as it was. The final fsync and rename run under
+    :func:`deferred_signals`: an interrupt arriving there is raised once ``path`` is whole.
 
     Raises:
         OutputError: If the destination folder does not exist or is not writable.
@@ -67,13 +146,21 @@ class atomic_write_path:  # noqa: N801 - used like open()
         return self.tmp
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is None:
-            # mkstemp creates 0600 files: give the output the permissions open() would.
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(self.tmp, 0o666 & ~umask)
-            with open(self.tmp, "rb") as written:  # on disk before it replaces the old file
-                os.fsync(written.fileno())
-            os.replace(self.tmp, self.path)
-        else:
-            self.tmp.unlink(missing_ok=True)
+        if exc_type is not None:
+            remove_temporaries(self.tmp)
+            return
+        try:
+            with deferred_signals():
+                self._commit()
+        except BaseException:
+            remove_temporaries(self.tmp)  # the rename did not happen (or the signal came after)
+            raise
+
+    def _commit(self) -> None:
+        # mkstemp creates 0600 files: give the output the permissions open() would.
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(self.tmp, 0o666 & ~umask)
+        with open(self.tmp, "rb") as written:  # on disk before it replaces the old file
+            os.fsync(written.fileno())
+        os.replace(self.tmp, self.path)

@@ -24,7 +24,7 @@ from pathlib import Path
 from ..errors import WarpskinError
 from .jobs import Chunk, Job, default_chunk_frames, expand_chunks
 from .resume import JobRecord, chunk_hash, job_hash
-from .stitch import chunk_folder, chunk_path, flatten_take, remove_stale, stitch_take
+from .stitch import assemble_take, chunk_folder, chunk_path
 from .tasks import START_TOPIC, JobPlan, WarpSetup, bake_chunk, plan_job
 
 __all__ = ["BatchSummary", "JobSummary", "open_client", "run_batch"]
@@ -379,22 +379,9 @@ def _assemble(run: _JobRun, flatten: bool, fail) -> None:
             files: list[Path] = []
         else:
             ordered = [(c, run.files[c]) for c in run.chunks]
-            folder = chunk_folder(job.output)
-            if flatten:
-                take = folder / f"{job.output.stem}.take.{run.digest[:12]}.usda"
-                files = stitch_take(take, ordered, digest=run.digest, scene_name=plan.scene_name,
-                                    fps=plan.fps, first=plan.first, last=plan.last,
-                                    folder=folder, stem=job.output.stem)
-                flatten_take(job.output, take)
-                keep = [take, *files]
-            else:
-                files = stitch_take(job.output, ordered, digest=run.digest,
-                                    scene_name=plan.scene_name, fps=plan.fps, first=plan.first,
-                                    last=plan.last)
-                keep = files
-            remove_stale(job.output, keep)
-            if flatten:
-                files = []
+            files = assemble_take(job.output, ordered, digest=run.digest,
+                                  scene_name=plan.scene_name, fps=plan.fps, first=plan.first,
+                                  last=plan.last, flatten=flatten)
         recorded = run.record.data["chunks"]  # forget chunks of an earlier chunking
         run.record.data["chunks"] = {c.label: recorded[c.label] for c in run.chunks
                                      if c.label in recorded}

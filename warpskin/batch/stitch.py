@@ -22,12 +22,12 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from ..atomic import atomic_write_path
+from ..atomic import atomic_write_path, deferred_signals
 from ..errors import OutputError
 from .jobs import Chunk
 
-__all__ = ["CLIP_SET", "chunk_folder", "chunk_path", "flatten_take", "stitch_take",
-           "remove_stale"]
+__all__ = ["CLIP_SET", "assemble_take", "chunk_folder", "chunk_path", "flatten_take",
+           "remove_stale", "stitch_take"]
 
 #: Name of the clip set the manifest authors.
 CLIP_SET = "default"
@@ -50,7 +50,7 @@ def _relative(path: Path, start: Path) -> str:
 
 
 def _export(layer, path: Path) -> None:
-    with atomic_write_path(path) as tmp:
+    with atomic_write_path(path) as tmp, deferred_signals():
         if not layer.Export(str(tmp)):
             raise OutputError(f"{path}: USD could not write the file")
 
@@ -136,7 +136,9 @@ def stitch_take(
             if chunk.stop - 1 > chunk.first:
                 times.append((chunk.stop - 1, chunk.stop - 1))
         clips.SetClipTimes(times, CLIP_SET)
-        if not stage.GetRootLayer().Save():
+        with deferred_signals():
+            saved = stage.GetRootLayer().Save()
+        if not saved:
             raise OutputError(f"{output}: USD could not write the file")
         del stage
         _check_clips(tmp, manifest, root, output)
@@ -172,6 +174,32 @@ def flatten_take(output: Path, stage_path: Path) -> None:
     if stage is None:
         raise OutputError(f"{stage_path}: USD cannot open the stitched take")
     _export(stage.Flatten(), output)
+
+
+def assemble_take(output: Path, chunk_files: list[tuple[Chunk, Path]], *, digest: str,
+                  scene_name: str, fps: float, first: int, last: int,
+                  flatten: bool = False) -> list[Path]:
+    """Stitch the chunks into ``output`` (or into a take stage flattened into ``output``).
+
+    Arguments as :func:`stitch_take`'s. Chunk-folder files that the result does not read
+    (earlier inputs' chunks, temporaries of killed writers) are removed (:func:`remove_stale`).
+
+    Returns:
+        The files ``output`` reads (topology, manifest, chunks); flattened: none (the chunk
+        folder then keeps the take stage and what it reads, for a resumed batch).
+    """
+    folder = chunk_folder(output)
+    if not flatten:
+        files = stitch_take(output, chunk_files, digest=digest, scene_name=scene_name,
+                            fps=fps, first=first, last=last)
+        remove_stale(output, files)
+        return files
+    take = folder / f"{output.stem}.take.{digest[:_HASH]}.usda"
+    files = stitch_take(take, chunk_files, digest=digest, scene_name=scene_name, fps=fps,
+                        first=first, last=last, folder=folder, stem=output.stem)
+    flatten_take(output, take)
+    remove_stale(output, [take, *files])
+    return []
 
 
 def remove_stale(output: Path, keep: list[Path]) -> list[Path]:

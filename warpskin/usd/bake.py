@@ -48,23 +48,35 @@ import numpy as np
 import warp as wp
 from pxr import Sdf
 
-from ..atomic import atomic_write_path
+from ..atomic import atomic_write_path, deferred_signals
 from ..errors import OutputError, SceneError
-from ..kernels.finite import find_non_finite_points_kernel
-from ..launch import launch_elements
-from ..scene import Evaluator, Model, ObjectState, Scene, SceneObject
-from .helpers import BoneCurvesWriter, SphereHelperWriter, bone_curve_points
+from ..scene import Evaluator, Model, Scene, SceneObject
+from .frames import (
+    FRAME_SOURCES,
+    DeviceFrames,
+    Frame,
+    ObjectFrame,
+    ObjectNeeds,
+    SceneFrames,
+    device_frame_ready,
+    first_non_finite,
+    stream_frames,
+)
+from .helpers import BoneCurvesWriter, SphereHelperWriter
 from .points import PointCacheWriter
 from .stage import check_usd_path, create_stage, set_transform
 
 __all__ = [
     "FORMATS",
+    "MEMORY_BUDGET",
     "BakeResult",
     "bake_scene",
     "baked_points",
     "choose_format",
     "estimate_frame_bytes",
     "first_non_finite",
+    "memory_frame_bytes",
+    "plan_chunks",
 ]
 
 #: The output formats of :func:`bake_scene`.
@@ -81,7 +93,6 @@ class BakeResult:
         frames: Frames written.
         vertices: Vertices over all objects.
         device: Warp device the frames were evaluated on.
-        evaluate_seconds: Time in :meth:`Evaluator.step` (device work, synchronized).
         write_seconds: Time copying frames into USD (``Vt`` arrays, time samples).
         save_seconds: Time serializing the stage to disk.
         setup_seconds: Binding the scene and a first, untimed step (kernel loading/compiling).
@@ -90,6 +101,12 @@ class BakeResult:
         notes: Remarks for the user (e.g. a rig that does not reproduce the scene alone).
         evaluated: False when only UsdSkel rigs were written: they need no evaluated points
             (USD skins them at playback), so frames were not evaluated on the device.
+        chunks: Layers the take was written as (1: ``path`` holds it all).
+        files: The files a chunked ``path`` reads (topology, manifest, chunks); empty for one
+            file (flattened too).
+        frame_source: ``"scene"`` (the scene's evaluator) or ``"device"`` (device frames).
+        evaluate_seconds: Time evaluating and gathering frames (in a worker thread on the CPU,
+            overlapping ``write_seconds``).
     """
 
     path: Path
@@ -105,6 +122,9 @@ class BakeResult:
     file_size: int = 0
     notes: list[str] = field(default_factory=list)
     evaluated: bool = True
+    chunks: int = 1
+    files: list[Path] = field(default_factory=list)
+    frame_source: str = "scene"
 
     @property
     def ms_per_frame(self) -> float:
@@ -176,58 +196,6 @@ def choose_format(scene: Scene, requested: str | None) -> str:
     if requested not in FORMATS:
         raise SceneError(f"unknown format {requested!r}; expected one of {', '.join(FORMATS)}")
     return requested
-
-
-#: Points per thread of the finiteness reduction: the host reads ``ceil(V / 32)`` ints per check
-#: (a million points: 31 250 runs, enough for a CPU launch to be split over the cores).
-_FINITE_RUN = 32
-
-
-def _finite_blocks(n: int) -> int:
-    return max(1, -(-n // _FINITE_RUN))
-
-
-def first_non_finite(points: wp.array, flags: wp.array | None = None) -> int:
-    """Index of the first point with a NaN or infinite coordinate, or −1 when all are finite.
-
-    A device reduction (``kernels/finite.py``): each thread scans a run of
-    :data:`_FINITE_RUN` points; the host reads one int per run.
-
-    Args:
-        points: ``(V,)`` ``wp.vec3`` points on any device.
-        flags: Optional ``(ceil(V / 32),)`` int32 scratch on the same device (allocated when
-            None or of another size).
-    """
-    n = points.shape[0]
-    blocks = _finite_blocks(n)
-    if flags is None or flags.shape[0] != blocks or flags.device != points.device:
-        flags = wp.empty(blocks, dtype=wp.int32, device=points.device)
-    launch_elements(find_non_finite_points_kernel, blocks, inputs=[points, _FINITE_RUN],
-                    outputs=[flags], device=points.device)
-    found = flags.numpy()
-    bad = found[found >= 0]
-    return int(bad[0]) if bad.size else -1
-
-
-def _blame(model_object, time) -> tuple[str, int]:
-    """The first step of an object's evaluation at ``time`` giving non-finite points.
-
-    Only called once a frame failed the check: it evaluates the skinning and each deformer
-    again into fresh buffers (allocating) and checks after each.
-    """
-    obj = model_object.object
-    steps = [("skinning", obj.skinning)] if obj.skinning is not None else []
-    steps += [(f"deformer {k} ({getattr(d, 'name', type(d).__name__)})", d)
-              for k, d in enumerate(model_object.stack.deformers)]
-    source = model_object.device_mesh.points
-    for label, deformer in steps:
-        target = wp.empty_like(source)
-        deformer.apply(source, target, time)
-        bad = first_non_finite(target)
-        if bad >= 0:
-            return label, bad
-        source = target
-    return "the evaluation", first_non_finite(source)
 
 
 #: A mesh whose centre is farther from the origin than this many times its size is written
@@ -332,7 +300,7 @@ def _make_writers(stage, root_path, objects: list[SceneObject], fmt: str, notes:
 
 
 class _ObjectWriter:
-    """Everything written for one scene object but its rig (a :class:`SkelRigWriter`).
+    """Everything written for one scene object on one stage but its rig (a SkelRigWriter).
 
     Args:
         stage: The stage.
@@ -365,38 +333,11 @@ class _ObjectWriter:
                                           display_color=obj.display_color,
                                           origin=far_origin(obj.mesh))
         self.helpers_path = helpers_path
-        self.draw_bones = bones
+        self.needs = ObjectNeeds(points=self.cache is not None or self.baked is not None,
+                                 bones=bones)
         self.spheres: SphereHelperWriter | None = None
         self.bones: BoneCurvesWriter | None = None
         self.stage = stage
-        self._staging: dict[int, wp.array] = {}
-        self._flags: wp.array | None = None
-
-    def _host(self, array: wp.array, slot: int) -> np.ndarray:
-        """A host view of a device array: zero-copy on the CPU, else a reused pinned buffer."""
-        if array.device.is_cpu:
-            return array.numpy()
-        staging = self._staging.get(slot)
-        if staging is None or staging.shape != array.shape:
-            staging = wp.empty(array.shape, dtype=array.dtype, device="cpu", pinned=True)
-            self._staging[slot] = staging
-        wp.copy(staging, array)
-        wp.synchronize_device(array.device)
-        return staging.numpy()
-
-    def _check_finite(self, frame: int, buffers: ObjectState, model_object, time) -> None:
-        """Raise :class:`SceneError` naming the frame and the step when points are not finite."""
-        if self._flags is None:
-            self._flags = wp.empty(_finite_blocks(buffers.points.shape[0]), dtype=wp.int32,
-                                   device=buffers.points.device)
-        if first_non_finite(buffers.points, self._flags) >= 0:
-            label, vertex = _blame(model_object, time)
-            raise SceneError(f"frame {frame}: object {self.object.name!r}: {label} produced "
-                             f"non-finite points (vertex {vertex}); nothing was written")
-        if first_non_finite(buffers.normals, self._flags) >= 0:
-            raise SceneError(f"frame {frame}: object {self.object.name!r}: non-finite vertex "
-                             "normals (points too large for float32 products?); nothing was "
-                             "written")
 
     def _helpers_root(self):
         from pxr import UsdGeom
@@ -411,42 +352,50 @@ class _ObjectWriter:
             xform.CreatePurposeAttr(UsdGeom.Tokens.guide)
         return self.helpers_path
 
-    def write_frame(self, frame: int, buffers: ObjectState, model_object, time,
-                    evaluated: bool = True) -> None:
-        needs_points = self.cache is not None or self.baked is not None
-        if needs_points:
-            self._check_finite(frame, buffers, model_object, time)
-            points = self._host(buffers.points, 0)
-            normals = self._host(buffers.normals, 1)
+    def write_frame(self, frame: int, data: ObjectFrame) -> None:
+        """Time-sample ``data`` (gathered by a frame source) at ``frame``."""
+        if data.points is not None:
             for writer in (self.cache, self.baked):
                 if writer is not None:
-                    writer.write_frame(frame, points, normals)
-        helpers = model_object.helpers(time)
-        if helpers:
+                    writer.write_frame(frame, data.points, data.normals)
+        if data.helpers:
             if self.spheres is None:
                 self.spheres = SphereHelperWriter(self.stage, self._helpers_root())
-            self.spheres.write_frame(frame, helpers)
-        if self.draw_bones:
-            self._write_bones(frame, self.object.skinning, time, evaluated)
+            self.spheres.write_frame(frame, data.helpers)
+        if data.bones is not None and len(data.bones):
+            if self.bones is None:
+                self.bones = BoneCurvesWriter(
+                    self.stage, self._helpers_root().AppendChild("bones"), len(data.bones),
+                    width=0.004 * self.object.mesh.diagonal,
+                )
+            self.bones.write_frame(frame, data.bones)
 
-    def _write_bones(self, frame: int, skinning, time, evaluated: bool) -> None:
-        from .skel import rig_parts
 
-        skeleton, animation, _, _ = rig_parts(skinning)
-        device_skeleton = getattr(skinning, "device_skeleton", None)
-        if evaluated and device_skeleton is not None:  # the frame's FK result, already computed
-            world = device_skeleton.world.numpy().astype(np.float64)
-        else:
-            world = skeleton.world_transforms(animation.sample_local(time))
-        segments = bone_curve_points(world, skeleton.parents)
-        if not len(segments):
-            return
-        if self.bones is None:
-            self.bones = BoneCurvesWriter(
-                self.stage, self._helpers_root().AppendChild("bones"), len(segments),
-                width=0.004 * self.object.mesh.diagonal,
-            )
-        self.bones.write_frame(frame, segments)
+#: Bytes of frames one layer of a bake holds in memory by default (``memory_budget=``).
+MEMORY_BUDGET = 1_000_000_000
+
+
+def memory_frame_bytes(scene: Scene, fmt: str) -> int:
+    """Bytes one frame of ``scene`` baked in ``fmt`` holds in memory until its layer is saved.
+
+    USD holds every time sample of a layer as a ``Vt`` array until the layer is written: the
+    binary sizes of :func:`estimate_frame_bytes` (float32 points and normals, joint values).
+    """
+    return estimate_frame_bytes(scene, fmt, ".usdc")
+
+
+def plan_chunks(frames: range, frame_bytes: int, budget: int) -> list:
+    """The layers of a take: one :class:`~warpskin.batch.jobs.Chunk` when it fits ``budget``.
+
+    Otherwise chunks of ``budget // frame_bytes − 1`` frames (at least one; each chunk but the
+    last also holds the next one's first frame, so a chunk holds at most ``budget`` bytes).
+    """
+    from ..batch.jobs import Chunk, expand_chunks
+
+    per_chunk = budget // max(int(frame_bytes), 1)
+    if per_chunk >= len(frames):
+        return [Chunk(frames.start, frames.stop - 1, frames.stop)]
+    return expand_chunks(frames.start, frames.stop - 1, max(1, per_chunk - 1))
 
 
 def bake_scene(
@@ -458,8 +407,18 @@ def bake_scene(
     progress: Callable[[int, int], None] | None = None,
     model: Model | None = None,
     frame_range: tuple[int, int] | None = None,
+    memory_budget: int | None = None,
+    flatten: bool = False,
+    frame_source: str = "auto",
 ) -> BakeResult:
     """Evaluate every frame of ``scene`` and write it to ``path`` (.usda, .usdc or .usd).
+
+    Frames are evaluated one ahead of the writer (double-buffered: :mod:`warpskin.usd.frames`)
+    and written as they come. A take whose frames need more than ``memory_budget`` bytes in
+    memory (:func:`memory_frame_bytes`) is written in value-clip chunks, each saved (and
+    released) as soon as it is full, and stitched by :func:`warpskin.batch.stitch.stitch_take`
+    (layout: module docstring of :mod:`warpskin.batch.stitch`); so peak memory is bounded by
+    the budget whatever the frame count.
 
     Args:
         scene: The scene (its timeline sets the frames and fps).
@@ -471,6 +430,14 @@ def bake_scene(
         frame_range: ``(start, stop)``: bake only frames ``start .. stop − 1`` of the scene's
             timeline, at their absolute time codes (the stage's start and end time codes are
             ``start`` and ``stop − 1``); a chunk of a longer take. None: every frame.
+        memory_budget: Bytes of frames held in memory per layer (default
+            :data:`MEMORY_BUDGET`, 1 GB); a longer take is chunked.
+        flatten: A chunked take is flattened into the one file ``path`` at the end (which
+            holds the whole take in memory while it is written) and the chunks removed.
+        frame_source: ``"scene"``: the scene's evaluator; ``"device"``: one
+            :class:`~warpskin.device_frame.DeviceFrame` per skinned mesh (skeletal scenes and
+            characters whose meshes are skinned only); ``"auto"``: the device frame on CUDA
+            where it applies, else the scene's evaluator.
 
     Returns:
         A :class:`BakeResult`.
@@ -491,12 +458,17 @@ def bake_scene(
     start = _time.perf_counter()
     path = check_usd_path(path)
     fmt = choose_format(scene, format)
+    if frame_source not in FRAME_SOURCES:
+        raise SceneError(f"unknown frame source {frame_source!r}; expected one of "
+                         f"{', '.join(FRAME_SOURCES)}")
+    budget = MEMORY_BUDGET if memory_budget is None else int(memory_budget)
+    if budget < 1:
+        raise SceneError(f"memory budget must be at least 1 byte, got {memory_budget}")
     frames = _frame_range(scene, frame_range)
     model = model if model is not None else scene.finalize(device)
     state = model.state()
     evaluator = Evaluator(model)
-    timeline = scene.timeline
-    evaluator.step(state, timeline.at(0))  # loads (maybe compiles) every kernel, untimed
+    evaluator.step(state, scene.timeline.at(0))  # loads (maybe compiles) every kernel, untimed
     wp.synchronize_device(model.device)
     result = BakeResult(
         path=path,
@@ -504,12 +476,185 @@ def bake_scene(
         frames=len(frames),
         vertices=scene.vertex_count,
         device=str(model.device),
-        setup_seconds=_time.perf_counter() - start,
     )
+    chunks = plan_chunks(frames, memory_frame_bytes(scene, fmt), budget)
+    take = _Take(scene, path, fmt, result, format is not None, chunks, flatten)
     with _writing(path, result, start):
-        _bake_into(scene, path, fmt, model, state, evaluator, result, progress, format is not None,
-                   frames)
+        try:
+            take.open(0)
+            source = _frame_source(frame_source, model, evaluator, state, take, frames)
+            result.frame_source = source.name
+            result.evaluated = any(writer.needs.points for writer in take.writers)
+            result.setup_seconds = _time.perf_counter() - start
+            times = [scene.timeline.at(f) for f in frames]
+            for done, frame in enumerate(stream_frames(source, times), start=1):
+                t0 = _time.perf_counter()
+                take.write(frame)
+                result.write_seconds += _time.perf_counter() - t0
+                if progress is not None:
+                    progress(done, len(frames))
+            result.evaluate_seconds = source.evaluate_seconds
+            take.finish()
+        except BaseException:
+            take.abort()
+            raise
     return result
+
+
+def _frame_source(kind: str, model: Model, evaluator: Evaluator, state, take: _Take,
+                  frames: range):
+    """The frame source of a bake (``bake_scene``'s ``frame_source``)."""
+    needs = [writer.needs for writer in take.writers]
+    rigs = [rig.make_sampler() for rig in take.rigs]
+    if kind != "scene" and any(n.points for n in needs):
+        why = device_frame_ready(model, needs)
+        if kind == "device" and why is not None:
+            raise SceneError(f"frame source 'device': {why}")
+        if why is None and (kind == "device" or model.device.is_cuda):
+            return DeviceFrames(model, needs, rigs, model.timeline, frames.start)
+    return SceneFrames(model, evaluator, state, needs, rigs)
+
+
+class _Take:
+    """The layers a bake writes: ``path`` itself, or value-clip chunks stitched at the end.
+
+    One chunk: the stage is written to a temporary beside ``path`` and renamed onto it (and a
+    chunk folder an earlier chunked bake of ``path`` left is removed). Several: each chunk is a
+    complete stage of its frames (:func:`~warpskin.batch.stitch.chunk_path`, atomic), saved
+    and dropped before the next is opened; :meth:`finish` stitches them
+    (:func:`~warpskin.batch.stitch.stitch_take`, or flattened into ``path``) and removes the
+    chunks of earlier takes. :meth:`abort` removes everything this take wrote.
+    """
+
+    def __init__(self, scene: Scene, path: Path, fmt: str, result: BakeResult, explicit: bool,
+                 chunks: list, flatten: bool):
+        import secrets
+
+        self.scene = scene
+        self.path = path
+        self.fmt = fmt
+        self.result = result
+        self.explicit = explicit
+        self.chunks = chunks
+        self.flatten = flatten
+        self.result.chunks = len(chunks)
+        self.digest = secrets.token_hex(8)  # names this take's files (batch: the input hash)
+        self.index = -1
+        self.stage = None
+        self.writers: list[_ObjectWriter] = []
+        self.rigs: list = []
+        self._file: atomic_write_path | None = None
+        self._written: list[Path] = []  # finished chunk files of this take
+        self._folder_made = False
+
+    @property
+    def chunked(self) -> bool:
+        return len(self.chunks) > 1
+
+    def _chunk_file(self, index: int) -> Path:
+        from ..batch.stitch import chunk_path
+
+        return chunk_path(self.path, self.chunks[index], self.digest)
+
+    def open(self, index: int) -> None:
+        """Create the stage of chunk ``index`` and its writers."""
+        from ..batch.stitch import chunk_folder
+
+        chunk = self.chunks[index]
+        target = self.path
+        if self.chunked:
+            folder = chunk_folder(self.path)
+            if not folder.is_dir():
+                folder.mkdir()
+                self._folder_made = True
+            target = self._chunk_file(index)
+        self.index = index
+        self._file = atomic_write_path(target)
+        tmp = self._file.__enter__()
+        scene = self.scene
+        stage, root = create_stage(tmp, default_prim=scene.name, fps=scene.timeline.fps,
+                                   start=chunk.first, end=chunk.stop - 1, up_axis=scene.up_axis,
+                                   meters_per_unit=scene.meters_per_unit)
+        if scene.description:
+            root.SetDocumentation(scene.description)
+        notes = self.result.notes if index == 0 else []  # the same notes for every chunk
+        self.stage = stage
+        self.writers, self.rigs = _make_writers(stage, root.GetPath(), list(scene.objects),
+                                                self.fmt, notes, self.explicit)
+
+    def write(self, frame: Frame) -> None:
+        """Write ``frame`` into the open chunk; close it (and open the next) at its end."""
+        number = frame.time.frame
+        self._write_stage(frame)
+        chunk = self.chunks[self.index]
+        if number == chunk.stop - 1 and self.index + 1 < len(self.chunks):
+            self._close()
+            self.open(self.index + 1)
+            if self.chunks[self.index].first == number:  # the frame both chunks hold
+                self._write_stage(frame)
+
+    def _write_stage(self, frame: Frame) -> None:
+        number = frame.time.frame
+        for writer, data in zip(self.writers, frame.objects):
+            writer.write_frame(number, data)
+        for rig, sample in zip(self.rigs, frame.rigs):
+            rig.write_sample(number, sample)
+
+    def _close(self) -> None:
+        """Save the open stage and rename it into place."""
+        _save(self.stage, self.path, self.result)
+        self.stage = None
+        self.writers, self.rigs = [], []
+        self._file.__exit__(None, None, None)
+        if self.chunked:
+            self._written.append(self._chunk_file(self.index))
+        self._file = None
+
+    def finish(self) -> None:
+        """Close the last chunk; stitch (or flatten) a chunked take; drop stale chunks."""
+        from ..batch.stitch import assemble_take, chunk_folder, remove_stale
+
+        self._close()
+        folder = chunk_folder(self.path)
+        if not self.chunked:
+            if folder.is_dir():  # an earlier chunked bake of this output
+                remove_stale(self.path, [])
+                _remove_if_empty(folder)
+            return
+        timeline = self.scene.timeline
+        chunk_files = list(zip(self.chunks, self._written, strict=True))
+        t0 = _time.perf_counter()
+        files = assemble_take(self.path, chunk_files, digest=self.digest,
+                              scene_name=self.scene.name, fps=timeline.fps,
+                              first=self.chunks[0].first, last=self.chunks[-1].last,
+                              flatten=self.flatten)
+        self.result.save_seconds += _time.perf_counter() - t0
+        if self.flatten:
+            remove_stale(self.path, [])
+            _remove_if_empty(folder)
+        self.result.files = files
+
+    def abort(self) -> None:
+        """Remove what this take wrote (on an exception or an interrupt); keep older files."""
+        import sys
+
+        from ..batch.stitch import chunk_folder
+
+        if self._file is not None:
+            self.stage = None
+            self._file.__exit__(*sys.exc_info())
+            self._file = None
+        for path in self._written:
+            path.unlink(missing_ok=True)
+        if self._folder_made:
+            _remove_if_empty(chunk_folder(self.path))
+
+
+def _remove_if_empty(folder: Path) -> None:
+    try:
+        folder.rmdir()
+    except OSError:  # not empty (another take's files), or gone
+        pass
 
 
 @contextmanager
@@ -524,7 +669,8 @@ def _writing(path: Path, result: BakeResult, start: float) -> Iterator[None]:
         yield
     except OSError as exc:
         raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
-    result.file_size = path.stat().st_size
+    result.file_size = path.stat().st_size + sum(
+        f.stat().st_size for f in result.files if f.is_file())
     result.total_seconds = _time.perf_counter() - start
 
 
@@ -542,47 +688,11 @@ def _frame_range(scene: Scene, frame_range: tuple[int, int] | None) -> range:
     return range(first, stop)
 
 
-def _bake_into(scene, path, fmt, model, state, evaluator, result, progress, explicit,
-               frames) -> None:
-    timeline = scene.timeline
-    with atomic_write_path(path) as tmp:
-        stage, root = create_stage(
-            tmp,
-            default_prim=scene.name,
-            fps=timeline.fps,
-            start=frames.start,
-            end=frames.stop - 1,
-            up_axis=scene.up_axis,
-            meters_per_unit=scene.meters_per_unit,
-        )
-        if scene.description:
-            root.SetDocumentation(scene.description)
-        writers, rigs = _make_writers(stage, root.GetPath(), list(scene.objects), fmt,
-                                      result.notes, explicit)
-        # A rig alone needs no evaluated points: USD skins it at playback.
-        evaluate = any(w.cache is not None or w.baked is not None for w in writers)
-        result.evaluated = evaluate
-        for frame_time in map(timeline.at, frames):
-            t0 = _time.perf_counter()
-            if evaluate:
-                evaluator.step(state, frame_time)
-                wp.synchronize_device(model.device)
-            t1 = _time.perf_counter()
-            for writer, buffers, model_object in zip(writers, state.objects, model.objects):
-                writer.write_frame(frame_time.frame, buffers, model_object, frame_time, evaluate)
-            for rig in rigs:
-                rig.write_frame(frame_time.frame, frame_time)
-            t2 = _time.perf_counter()
-            result.evaluate_seconds += t1 - t0
-            result.write_seconds += t2 - t1
-            if progress is not None:
-                progress(frame_time.frame - frames.start + 1, len(frames))
-        _save(stage, path, result)
-        del stage
-
-
 def _save(stage, path: Path, result: BakeResult) -> None:
     """Save ``stage``'s root layer (``path`` names it in errors), timed in ``result.save_seconds``.
+
+    SIGINT and SIGTERM are held back over USD's save (:func:`~warpskin.atomic.deferred_signals`)
+    and raised right after it, so they never cut USD's own temporary file and rename short.
 
     Raises:
         OutputError: If USD cannot write the file.
@@ -591,12 +701,13 @@ def _save(stage, path: Path, result: BakeResult) -> None:
 
     t0 = _time.perf_counter()
     try:
-        saved = stage.GetRootLayer().Save()
+        with deferred_signals():
+            saved = stage.GetRootLayer().Save()
     except Tf.ErrorException as exc:
         raise OutputError(f"{path}: USD could not write the file: {exc}") from None
     if not saved:
         raise OutputError(f"{path}: USD could not write the file")
-    result.save_seconds = _time.perf_counter() - t0
+    result.save_seconds += _time.perf_counter() - t0
 
 
 def baked_points(path: str | os.PathLike, prim_path: str) -> np.ndarray:

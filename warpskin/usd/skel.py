@@ -49,8 +49,8 @@ from ..transforms import quat_sign_continuous
 from .helpers import BoneCurvesWriter, bone_curve_points
 from .stage import define_mesh, gf_matrix_array, set_transform, vec3f_array
 
-__all__ = ["SKINNING_METHOD_TOKENS", "SkelAnimationWriter", "SkelRigWriter", "folded_skeleton",
-           "rig_parts", "scale_folds"]
+__all__ = ["SKINNING_METHOD_TOKENS", "JointSampler", "RigSampler", "SkelAnimationWriter",
+           "SkelRigWriter", "folded_skeleton", "rig_parts", "scale_folds"]
 
 #: warpskin skinning method → UsdSkel ``skel:skinningMethod`` token.
 SKINNING_METHOD_TOKENS = {"lbs": "classicLinear", "dqs": "dualQuaternion"}
@@ -124,27 +124,67 @@ def folded_skeleton(skeleton: Any, folds: np.ndarray) -> tuple[np.ndarray, np.nd
     return bind, rest
 
 
+class JointSampler:
+    """The joint values a rig stores per frame, sampled off the stage (any thread, any layer).
+
+    Translations ``E_parent · t`` and scales ``E_parent · s / E_j`` of the exact constant
+    scales folded out (module docstring), rotations with signs continuous from the previous
+    :meth:`sample` (so a take written as several layers, value-clip chunks, has the signs of
+    one file).
+
+    Args:
+        skeleton: The skeleton.
+        animation: Its animation.
+    """
+
+    def __init__(self, skeleton: Any, animation: Any):
+        self.animation = animation
+        self.folds = scale_folds(skeleton, animation)
+        self._folded = bool((self.folds != 1.0).any())
+        parents = np.asarray(skeleton.parents)
+        self._inherited = np.where(parents >= 0, self.folds[np.maximum(parents, 0)], 1.0)
+        self._previous_rotations: np.ndarray | None = None
+
+    def sample(self, time: FrameTime) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
+        """``(raw, stored)`` joint values at ``time``.
+
+        Returns:
+            ``raw``: the sampled ``(translations, rotations, scales)``
+            (:meth:`~warpskin.animation.SkeletonAnimation.sample_trs`, before folding);
+            ``stored``: ``(translations (J, 3) float32, rotations (J, 4) float32 (x, y, z, w),
+            scales (J, 3) float16)`` as the ``SkelAnimation`` holds them.
+        """
+        raw = translations, rotations, scales = self.animation.sample_trs(time)
+        if self._previous_rotations is not None:  # keep quaternion signs continuous
+            rotations = quat_sign_continuous(np.stack([self._previous_rotations, rotations]))[1]
+        self._previous_rotations = rotations
+        if self._folded:  # see the module docstring: E_parent · t, E_parent · s / E_j
+            translations = translations * self._inherited[:, None]
+            scales = scales * (self._inherited / self.folds)[:, None]
+        stored = (np.ascontiguousarray(translations, np.float32),
+                  np.ascontiguousarray(rotations, np.float32),
+                  np.ascontiguousarray(scales, np.float16))
+        return raw, stored
+
+
 class SkelAnimationWriter:
     """The ``skeleton`` and ``animation`` prims of a rig under ``path``, and their time samples.
 
     Shared by :class:`SkelRigWriter` and :mod:`warpskin.usd.skel_only` (no mesh): ``joints``,
     ``jointNames``, bind and rest transforms with exact constant scales folded (module
     docstring), the ``skel:animationSource``, and per frame the folded translations, sign-
-    continuous rotations and ``half3`` scales.
+    continuous rotations and ``half3`` scales (:class:`JointSampler`).
     """
 
     def __init__(self, stage: Usd.Stage, path: Sdf.Path, skeleton: Any, animation: Any):
         self.animation = animation
+        self.sampler = JointSampler(skeleton, animation)
         joints = Vt.TokenArray(list(skeleton.joint_paths))
         skel = UsdSkel.Skeleton.Define(stage, path.AppendChild("skeleton"))
         skel.CreateJointsAttr(joints)
         skel.CreateJointNamesAttr(Vt.TokenArray(list(skeleton.names)))
         # exact constant scales folded into translations and bind transforms (module doc)
-        self._folds = scale_folds(skeleton, animation)
-        self._folded = bool((self._folds != 1.0).any())
-        parents = np.asarray(skeleton.parents)
-        self._inherited = np.where(parents >= 0, self._folds[np.maximum(parents, 0)], 1.0)
-        bind, rest = folded_skeleton(skeleton, self._folds)
+        bind, rest = folded_skeleton(skeleton, self.sampler.folds)
         skel.CreateBindTransformsAttr(gf_matrix_array(bind))
         skel.CreateRestTransformsAttr(gf_matrix_array(rest))
         # No guide purpose on the Skeleton: some importers (older Blender) drop guide prims and
@@ -160,7 +200,6 @@ class SkelAnimationWriter:
         )
         self.skel = skel
         self.anim = anim
-        self._previous_rotations: np.ndarray | None = None
 
     def write_frame(self, frame: float, time: FrameTime) -> tuple[np.ndarray, ...]:
         """Time-sample every joint's local translation, rotation and scale at ``time``.
@@ -169,20 +208,42 @@ class SkelAnimationWriter:
             The sampled ``(translations, rotations, scales)``
             (:meth:`~warpskin.animation.SkeletonAnimation.sample_trs`, before folding).
         """
-        raw = translations, rotations, scales = self.animation.sample_trs(time)
-        if self._previous_rotations is not None:  # keep quaternion signs continuous
-            rotations = quat_sign_continuous(np.stack([self._previous_rotations, rotations]))[1]
-        self._previous_rotations = rotations
-        if self._folded:  # see the module docstring: E_parent · t, E_parent · s / E_j
-            translations = translations * self._inherited[:, None]
-            scales = scales * (self._inherited / self._folds)[:, None]
+        raw, stored = self.sampler.sample(time)
+        self.write_sample(frame, stored)
+        return raw
+
+    def write_sample(self, frame: float, stored: tuple[np.ndarray, ...]) -> None:
+        """Time-sample ``stored`` (:meth:`JointSampler.sample`'s second value) at ``frame``."""
+        translations, rotations, scales = stored
         code = Usd.TimeCode(frame)
         self._translations.Set(vec3f_array(translations), code)
         # Gf.Quatf's memory layout is (x, y, z, w) (imaginary first), the same as warpskin's.
-        self._rotations.Set(Vt.QuatfArray.FromNumpy(np.ascontiguousarray(rotations, np.float32)),
-                            code)
-        self._scales.Set(Vt.Vec3hArray.FromNumpy(np.ascontiguousarray(scales, np.float16)), code)
-        return raw
+        self._rotations.Set(Vt.QuatfArray.FromNumpy(rotations), code)
+        self._scales.Set(Vt.Vec3hArray.FromNumpy(scales), code)
+
+
+class RigSampler:
+    """What a :class:`SkelRigWriter` writes per frame, sampled off the stage.
+
+    Made by :meth:`SkelRigWriter.make_sampler`; one sampler serves the rig's writers of every
+    layer of a take (value-clip chunks), so rotation signs stay continuous across them.
+    """
+
+    def __init__(self, skeleton: Any, animation: Any, bones: bool):
+        self.skeleton = skeleton
+        self.animation = animation
+        self.joints = JointSampler(skeleton, animation)
+        self.bones = bones
+        self._parents = np.asarray(skeleton.parents)
+
+    def sample(self, time: FrameTime) -> tuple[tuple[np.ndarray, ...], np.ndarray | None]:
+        """``(stored joint values, bone segments or None)`` at ``time``."""
+        _, stored = self.joints.sample(time)
+        segments = None
+        if self.bones:
+            world = self.skeleton.world_transforms(self.animation.sample_local(time))
+            segments = bone_curve_points(world, self._parents)
+        return stored, segments
 
 
 class SkelRigWriter:
@@ -244,6 +305,7 @@ class SkelRigWriter:
         self.usd_mesh = self.usd_meshes[0]
 
         self.bones = None
+        self._sampler: RigSampler | None = None
         self._parents = np.asarray(skeleton.parents)
         bone_count = int(np.count_nonzero(self._parents >= 0))
         if bones and bone_count:
@@ -256,13 +318,22 @@ class SkelRigWriter:
             self.bones = BoneCurvesWriter(stage, helpers.GetPath().AppendChild("bones"), bone_count,
                                           width=0.004 * size)
 
+    def make_sampler(self) -> RigSampler:
+        """A :class:`RigSampler` of this rig (its joints, and its bones when drawn)."""
+        return RigSampler(self.skeleton, self.animation, self.bones is not None)
+
     def write_frame(self, frame: float, time: FrameTime) -> None:
         """Time-sample every joint's local translation, rotation and scale at ``time``."""
-        self._joints.write_frame(frame, time)
-        if self.bones is not None:
-            local = self.animation.sample_local(time)
-            world = self.skeleton.world_transforms(local)
-            self.bones.write_frame(frame, bone_curve_points(world, self._parents))
+        if self._sampler is None:
+            self._sampler = self.make_sampler()
+        self.write_sample(frame, self._sampler.sample(time))
+
+    def write_sample(self, frame: float, sample: tuple) -> None:
+        """Time-sample what :meth:`RigSampler.sample` returned for ``frame``."""
+        stored, segments = sample
+        self._joints.write_sample(frame, stored)
+        if self.bones is not None and segments is not None:
+            self.bones.write_frame(frame, segments)
 
 
 def _bind_mesh(stage: Usd.Stage, path: Sdf.Path, obj: SceneObject,

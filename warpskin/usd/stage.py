@@ -27,6 +27,7 @@ __all__ = [
     "mesh_is_open",
     "set_transform",
     "vec3f_array",
+    "vt_array_view",
 ]
 
 #: File extensions a stage can be written to.
@@ -95,8 +96,45 @@ def create_stage(
 
 
 def vec3f_array(values: np.ndarray) -> Vt.Vec3fArray:
-    """``(N, 3)`` numbers as a ``Vt.Vec3fArray`` (one bulk copy, never a Python list)."""
-    return Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(values, dtype=np.float32))
+    """``(N, 3)`` numbers as a new ``Vt.Vec3fArray`` (one memcpy-speed copy, never a list).
+
+    ``Vt.Vec3fArray.FromNumpy`` converts element by element (1.0 ms for 100k points, 17× a
+    memcpy: docs/BAKE.md); this allocates the array and fills its storage through a numpy view
+    (:func:`vt_array_view`), 0.08 ms.
+    """
+    values = np.asarray(values)
+    if values.ndim != 2 or values.shape[1] != 3:
+        return Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(values, dtype=np.float32))
+    array = Vt.Vec3fArray(len(values))
+    if len(values):
+        vt_array_view(array, np.float32, (len(values), 3))[...] = values
+    return array
+
+
+def vt_array_view(array, dtype, shape: tuple[int, ...]) -> np.ndarray:
+    """A writable numpy view of a freshly made ``Vt`` array's storage (fill it, then Set it).
+
+    Vt exports its buffer read-only, because a ``VtArray`` shares storage copy-on-write. A new
+    array (``Vt.Vec3fArray(n)``) is the only owner of its storage until it is handed to USD
+    (``Set``, a time sample), so filling it before that is safe; never write through the view
+    afterwards.
+
+    Args:
+        array: A ``Vt`` array made by the caller and not yet given to USD.
+        dtype: numpy dtype of one scalar (``np.float32`` for ``Vec3f``).
+        shape: The view's shape (its byte size must be the array's).
+    """
+    import ctypes
+
+    count = int(np.prod(shape))
+    itemsize = np.dtype(dtype).itemsize
+    exported = np.asarray(array)  # read-only view on the storage (no copy)
+    if exported.nbytes != count * itemsize:
+        raise ValueError(f"shape {shape} of {np.dtype(dtype)} does not cover the Vt array's "
+                         f"{exported.nbytes} bytes")
+    address = exported.__array_interface__["data"][0]
+    storage = (ctypes.c_char * exported.nbytes).from_address(address)
+    return np.frombuffer(storage, dtype=dtype).reshape(shape)
 
 
 def gf_matrix(matrix: np.ndarray) -> Gf.Matrix4d:

@@ -1,0 +1,403 @@
+"""The frames of a bake, evaluated ahead of the USD writer and handed to it on the host.
+
+A *frame source* evaluates frame ``k`` into one of two slots while the writer writes frame
+``k − 1`` from the other (double buffering; :func:`stream_frames`):
+
+* :class:`SceneFrames` steps the scene's :class:`~warpskin.scene.Evaluator` (any scene), one
+  :class:`~warpskin.scene.State` per slot. On the CPU the evaluation runs in a worker thread
+  (Warp's CPU kernels release the GIL), on CUDA in the calling thread.
+* :class:`DeviceFrames` runs one :class:`~warpskin.device_frame.DeviceFrame` per skinned mesh
+  (clock, track sampling, FK, skinning, normals: one CUDA graph launch per frame), launches the
+  finiteness check, and copies points, normals and the check's flags into *pinned* host
+  buffers of the slot, then records a CUDA event; the writer waits on that event only when it
+  takes the slot. Everything is enqueued on the device's stream in order (graph ``k``, copies
+  ``k``, event ``k``, graph ``k + 1`` …), so slot ``k mod 2`` is overwritten only by frame
+  ``k + 2``, submitted after frame ``k`` was written. On the CPU the same source runs the
+  kernels one by one in the worker thread and copies host to host.
+
+Everything a frame writes that needs the animation (rig joint values, bones, helper spheres)
+is sampled on the evaluating side too: the animation's samplers reuse their buffers and must
+not be used from two threads.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from collections.abc import Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+import warp as wp
+
+from ..errors import SceneError
+from ..kernels.finite import find_non_finite_points_kernel
+from ..launch import launch_elements
+from ..scene import Evaluator, Model
+from ..timeline import FrameTime, Timeline
+
+__all__ = ["FRAME_SOURCES", "DeviceFrames", "Frame", "ObjectFrame", "SceneFrames",
+           "device_frame_ready", "first_non_finite", "stream_frames"]
+
+#: ``frame_source=`` values of :func:`warpskin.usd.bake.bake_scene`.
+FRAME_SOURCES = ("auto", "scene", "device")
+
+#: Points per thread of the finiteness reduction: the host reads ``ceil(V / 32)`` ints per check
+#: (a million points: 31 250 runs, enough for a CPU launch to be split over the cores).
+_FINITE_RUN = 32
+
+
+def _finite_blocks(n: int) -> int:
+    return max(1, -(-n // _FINITE_RUN))
+
+
+def _launch_finite_check(points: wp.array, flags: wp.array) -> None:
+    """Write each run's first non-finite index (or −1) into ``flags`` (no host wait)."""
+    launch_elements(find_non_finite_points_kernel, flags.shape[0],
+                    inputs=[points, _FINITE_RUN], outputs=[flags], device=points.device)
+
+
+def _first_flagged(flags: np.ndarray) -> int:
+    bad = flags[flags >= 0]
+    return int(bad[0]) if bad.size else -1
+
+
+def first_non_finite(points: wp.array, flags: wp.array | None = None) -> int:
+    """Index of the first point with a NaN or infinite coordinate, or −1 when all are finite.
+
+    A device reduction (``kernels/finite.py``): each thread scans a run of
+    :data:`_FINITE_RUN` points; the host reads one int per run.
+
+    Args:
+        points: ``(V,)`` ``wp.vec3`` points on any device.
+        flags: Optional ``(ceil(V / 32),)`` int32 scratch on the same device (allocated when
+            None or of another size).
+    """
+    blocks = _finite_blocks(points.shape[0])
+    if flags is None or flags.shape[0] != blocks or flags.device != points.device:
+        flags = wp.empty(blocks, dtype=wp.int32, device=points.device)
+    _launch_finite_check(points, flags)
+    return _first_flagged(flags.numpy())
+
+
+def _blame(model_object, time) -> tuple[str, int]:
+    """The first step of an object's evaluation at ``time`` giving non-finite points.
+
+    Only called once a frame failed the check: it evaluates the skinning and each deformer
+    again into fresh buffers (allocating) and checks after each.
+    """
+    obj = model_object.object
+    steps = [("skinning", obj.skinning)] if obj.skinning is not None else []
+    steps += [(f"deformer {k} ({getattr(d, 'name', type(d).__name__)})", d)
+              for k, d in enumerate(model_object.stack.deformers)]
+    source = model_object.device_mesh.points
+    for label, deformer in steps:
+        target = wp.empty_like(source)
+        deformer.apply(source, target, time)
+        bad = first_non_finite(target)
+        if bad >= 0:
+            return label, bad
+        source = target
+    return "the evaluation", first_non_finite(source)
+
+
+def _non_finite_error(time: FrameTime, name: str, label: str, vertex: int) -> SceneError:
+    return SceneError(f"frame {time.frame}: object {name!r}: {label} produced non-finite "
+                      f"points (vertex {vertex}); nothing was written")
+
+
+def _normals_error(time: FrameTime, name: str) -> SceneError:
+    return SceneError(f"frame {time.frame}: object {name!r}: non-finite vertex normals (points "
+                      "too large for float32 products?); nothing was written")
+
+
+@dataclass(frozen=True)
+class ObjectNeeds:
+    """What the writers of one scene object take per frame.
+
+    Attributes:
+        points: Evaluated points and normals (a point cache, or a rig's invisible baked mesh).
+        bones: The skeleton's bones as curves (a point cache whose skeleton no rig draws).
+    """
+
+    points: bool
+    bones: bool
+
+
+@dataclass
+class ObjectFrame:
+    """One object's share of a frame, on the host.
+
+    Attributes:
+        points: ``(V, 3)`` float32 points (a view of the slot's buffer: valid until the slot is
+            reused), or None.
+        normals: ``(V, 3)`` float32 unit normals, or None.
+        helpers: The object's helper spheres at the frame.
+        bones: ``(B, 2, 3)`` bone segments (:func:`~warpskin.usd.helpers.bone_curve_points`),
+            or None.
+    """
+
+    points: np.ndarray | None = None
+    normals: np.ndarray | None = None
+    helpers: list = field(default_factory=list)
+    bones: np.ndarray | None = None
+
+
+@dataclass
+class Frame:
+    """Everything one frame writes: per object, then per rig (``RigSampler.sample`` values)."""
+
+    time: FrameTime
+    objects: list[ObjectFrame]
+    rigs: list
+
+
+def _bone_segments(skinning, time: FrameTime, world: np.ndarray | None = None) -> np.ndarray:
+    from .helpers import bone_curve_points
+    from .skel import rig_parts
+
+    skeleton, animation, _, _ = rig_parts(skinning)
+    if world is None:
+        world = skeleton.world_transforms(animation.sample_local(time))
+    return bone_curve_points(world, skeleton.parents)
+
+
+class SceneFrames:
+    """Frames of the scene's :class:`~warpskin.scene.Evaluator` (see the module docstring).
+
+    Args:
+        model: The finalized scene.
+        evaluator: Its evaluator.
+        state: A state of ``model`` (slot 0; slot 1 is allocated here).
+        needs: One :class:`ObjectNeeds` per model object.
+        rigs: One :class:`~warpskin.usd.skel.RigSampler` per rig written.
+    """
+
+    name = "scene"
+
+    def __init__(self, model: Model, evaluator: Evaluator, state, needs: Sequence[ObjectNeeds],
+                 rigs: Sequence):
+        self.model = model
+        self.evaluator = evaluator
+        self.needs = list(needs)
+        self.rigs = list(rigs)
+        self.evaluate = any(n.points for n in self.needs)
+        self.states = [state, model.state() if self.evaluate else state]
+        self.threaded = model.device.is_cpu
+        self.evaluate_seconds = 0.0
+        self._staging: dict[tuple[int, int, int], wp.array] = {}
+        self._flags: dict[int, wp.array] = {}
+        self._frames: list[Frame | None] = [None, None]
+
+    def _host(self, array: wp.array, key: tuple[int, int, int]) -> np.ndarray:
+        """A host view of a device array: zero-copy on the CPU, else the slot's pinned buffer."""
+        if array.device.is_cpu:
+            return array.numpy()
+        staging = self._staging.get(key)
+        if staging is None or staging.shape != array.shape:
+            staging = wp.empty(array.shape, dtype=array.dtype, device="cpu", pinned=True)
+            self._staging[key] = staging
+        wp.copy(staging, array)
+        wp.synchronize_device(array.device)
+        return staging.numpy()
+
+    def _check_finite(self, index: int, buffers, model_object, time: FrameTime) -> None:
+        flags = self._flags.get(index)
+        if flags is None:
+            flags = wp.empty(_finite_blocks(buffers.points.shape[0]), dtype=wp.int32,
+                             device=buffers.points.device)
+            self._flags[index] = flags
+        name = model_object.object.name
+        if first_non_finite(buffers.points, flags) >= 0:
+            label, vertex = _blame(model_object, time)
+            raise _non_finite_error(time, name, label, vertex)
+        if first_non_finite(buffers.normals, flags) >= 0:
+            raise _normals_error(time, name)
+
+    def submit(self, time: FrameTime, slot: int) -> None:
+        """Evaluate ``time`` into ``slot`` and gather what it writes (synchronous)."""
+        t0 = _time.perf_counter()
+        state = self.states[slot]
+        if self.evaluate:
+            self.evaluator.step(state, time)
+            wp.synchronize_device(self.model.device)
+        objects = []
+        for k, (needs, model_object) in enumerate(zip(self.needs, self.model.objects)):
+            part = ObjectFrame(helpers=model_object.helpers(time))
+            if needs.points:
+                buffers = state.objects[k]
+                self._check_finite(k, buffers, model_object, time)
+                part.points = self._host(buffers.points, (slot, k, 0))
+                part.normals = self._host(buffers.normals, (slot, k, 1))
+            if needs.bones:
+                skinning = model_object.object.skinning
+                device_skeleton = getattr(skinning, "device_skeleton", None)
+                world = None
+                if self.evaluate and device_skeleton is not None:  # this frame's FK result
+                    world = device_skeleton.world.numpy().astype(np.float64)
+                part.bones = _bone_segments(skinning, time, world)
+            objects.append(part)
+        self._frames[slot] = Frame(time, objects, [rig.sample(time) for rig in self.rigs])
+        self.evaluate_seconds += _time.perf_counter() - t0
+
+    def collect(self, slot: int) -> Frame:
+        """The frame submitted into ``slot``."""
+        return self._frames[slot]
+
+
+def device_frame_ready(model: Model, needs: Sequence[ObjectNeeds]) -> str | None:
+    """None when every object needing points can run as a DeviceFrame, else why not."""
+    from ..deform.skin import Skinning
+
+    for model_object, need in zip(model.objects, needs):
+        obj = model_object.object
+        if not need.points:
+            continue
+        if not isinstance(obj.skinning, Skinning) or not obj.skin_only:
+            return f"{obj.name}: not skinned only (deformers after the skinning, or none)"
+        if obj.skinning.weights is None:
+            return f"{obj.name}: no skinning weights"
+    return None
+
+
+class DeviceFrames:
+    """Frames of one :class:`~warpskin.device_frame.DeviceFrame` per skinned mesh (module doc).
+
+    Args:
+        model: The finalized scene; every object needing points is skinned only
+            (:func:`device_frame_ready`).
+        needs: One :class:`ObjectNeeds` per model object.
+        rigs: One :class:`~warpskin.usd.skel.RigSampler` per rig written.
+        timeline: The scene's timeline (the device clock's frames).
+        first: The first frame to be submitted (the clocks start there and step by one).
+    """
+
+    name = "device"
+
+    def __init__(self, model: Model, needs: Sequence[ObjectNeeds], rigs: Sequence,
+                 timeline: Timeline, first: int):
+        from ..device_frame import DeviceFrame
+
+        self.model = model
+        self.device = device = model.device
+        self.needs = list(needs)
+        self.rigs = list(rigs)
+        self.threaded = device.is_cpu
+        self.evaluate_seconds = 0.0
+        self.frames: dict[int, DeviceFrame] = {}
+        self._flags: dict[int, tuple[wp.array, wp.array]] = {}
+        pinned = device.is_cuda
+        self._host: list[dict[int, tuple[wp.array, ...]]] = [{}, {}]
+        for k, (model_object, need) in enumerate(zip(model.objects, self.needs)):
+            if not need.points:
+                continue
+            obj = model_object.object
+            skin = obj.skinning
+            frame = DeviceFrame(obj.mesh, skin.skeleton, skin.animation, skin.weights,
+                                timeline=timeline, method=skin.method,
+                                normals=obj.normal_weighting, device=device)
+            frame.seek(first)
+            self.frames[k] = frame
+            blocks = _finite_blocks(obj.mesh.vertex_count)
+            self._flags[k] = (wp.empty(blocks, dtype=wp.int32, device=device),
+                              wp.empty(blocks, dtype=wp.int32, device=device))
+            for slot in (0, 1):
+                self._host[slot][k] = (
+                    wp.empty_like(frame.points, device="cpu", pinned=pinned),
+                    wp.empty_like(frame.points, device="cpu", pinned=pinned),
+                    wp.empty(blocks, dtype=wp.int32, device="cpu", pinned=pinned),
+                    wp.empty(blocks, dtype=wp.int32, device="cpu", pinned=pinned),
+                )
+        self._events = [wp.Event(device), wp.Event(device)] if device.is_cuda else None
+        self._pending: list[Frame | None] = [None, None]
+
+    @property
+    def uses_graph(self) -> bool:
+        """Whether every frame is one CUDA graph launch per mesh."""
+        return bool(self.frames) and all(f.uses_graph for f in self.frames.values())
+
+    def submit(self, time: FrameTime, slot: int) -> None:
+        """Enqueue frame ``time`` (the clocks' next frame) and its copies into ``slot``.
+
+        On CUDA nothing here waits for the device; the host samples the rigs, bones and
+        helpers meanwhile.
+        """
+        t0 = _time.perf_counter()
+        for k, frame in self.frames.items():
+            frame.step()
+            points_flags, normals_flags = self._flags[k]
+            _launch_finite_check(frame.points, points_flags)
+            _launch_finite_check(frame.normals, normals_flags)
+            points, normals, host_points_flags, host_normals_flags = self._host[slot][k]
+            wp.copy(points, frame.points)  # pinned destination: asynchronous on CUDA
+            wp.copy(normals, frame.normals)
+            wp.copy(host_points_flags, points_flags)
+            wp.copy(host_normals_flags, normals_flags)
+        if self._events is not None:
+            self.device.stream.record_event(self._events[slot])
+        objects = []
+        for k, (needs, model_object) in enumerate(zip(self.needs, self.model.objects)):
+            part = ObjectFrame(helpers=model_object.helpers(time))
+            if needs.points:
+                points, normals, _, _ = self._host[slot][k]
+                part.points, part.normals = points.numpy(), normals.numpy()
+            if needs.bones:  # host FK: the device's joints are the next frame's by now
+                part.bones = _bone_segments(model_object.object.skinning, time)
+            objects.append(part)
+        self._pending[slot] = Frame(time, objects, [rig.sample(time) for rig in self.rigs])
+        self.evaluate_seconds += _time.perf_counter() - t0
+
+    def collect(self, slot: int) -> Frame:
+        """Wait for ``slot``'s copies; check its points and normals; the frame."""
+        if self._events is not None:
+            t0 = _time.perf_counter()
+            wp.synchronize_event(self._events[slot])
+            self.evaluate_seconds += _time.perf_counter() - t0
+        frame = self._pending[slot]
+        for k in self.frames:
+            _, _, points_flags, normals_flags = self._host[slot][k]
+            name = self.model.objects[k].object.name
+            vertex = _first_flagged(points_flags.numpy())
+            if vertex >= 0:
+                raise _non_finite_error(frame.time, name, "skinning", vertex)
+            if _first_flagged(normals_flags.numpy()) >= 0:
+                raise _normals_error(frame.time, name)
+        return frame
+
+
+def stream_frames(source, times: Sequence[FrameTime]) -> Iterator[Frame]:
+    """Yield every frame of ``times`` in order, frame ``k + 1`` in flight while ``k`` is used.
+
+    ``source`` is a :class:`SceneFrames` or :class:`DeviceFrames`. A yielded frame's arrays
+    stay valid until the generator is resumed. With ``source.threaded`` the evaluation runs in
+    one worker thread; otherwise :meth:`submit` is called here (asynchronous on CUDA for
+    :class:`DeviceFrames`). On an exception (the consumer's too: ``KeyboardInterrupt``) the
+    frame in flight is finished and dropped before it propagates.
+    """
+    n = len(times)
+    if n == 0:
+        return
+    if not source.threaded:
+        source.submit(times[0], 0)
+        for k in range(n):
+            if k + 1 < n:
+                source.submit(times[k + 1], (k + 1) % 2)
+            yield source.collect(k % 2)
+        return
+
+    def job(time: FrameTime, slot: int) -> Frame:
+        source.submit(time, slot)
+        return source.collect(slot)
+
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="warpskin-bake")
+    pending = None
+    try:
+        pending = pool.submit(job, times[0], 0)
+        for k in range(n):
+            following = pool.submit(job, times[k + 1], (k + 1) % 2) if k + 1 < n else None
+            current, pending = pending, following
+            yield current.result()
+    finally:
+        if pending is not None:
+            pending.cancel()
+        pool.shutdown(wait=True)
