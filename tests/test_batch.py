@@ -7,10 +7,10 @@ import json
 import os
 from pathlib import Path
 
-import numpy as np
 import pytest
 from conftest import SHARED_DATA, shared_file
 from pxr import Usd, UsdGeom, UsdSkel
+from usd_checks import assert_same_take, attribute_values
 
 from warpskin.batch.engine import open_client, run_batch
 from warpskin.batch.jobs import load_jobs
@@ -63,43 +63,6 @@ def write_batch(folder: Path, text: str) -> Path:
     path = folder / "jobs.toml"
     path.write_text(text, encoding="utf-8")
     return path
-
-
-def attribute_values(stage: Usd.Stage, time: float) -> dict[str, object]:
-    """Every authored attribute value of the stage at ``time``, by attribute path."""
-    values = {}
-    for prim in stage.Traverse():
-        for attribute in prim.GetAttributes():
-            if attribute.HasAuthoredValue():
-                values[str(attribute.GetPath())] = attribute.Get(time)
-    return values
-
-
-def assert_same_take(stitched: Path, single: Path, frames: range, extra=()) -> None:
-    """Every attribute of ``stitched`` equals ``single``'s, exactly, at every frame.
-
-    At the ``extra`` times between frames (across chunk boundaries) values are interpolated;
-    USD's value-clip interpolation of some types rounds differently (1e-8 on normals), so those
-    compare to 1e-6.
-    """
-    a, b = Usd.Stage.Open(str(stitched)), Usd.Stage.Open(str(single))
-    assert a.GetTimeCodesPerSecond() == b.GetTimeCodesPerSecond()
-    assert (a.GetStartTimeCode(), a.GetEndTimeCode()) == (frames.start, frames.stop - 1)
-    for time in frames:
-        got, want = attribute_values(a, time), attribute_values(b, time)
-        assert set(got) == set(want), time
-        for name, value in want.items():
-            assert got[name] == value, f"{name} at {time}"
-    for time in extra:
-        got, want = attribute_values(a, time), attribute_values(b, time)
-        for name, value in want.items():
-            if got[name] == value:
-                continue
-            np.testing.assert_allclose(np.asarray(got[name], dtype=float),
-                                       np.asarray(value, dtype=float), atol=1e-6,
-                                       err_msg=f"{name} at {time}")
-    points = [p for p in want if p.endswith(".points")]
-    assert points  # the comparison saw the point caches
 
 
 def single_bake(tmp_path: Path, scene, name: str, **kwargs) -> Path:

@@ -154,8 +154,8 @@ def test_sigterm_during_a_bake_removes_the_temporary_file(tmp_path):
     deadline = time.monotonic() + 120
     while not list(tmp_path.iterdir()) and time.monotonic() < deadline:
         time.sleep(0.05)  # until the bake's temporary file exists: frames are being written
-    temporary = list(tmp_path.iterdir())
-    assert temporary and temporary[0].name.startswith(".long.")
+    temporary = list(tmp_path.iterdir())  # over the memory budget: chunks in long.chunks/
+    assert temporary and temporary[0].name.startswith((".long.", "long.chunks"))
     process.send_signal(signal.SIGTERM)
     _, err = process.communicate(timeout=60)
     assert process.returncode == 143, err

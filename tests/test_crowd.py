@@ -631,7 +631,7 @@ def animation_rotations(stage, frame: int) -> np.ndarray:
 
 
 def test_a_frame_range_writes_the_whole_bakes_samples_at_absolute_time_codes(tmp_path, rigs):
-    from test_batch import attribute_values
+    from usd_checks import attribute_values
 
     stages = []
     for crowd in (spinning_crowd(), dqs_crowd(rigs, "rig", normals=True)):

@@ -1,10 +1,14 @@
 """Shared test helpers: a tube mesh to skin, and OpenUSD's own skinning of a written rig.
 
 Used by test_usd_skel.py, test_skel_scales.py and test_character.py to compare warpskin's baked
-points with what UsdSkel (its skinning query) computes from the ``SkelRoot`` warpskin wrote.
+points with what UsdSkel (its skinning query) computes from the ``SkelRoot`` warpskin wrote; and
+comparisons of two takes (a stitched or chunked take against a single-file bake: test_batch.py,
+test_bake_stream.py).
 """
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 from pxr import Usd, UsdGeom, UsdSkel
@@ -70,3 +74,69 @@ def usd_skinned_points(path, root_path: str, frames: int | None = None, *,
         assert query.ComputeSkinnedPoints(transforms, points, frame)
         out.append(np.asarray(points, dtype=np.float64))
     return np.stack(out)
+
+
+def attribute_values(stage: Usd.Stage, time: float) -> dict[str, object]:
+    """Every authored attribute value of the stage at ``time``, by attribute path."""
+    values = {}
+    for prim in stage.Traverse():
+        for attribute in prim.GetAttributes():
+            if attribute.HasAuthoredValue():
+                values[str(attribute.GetPath())] = attribute.Get(time)
+    return values
+
+
+def assert_same_take(stitched: Path, single: Path, frames: range, extra=()) -> None:
+    """Every attribute of ``stitched`` equals ``single``'s, exactly, at every frame.
+
+    At the ``extra`` times between frames (across chunk boundaries) values are interpolated;
+    USD's value-clip interpolation of some types rounds differently (1e-8 on normals), so those
+    compare to 1e-6.
+    """
+    a, b = Usd.Stage.Open(str(stitched)), Usd.Stage.Open(str(single))
+    assert a.GetTimeCodesPerSecond() == b.GetTimeCodesPerSecond()
+    assert (a.GetStartTimeCode(), a.GetEndTimeCode()) == (frames.start, frames.stop - 1)
+    for time in frames:
+        got, want = attribute_values(a, time), attribute_values(b, time)
+        assert set(got) == set(want), time
+        for name, value in want.items():
+            assert got[name] == value, f"{name} at {time}"
+    for time in extra:
+        got, want = attribute_values(a, time), attribute_values(b, time)
+        for name, value in want.items():
+            if got[name] == value:
+                continue
+            np.testing.assert_allclose(np.asarray(got[name], dtype=float),
+                                       np.asarray(value, dtype=float), atol=1e-6,
+                                       err_msg=f"{name} at {time}")
+    points = [p for p in want if p.endswith(".points")]
+    assert points  # the comparison saw the point caches
+
+
+def assert_same_samples(got_path, want_path) -> None:
+    """Every attribute of ``want_path``'s stage has, in ``got_path``'s, the same time samples
+    (the same times, the same values, exactly) and the same default value; and no other."""
+    got, want = Usd.Stage.Open(str(got_path)), Usd.Stage.Open(str(want_path))
+    assert (got.GetStartTimeCode(), got.GetEndTimeCode()) == (want.GetStartTimeCode(),
+                                                              want.GetEndTimeCode())
+    assert got.GetTimeCodesPerSecond() == want.GetTimeCodesPerSecond()
+    seen = set()
+    sampled = 0
+    for prim in want.Traverse():
+        for attribute in prim.GetAttributes():
+            if not attribute.HasAuthoredValue():
+                continue
+            path = attribute.GetPath()
+            seen.add(str(path))
+            other = got.GetAttributeAtPath(path)
+            assert other and other.HasAuthoredValue(), path
+            times = attribute.GetTimeSamples()
+            assert other.GetTimeSamples() == times, path
+            sampled += bool(times)
+            for time in times:
+                assert other.Get(time) == attribute.Get(time), f"{path} at {time}"
+            assert other.Get(Usd.TimeCode.Default()) == attribute.Get(Usd.TimeCode.Default()), path
+    extra = {str(a.GetPath()) for prim in got.Traverse() for a in prim.GetAttributes()
+             if a.HasAuthoredValue()} - seen
+    assert not extra, sorted(extra)[:5]
+    assert sampled  # the comparison saw time samples

@@ -11,8 +11,9 @@ Layout of a chunked job writing ``out/walk.usda``::
                                            chunk's first frame, for interpolation) at their own
                                            time codes
 
-The clips' ``times`` map stage time to the same clip time (identity), ``active`` switches to
-chunk ``i`` at its first frame. ``<h>`` is a prefix of the chunk's (or job's) input hash, so a
+The clips' ``times`` map stage time to the same clip time (one identity mapping over the take,
+no jumps: the stitched take has the time samples of one file), ``active`` switches to chunk
+``i`` at its first frame. ``<h>`` is a prefix of the chunk's (or job's) input hash, so a
 re-bake from changed inputs writes new files and the old take stays readable until the new
 manifest replaces it. Every file is written through :func:`~warpskin.atomic.atomic_write_path`.
 """
@@ -128,13 +129,9 @@ def stitch_take(
         clips.SetClipAssetPaths([_relative(p, output.parent) for _, p in chunk_files], CLIP_SET)
         clips.SetClipManifestAssetPath(_relative(manifest_path, output.parent), CLIP_SET)
         clips.SetClipActive([(c.first, i) for i, (c, _) in enumerate(chunk_files)], CLIP_SET)
-        times = []
-        for chunk, _ in chunk_files:
-            # identity mapping over the chunk's frames; a one-frame chunk gets one entry (USD
-            # allows two entries at one stage time, a jump, but not three)
-            times.append((chunk.first, chunk.first))
-            if chunk.stop - 1 > chunk.first:
-                times.append((chunk.stop - 1, chunk.stop - 1))
+        # one identity mapping over the whole take: no jump at a chunk boundary, so USD adds
+        # no sample just before it and the take has the single file's time samples
+        times = [(first, first)] if last == first else [(first, first), (last, last)]
         clips.SetClipTimes(times, CLIP_SET)
         with deferred_signals():
             saved = stage.GetRootLayer().Save()

@@ -40,7 +40,7 @@ from __future__ import annotations
 import os
 import time as _time
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -545,6 +545,7 @@ class _Take:
         self.rigs: list = []
         self._file: atomic_write_path | None = None
         self._written: list[Path] = []  # finished chunk files of this take
+        self._committed = False  # the output reads this take: abort removes nothing
         self._folder_made = False
 
     @property
@@ -611,31 +612,46 @@ class _Take:
         self._file = None
 
     def finish(self) -> None:
-        """Close the last chunk; stitch (or flatten) a chunked take; drop stale chunks."""
+        """Close the last chunk; stitch (or flatten) a chunked take; drop stale chunks.
+
+        Signals are held back from the last save to the removal of stale files (not over a
+        flatten, which may be long and after which nothing of the chunks is needed), so an
+        interrupt never leaves an output reading removed chunks, or a chunk folder holding
+        files no output reads.
+        """
         from ..batch.stitch import assemble_take, chunk_folder, remove_stale
 
-        self._close()
         folder = chunk_folder(self.path)
         if not self.chunked:
-            if folder.is_dir():  # an earlier chunked bake of this output
-                remove_stale(self.path, [])
-                _remove_if_empty(folder)
+            with deferred_signals():
+                self._close()
+                self._committed = True
+                if folder.is_dir():  # an earlier chunked bake of this output
+                    remove_stale(self.path, [])
+                    _remove_if_empty(folder)
             return
+        self._close()
         timeline = self.scene.timeline
         chunk_files = list(zip(self.chunks, self._written, strict=True))
         t0 = _time.perf_counter()
-        files = assemble_take(self.path, chunk_files, digest=self.digest,
-                              scene_name=self.scene.name, fps=timeline.fps,
-                              first=self.chunks[0].first, last=self.chunks[-1].last,
-                              flatten=self.flatten)
-        self.result.save_seconds += _time.perf_counter() - t0
+        with deferred_signals() if not self.flatten else nullcontext():
+            files = assemble_take(self.path, chunk_files, digest=self.digest,
+                                  scene_name=self.scene.name, fps=timeline.fps,
+                                  first=self.chunks[0].first, last=self.chunks[-1].last,
+                                  flatten=self.flatten)
+            self._committed = not self.flatten  # flattened: the chunks are not needed
+            self.result.save_seconds += _time.perf_counter() - t0
+            self.result.files = files
         if self.flatten:
             remove_stale(self.path, [])
             _remove_if_empty(folder)
-        self.result.files = files
 
     def abort(self) -> None:
-        """Remove what this take wrote (on an exception or an interrupt); keep older files."""
+        """Remove what this take wrote (on an exception or an interrupt); keep older files.
+
+        Nothing is removed once the output reads this take's chunks (an interrupt delivered
+        right after :meth:`finish` committed it).
+        """
         import sys
 
         from ..batch.stitch import chunk_folder
@@ -644,10 +660,16 @@ class _Take:
             self.stage = None
             self._file.__exit__(*sys.exc_info())
             self._file = None
-        for path in self._written:
-            path.unlink(missing_ok=True)
+        if self._committed:
+            return
+        folder = chunk_folder(self.path)
+        if self.chunked and folder.is_dir():  # chunks, topology, manifest, take stage
+            tag = f".{self.digest[:12]}."
+            for path in folder.iterdir():
+                if tag in path.name and path.is_file():
+                    path.unlink(missing_ok=True)
         if self._folder_made:
-            _remove_if_empty(chunk_folder(self.path))
+            _remove_if_empty(folder)
 
 
 def _remove_if_empty(folder: Path) -> None:
