@@ -11,6 +11,7 @@ import argparse
 import ast
 import contextlib
 import math
+import os
 import sys
 import time
 
@@ -57,8 +58,37 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "/ Mesh.load inside build_scene)")
     parser.add_argument("--preview", action="store_true",
                         help="also render a PNG preview next to the output")
+    parser.add_argument("--memory-budget", type=parse_bytes, metavar="BYTES",
+                        help="most bytes of frames held in memory (default 1G; k, M, G: 10^3, "
+                        "10^6, 10^9): a longer take is written as value-clip chunks in "
+                        "OUTPUT_STEM.chunks/ beside the output, which opens them (docs/BAKE.md)")
+    parser.add_argument("--flatten", action="store_true",
+                        help="a chunked take is flattened into the one output file at the end "
+                        "(holding the whole take in memory while it is written)")
     parser.add_argument("--no-progress", action="store_true", help="never show a progress bar")
     parser.set_defaults(func=run)
+
+
+_UNITS = {"": 1, "b": 1, "k": 10**3, "kb": 10**3, "m": 10**6, "mb": 10**6, "g": 10**9,
+          "gb": 10**9, "t": 10**12, "tb": 10**12}
+
+
+def parse_bytes(text: str) -> int:
+    """``"1G"``, ``"500M"``, ``"2.5GB"``, ``"64k"``, ``"1e9"`` as bytes (decimal units).
+
+    Raises:
+        argparse.ArgumentTypeError: For anything else or a value below one byte.
+    """
+    import re
+
+    match = re.fullmatch(r"\s*([0-9]*\.?[0-9]+(?:[eE][+-]?[0-9]+)?)\s*([a-zA-Z]*)\s*", text)
+    unit = match.group(2).lower() if match else None
+    if unit not in _UNITS:
+        raise argparse.ArgumentTypeError(f"expected a size such as 500M or 2G, got {text!r}")
+    value = float(match.group(1)) * _UNITS[unit]
+    if not (math.isfinite(value) and value >= 1):
+        raise argparse.ArgumentTypeError(f"expected at least 1 byte, got {text!r}")
+    return int(value)
 
 
 def parse_options(pairs: list[str]) -> dict:
@@ -234,10 +264,15 @@ def _bake_and_report(args: argparse.Namespace, scene, device) -> int:
 
     _check_disk_space(scene, args.output, args.format)
     progress = ProgressBar(f"baking {scene.name}", enabled=not args.no_progress)
-    result = bake_scene(scene, args.output, device=device, format=args.format, progress=progress)
+    result = bake_scene(scene, args.output, device=device, format=args.format, progress=progress,
+                        memory_budget=args.memory_budget, flatten=args.flatten)
     frames = result.frames
     print(f"wrote {result.path} ({result.format}, {frames} frames at {scene.timeline.fps:g} fps, "
           f"{result.vertices} vertices, {_size(result.file_size)})")
+    if result.files:
+        folder = result.files[-1].parent
+        print(f"  {result.chunks} value-clip chunks in {folder}{os.sep} (the output opens them; "
+              "--flatten for one file)")
     evaluate = (f"evaluate {1000 * result.evaluate_seconds / frames:.2f}" if result.evaluated
                 else "evaluate skipped (rig only: USD skins it at playback)")
     print(f"  {result.ms_per_frame:.2f} ms/frame on {result.device}: {evaluate}, write "
