@@ -8,7 +8,7 @@ import pytest
 from pxr import Usd, UsdSkel
 
 from warpskin.cli import main
-from warpskin.cli.bake import ProgressBar, _size, parse_options
+from warpskin.cli.bake import ProgressBar, _size, parse_bytes, parse_options
 from warpskin.scenes import list_scenes
 
 BROKEN_SCENES = {
@@ -164,3 +164,44 @@ def test_progress_bar_only_on_a_terminal_after_a_second():
 def test_parse_options():
     assert parse_options(["a=1", "b=x", "c=[1, 2]", "d=True"]) == {
         "a": 1, "b": "x", "c": [1, 2], "d": True}
+
+
+@pytest.mark.parametrize("text, value", [
+    ("1G", 10**9), ("500M", 500 * 10**6), ("2.5GB", 2_500_000_000), ("64k", 64_000),
+    ("1e9", 10**9), ("4096", 4096),
+])
+def test_memory_budgets_are_read_in_decimal_units(text, value):
+    assert parse_bytes(text) == value
+
+
+@pytest.mark.parametrize("text", ["1x", "G", "5Q", "0", "0.1", "nan"])
+def test_bad_memory_budgets_are_refused(tmp_path, capsys, text):
+    code, _, stderr = bake(capsys, "twist", "-o", str(tmp_path / "x.usdc"), "--memory-budget",
+                           text)
+    assert code == 2 and stderr.startswith("warpskin: error: --memory-budget")
+    assert len(stderr.splitlines()) == 1
+    assert not list(tmp_path.iterdir())
+
+
+def test_a_take_over_the_memory_budget_is_chunked_and_flatten_makes_one_file(tmp_path, capsys):
+    out = tmp_path / "twist.usdc"  # 468 vertices x 25 B: 11.7 kB a frame, 4 frames a chunk
+    code, stdout, stderr = bake(capsys, "twist", "-o", str(out), "--frames", "20",
+                                "--memory-budget", "60k")
+    assert code == 0, stderr
+    folder = tmp_path / "twist.chunks"
+    assert f"value-clip chunks in {folder}" in stdout
+    chunks = sorted(p.name for p in folder.iterdir() if p.suffix == ".usdc")
+    assert len(chunks) == 5 and chunks[0].startswith("twist.000000-000003.")
+    stage = Usd.Stage.Open(str(out))
+    points = stage.GetAttributeAtPath("/twist/twist/mesh.points")
+    assert points.GetTimeSamples() == list(range(20))
+    code, stdout, stderr = bake(capsys, "twist", "-o", str(out), "--frames", "20",
+                                "--memory-budget", "60k", "--flatten")
+    assert code == 0, stderr
+    assert "value-clip chunks" not in stdout
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["twist.usdc"]
+    flat = Usd.Stage.Open(str(out))
+    assert not flat.GetRootLayer().subLayerPaths
+    flat_points = flat.GetAttributeAtPath("/twist/twist/mesh.points")
+    assert flat_points.GetTimeSamples() == list(range(20))
+    assert flat_points.Get(13) == points.Get(13)

@@ -58,7 +58,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "/ Mesh.load inside build_scene)")
     parser.add_argument("--preview", action="store_true",
                         help="also render a PNG preview next to the output")
-    parser.add_argument("--memory-budget", type=parse_bytes, metavar="BYTES",
+    parser.add_argument("--memory-budget", metavar="BYTES",
                         help="most bytes of frames held in memory (default 1G; k, M, G: 10^3, "
                         "10^6, 10^9): a longer take is written as value-clip chunks in "
                         "OUTPUT_STEM.chunks/ beside the output, which opens them (docs/BAKE.md)")
@@ -77,17 +77,17 @@ def parse_bytes(text: str) -> int:
     """``"1G"``, ``"500M"``, ``"2.5GB"``, ``"64k"``, ``"1e9"`` as bytes (decimal units).
 
     Raises:
-        argparse.ArgumentTypeError: For anything else or a value below one byte.
+        WarpskinError: For anything else or a value below one byte.
     """
     import re
 
     match = re.fullmatch(r"\s*([0-9]*\.?[0-9]+(?:[eE][+-]?[0-9]+)?)\s*([a-zA-Z]*)\s*", text)
     unit = match.group(2).lower() if match else None
     if unit not in _UNITS:
-        raise argparse.ArgumentTypeError(f"expected a size such as 500M or 2G, got {text!r}")
+        raise WarpskinError(f"--memory-budget expects a size such as 500M or 2G, got {text!r}")
     value = float(match.group(1)) * _UNITS[unit]
     if not (math.isfinite(value) and value >= 1):
-        raise argparse.ArgumentTypeError(f"expected at least 1 byte, got {text!r}")
+        raise WarpskinError(f"--memory-budget must be at least 1 byte, got {text!r}")
     return int(value)
 
 
@@ -181,6 +181,8 @@ def run(args: argparse.Namespace) -> int:
 
     check_usd_path(args.output)
     _check_frames_and_fps(args.frames, args.fps)
+    if args.memory_budget is not None:
+        args.memory_budget = parse_bytes(args.memory_budget)
     device = resolve_device(args.device)
     meters = args.meters_per_unit
     if meters is not None and not (math.isfinite(meters) and meters > 0):
