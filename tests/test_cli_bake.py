@@ -193,8 +193,10 @@ def test_a_take_over_the_memory_budget_is_chunked_and_flatten_makes_one_file(tmp
     chunks = sorted(p.name for p in folder.iterdir() if p.suffix == ".usdc")
     assert len(chunks) == 5 and chunks[0].startswith("twist.000000-000003.")
     stage = Usd.Stage.Open(str(out))
-    points = stage.GetAttributeAtPath("/twist/twist/mesh.points")
+    points = stage.GetAttributeAtPath("/twist/pig/mesh.points")
     assert points.GetTimeSamples() == list(range(20))
+    want = points.Get(13)
+    del points, stage
     code, stdout, stderr = bake(capsys, "twist", "-o", str(out), "--frames", "20",
                                 "--memory-budget", "60k", "--flatten")
     assert code == 0, stderr
@@ -202,6 +204,6 @@ def test_a_take_over_the_memory_budget_is_chunked_and_flatten_makes_one_file(tmp
     assert sorted(p.name for p in tmp_path.iterdir()) == ["twist.usdc"]
     flat = Usd.Stage.Open(str(out))
     assert not flat.GetRootLayer().subLayerPaths
-    flat_points = flat.GetAttributeAtPath("/twist/twist/mesh.points")
+    flat_points = flat.GetAttributeAtPath("/twist/pig/mesh.points")
     assert flat_points.GetTimeSamples() == list(range(20))
-    assert flat_points.Get(13) == points.Get(13)
+    assert flat_points.Get(13) == want
