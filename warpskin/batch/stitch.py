@@ -11,8 +11,9 @@ Layout of a chunked job writing ``out/walk.usda``::
                                            chunk's first frame, for interpolation) at their own
                                            time codes
 
-The clips' ``times`` map stage time to the same clip time (identity), ``active`` switches to
-chunk ``i`` at its first frame. ``<h>`` is a prefix of the chunk's (or job's) input hash, so a
+The clips' ``times`` map stage time to the same clip time (one identity mapping over the take,
+no jumps: the stitched take has the time samples of one file), ``active`` switches to chunk
+``i`` at its first frame. ``<h>`` is a prefix of the chunk's (or job's) input hash, so a
 re-bake from changed inputs writes new files and the old take stays readable until the new
 manifest replaces it. Every file is written through :func:`~warpskin.atomic.atomic_write_path`.
 """
@@ -22,12 +23,12 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from ..atomic import atomic_write_path
+from ..atomic import atomic_write_path, deferred_signals
 from ..errors import OutputError
 from .jobs import Chunk
 
-__all__ = ["CLIP_SET", "chunk_folder", "chunk_path", "flatten_take", "stitch_take",
-           "remove_stale"]
+__all__ = ["CLIP_SET", "assemble_take", "chunk_folder", "chunk_path", "flatten_take",
+           "remove_stale", "stitch_take"]
 
 #: Name of the clip set the manifest authors.
 CLIP_SET = "default"
@@ -50,7 +51,7 @@ def _relative(path: Path, start: Path) -> str:
 
 
 def _export(layer, path: Path) -> None:
-    with atomic_write_path(path) as tmp:
+    with atomic_write_path(path) as tmp, deferred_signals():
         if not layer.Export(str(tmp)):
             raise OutputError(f"{path}: USD could not write the file")
 
@@ -128,15 +129,13 @@ def stitch_take(
         clips.SetClipAssetPaths([_relative(p, output.parent) for _, p in chunk_files], CLIP_SET)
         clips.SetClipManifestAssetPath(_relative(manifest_path, output.parent), CLIP_SET)
         clips.SetClipActive([(c.first, i) for i, (c, _) in enumerate(chunk_files)], CLIP_SET)
-        times = []
-        for chunk, _ in chunk_files:
-            # identity mapping over the chunk's frames; a one-frame chunk gets one entry (USD
-            # allows two entries at one stage time, a jump, but not three)
-            times.append((chunk.first, chunk.first))
-            if chunk.stop - 1 > chunk.first:
-                times.append((chunk.stop - 1, chunk.stop - 1))
+        # one identity mapping over the whole take: no jump at a chunk boundary, so USD adds
+        # no sample just before it and the take has the single file's time samples
+        times = [(first, first)] if last == first else [(first, first), (last, last)]
         clips.SetClipTimes(times, CLIP_SET)
-        if not stage.GetRootLayer().Save():
+        with deferred_signals():
+            saved = stage.GetRootLayer().Save()
+        if not saved:
             raise OutputError(f"{output}: USD could not write the file")
         del stage
         _check_clips(tmp, manifest, root, output)
@@ -172,6 +171,32 @@ def flatten_take(output: Path, stage_path: Path) -> None:
     if stage is None:
         raise OutputError(f"{stage_path}: USD cannot open the stitched take")
     _export(stage.Flatten(), output)
+
+
+def assemble_take(output: Path, chunk_files: list[tuple[Chunk, Path]], *, digest: str,
+                  scene_name: str, fps: float, first: int, last: int,
+                  flatten: bool = False) -> list[Path]:
+    """Stitch the chunks into ``output`` (or into a take stage flattened into ``output``).
+
+    Arguments as :func:`stitch_take`'s. Chunk-folder files that the result does not read
+    (earlier inputs' chunks, temporaries of killed writers) are removed (:func:`remove_stale`).
+
+    Returns:
+        The files ``output`` reads (topology, manifest, chunks); flattened: none (the chunk
+        folder then keeps the take stage and what it reads, for a resumed batch).
+    """
+    folder = chunk_folder(output)
+    if not flatten:
+        files = stitch_take(output, chunk_files, digest=digest, scene_name=scene_name,
+                            fps=fps, first=first, last=last)
+        remove_stale(output, files)
+        return files
+    take = folder / f"{output.stem}.take.{digest[:_HASH]}.usda"
+    files = stitch_take(take, chunk_files, digest=digest, scene_name=scene_name, fps=fps,
+                        first=first, last=last, folder=folder, stem=output.stem)
+    flatten_take(output, take)
+    remove_stale(output, [take, *files])
+    return []
 
 
 def remove_stale(output: Path, keep: list[Path]) -> list[Path]:

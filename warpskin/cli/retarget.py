@@ -88,8 +88,7 @@ def run(args: argparse.Namespace) -> int:
         else:
             scene = played.scene(clip.name, fps=clip.frame_rate, method=args.method)
             # the bake's text summary (its --json is this command's report, printed below)
-            bake_args = argparse.Namespace(**{**vars(args), "json": False, "instancing": None,
-                                              "allow_outside_uris": False})
+            bake_args = argparse.Namespace(**{**vars(args), "json": False})
             _bake_and_report(bake_args, scene, device)
     if args.json:
         report = retargeter.report()

@@ -59,8 +59,8 @@ from ..transforms import quat_sign_continuous
 from .helpers import BoneCurvesWriter, bone_curve_points
 from .stage import define_mesh, gf_matrix_array, set_transform, vec3f_array
 
-__all__ = ["SCALE_DEVIATION_NOTED", "SKINNING_METHOD_TOKENS", "SkelAnimationWriter",
-           "SkelRigWriter", "folded_skeleton", "rig_parts", "scale_folds",
+__all__ = ["SCALE_DEVIATION_NOTED", "SKINNING_METHOD_TOKENS", "JointSampler", "RigSampler",
+           "SkelAnimationWriter", "SkelRigWriter", "folded_skeleton", "rig_parts", "scale_folds",
            "skinned_point_deviation"]
 
 #: warpskin skinning method → UsdSkel ``skel:skinningMethod`` token.
@@ -135,36 +135,88 @@ def folded_skeleton(skeleton: Any, folds: np.ndarray) -> tuple[np.ndarray, np.nd
     return bind, rest
 
 
+class JointSampler:
+    """The joint values a rig stores per frame, sampled off the stage (any thread, any layer).
+
+    Translations ``E_parent · t`` and scales ``E_parent · s / E_j`` of the exact constant
+    scales folded out (module docstring), rotations with signs continuous from the previous
+    :meth:`sample` (so a take written as several layers, value-clip chunks, has the signs of
+    one file).
+
+    Args:
+        skeleton: The skeleton.
+        animation: Its animation.
+    """
+
+    def __init__(self, skeleton: Any, animation: Any):
+        self.skeleton = skeleton
+        self.animation = animation
+        self.folds = scale_folds(skeleton, animation)
+        self._folded = bool((self.folds != 1.0).any())
+        parents = np.asarray(skeleton.parents)
+        self._inherited = np.where(parents >= 0, self.folds[np.maximum(parents, 0)], 1.0)
+        self._previous_rotations: np.ndarray | None = None
+        self._played_inverse_bind: np.ndarray | None = None
+
+    def played_skinning(self, stored: tuple[np.ndarray, ...],
+                        scales: np.ndarray) -> np.ndarray | None:
+        """``(J, 4, 4)`` skinning matrices USD plays from ``stored``, or None.
+
+        None where the ``half3`` scales of ``stored`` equal the folded exact ``scales`` (USD
+        then plays the exact skinning to float precision).
+        """
+        played_scales = stored[2].astype(np.float64)
+        if np.array_equal(played_scales, scales):
+            return None
+        if self._played_inverse_bind is None:
+            self._played_inverse_bind = np.linalg.inv(folded_skeleton(self.skeleton,
+                                                                      self.folds)[0])
+        local = np.empty((len(played_scales), 4, 4))
+        _trs_matrices(stored[0].astype(np.float64), stored[1].astype(np.float64), played_scales,
+                      local)
+        return self.skeleton.world_transforms(local) @ self._played_inverse_bind
+
+    def sample(self, time: FrameTime) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
+        """``(raw, stored)`` joint values at ``time``.
+
+        Returns:
+            ``raw``: the sampled ``(translations, rotations, scales)``
+            (:meth:`~warpskin.animation.SkeletonAnimation.sample_trs`, before folding);
+            ``stored``: ``(translations (J, 3) float32, rotations (J, 4) float32 (x, y, z, w),
+            scales (J, 3) float16)`` as the ``SkelAnimation`` holds them.
+        """
+        raw = translations, rotations, scales = self.animation.sample_trs(time)
+        if self._previous_rotations is not None:  # keep quaternion signs continuous
+            rotations = quat_sign_continuous(np.stack([self._previous_rotations, rotations]))[1]
+        self._previous_rotations = rotations
+        if self._folded:  # see the module docstring: E_parent · t, E_parent · s / E_j
+            translations = translations * self._inherited[:, None]
+            scales = scales * (self._inherited / self.folds)[:, None]
+        stored = (np.ascontiguousarray(translations, np.float32),
+                  np.ascontiguousarray(rotations, np.float32),
+                  np.ascontiguousarray(scales, np.float16))
+        self.folded_scales = scales
+        return raw, stored
+
+
 class SkelAnimationWriter:
     """The ``skeleton`` and ``animation`` prims of a rig under ``path``, and their time samples.
 
     Shared by :class:`SkelRigWriter` and :mod:`warpskin.usd.skel_only` (no mesh): ``joints``,
     ``jointNames``, bind and rest transforms with exact constant scales folded (module
     docstring), the ``skel:animationSource``, and per frame the folded translations, sign-
-    continuous rotations and ``half3`` scales.
-
-    Attributes:
-        played_skinning: After :meth:`write_frame`: ``(J, 4, 4)`` skinning matrices
-            (world · inverse bind) that USD plays from the frame as written, where the
-            ``half3`` rounding changed a scale at that frame; None where it changed none (USD
-            then plays the exact skinning to float precision).
+    continuous rotations and ``half3`` scales (:class:`JointSampler`).
     """
 
     def __init__(self, stage: Usd.Stage, path: Sdf.Path, skeleton: Any, animation: Any):
         self.animation = animation
-        self.skeleton = skeleton
-        self.played_skinning: np.ndarray | None = None
+        self.sampler = JointSampler(skeleton, animation)
         joints = Vt.TokenArray(list(skeleton.joint_paths))
         skel = UsdSkel.Skeleton.Define(stage, path.AppendChild("skeleton"))
         skel.CreateJointsAttr(joints)
         skel.CreateJointNamesAttr(Vt.TokenArray(list(skeleton.names)))
         # exact constant scales folded into translations and bind transforms (module doc)
-        self._folds = scale_folds(skeleton, animation)
-        self._folded = bool((self._folds != 1.0).any())
-        parents = np.asarray(skeleton.parents)
-        self._inherited = np.where(parents >= 0, self._folds[np.maximum(parents, 0)], 1.0)
-        bind, rest = folded_skeleton(skeleton, self._folds)
-        self._played_inverse_bind = np.linalg.inv(bind)
+        bind, rest = folded_skeleton(skeleton, self.sampler.folds)
         skel.CreateBindTransformsAttr(gf_matrix_array(bind))
         skel.CreateRestTransformsAttr(gf_matrix_array(rest))
         # No guide purpose on the Skeleton: some importers (older Blender) drop guide prims and
@@ -180,7 +232,6 @@ class SkelAnimationWriter:
         )
         self.skel = skel
         self.anim = anim
-        self._previous_rotations: np.ndarray | None = None
 
     def write_frame(self, frame: float, time: FrameTime) -> tuple[np.ndarray, ...]:
         """Time-sample every joint's local translation, rotation and scale at ``time``.
@@ -189,28 +240,119 @@ class SkelAnimationWriter:
             The sampled ``(translations, rotations, scales)``
             (:meth:`~warpskin.animation.SkeletonAnimation.sample_trs`, before folding).
         """
-        raw = translations, rotations, scales = self.animation.sample_trs(time)
-        if self._previous_rotations is not None:  # keep quaternion signs continuous
-            rotations = quat_sign_continuous(np.stack([self._previous_rotations, rotations]))[1]
-        self._previous_rotations = rotations
-        if self._folded:  # see the module docstring: E_parent · t, E_parent · s / E_j
-            translations = translations * self._inherited[:, None]
-            scales = scales * (self._inherited / self._folds)[:, None]
+        raw, stored = self.sampler.sample(time)
+        self.write_sample(frame, stored)
+        return raw
+
+    def write_sample(self, frame: float, stored: tuple[np.ndarray, ...]) -> None:
+        """Time-sample ``stored`` (:meth:`JointSampler.sample`'s second value) at ``frame``."""
+        translations, rotations, scales = stored
         code = Usd.TimeCode(frame)
         self._translations.Set(vec3f_array(translations), code)
         # Gf.Quatf's memory layout is (x, y, z, w) (imaginary first), the same as warpskin's.
-        self._rotations.Set(Vt.QuatfArray.FromNumpy(np.ascontiguousarray(rotations, np.float32)),
-                            code)
-        halves = np.ascontiguousarray(scales, np.float16)
-        self._scales.Set(Vt.Vec3hArray.FromNumpy(halves), code)
-        self.played_skinning = None
-        played_scales = halves.astype(np.float64)
-        if not np.array_equal(played_scales, scales):  # what USD plays differs: keep it
-            local = np.empty((len(scales), 4, 4))
-            _trs_matrices(translations, rotations, played_scales, local)
-            world = self.skeleton.world_transforms(local)
-            self.played_skinning = world @ self._played_inverse_bind
-        return raw
+        self._rotations.Set(Vt.QuatfArray.FromNumpy(rotations), code)
+        self._scales.Set(Vt.Vec3hArray.FromNumpy(scales), code)
+
+
+class RigSampler:
+    """What a :class:`SkelRigWriter` writes per frame, sampled off the stage.
+
+    Made by :meth:`SkelRigWriter.make_sampler`; one sampler serves the rig's writers of every
+    layer of a take (value-clip chunks), so rotation signs stay continuous across them, and
+    :attr:`scale_deviation` covers the whole take.
+
+    Attributes:
+        scale_deviation: Largest distance (scene units, skeleton space) by which the rig's
+            linear-blend skinned points, as USD plays them from the ``half3`` scales, leave
+            the exact ones (the point cache's), over the frames sampled so far (0: none
+            rounded).
+    """
+
+    def __init__(self, skeleton: Any, animation: Any, bones: bool,
+                 objects: Sequence[SceneObject] = ()):
+        self.skeleton = skeleton
+        self.animation = animation
+        self.joints = JointSampler(skeleton, animation)
+        self.bones = bones
+        self.objects = list(objects)
+        self._shaped = [obj for obj in self.objects if obj.skinning.blend_shapes]
+        self._parents = np.asarray(skeleton.parents)
+        self.scale_deviation = 0.0
+
+    def sample(self, time: FrameTime) -> tuple:
+        """``(stored joint values, bone segments or None, blend-shape weights or None)``."""
+        _, stored = self.joints.sample(time)
+        played = self.joints.played_skinning(stored, self.joints.folded_scales)
+        segments = None
+        if self.bones or played is not None:
+            world = self.skeleton.world_transforms(self.animation.sample_local(time))
+            if self.bones:
+                segments = bone_curve_points(world, self._parents)
+            if played is not None:
+                delta = played - world @ self.skeleton.inverse_bind
+                for obj in self.objects:
+                    deviation = skinned_point_deviation(delta, obj.mesh.points,
+                                                        obj.skinning.weights)
+                    self.scale_deviation = max(self.scale_deviation, deviation)
+        weights = None
+        if self._shaped:
+            value = self.animation.time_value(time)
+            weights = np.concatenate([obj.skinning.shape_weights(value)
+                                      for obj in self._shaped]).astype(np.float32)
+        return stored, segments, weights
+
+    def scale_note(self) -> str | None:
+        """A remark for the user where the ``half3`` scales move the rig's points, else None.
+
+        The deviation is given in scene units and relative to the meshes' diagonal; below
+        :data:`SCALE_DEVIATION_NOTED` of the diagonal (float precision) there is nothing to
+        say.
+        """
+        if not self.objects:
+            return None
+        lo = np.min([obj.mesh.bounds[0] for obj in self.objects], axis=0)
+        hi = np.max([obj.mesh.bounds[1] for obj in self.objects], axis=0)
+        diagonal = float(np.linalg.norm(hi - lo)) or 1.0
+        relative = self.scale_deviation / diagonal
+        if relative <= SCALE_DEVIATION_NOTED:
+            return None
+        names = ", ".join(obj.name for obj in self.objects)
+        return (f"{names}: the rig stores animated or non-uniform joint scales as half3, which "
+                f"moves its points up to {self.scale_deviation:.3g} ({relative:.2g} of the "
+                "diagonal) from the exact point cache; bake with --format both to keep the "
+                "exact points beside the rig")
+
+
+#: Rig deviation (relative to the meshes' diagonal) above which the bake says so.
+SCALE_DEVIATION_NOTED = 1e-6
+
+
+def skinned_point_deviation(delta: np.ndarray, points: np.ndarray, weights: Any) -> float:
+    """Largest ``‖Σ_k w_k · ΔM_{j_k} · [p, 1]‖`` over the vertices (LBS of a matrix change).
+
+    The displacement linear-blend skinning gives the points for a change ``delta`` of the
+    skinning matrices.
+
+    Args:
+        delta: ``(J, 4, 4)`` change of the skinning matrices (world · inverse bind).
+        points: ``(V, 3)`` rest points in skeleton space.
+        weights: :class:`~warpskin.weights.SkinWeights` (``joint_indices``, ``joint_weights``
+            ``(V, K)``; normalized here, as the rig writes them).
+
+    Returns:
+        The largest point displacement, in the points' units.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    indices = np.asarray(weights.joint_indices)
+    values = np.asarray(weights.joint_weights, dtype=np.float64)
+    sums = values.sum(axis=1, keepdims=True)
+    values = values / np.where(sums > 0, sums, 1.0)
+    moved = np.zeros_like(points)
+    for k in range(indices.shape[1]):
+        m = delta[indices[:, k]]
+        moved += values[:, k, None] * (np.einsum("vij,vj->vi", m[:, :3, :3], points)
+                                       + m[:, :3, 3])
+    return float(np.linalg.norm(moved, axis=1).max()) if len(points) else 0.0
 
 
 class SkelRigWriter:
@@ -270,10 +412,10 @@ class SkelRigWriter:
             for obj, name in zip(objects, mesh_names, strict=True)
         ]
         self.usd_mesh = self.usd_meshes[0]
-        self._shaped = [obj for obj in objects if obj.skinning.blend_shapes]
         self._blend_weights = None
-        if self._shaped:
-            prefix = len(self._shaped) > 1
+        shaped = [obj for obj in objects if obj.skinning.blend_shapes]
+        if shaped:
+            prefix = len(shaped) > 1
             tokens = []
             for obj, name, usd_mesh in zip(objects, mesh_names, self.usd_meshes, strict=True):
                 if obj.skinning.blend_shapes:
@@ -282,8 +424,8 @@ class SkelRigWriter:
             self.anim.CreateBlendShapesAttr(Vt.TokenArray(tokens))
             self._blend_weights = self.anim.CreateBlendShapeWeightsAttr()
 
-        self.scale_deviation = 0.0
         self.bones = None
+        self._sampler: RigSampler | None = None
         self._parents = np.asarray(skeleton.parents)
         bone_count = int(np.count_nonzero(self._parents >= 0))
         if bones and bone_count:
@@ -296,81 +438,24 @@ class SkelRigWriter:
             self.bones = BoneCurvesWriter(stage, helpers.GetPath().AppendChild("bones"), bone_count,
                                           width=0.004 * size)
 
+    def make_sampler(self) -> RigSampler:
+        """A :class:`RigSampler` of this rig (its joints, and its bones when drawn)."""
+        return RigSampler(self.skeleton, self.animation, self.bones is not None, self.objects)
+
     def write_frame(self, frame: float, time: FrameTime) -> None:
-        """Time-sample every joint's local translation, rotation and scale at ``time``.
+        """Time-sample every joint's local translation, rotation and scale at ``time``."""
+        if self._sampler is None:
+            self._sampler = self.make_sampler()
+        self.write_sample(frame, self._sampler.sample(time))
 
-        Where the ``half3`` scales change what USD plays, :attr:`scale_deviation` grows to the
-        largest distance (scene units, skeleton space) by which the rig's linear-blend skinned
-        points then leave the exact ones (the point cache's), over the frames written so far.
-        """
-        self._joints.write_frame(frame, time)
-        if self._blend_weights is not None:
-            weights = np.concatenate([
-                obj.skinning.shape_weights(self.animation.time_value(time))
-                for obj in self._shaped])
-            self._blend_weights.Set(Vt.FloatArray.FromNumpy(weights.astype(np.float32)),
-                                    Usd.TimeCode(frame))
-        played = self._joints.played_skinning
-        if self.bones is None and played is None:
-            return
-        world = self.skeleton.world_transforms(self.animation.sample_local(time))
-        if self.bones is not None:
-            self.bones.write_frame(frame, bone_curve_points(world, self._parents))
-        if played is not None:
-            delta = played - world @ self.skeleton.inverse_bind
-            for obj in self.objects:
-                deviation = skinned_point_deviation(delta, obj.mesh.points, obj.skinning.weights)
-                self.scale_deviation = max(self.scale_deviation, deviation)
-
-    def scale_note(self) -> str | None:
-        """A remark for the user where the ``half3`` scales move the rig's points, else None.
-
-        The deviation is given in scene units and relative to the meshes' diagonal; below
-        1e-6 of the diagonal (float precision) there is nothing to say.
-        """
-        lo = np.min([obj.mesh.bounds[0] for obj in self.objects], axis=0)
-        hi = np.max([obj.mesh.bounds[1] for obj in self.objects], axis=0)
-        diagonal = float(np.linalg.norm(hi - lo)) or 1.0
-        relative = self.scale_deviation / diagonal
-        if relative <= SCALE_DEVIATION_NOTED:
-            return None
-        names = ", ".join(obj.name for obj in self.objects)
-        return (f"{names}: the rig stores animated or non-uniform joint scales as half3, which "
-                f"moves its points up to {self.scale_deviation:.3g} ({relative:.2g} of the "
-                "diagonal) from the exact point cache; bake with --format both to keep the "
-                "exact points beside the rig")
-
-
-#: Rig deviation (relative to the meshes' diagonal) above which the bake says so.
-SCALE_DEVIATION_NOTED = 1e-6
-
-
-def skinned_point_deviation(delta: np.ndarray, points: np.ndarray, weights: Any) -> float:
-    """Largest ``‖Σ_k w_k · ΔM_{j_k} · [p, 1]‖`` over the vertices (LBS of a matrix change).
-
-    The displacement linear-blend skinning gives the points for a change ``delta`` of the
-    skinning matrices.
-
-    Args:
-        delta: ``(J, 4, 4)`` change of the skinning matrices (world · inverse bind).
-        points: ``(V, 3)`` rest points in skeleton space.
-        weights: :class:`~warpskin.weights.SkinWeights` (``joint_indices``, ``joint_weights``
-            ``(V, K)``; normalized here, as the rig writes them).
-
-    Returns:
-        The largest point displacement, in the points' units.
-    """
-    points = np.asarray(points, dtype=np.float64)
-    indices = np.asarray(weights.joint_indices)
-    values = np.asarray(weights.joint_weights, dtype=np.float64)
-    sums = values.sum(axis=1, keepdims=True)
-    values = values / np.where(sums > 0, sums, 1.0)
-    moved = np.zeros_like(points)
-    for k in range(indices.shape[1]):
-        m = delta[indices[:, k]]
-        moved += values[:, k, None] * (np.einsum("vij,vj->vi", m[:, :3, :3], points)
-                                       + m[:, :3, 3])
-    return float(np.linalg.norm(moved, axis=1).max()) if len(points) else 0.0
+    def write_sample(self, frame: float, sample: tuple) -> None:
+        """Time-sample what :meth:`RigSampler.sample` returned for ``frame``."""
+        stored, segments, weights = sample
+        self._joints.write_sample(frame, stored)
+        if self.bones is not None and segments is not None:
+            self.bones.write_frame(frame, segments)
+        if self._blend_weights is not None and weights is not None:
+            self._blend_weights.Set(Vt.FloatArray.FromNumpy(weights), Usd.TimeCode(frame))
 
 
 def _bind_mesh(stage: Usd.Stage, path: Sdf.Path, obj: SceneObject,
