@@ -27,18 +27,20 @@ placement (the default time is used), several skeletons at once (pick one with
 from __future__ import annotations
 
 import os
+import re
 import warnings
 from pathlib import Path
 
 import numpy as np
 
 from ..animation import JointTrack, RotationKeys, SkeletonAnimation
-from ..character import Character, CharacterError, Clip, SkinBinding
+from ..character import Character, CharacterError, CharacterWarning, Clip, SkinBinding
 from ..errors import MeshWarning, WarpskinError
 from ..mesh import Mesh
 from ..params import Keyframes
 from ..skeleton import Skeleton
 from ..weights import MAX_INFLUENCES, SkinWeights
+from ._float32 import FLOAT32_MAX, first_beyond_float32
 from ._names import sanitize_names
 
 __all__ = ["load_usdskel"]
@@ -67,6 +69,36 @@ def _parents(joint_order) -> list[int]:
             parent = parent.GetParentPath()
         parents.append(k)
     return parents
+
+
+#: A relative (or absolute) prim path: identifiers joined by "/", no "..", ".", or "//".
+_JOINT_PATH = re.compile(r"/?(?!\d)\w+(/(?!\d)\w+)*")
+
+
+def _check_joint_paths(order, where: str) -> None:
+    """Refuse joint paths UsdSkel would read as something else (duplicates, ``..``, ``//``).
+
+    An ill-formed path is an empty ``Sdf.Path`` to OpenUSD (a second root, silently), and a
+    duplicate path loses its animation to the other joint of the same path.
+    """
+    seen: dict[str, int] = {}
+    for k, joint in enumerate(str(p) for p in order):
+        if not _JOINT_PATH.fullmatch(joint):
+            raise CharacterError(f"{where}: joint {k} path {joint!r} is not a relative prim path "
+                                 "(names joined by '/', without '.', '..' or '//')")
+        if joint in seen:
+            raise CharacterError(f"{where}: joint path {joint!r} is listed twice (joints "
+                                 f"{seen[joint]} and {k})")
+        seen[joint] = k
+
+
+def _check_float32(matrices: np.ndarray, order, what: str) -> None:
+    """Refuse ``(J, 4, 4)`` matrices (file order) with a value beyond float32's range."""
+    bad = first_beyond_float32(matrices)
+    if bad is not None:
+        raise CharacterError(f"{what} of joint {str(order[bad[0]])!r} hold "
+                             f"{matrices[bad]:.4g}, beyond the float32 range "
+                             f"(±{FLOAT32_MAX:.4g})")
 
 
 def _find_skeletons(stage, cache, predicate):
@@ -137,6 +169,7 @@ def load_usdskel(path: str | os.PathLike, *, skeleton: str | None = None) -> Cha
     order = list(query.GetJointOrder())
     if not order:
         raise CharacterError(f"{path}: {skel_path}: skeleton has no joints")
+    _check_joint_paths(order, f"{path}: {skel_path}")
     parents = _parents(order)
     bind_value = skel.GetBindTransformsAttr().Get()
     if bind_value is None or len(bind_value) != len(order):
@@ -153,10 +186,15 @@ def load_usdskel(path: str | os.PathLike, *, skeleton: str | None = None) -> Cha
                          for k, p in enumerate(parents)])
     file_names = [str(p).rsplit("/", 1)[-1] for p in order]
     names = sanitize_names(file_names)
+    _check_float32(bind, order, f"{path}: {skel_path}: bindTransforms")
     try:
         skeleton_model = Skeleton(names, parents, rest, bind_world=bind, single_root=False)
     except WarpskinError as exc:
         raise CharacterError(f"{path}: {skel_path}: {exc}") from None
+    with np.errstate(over="ignore", invalid="ignore"):  # reported just below
+        rest_world = skeleton_model.world_transforms(skeleton_model.rest_local)
+    _check_float32(rest_world[skeleton_model.stored_index], order,
+                   f"{path}: {skel_path}: restTransforms")
     placement = _matrices([UsdGeom.Xformable(skel.GetPrim()).ComputeLocalToWorldTransform(
         Usd.TimeCode.Default())])[0]
     joint_index = {str(p): k for k, p in enumerate(order)}
@@ -180,7 +218,17 @@ def load_usdskel(path: str | os.PathLike, *, skeleton: str | None = None) -> Cha
         except UsdReadError as exc:
             raise CharacterError(str(exc)) from None
         geom_bind = _matrices([target.GetGeomBindTransform()])[0]
-        points = points @ geom_bind[:3, :3].T + geom_bind[:3, 3]
+        det = np.linalg.det(geom_bind[:3, :3]) if np.isfinite(geom_bind).all() else np.nan
+        if not abs(det) > 1e-12:
+            warnings.warn(f"{where}: primvars:skel:geomBindTransform is singular (det {det:.3g}):"
+                          " the mesh collapses where UsdSkel poses it", CharacterWarning,
+                          stacklevel=2)
+        with np.errstate(over="ignore", invalid="ignore"):  # reported just below
+            points = points @ geom_bind[:3, :3].T + geom_bind[:3, 3]
+        bad = first_beyond_float32(points)
+        if bad is not None:
+            raise CharacterError(f"{where}: point {bad[0]} with primvars:skel:geomBindTransform "
+                                 f"folded in is beyond the float32 range (±{FLOAT32_MAX:.4g})")
         weights = _influences(target, len(points), order, joint_index, skeleton_model, where)
         method = METHODS.get(str(target.GetSkinningMethod()))
         if method is None:
@@ -274,6 +322,9 @@ def _clip(stage, anim_query, order, skeleton: Skeleton, path: Path) -> Clip:
     prim = anim_query.GetPrim()
     codes = [float(c) for c in anim_query.GetJointTransformTimeSamples()]
     per_second = float(stage.GetTimeCodesPerSecond())
+    if codes and not (np.isfinite(per_second) and per_second > 0):
+        raise CharacterError(f"{path}: timeCodesPerSecond is {per_second:g}; it must be a finite "
+                             "number > 0 to time the animation")
     if not codes:
         codes = [Usd.TimeCode.Default()]
         times = np.zeros(1)
@@ -297,6 +348,19 @@ def _clip(stage, anim_query, order, skeleton: Skeleton, path: Path) -> Clip:
         translations[f] = np.asarray(value[0], dtype=np.float64)
         rotations[f] = np.asarray(value[1], dtype=np.float64)  # Gf.Quatf memory: (x, y, z, w)
         scales[f] = np.asarray(value[2], dtype=np.float64)
+    where = f"{path}: {prim.GetPath()}"
+    for name, values in (("translations", translations), ("rotations", rotations),
+                         ("scales", scales)):
+        bad = ~np.isfinite(values).all(axis=2)
+        if bad.any():
+            f, a = np.argwhere(bad)[0]
+            raise CharacterError(f"{where}: {name} of joint {anim_order[a]!r} at time code "
+                                 f"{codes[f]:g} are not finite")
+    zero = np.linalg.norm(rotations, axis=2) < 1e-12
+    if zero.any():
+        f, a = np.argwhere(zero)[0]
+        raise CharacterError(f"{where}: rotations of joint {anim_order[a]!r} at time code "
+                             f"{codes[f]:g} is a zero quaternion")
     tracks = {}
     for a, k in rows:
         tracks[skeleton.names[skeleton.stored_index[k]]] = JointTrack(
