@@ -251,3 +251,24 @@ def test_translations_beyond_float32_are_refused_naming_the_file(tmp_path):
     path = b.write(tmp_path / "huge.gltf")
     with pytest.raises(CharacterError, match=r"huge\.gltf: .*float32"):
         load_character(path)
+
+
+@pytest.mark.parametrize("fmt", ["skel", "points"])
+def test_joints_chained_past_float32_at_a_frame_stop_the_bake(tmp_path, capsys, fmt):
+    """Each value fits float32, their sum at frame 2 does not: no ``inf`` in any file."""
+    from warpskin.cli import main
+
+    b = GltfBuilder()
+    root, mid, tip = chain_rig(b)
+    b.doc["nodes"][mid]["translation"] = [0.0, 3e38, 0.0]
+    b.animation([(root, "translation", [0.0, 1.0], [[0, 0, 0], [0, 3e38, 0]], "LINEAR")])
+    path = b.write(tmp_path / "runtime.gltf")
+    out = tmp_path / "runtime.usda"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)  # no "overflow encountered in cast"
+        code = main(["bake", str(path), "-o", str(out), "--format", fmt, "--fps", "2",
+                     "--no-progress"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1, err
+    assert "float32" in err[0] and "nothing was written" in err[0]
+    assert not out.exists()

@@ -55,7 +55,7 @@ from ..launch import launch_elements
 from ..scene import Evaluator, Model, ObjectState, Scene, SceneObject
 from .helpers import BoneCurvesWriter, SphereHelperWriter, bone_curve_points
 from .points import PointCacheWriter
-from .stage import check_usd_path, create_stage, set_transform
+from .stage import Float32RangeError, check_usd_path, create_stage, set_transform
 
 __all__ = [
     "FORMATS",
@@ -516,14 +516,17 @@ def bake_scene(
 def _writing(path: Path, result: BakeResult, start: float) -> Iterator[None]:
     """Wrap the writing of ``result``'s file (a bake's last step).
 
-    An ``OSError`` becomes a one-line ``OutputError`` naming ``path``; on success the file's
-    size and the wall time since ``start`` (``time.perf_counter()`` seconds) go into
-    ``result.file_size`` and ``result.total_seconds``.
+    An ``OSError`` or values beyond float32 become a one-line ``OutputError`` naming
+    ``path``; on success the file's size and the wall time since ``start``
+    (``time.perf_counter()`` seconds) go into ``result.file_size`` and
+    ``result.total_seconds``.
     """
     try:
         yield
     except OSError as exc:
         raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
+    except Float32RangeError as exc:  # name the file it was not written to
+        raise OutputError(f"{path}: {exc}") from None
     result.file_size = path.stat().st_size
     result.total_seconds = _time.perf_counter() - start
 

@@ -117,8 +117,8 @@ class BoneCurvesWriter:
     def write_frame(self, frame: float, segments: np.ndarray) -> None:
         """Time-sample the bones' end points ``(B, 2, 3)`` and the extent."""
         time = Usd.TimeCode(frame)
-        points = np.asarray(segments, np.float32).reshape(-1, 3)
-        self.curves.GetPointsAttr().Set(vec3f_array(points), time)
+        points = vec3f_array(np.asarray(segments).reshape(-1, 3), "bone end points")
+        self.curves.GetPointsAttr().Set(points, time)
         widths = self.curves.GetWidthsAttr().Get()
-        extent = UsdGeom.Curves.ComputeExtent(vec3f_array(points), widths)
+        extent = UsdGeom.Curves.ComputeExtent(points, widths)
         self.curves.GetExtentAttr().Set(extent, time)

@@ -19,6 +19,7 @@ from ..mesh import Mesh
 
 __all__ = [
     "USD_EXTENSIONS",
+    "Float32RangeError",
     "check_usd_path",
     "create_stage",
     "define_mesh",
@@ -94,8 +95,31 @@ def create_stage(
     return stage, root.GetPrim()
 
 
-def vec3f_array(values: np.ndarray) -> Vt.Vec3fArray:
-    """``(N, 3)`` numbers as a ``Vt.Vec3fArray`` (one bulk copy, never a Python list)."""
+class Float32RangeError(OutputError):
+    """Values to write as float32 are beyond its range (they would be written as ``inf``)."""
+
+
+#: Largest finite float32.
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
+def vec3f_array(values: np.ndarray, what: str = "values") -> Vt.Vec3fArray:
+    """``(N, 3)`` numbers as a ``Vt.Vec3fArray`` (one bulk copy, never a Python list).
+
+    Raises:
+        Float32RangeError: A value is NaN or beyond float32's range (±3.4e38): a file must
+            never hold ``inf`` written silently (e.g. joints chained past float32 at a frame).
+    """
+    values = np.asarray(values)
+    if values.dtype != np.float32:
+        with np.errstate(invalid="ignore"):
+            fits = np.abs(values) <= _FLOAT32_MAX
+        if not fits.all():
+            row = int(np.argwhere(~fits)[0][0])
+            raise Float32RangeError(
+                f"{what} to write as float32 hold {values[row].tolist()} (row {row}), beyond "
+                f"the float32 range (±{_FLOAT32_MAX:.4g}); nothing was written"
+            )
     return Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(values, dtype=np.float32))
 
 
