@@ -31,10 +31,11 @@ __all__ = ["MAX_JSON_BYTES", "MAX_JSON_VALUES", "GltfObject", "document_from_jso
 
 #: Largest JSON text read (bytes): a ``.gltf`` with more should be a ``.glb`` or keep its
 #: buffers in ``.bin`` files (base64 data URIs are the only big part of a real glTF's JSON).
-MAX_JSON_BYTES = 512 * 1024 * 1024
-#: Most JSON values (``,`` + ``[`` + ``{`` in the text) parsed: a 100,000-joint rig with its
-#: accessors needs about 2 M; 20 M is at most ~1.5 GB of Python objects while parsing.
-MAX_JSON_VALUES = 20_000_000
+MAX_JSON_BYTES = 256 * 1024 * 1024
+#: Most JSON values (``,`` + ``[`` + ``{`` in the text) parsed. The shared human's JSON has
+#: 8,350, a scene of 100,000 nodes about 1 M; 4 M empty arrays (the costliest value, ~70 bytes
+#: of Python objects each) are about 300 MB while parsing.
+MAX_JSON_VALUES = 4_000_000
 
 
 class GltfObject:
