@@ -85,7 +85,7 @@ class AccessorReader:
     """Decodes the accessors of one glTF document (each at most once).
 
     Args:
-        doc: The parsed document (``pygltflib.GLTF2``).
+        doc: The parsed document (:func:`~warpskin.importers.gltf.read_gltf_document`).
         path: The file, for error messages and relative buffer URIs.
         glb_bin: The GLB ``BIN`` chunk (buffer 0 without a URI), or None.
         allow_outside_uris: Read buffer files outside the file's folder (absolute paths,
