@@ -272,3 +272,55 @@ def test_joints_chained_past_float32_at_a_frame_stop_the_bake(tmp_path, capsys, 
     assert code == 2 and len(err) == 1, err
     assert "float32" in err[0] and "nothing was written" in err[0]
     assert not out.exists()
+
+
+# -- item 2: no traceback, whatever a field holds -----------------------------------------
+
+
+def _json_paths(value, path=()):
+    """Every key path of a JSON document (the first 3 items of each list)."""
+    items = value.items() if isinstance(value, dict) else \
+        enumerate(value[:3]) if isinstance(value, list) else ()
+    for key, child in items:
+        yield path + (key,)
+        yield from _json_paths(child, path + (key,))
+
+
+def test_every_field_deleted_or_of_the_wrong_type_is_one_line_or_loads(tmp_path):
+    """958 variants of the animated chain rig; the code before this issue raised 51 TypeErrors,
+    IndexErrors and AttributeErrors among them."""
+    import copy
+
+    from warpskin.errors import WarpskinError
+
+    b = GltfBuilder()
+    root, mid, tip = chain_rig(b)
+    b.animation([(mid, "rotation", [0.0, 1.0], [quat_z(0), quat_z(1)], "LINEAR"),
+                 (tip, "translation", [0.0, 1.0], [[0, 1, 0], [0, 2, 0]], "STEP")])
+    doc = json.loads(b.write(tmp_path / "base.gltf").read_text())
+    case = tmp_path / "case.gltf"
+    unexpected = []
+    for path in _json_paths(doc):
+        if path[:3] == ("buffers", 0, "uri"):
+            continue
+        for variant in ("del", None, -1, 10**12, "x", [], {}, 1.5, True):
+            edited = copy.deepcopy(doc)
+            parent = edited
+            for key in path[:-1]:
+                parent = parent[key]
+            if variant != "del":
+                parent[path[-1]] = variant
+            elif isinstance(parent, dict):
+                del parent[path[-1]]
+            else:
+                continue
+            case.write_text(json.dumps(edited))
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    load_character(case)
+            except WarpskinError as exc:
+                assert "\n" not in str(exc)
+            except Exception as exc:  # noqa: BLE001 - what the test looks for
+                unexpected.append((path, variant, f"{type(exc).__name__}: {exc}"))
+    assert not unexpected, unexpected[:5]

@@ -180,6 +180,8 @@ class AccessorReader:
             flattened column by column (``MAT4``: 16 values, column-major, as stored).
             The array is shared between calls: do not modify it.
         """
+        if index is None:
+            raise self.error("a required accessor index is missing")
         key = (int(index), raw)
         if key not in self._cache:
             array = self._decode(int(index), raw)

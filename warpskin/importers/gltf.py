@@ -631,12 +631,14 @@ class _Importer:
                 continue
             if target.path not in _PATH_WIDTH:
                 continue
-            if not 0 <= ch.sampler < len(samplers):
+            if ch.sampler is None or not 0 <= ch.sampler < len(samplers):
                 raise self.error(f"{what}: sampler {ch.sampler} does not exist")
             sampler = samplers[ch.sampler]
             interpolation = sampler.interpolation or "LINEAR"
             if interpolation not in ("LINEAR", "STEP", "CUBICSPLINE"):
                 raise self.error(f"{what}: unknown interpolation {interpolation!r}")
+            if sampler.input is None or sampler.output is None:
+                raise self.error(f"{what}: sampler {ch.sampler} needs input and output accessors")
             times = self.reader.read(sampler.input)
             values = self.reader.read(sampler.output)
             if times.shape[1] != 1 or len(times) == 0:

@@ -191,8 +191,8 @@ def define_mesh(
     usd_mesh.CreateOrientationAttr(UsdGeom.Tokens.rightHanded)
     # An open surface shows its inside through its holes: back-face culling would show gaps.
     usd_mesh.CreateDoubleSidedAttr(mesh_is_open(mesh))
-    points = np.asarray(mesh.points, dtype=np.float32)
-    usd_mesh.CreatePointsAttr(vec3f_array(points))
+    points = np.asarray(mesh.points)  # float64: vec3f_array checks the float32 range
+    usd_mesh.CreatePointsAttr(vec3f_array(points, f"points of {path}"))
     usd_mesh.CreateExtentAttr(vec3f_array(np.stack([points.min(axis=0), points.max(axis=0)])))
     if normals is not None:
         usd_mesh.CreateNormalsAttr(vec3f_array(normals))
