@@ -15,6 +15,17 @@ from warpskin.cli import main
 from warpskin.importers.bvh import load_bvh
 
 
+def chain_header(joints: int, frames: int) -> str:
+    """A BVH chain of ``joints`` (CMU-like: 6 root channels, 3 per joint) at 120 fps, up to
+    the first frame line (also used by ``tools/hostile_inputs.py``)."""
+    lines = ["HIERARCHY", "ROOT j0", "{", "OFFSET 0 0 0",
+             "CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation"]
+    for j in range(1, joints):
+        lines += [f"JOINT j{j}", "{", "OFFSET 0 1 0", "CHANNELS 3 Zrotation Xrotation Yrotation"]
+    lines += ["End Site", "{", "OFFSET 0 1 0", "}"] + ["}"] * joints
+    return "\n".join(lines) + f"\nMOTION\nFrames: {frames}\nFrame Time: 0.008333\n"
+
+
 def _frames(character, count):
     """``(F, J, 4, 4)`` sampled local transforms at every frame."""
     clip = character.clips[0]
@@ -69,15 +80,10 @@ def test_frame_block_is_not_split_into_python_strings(tmp_path):
     frames = 20_000
     rng = np.random.default_rng(5)
     joints = 31
-    lines = ["HIERARCHY", "ROOT j0", "{", "OFFSET 0 0 0",
-             "CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation"]
-    for j in range(1, joints):
-        lines += [f"JOINT j{j}", "{", "OFFSET 0 1 0", "CHANNELS 3 Zrotation Xrotation Yrotation"]
-    lines += ["End Site", "{", "OFFSET 0 1 0", "}"] + ["}"] * joints
     data = np.round(rng.uniform(-90, 90, (frames, 6 + 3 * (joints - 1))), 4)
     path = tmp_path / "long.bvh"
     with open(path, "w") as stream:
-        stream.write("\n".join(lines) + f"\nMOTION\nFrames: {frames}\nFrame Time: 0.008333\n")
+        stream.write(chain_header(joints, frames))
         np.savetxt(stream, data, fmt="%.4f")
     tracemalloc.start()
     try:

@@ -162,17 +162,12 @@ def test_zero_time_codes_per_second_is_refused(tmp_path):
 # -- item 5 -------------------------------------------------------------------------------
 
 
-def test_bind_transforms_beyond_float32_are_refused(tmp_path):
-    bind = _matrices([(0, 0, 0), (0, 3e38, 0), (0, 6e38, 0)])
-    path = _write(tmp_path, "huge.usda", bind=bind)
-    with pytest.raises(CharacterError, match=r"huge\.usda: /Rig/Skel: bindTransforms of joint "
-                       r"'root/mid/tip' .*beyond the float32 range"):
-        load_character(path)
-
-
-def test_rest_transforms_adding_up_beyond_float32_are_refused(tmp_path):
-    rest = _matrices([(0, 0, 0), (0, 3e38, 0), (0, 3e38, 0)])
-    path = _write(tmp_path, "sum.usda", rest=rest)
-    with pytest.raises(CharacterError, match=r"sum\.usda: /Rig/Skel: restTransforms of joint "
-                       r"'root/mid/tip' .*beyond the float32 range"):
+@pytest.mark.parametrize("attribute, translations", [
+    ("bind", [(0, 0, 0), (0, 3e38, 0), (0, 6e38, 0)]),  # world matrices
+    ("rest", [(0, 0, 0), (0, 3e38, 0), (0, 3e38, 0)]),  # local: 6e38 once composed
+])
+def test_transforms_beyond_float32_are_refused(tmp_path, attribute, translations):
+    path = _write(tmp_path, "huge.usda", **{attribute: _matrices(translations)})
+    with pytest.raises(CharacterError, match=rf"huge\.usda: /Rig/Skel: {attribute}Transforms of "
+                       r"joint 'root/mid/tip' .*beyond the float32 range"):
         load_character(path)

@@ -88,20 +88,15 @@ def empty_nodes(out: Path) -> Path:
 
 def long_take(out: Path, megabytes: int) -> Path:
     """A 31-joint BVH (96 channels, CMU-like) at 120 fps, ``megabytes`` MB of frames."""
+    from test_hardening_importers_bvh import chain_header
+
     path = out / f"take{megabytes}MB.bvh"
-    joints = 31
-    lines = ["HIERARCHY", "ROOT j0", "{", "OFFSET 0 0 0",
-             "CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation"]
-    for j in range(1, joints):
-        lines += [f"JOINT j{j}", "{", "OFFSET 0 1 0", "CHANNELS 3 Zrotation Yrotation Xrotation"]
-    lines += ["End Site", "{", "OFFSET 0 1 0", "}"] + ["}"] * joints
     rng = np.random.default_rng(1)
     block = np.round(rng.uniform(-90, 90, (1000, 96)), 6)
     text = "\n".join(" ".join(f"{v:.6f}" for v in row) for row in block) + "\n"
     repeats = max(1, megabytes * 1_000_000 // len(text))
     with open(path, "w") as stream:
-        stream.write("\n".join(lines) + f"\nMOTION\nFrames: {1000 * repeats}\n"
-                     "Frame Time: 0.008333\n")
+        stream.write(chain_header(31, 1000 * repeats))
         for _ in range(repeats):
             stream.write(text)
     return path
