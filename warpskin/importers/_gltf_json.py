@@ -61,13 +61,17 @@ class GltfObject:
 # -- the schema: for each object kind, the fields warpskin reads and their JSON type ---------
 
 _INT, _INTS, _NUMS, _STR, _BOOL = "int", "ints", "nums", "str", "bool"
+#: Objects warpskin does not read (materials, textures, ...): attribute access, no type checks.
+_LOOSE = "loose"
+#: How deep such objects are turned into GltfObjects (deeper stays plain JSON).
+_LOOSE_DEPTH = 6
 _SCHEMA: dict[str, dict[str, Any]] = {
     "root": {
         "accessors": ["accessor"], "animations": ["animation"], "asset": "asset",
         "bufferViews": ["bufferView"], "buffers": ["buffer"], "images": ["image"],
         "meshes": ["mesh"], "nodes": ["node"], "scene": _INT, "scenes": ["scene"],
-        "skins": ["skin"], "materials": [None], "textures": [None], "samplers": [None],
-        "cameras": [None], "extensionsUsed": [_STR], "extensionsRequired": [_STR],
+        "skins": ["skin"], "materials": [_LOOSE], "textures": [_LOOSE], "samplers": [_LOOSE],
+        "cameras": [_LOOSE], "extensionsUsed": [_STR], "extensionsRequired": [_STR],
     },
     "asset": {"version": _STR, "minVersion": _STR, "generator": _STR},
     "accessor": {
@@ -146,6 +150,8 @@ class _Builder:
         return CharacterError(f"{self.path}: {where or 'the top level'} {message}")
 
     def build(self, kind: str, raw: Any, where: str) -> GltfObject:
+        if kind == _LOOSE:
+            return _loose(raw, 0)
         if not isinstance(raw, dict):
             raise self.error(where, f"must be a JSON object, got {_short(raw)}")
         schema = _SCHEMA[kind]
@@ -182,6 +188,25 @@ class _Builder:
             else:
                 fields[name] = self.build(spec, value, field)
         return out
+
+
+def _loose(value: Any, depth: int) -> Any:
+    """JSON objects as GltfObjects down to :data:`_LOOSE_DEPTH`, unchecked.
+
+    Like pygltflib's dataclasses for the parts warpskin does not read; ``extensions`` and
+    ``extras`` stay plain.
+    """
+    if depth >= _LOOSE_DEPTH:
+        return value
+    if isinstance(value, list):
+        return [_loose(v, depth + 1) if isinstance(v, (dict, list)) else v for v in value]
+    if not isinstance(value, dict):
+        return value
+    out = GltfObject()
+    for name, v in value.items():
+        out.__dict__[name] = v if name in ("extensions", "extras") or \
+            not isinstance(v, (dict, list)) else _loose(v, depth + 1)
+    return out
 
 
 def _first_wrong(kind: str, value: Any) -> str:
