@@ -324,3 +324,40 @@ def test_every_field_deleted_or_of_the_wrong_type_is_one_line_or_loads(tmp_path)
             except Exception as exc:  # noqa: BLE001 - what the test looks for
                 unexpected.append((path, variant, f"{type(exc).__name__}: {exc}"))
     assert not unexpected, unexpected[:5]
+
+
+# -- item 3: the JSON parsed once --------------------------------------------------------
+
+
+def test_the_json_is_parsed_once_and_pygltflib_is_not_used(tmp_path, monkeypatch):
+    import sys
+
+    b = GltfBuilder()
+    chain_rig(b)
+    path = b.write(tmp_path / "once.glb")
+    calls = []
+    loads = json.loads
+    monkeypatch.setattr(json, "loads", lambda *a, **k: calls.append(1) or loads(*a, **k))
+    monkeypatch.setitem(sys.modules, "pygltflib", None)  # importing it would fail
+    assert load_character(path).joint_count == 3
+    assert len(calls) == 1
+
+
+def test_the_document_reads_like_pygltflib(tmp_path):
+    """Absent fields are None (lists empty), extensions/extras dicts, unread parts objects."""
+    from warpskin.importers.gltf import read_gltf_document
+
+    b = GltfBuilder()
+    chain_rig(b)
+    b.doc["materials"] = [{"name": "skin", "pbrMetallicRoughness": {"metallicFactor": 0.5}}]
+    b.doc["nodes"][0]["extensions"] = {"VRMC_x": {"a": [1, {"b": 2}]}}
+    doc, blob = read_gltf_document(b.write(tmp_path / "doc.glb"))
+    node = doc.nodes[1]
+    assert node.name == "mid" and node.mesh is None and node.matrix is None
+    assert list(node.children) == [2] and list(doc.nodes[2].children) == []
+    assert node.extensions == {} and node.extras == {}
+    assert doc.nodes[0].extensions == {"VRMC_x": {"a": [1, {"b": 2}]}}
+    assert doc.materials[0].pbrMetallicRoughness.metallicFactor == 0.5
+    assert vars(doc.meshes[0].primitives[0].attributes).keys() == {"POSITION", "JOINTS_0",
+                                                                   "WEIGHTS_0"}
+    assert doc.accessors[0].sparse is None and doc.scene == 0 and len(blob) > 0
