@@ -251,3 +251,113 @@ def test_translations_beyond_float32_are_refused_naming_the_file(tmp_path):
     path = b.write(tmp_path / "huge.gltf")
     with pytest.raises(CharacterError, match=r"huge\.gltf: .*float32"):
         load_character(path)
+
+
+@pytest.mark.parametrize("fmt", ["skel", "points"])
+def test_joints_chained_past_float32_at_a_frame_stop_the_bake(tmp_path, capsys, fmt):
+    """Each value fits float32, their sum at frame 2 does not: no ``inf`` in any file."""
+    from warpskin.cli import main
+
+    b = GltfBuilder()
+    root, mid, tip = chain_rig(b)
+    b.doc["nodes"][mid]["translation"] = [0.0, 3e38, 0.0]
+    b.animation([(root, "translation", [0.0, 1.0], [[0, 0, 0], [0, 3e38, 0]], "LINEAR")])
+    path = b.write(tmp_path / "runtime.gltf")
+    out = tmp_path / "runtime.usda"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)  # no "overflow encountered in cast"
+        code = main(["bake", str(path), "-o", str(out), "--format", fmt, "--fps", "2",
+                     "--no-progress"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1, err
+    assert "float32" in err[0] and "nothing was written" in err[0]
+    assert not out.exists()
+
+
+# -- item 2: no traceback, whatever a field holds -----------------------------------------
+
+
+def _json_paths(value, path=()):
+    """Every key path of a JSON document (the first 3 items of each list)."""
+    items = value.items() if isinstance(value, dict) else \
+        enumerate(value[:3]) if isinstance(value, list) else ()
+    for key, child in items:
+        yield path + (key,)
+        yield from _json_paths(child, path + (key,))
+
+
+def test_every_field_deleted_or_of_the_wrong_type_is_one_line_or_loads(tmp_path):
+    """958 variants of the animated chain rig; the code before this issue raised 51 TypeErrors,
+    IndexErrors and AttributeErrors among them."""
+    import copy
+
+    from warpskin.errors import WarpskinError
+
+    b = GltfBuilder()
+    root, mid, tip = chain_rig(b)
+    b.animation([(mid, "rotation", [0.0, 1.0], [quat_z(0), quat_z(1)], "LINEAR"),
+                 (tip, "translation", [0.0, 1.0], [[0, 1, 0], [0, 2, 0]], "STEP")])
+    doc = json.loads(b.write(tmp_path / "base.gltf").read_text())
+    case = tmp_path / "case.gltf"
+    unexpected = []
+    for path in _json_paths(doc):
+        if path[:3] == ("buffers", 0, "uri"):
+            continue
+        for variant in ("del", None, -1, 10**12, "x", [], {}, 1.5, True):
+            edited = copy.deepcopy(doc)
+            parent = edited
+            for key in path[:-1]:
+                parent = parent[key]
+            if variant != "del":
+                parent[path[-1]] = variant
+            elif isinstance(parent, dict):
+                del parent[path[-1]]
+            else:
+                continue
+            case.write_text(json.dumps(edited))
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    load_character(case)
+            except WarpskinError as exc:
+                assert "\n" not in str(exc)
+            except Exception as exc:  # noqa: BLE001 - what the test looks for
+                unexpected.append((path, variant, f"{type(exc).__name__}: {exc}"))
+    assert not unexpected, unexpected[:5]
+
+
+# -- item 3: the JSON parsed once --------------------------------------------------------
+
+
+def test_the_json_is_parsed_once_and_pygltflib_is_not_used(tmp_path, monkeypatch):
+    import sys
+
+    b = GltfBuilder()
+    chain_rig(b)
+    path = b.write(tmp_path / "once.glb")
+    calls = []
+    loads = json.loads
+    monkeypatch.setattr(json, "loads", lambda *a, **k: calls.append(1) or loads(*a, **k))
+    monkeypatch.setitem(sys.modules, "pygltflib", None)  # importing it would fail
+    assert load_character(path).joint_count == 3
+    assert len(calls) == 1
+
+
+def test_the_document_reads_like_pygltflib(tmp_path):
+    """Absent fields are None (lists empty), extensions/extras dicts, unread parts objects."""
+    from warpskin.importers.gltf import read_gltf_document
+
+    b = GltfBuilder()
+    chain_rig(b)
+    b.doc["materials"] = [{"name": "skin", "pbrMetallicRoughness": {"metallicFactor": 0.5}}]
+    b.doc["nodes"][0]["extensions"] = {"VRMC_x": {"a": [1, {"b": 2}]}}
+    doc, blob = read_gltf_document(b.write(tmp_path / "doc.glb"))
+    node = doc.nodes[1]
+    assert node.name == "mid" and node.mesh is None and node.matrix is None
+    assert list(node.children) == [2] and list(doc.nodes[2].children) == []
+    assert node.extensions == {} and node.extras == {}
+    assert doc.nodes[0].extensions == {"VRMC_x": {"a": [1, {"b": 2}]}}
+    assert doc.materials[0].pbrMetallicRoughness.metallicFactor == 0.5
+    assert vars(doc.meshes[0].primitives[0].attributes).keys() == {"POSITION", "JOINTS_0",
+                                                                   "WEIGHTS_0"}
+    assert doc.accessors[0].sparse is None and doc.scene == 0 and len(blob) > 0

@@ -64,7 +64,7 @@ from .frames import (
 )
 from .helpers import BoneCurvesWriter, SphereHelperWriter
 from .points import PointCacheWriter
-from .stage import check_usd_path, create_stage, set_transform
+from .stage import Float32RangeError, check_usd_path, create_stage, set_transform
 
 __all__ = [
     "FORMATS",
@@ -700,14 +700,17 @@ def _remove_if_empty(folder: Path) -> None:
 def _writing(path: Path, result: BakeResult, start: float) -> Iterator[None]:
     """Wrap the writing of ``result``'s file (a bake's last step).
 
-    An ``OSError`` becomes a one-line ``OutputError`` naming ``path``; on success the file's
-    size and the wall time since ``start`` (``time.perf_counter()`` seconds) go into
-    ``result.file_size`` and ``result.total_seconds``.
+    An ``OSError`` or values beyond float32 become a one-line ``OutputError`` naming
+    ``path``; on success the file's size and the wall time since ``start``
+    (``time.perf_counter()`` seconds) go into ``result.file_size`` and
+    ``result.total_seconds``.
     """
     try:
         yield
     except OSError as exc:
         raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
+    except Float32RangeError as exc:  # name the file it was not written to
+        raise OutputError(f"{path}: {exc}") from None
     result.file_size = path.stat().st_size + sum(
         f.stat().st_size for f in result.files if f.is_file())
     result.total_seconds = _time.perf_counter() - start

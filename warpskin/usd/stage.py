@@ -19,6 +19,7 @@ from ..mesh import Mesh
 
 __all__ = [
     "USD_EXTENSIONS",
+    "Float32RangeError",
     "check_usd_path",
     "create_stage",
     "define_mesh",
@@ -95,20 +96,47 @@ def create_stage(
     return stage, root.GetPrim()
 
 
-def vec3f_array(values: np.ndarray) -> Vt.Vec3fArray:
+class Float32RangeError(OutputError):
+    """Values to write as float32 are beyond its range (they would be written as ``inf``)."""
+
+
+#: Largest finite float32.
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
+def vec3f_array(values: np.ndarray, what: str = "values") -> Vt.Vec3fArray:
     """``(N, 3)`` numbers as a new ``Vt.Vec3fArray`` (one memcpy-speed copy, never a list).
 
     ``Vt.Vec3fArray.FromNumpy`` converts element by element (1.0 ms for 100k points, 17× a
     memcpy: docs/BAKE.md); this allocates the array and fills its storage through a numpy view
-    (:func:`vt_array_view`), 0.08 ms.
+    (:func:`vt_array_view`), 0.08 ms, then checks the float32 values are finite.
+
+    Raises:
+        Float32RangeError: A value is NaN or beyond float32's range (±3.4e38): a file must
+            never hold ``inf`` written silently (e.g. joints chained past float32 at a frame).
     """
-    values = np.asarray(values)
-    if values.ndim != 2 or values.shape[1] != 3:
-        return Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(values, dtype=np.float32))
+    values = np.asarray(values).reshape(-1, 3)
     array = Vt.Vec3fArray(len(values))
     if len(values):
-        vt_array_view(array, np.float32, (len(values), 3))[...] = values
+        view = vt_array_view(array, np.float32, (len(values), 3))
+        with np.errstate(over="ignore", invalid="ignore"):
+            view[...] = values
+        _check_float32(view, values, what)
     return array
+
+
+def _check_float32(stored: np.ndarray, values: np.ndarray, what: str) -> None:
+    """Raise :class:`Float32RangeError` naming the first row of ``stored`` that is not finite.
+
+    ``stored``: the float32 rows written; ``values``: the same rows as given.
+    """
+    finite = np.isfinite(stored).all(axis=1)
+    if not finite.all():
+        row = int(np.argmin(finite))
+        raise Float32RangeError(
+            f"{what} to write as float32 hold {values[row].tolist()} (row {row}), beyond "
+            f"the float32 range (±{_FLOAT32_MAX:.4g}); nothing was written"
+        )
 
 
 def vt_array_view(array, dtype, shape: tuple[int, ...]) -> np.ndarray:
@@ -205,8 +233,8 @@ def define_mesh(
     usd_mesh.CreateOrientationAttr(UsdGeom.Tokens.rightHanded)
     # An open surface shows its inside through its holes: back-face culling would show gaps.
     usd_mesh.CreateDoubleSidedAttr(mesh_is_open(mesh))
-    points = np.asarray(mesh.points, dtype=np.float32)
-    usd_mesh.CreatePointsAttr(vec3f_array(points))
+    points = np.asarray(mesh.points)  # float64: vec3f_array checks the float32 range
+    usd_mesh.CreatePointsAttr(vec3f_array(points, f"points of {path}"))
     usd_mesh.CreateExtentAttr(vec3f_array(np.stack([points.min(axis=0), points.max(axis=0)])))
     if normals is not None:
         usd_mesh.CreateNormalsAttr(vec3f_array(normals))
