@@ -8,7 +8,8 @@ import pytest
 from pxr import Usd, UsdSkel
 
 from warpskin.cli import main
-from warpskin.cli.bake import ProgressBar, _size, parse_options
+from warpskin.cli.bake import ProgressBar, parse_options
+from warpskin.report import format_bytes
 from warpskin.scenes import list_scenes
 
 BROKEN_SCENES = {
@@ -41,7 +42,7 @@ def test_bake_writes_the_file_and_a_summary(tmp_path, capsys):
     (1_048_576, "1.0 MB"), (5_500_000_000, "5.5 GB"),
 ])
 def test_file_sizes_are_printed_in_decimal_units_as_in_the_docs(count, text):
-    assert _size(count) == text
+    assert format_bytes(count) == text
 
 
 def test_summary_prints_the_file_size_in_decimal_units(tmp_path, capsys):

@@ -15,6 +15,7 @@ Conventions:
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,7 +26,7 @@ from .animation import SkeletonAnimation
 from .errors import ParamError, WarpskinError
 from .mesh import Mesh
 from .skeleton import Skeleton
-from .timeline import Timeline
+from .timeline import MAX_FRAMES, Timeline
 from .weights import SkinWeights
 
 __all__ = [
@@ -107,11 +108,26 @@ class Clip:
 
         Raises:
             CharacterError: For an fps or frame count :class:`~warpskin.timeline.Timeline`
-                refuses.
+                refuses, or more than :data:`~warpskin.timeline.MAX_FRAMES` frames (given, or
+                the default of a long clip).
         """
         try:
             rate = Timeline(1, (self.frame_rate or 24.0) if fps is None else fps).fps
-            return Timeline(self.default_frames(rate) if frames is None else frames, rate)
+        except ParamError as exc:
+            raise CharacterError(str(exc)) from None
+        if frames is None:
+            span = self.duration * rate
+            if not (math.isfinite(span) and span < MAX_FRAMES):
+                count = f"{int(round(span)) + 1} frames" if math.isfinite(span) else "no end"
+                raise CharacterError(
+                    f"clip {self.name!r} lasts {self.duration:g} s: {count} at {rate:g} fps, more "
+                    f"than a bake takes (at most {MAX_FRAMES}); give --frames or a lower --fps"
+                )
+            frames = self.default_frames(rate)
+        elif isinstance(frames, (int, np.integer)) and frames > MAX_FRAMES:
+            raise CharacterError(f"frame count must be at most {MAX_FRAMES}, got {frames}")
+        try:
+            return Timeline(frames, rate)
         except ParamError as exc:
             raise CharacterError(str(exc)) from None
 
@@ -164,6 +180,19 @@ class Character:
 
     def _where(self) -> str:
         return str(self.source) if self.source is not None else self.name
+
+    def clip_timeline(self, clip: str | Clip | None = None, fps: float | None = None,
+                      frames: int | None = None) -> Timeline:
+        """:meth:`Clip.timeline` of ``clip`` (a :class:`Clip` or a name); errors name the file.
+
+        Raises:
+            CharacterError: For an unknown clip, or what :meth:`Clip.timeline` refuses.
+        """
+        chosen = clip if isinstance(clip, Clip) else self.clip(clip)
+        try:
+            return chosen.timeline(fps, frames)
+        except CharacterError as exc:
+            raise CharacterError(f"{self._where()}: {exc}") from None
 
     def clip(self, name: str | None = None) -> Clip:
         """The clip called ``name`` (the first clip when None).
@@ -227,7 +256,7 @@ class Character:
             raise CharacterError(
                 f"unknown weight source {weights!r}; expected one of {list(WEIGHT_SOURCES)}"
             )
-        timeline = chosen.timeline(fps, frames)
+        timeline = self.clip_timeline(chosen, fps, frames)
         scene = Scene(
             f"{self.name}_{chosen.name}" if self.clips else self.name,
             timeline=timeline,

@@ -11,7 +11,11 @@ import numpy as np
 
 from .errors import ParamError
 
-__all__ = ["FrameTime", "Timeline"]
+__all__ = ["MAX_FRAMES", "FrameTime", "Timeline"]
+
+#: Most frames a bake takes (``--frames``, a batch job, a clip's default); more is taken for a
+#: typo or a hostile file (a week at 60 fps is 36 million frames).
+MAX_FRAMES = 10_000_000
 
 
 @dataclass(frozen=True)

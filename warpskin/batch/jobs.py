@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import WarpskinError
+from ..timeline import MAX_FRAMES
 
 __all__ = [
     "BATCH_KEYS",
@@ -67,8 +68,6 @@ JOB_KEYS = {
 #: Top-level keys of a batch file.
 BATCH_KEYS = ("defaults", "job")
 
-#: More frames than this in one job is taken for a typo (a week of 60 fps is 36 million).
-MAX_FRAMES = 10_000_000
 _FORMATS = ("points", "skel", "both")
 _METHODS = ("lbs", "dqs")
 _SCENE_SUFFIX = ".py"

@@ -15,6 +15,7 @@ import sys
 import time
 
 from ..errors import WarpskinError
+from ..report import format_bytes, require_free_space
 from ._common import DeviceError, resolve_device  # noqa: F401 - DeviceError re-exported
 
 ORDER = 1
@@ -103,19 +104,9 @@ class ProgressBar:
         self.stream.flush()
 
 
-def _size(n: int) -> str:
-    """A byte count in decimal units (1 kB = 1000 B, 1 MB = 10⁶ B), as in docs/LAB.md."""
-    value = float(n)
-    for unit in ("B", "kB", "MB"):
-        if value < 1000:
-            return f"{value:.0f} {unit}" if unit == "B" else f"{value:.1f} {unit}"
-        value /= 1000
-    return f"{value:.1f} GB"
-
-
 def _check_frames_and_fps(frames: int | None, fps: float | None) -> None:
     """Refuse a non-finite or non-positive ``--fps`` and an absurd ``--frames``."""
-    from ..batch.jobs import MAX_FRAMES
+    from ..timeline import MAX_FRAMES
 
     if fps is not None and not (math.isfinite(fps) and fps > 0):
         raise WarpskinError(f"--fps must be a finite number > 0, got {fps}")
@@ -125,23 +116,13 @@ def _check_frames_and_fps(frames: int | None, fps: float | None) -> None:
 
 def _check_disk_space(scene, output, fmt: str | None) -> None:
     """Refuse a bake whose estimated output does not fit the output folder's free space."""
-    import shutil
     from pathlib import Path
 
-    from ..errors import OutputError
     from ..usd.bake import choose_format, estimate_frame_bytes
 
-    path = Path(output)
     frames = scene.timeline.frame_count
-    need = estimate_frame_bytes(scene, choose_format(scene, fmt), path.suffix) * frames
-    folder = path.parent  # "." for a bare file name
-    try:
-        free = shutil.disk_usage(folder).free
-    except OSError:
-        return
-    if need > free:
-        raise OutputError(f"{path}: {frames} frames of {scene.vertex_count} vertices need about "
-                          f"{_size(need)}, but {folder} has only {_size(free)} free")
+    need = estimate_frame_bytes(scene, choose_format(scene, fmt), Path(output).suffix) * frames
+    require_free_space(output, need, f"{frames} frames of {scene.vertex_count} vertices")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -209,6 +190,10 @@ def _run_rig(args: argparse.Namespace, device, meters: float | None) -> int:
         method=args.method,  # None: the file's skel:skinningMethod, else LBS
         weights=args.weights or "file",
     )
+    from ..usd.bake import choose_format
+
+    if choose_format(scene, args.format) != "points":  # UsdSkel names joints by full paths
+        character.skeleton.check_joint_path_depth(args.scene)
     if meters is not None:
         scene.meters_per_unit = meters
     return _bake_and_report(args, scene, device)
@@ -220,10 +205,20 @@ def _write_motion(args: argparse.Namespace, character, meters: float | None) -> 
         from ..usd.skel_only import write_skeleton_animation
     except ImportError as exc:
         raise WarpskinError(f"writing a skeleton without mesh is unavailable: {exc}") from None
+    from pathlib import Path
+
+    from ..usd.bake import JOINT_FRAME_BYTES
+
     clip = character.clip(args.clip)
-    fps = args.fps if args.fps is not None else (clip.frame_rate or 24.0)
+    timeline = character.clip_timeline(clip, args.fps, args.frames)
+    character.skeleton.check_joint_path_depth(args.scene)
+    joints = character.joint_count
+    kind = "usda" if Path(args.output).suffix.lower() == ".usda" else "usdc"
+    require_free_space(args.output, JOINT_FRAME_BYTES[kind] * joints * timeline.frame_count,
+                       f"{timeline.frame_count} frames of {joints} joints")
+    fps = timeline.fps
     result = write_skeleton_animation(character, args.output, clip=clip.name, fps=fps,
-                                      frames=args.frames, meters_per_unit=meters)
+                                      frames=timeline.frame_count, meters_per_unit=meters)
     print(f"wrote {result.path} (skel, clip {clip.name!r}, {result.frames} frames at {fps:g} fps, "
           f"{character.joint_count} joints, no mesh)")
     return 0
@@ -237,7 +232,7 @@ def _bake_and_report(args: argparse.Namespace, scene, device) -> int:
     result = bake_scene(scene, args.output, device=device, format=args.format, progress=progress)
     frames = result.frames
     print(f"wrote {result.path} ({result.format}, {frames} frames at {scene.timeline.fps:g} fps, "
-          f"{result.vertices} vertices, {_size(result.file_size)})")
+          f"{result.vertices} vertices, {format_bytes(result.file_size)})")
     evaluate = (f"evaluate {1000 * result.evaluate_seconds / frames:.2f}" if result.evaluated
                 else "evaluate skipped (rig only: USD skins it at playback)")
     print(f"  {result.ms_per_frame:.2f} ms/frame on {result.device}: {evaluate}, write "
