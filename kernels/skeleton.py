@@ -45,7 +45,7 @@ def compute_joint_world_in_order_kernel(
     joint_world_out: wp.array(dtype=wp.mat44),
     joint_skin_out: wp.array(dtype=wp.mat44),
 ):
-    """One thread for all joints stored parent-before-child: ``world[j] = world[parent] · local[j]``.
+    """One thread for all joints, parents first: ``world[j] = world[parent] · local[j]``.
 
     Linear work in the joint count whatever the depth (the per-joint walk of
     :func:`compute_joint_world_kernel` does ``J × depth``); launched with ``dim=1``.

@@ -127,8 +127,8 @@ def test_the_default_frames_of_a_week_long_clip_are_refused(tmp_path, capsys):
     out = tmp_path / "week.usdc"
     code, _, err = run(capsys, "bake", str(rig), "-o", str(out), "--no-progress")
     frames = int(round(WEEK * 24)) + 1
-    assert_one_line_error(code, err, str(rig), "'bend'", f"{frames} frames", f"at most {MAX_FRAMES}",
-                          "--frames")
+    assert_one_line_error(code, err, str(rig), "'bend'", f"{frames} frames",
+                          f"at most {MAX_FRAMES}", "--frames")
     assert not out.exists()
 
 
@@ -150,5 +150,6 @@ def test_the_default_frames_of_a_motion_go_through_the_disk_estimate(tmp_path, c
     out = tmp_path / "hour.usda"
     monkeypatch.setattr(shutil, "disk_usage", lambda path: Usage(10**9, 10**9 - 10**6, 10**6))
     code, _, err = run(capsys, "bake", str(rig), "-o", str(out), "--no-progress", "--fps", "30")
-    assert_one_line_error(code, err, str(out), f"{3600 * 30 + 1} frames of 20 joints", "1.0 MB free")
+    assert_one_line_error(code, err, str(out), f"{3600 * 30 + 1} frames of 20 joints",
+                          "1.0 MB free")
     assert not out.exists()

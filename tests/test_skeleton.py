@@ -295,7 +295,8 @@ def test_joint_paths_of_a_skeleton_deeper_than_usdskel_paths_allow_are_refused(r
     ok = chain(MAX_JOINT_PATH_DEPTH + 1, rng)  # deepest joint at depth MAX_JOINT_PATH_DEPTH
     assert ok.joint_paths[-1].count("/") == MAX_JOINT_PATH_DEPTH
     deep = chain(MAX_JOINT_PATH_DEPTH + 2, rng)
-    message = f"j{MAX_JOINT_PATH_DEPTH + 1}.*depth {MAX_JOINT_PATH_DEPTH + 1}.*{MAX_JOINT_PATH_DEPTH}"
+    depth = MAX_JOINT_PATH_DEPTH + 1
+    message = f"j{depth}.*depth {depth}.*at most {MAX_JOINT_PATH_DEPTH}"
     with pytest.raises(SkeletonError, match=message):
         deep.joint_paths  # noqa: B018
     with pytest.raises(SkeletonError, match=r"^deep\.glb: .*at most"):

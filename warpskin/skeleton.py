@@ -164,6 +164,30 @@ def _check_matrix(name: str, m: np.ndarray, what: str = "rest transform") -> Non
         raise SkeletonError(f"joint {name!r}: {what} is not invertible (det = {det:.3g})")
 
 
+def _check_all(names: Sequence[str], ms: np.ndarray, what: str, *, shear: bool) -> None:
+    """:func:`_check_matrix` (and :func:`_check_shear`) of every joint, vectorized.
+
+    The first joint that fails is checked again one by one, for the same message.
+    """
+    finite = np.isfinite(ms).all(axis=(1, 2))
+    ok = finite.copy()
+    last_row = np.array([0.0, 0.0, 0.0, 1.0])
+    with np.errstate(invalid="ignore", over="ignore"):
+        ok &= (np.abs(ms[:, 3] - last_row) <= 1e-9 + 1e-5 * last_row).all(axis=1)  # allclose
+        ok[finite] &= np.abs(np.linalg.det(ms[finite, :3, :3])) >= MIN_DETERMINANT
+        if shear:
+            linear = ms[:, :3, :3]
+            norms = np.linalg.norm(linear, axis=1)  # (J, 3) column lengths
+            degenerate = ~(norms > 0).all(axis=1)
+            unit = linear / np.where(norms > 0, norms, 1.0)[:, None, :]
+            gram = np.abs(np.einsum("jik,jil->jkl", unit, unit) - np.eye(3))
+            ok &= degenerate | ~(gram.max(axis=(1, 2)) > SHEAR_TOLERANCE)
+    for k in np.flatnonzero(~ok)[:1]:
+        _check_matrix(names[k], ms[k], what)
+        if shear:
+            _check_shear(names[k], ms[k], what)
+
+
 def _check_shear(name: str, m: np.ndarray, what: str = "rest transform") -> None:
     shear = matrix_shear(m)
     if shear > SHEAR_TOLERANCE:
@@ -298,9 +322,7 @@ class Skeleton:
             raise SkeletonError(
                 f"rest_local must have shape ({len(names)}, 4, 4), got {rest.shape}"
             )
-        for name, m in zip(names, rest, strict=True):
-            _check_matrix(name, m)
-            _check_shear(name, m)
+        _check_all(names, rest, "rest transform", shear=True)
         parent_in = _parent_index(parents, names)
         roots = [names[k] for k in np.flatnonzero(parent_in < 0)]
         order = _parent_first_order(parent_in, names)
@@ -330,8 +352,7 @@ class Skeleton:
                 )
             self.bind_world = np.ascontiguousarray(bind[order])
         self.bind_world.flags.writeable = False
-        for name, m in zip(self.names, self.bind_world, strict=True):
-            _check_matrix(name, m, "bind (world rest) transform")
+        _check_all(self.names, self.bind_world, "bind (world rest) transform", shear=False)
         self.inverse_bind = np.linalg.inv(self.bind_world)
         self.inverse_bind.flags.writeable = False
         self._index = {n: k for k, n in enumerate(self.names)}
