@@ -75,14 +75,40 @@ def attribute_values(stage: Usd.Stage, time: float) -> dict[str, object]:
     return values
 
 
+def time_samples(stage: Usd.Stage) -> dict[str, list[float]]:
+    """The time samples of every attribute of the stage that has any, by attribute path."""
+    samples = {}
+    for prim in stage.Traverse():
+        for attribute in prim.GetAttributes():
+            times = attribute.GetTimeSamples()
+            if times:
+                samples[str(attribute.GetPath())] = list(times)
+    return samples
+
+
+def assert_same_time_samples(stitched: Usd.Stage, single: Usd.Stage) -> None:
+    """The same attributes carry time samples, at the same times (no extra sample at a chunk
+    boundary), on the stage and on its flattened layer."""
+    want = time_samples(single)
+    assert want
+    flat = Usd.Stage.Open(stitched.Flatten())
+    for stage in (stitched, flat):
+        got = time_samples(stage)
+        assert set(got) == set(want)
+        for name, times in want.items():
+            assert got[name] == times, f"{name}: {len(got[name])} samples, {len(times)} wanted"
+
+
 def assert_same_take(stitched: Path, single: Path, frames: range, extra=()) -> None:
-    """Every attribute of ``stitched`` equals ``single``'s, exactly, at every frame.
+    """Every attribute of ``stitched`` equals ``single``'s, exactly, at every frame, with the
+    same time samples (also after Flatten).
 
     At the ``extra`` times between frames (across chunk boundaries) values are interpolated;
     USD's value-clip interpolation of some types rounds differently (1e-8 on normals), so those
     compare to 1e-6.
     """
     a, b = Usd.Stage.Open(str(stitched)), Usd.Stage.Open(str(single))
+    assert_same_time_samples(a, b)
     assert a.GetTimeCodesPerSecond() == b.GetTimeCodesPerSecond()
     assert (a.GetStartTimeCode(), a.GetEndTimeCode()) == (frames.start, frames.stop - 1)
     for time in frames:

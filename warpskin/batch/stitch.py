@@ -11,8 +11,9 @@ Layout of a chunked job writing ``out/walk.usda``::
                                            chunk's first frame, for interpolation) at their own
                                            time codes
 
-The clips' ``times`` map stage time to the same clip time (identity), ``active`` switches to
-chunk ``i`` at its first frame. ``<h>`` is a prefix of the chunk's (or job's) input hash, so a
+The clips' ``times`` map stage time to the same clip time (identity: one entry per chunk start
+and one at the last frame, never two at one time, which USD reads as a jump and serves an extra
+sample just below the boundary), ``active`` switches to chunk ``i`` at its first frame. ``<h>`` is a prefix of the chunk's (or job's) input hash, so a
 re-bake from changed inputs writes new files and the old take stays readable until the new
 manifest replaces it. Every file is written through :func:`~warpskin.atomic.atomic_write_path`.
 """
@@ -128,19 +129,25 @@ def stitch_take(
         clips.SetClipAssetPaths([_relative(p, output.parent) for _, p in chunk_files], CLIP_SET)
         clips.SetClipManifestAssetPath(_relative(manifest_path, output.parent), CLIP_SET)
         clips.SetClipActive([(c.first, i) for i, (c, _) in enumerate(chunk_files)], CLIP_SET)
-        times = []
-        for chunk, _ in chunk_files:
-            # identity mapping over the chunk's frames; a one-frame chunk gets one entry (USD
-            # allows two entries at one stage time, a jump, but not three)
-            times.append((chunk.first, chunk.first))
-            if chunk.stop - 1 > chunk.first:
-                times.append((chunk.stop - 1, chunk.stop - 1))
-        clips.SetClipTimes(times, CLIP_SET)
+        clips.SetClipTimes(_identity_times([c for c, _ in chunk_files]), CLIP_SET)
         if not stage.GetRootLayer().Save():
             raise OutputError(f"{output}: USD could not write the file")
         del stage
         _check_clips(tmp, manifest, root, output)
     return [topology_path, manifest_path, *(p for _, p in chunk_files)]
+
+
+def _identity_times(chunks: list[Chunk]) -> list[tuple[int, int]]:
+    """Clip ``times``: stage time = clip time, one entry per chunk start and one at the end.
+
+    Two entries at one stage time would be a jump: USD then serves a sample just below that
+    time (``14.999999995559108`` beside ``15.0``), which a single bake does not have.
+    """
+    times = [(c.first, c.first) for c in chunks]
+    end = chunks[-1].stop - 1
+    if end > times[-1][0]:
+        times.append((end, end))
+    return times
 
 
 def _check_clips(path: Path, manifest, root, output: Path) -> None:
