@@ -8,7 +8,11 @@ from pathlib import Path
 
 from .errors import OutputError
 
-__all__ = ["Terminated", "atomic_write_path", "raise_on_sigterm"]
+__all__ = ["TEMPORARY_PART", "Terminated", "atomic_write_path", "raise_on_sigterm"]
+
+#: Regular expression of the random part of a temporary name (``tempfile.mkstemp``'s eight
+#: characters): :class:`atomic_write_path` writes ``.<stem>.<random><suffix>`` beside the output.
+TEMPORARY_PART = r"[a-z0-9_]{8}"
 
 
 class Terminated(KeyboardInterrupt):

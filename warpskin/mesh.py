@@ -11,25 +11,11 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from .errors import DeviceError, MeshError, MeshWarning
+from .devices import get_device
+from .errors import MeshError, MeshWarning
 from .topology import MeshIndexError, Topology, _copy_with_range, build_topology
 
 __all__ = ["Mesh", "DeviceMesh", "MeshIndexError", "get_device", "warn_unwelded"]
-
-
-def get_device(device: wp.context.Device | str | None = None) -> wp.context.Device:
-    """``wp.get_device(device)``, with an error naming the devices this machine has.
-
-    Raises:
-        DeviceError: For a device name Warp does not know here (``"cuda:7"``, ``"gpu"``).
-    """
-    try:
-        return wp.get_device(device)
-    except (ValueError, RuntimeError, TypeError):
-        available = ", ".join(str(d) for d in wp.get_devices())
-        raise DeviceError(
-            f"no Warp device {device!r} on this machine; available: {available}"
-        ) from None
 
 
 @dataclass(frozen=True, eq=False)

@@ -14,20 +14,30 @@ import contextlib
 import importlib.util
 import logging
 import os
-import shutil
+import re
 import time
 import uuid
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
-from ..errors import WarpskinError
+from ..atomic import TEMPORARY_PART
+from ..errors import OutputError, WarpskinError
+from ..report import require_free_space
 from .jobs import Chunk, Job, default_chunk_frames, expand_chunks
-from .resume import JobRecord, chunk_hash, job_hash
+from .resume import JobRecord, chunk_hash, job_hash, record_path
 from .stitch import chunk_folder, chunk_path, flatten_take, remove_stale, stitch_take
-from .tasks import START_TOPIC, JobPlan, WarpSetup, bake_chunk, plan_job
+from .tasks import (
+    START_TOPIC,
+    JobPlan,
+    WarpSetup,
+    bake_chunk,
+    plan_job,
+    remove_temporaries_of,
+)
 
-__all__ = ["BatchSummary", "JobSummary", "open_client", "run_batch"]
+__all__ = ["BatchSummary", "JobSummary", "open_client", "run_batch", "sweep_temporaries"]
 
 
 @dataclass
@@ -51,6 +61,7 @@ class JobSummary:
         setup_seconds: Of which building the scene, binding it and a first untimed step.
         stitch_seconds: Client time writing the take (topology, manifest, stage; flatten).
         files: Files the output reads (chunked jobs).
+        notes: The bakes' notes (``BakeResult.notes``), each once, in the order they came.
     """
 
     name: str
@@ -68,6 +79,7 @@ class JobSummary:
     setup_seconds: float = 0.0
     stitch_seconds: float = 0.0
     files: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -204,13 +216,6 @@ def _count_retries(client, run_id: str, chunk_runs: dict[str, _JobRun]) -> None:
             run.summary.retried += 1
 
 
-def _free_bytes(folder: Path) -> int | None:
-    try:
-        return shutil.disk_usage(folder).free
-    except OSError:
-        return None
-
-
 @dataclass
 class _JobRun:
     job: Job
@@ -248,7 +253,8 @@ def run_batch(
     info = client.scheduler_info()
     workers = max(1, sum(w.get("nthreads", 1) for w in info.get("workers", {}).values()))
     runs: list[_JobRun] = []
-    tasks: dict[str, tuple[str, _JobRun, Chunk | None]] = {}
+    # key -> (kind, run, chunk, future) of every task submitted and not yet finished
+    tasks: dict[str, tuple[str, _JobRun, Chunk | None, Any]] = {}
     # Results are fetched as tasks finish (with_results): a result left on a worker that dies
     # later would otherwise be computed again.
     queue = as_completed(with_results=True, raise_errors=False)
@@ -282,11 +288,55 @@ def run_batch(
             continue
         future = client.submit(plan_job, job, digest, key=f"plan-{job.index}-{digest[:12]}",
                                pure=False)
-        tasks[future.key] = ("plan", run, None)
+        tasks[future.key] = ("plan", run, None, future)
         queue.add(future)
+    try:
+        _collect(queue, tasks, client, workers, counts, fail, report, run_id, chunk_runs, flatten)
+    except BaseException:  # SIGTERM, Ctrl-C: no chunk may start while the cluster closes
+        _cancel(client, [future for *_, future in tasks.values()])
+        raise
+    _count_retries(client, run_id, chunk_runs)
+    dashboard = client.dashboard_link if _has_dashboard(client) else None
+    return BatchSummary([r.summary for r in runs], workers, time.perf_counter() - start,
+                        dashboard)
 
+
+def sweep_temporaries(jobs: list[Job]) -> list[Path]:
+    """Delete the temporary files killed writers left for ``jobs``; returns them.
+
+    Call it once the workers are gone (after :func:`open_client`'s block): a worker killed
+    mid-chunk (SIGKILL after Dask's shutdown grace) cannot clean up. Removed: the
+    ``atomic_write_path`` temporaries of each job's output and resume record beside it, and
+    of its chunk files and take layers in its chunk folder (``.<stem>.…`` names).
+    """
+    removed: list[Path] = []
+    for job in jobs:
+        removed += remove_temporaries_of(job.output) + remove_temporaries_of(
+            record_path(job.output))
+        folder = chunk_folder(job.output)
+        if folder.is_dir():
+            layer = re.compile(rf"\.{re.escape(job.output.stem)}\..*\.{TEMPORARY_PART}\.usd[ac]?")
+            for path in folder.iterdir():
+                if layer.fullmatch(path.name):
+                    path.unlink(missing_ok=True)
+                    removed.append(path)
+    return removed
+
+
+def _cancel(client, futures: list) -> None:
+    """Cancel ``futures`` (queued tasks never start; running ones are forgotten)."""
+    with contextlib.suppress(Exception):  # on the way out: never hide the first error
+        client.cancel(futures, force=True)
+
+
+def _collect(queue, tasks, client, workers, counts, fail, report, run_id, chunk_runs,
+             flatten) -> None:
+    """Handle tasks as they finish (plans submit chunks; chunks are recorded; jobs stitched).
+
+    A job is stitched as soon as all its chunks are there.
+    """
     for future, result in queue:
-        kind, run, chunk = tasks.pop(future.key)
+        kind, run, chunk, _ = tasks.pop(future.key)
         # Forget the task's result on its worker: a result still wanted when its worker dies
         # would make Dask run the task (bake the chunk) again.
         future.release()
@@ -307,16 +357,13 @@ def run_batch(
                 run.summary.baked += 1
                 run.summary.busy_seconds += result.seconds
                 run.summary.setup_seconds += result.setup_seconds
+                run.summary.notes += [n for n in result.notes if n not in run.summary.notes]
                 path = Path(result.path)
                 run.files[chunk] = path
                 run.record.mark_chunk(chunk, chunk_hash(run.digest, chunk), path)
         report()
         if run.plan is not None and run.pending == 0 and run.summary.status == "pending":
             _assemble(run, flatten, fail)
-    _count_retries(client, run_id, chunk_runs)
-    dashboard = client.dashboard_link if _has_dashboard(client) else None
-    return BatchSummary([r.summary for r in runs], workers, time.perf_counter() - start,
-                        dashboard)
 
 
 def _has_dashboard(client) -> bool:
@@ -330,13 +377,10 @@ def _submit_chunks(client, run: _JobRun, plan: JobPlan, workers, tasks, queue, c
     run.plan = plan
     run.summary.frames = plan.last - plan.first + 1
     frames = run.summary.frames
-    size = plan.bytes_per_frame * frames
-    free = _free_bytes(job.output.parent if job.output.parent.is_dir() else Path("."))
-    if free is not None and size > free:
-        from ..cli.bake import _size
-
-        fail(run, f"needs about {_size(size)} for {frames} frames but {job.output.parent} has "
-                  f"{_size(free)} free")
+    try:  # the nearest existing folder above the output: the bake creates the rest
+        require_free_space(job.output, plan.bytes_per_frame * frames, f"{frames} frames")
+    except OutputError as exc:
+        fail(run, str(exc))
         return
     per_chunk = job.chunk_frames or default_chunk_frames(frames, plan.bytes_per_frame, workers)
     if not plan.chunkable:
@@ -366,7 +410,7 @@ def _submit_chunks(client, run: _JobRun, plan: JobPlan, workers, tasks, queue, c
             continue
         future = client.submit(bake_chunk, job, run.digest, chunk, str(path), run_id,
                                key=f"bake-{job.index}-{chunk.label}-{digest[:12]}", pure=False)
-        tasks[future.key] = ("chunk", run, chunk)
+        tasks[future.key] = ("chunk", run, chunk, future)
         queue.add(future)
         run.pending += 1
 

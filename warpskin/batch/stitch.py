@@ -13,9 +13,10 @@ Layout of a chunked job writing ``out/walk.usda``::
 
 The clips' ``times`` map stage time to the same clip time (identity: one entry per chunk start
 and one at the last frame, never two at one time, which USD reads as a jump and serves an extra
-sample just below the boundary), ``active`` switches to chunk ``i`` at its first frame. ``<h>`` is a prefix of the chunk's (or job's) input hash, so a
-re-bake from changed inputs writes new files and the old take stays readable until the new
-manifest replaces it. Every file is written through :func:`~warpskin.atomic.atomic_write_path`.
+sample just below the boundary), ``active`` switches to chunk ``i`` at its first frame. ``<h>``
+is a prefix of the chunk's (or job's) input hash, so a re-bake from changed inputs writes new
+files and the old take stays readable until the new manifest replaces it. Every file is written
+through :func:`~warpskin.atomic.atomic_write_path`.
 """
 
 from __future__ import annotations

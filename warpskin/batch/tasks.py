@@ -7,6 +7,7 @@ job that land on the same worker bind the mesh once.
 from __future__ import annotations
 
 import os
+import re
 import threading
 import time
 from collections import OrderedDict
@@ -16,6 +17,7 @@ from typing import Any
 
 from distributed import WorkerPlugin
 
+from ..atomic import TEMPORARY_PART
 from ..errors import WarpskinError
 from .jobs import Chunk, Job
 
@@ -42,6 +44,7 @@ class WarpSetup(WorkerPlugin):
         self.cpu_threads = cpu_threads
 
     def setup(self, worker=None) -> None:
+        _closing.clear()  # registered again (the plugin replaced): not closing
         if self.cache_path:
             os.environ["WARP_CACHE_PATH"] = self.cache_path
         import warp as wp
@@ -50,19 +53,29 @@ class WarpSetup(WorkerPlugin):
             wp.config.kernel_cache_dir = self.cache_path
         wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
         wp.config.quiet = True
-        from ..cli import _init_warp_without_driver_notice
+        from ..devices import init_warp_quietly
 
-        _init_warp_without_driver_notice()
+        init_warp_quietly()
         wp.set_device("cpu")
         import warnings
 
-        from ..cli import _show_warning
+        from ..report import show_warning
 
-        warnings.showwarning = _show_warning  # "warpskin: warning: ..." as the CLI prints them
+        warnings.showwarning = show_warning  # "warpskin: warning: ..." as the CLI prints them
         if self.cpu_threads:
             from ..launch import set_cpu_thread_count
 
             set_cpu_thread_count(self.cpu_threads)
+
+    def teardown(self, worker=None) -> None:
+        """The worker is closing: stop the chunk being baked, delete its temporary files.
+
+        The bake stops at its next frame (the batch ended or was killed). Dask kills a worker
+        whose task outlasts its shutdown grace: no cleanup could run then.
+        """
+        _closing.set()
+        for path in list(_writing):
+            remove_temporaries_of(path)
 
 
 @dataclass(frozen=True)
@@ -112,6 +125,30 @@ _KEEP = 2
 #: A cached scene's bound deformers hold per-frame buffers: one chunk at a time per worker
 #: process, even when a worker runs several threads.
 _lock = threading.Lock()
+#: Chunk files being baked in this worker process, and whether the worker is closing.
+_writing: set[Path] = set()
+_closing = threading.Event()
+
+
+def remove_temporaries_of(path: Path) -> list[Path]:
+    """Delete the temporary files of :class:`~warpskin.atomic.atomic_write_path` for ``path``.
+
+    Those are ``.<stem>.<8 random characters><suffix>`` beside it; returns what was deleted.
+    """
+    pattern = re.compile(rf"\.{re.escape(path.stem)}\.{TEMPORARY_PART}{re.escape(path.suffix)}")
+    removed = []
+    if path.parent.is_dir():
+        for candidate in path.parent.iterdir():
+            if pattern.fullmatch(candidate.name):
+                candidate.unlink(missing_ok=True)
+                removed.append(candidate)
+    return removed
+
+
+def _stop_when_closing(done: int, total: int) -> None:
+    """A bake's progress callback: end the bake (its temporary file removed) once closing."""
+    if _closing.is_set():
+        raise WarpskinError("the worker is closing")
 
 
 def build_job_scene(job: Job):
@@ -222,13 +259,18 @@ def bake_chunk(job: Job, key: str, chunk: Chunk, path: str, run_id: str | None =
         scene, models = _cached(job, key)
         model = models.get(job.device)
         if model is None:
-            from ..cli._common import resolve_device
+            from ..devices import get_device
 
-            model = scene.finalize(resolve_device(job.device))
+            model = scene.finalize(get_device(job.device))
             models[job.device] = model
         setup = time.perf_counter() - start
-        result = bake_scene(scene, Path(path), device=model.device, format=job.format,
-                            model=model, frame_range=(chunk.first, chunk.stop))
+        _writing.add(Path(path))
+        try:
+            result = bake_scene(scene, Path(path), device=model.device, format=job.format,
+                                model=model, frame_range=(chunk.first, chunk.stop),
+                                progress=_stop_when_closing)
+        finally:
+            _writing.discard(Path(path))
     return ChunkResult(
         path=str(result.path),
         frames=result.frames,

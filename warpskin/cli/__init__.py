@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import os
 import pkgutil
 import sys
 import warnings
 
+from ..devices import init_warp_quietly
 from ..errors import WarpskinError
+from ..report import show_warning
 
 EXIT_OK = 0
 EXIT_FAILURE = 1
@@ -38,51 +39,16 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _show_warning(message, category, filename, lineno, file=None, line=None):
-    print(f"warpskin: warning: {message}", file=sys.stderr)
-
-
-#: What Warp's native code prints on every start on a machine without an NVIDIA driver.
-_NO_DRIVER_NOTICE = "Could not find or load the NVIDIA CUDA driver"
-
-
-def _init_warp_without_driver_notice() -> None:
-    """Initialize Warp, dropping only its no-CUDA-driver notice from stderr.
-
-    Warp's native code writes that line straight to file descriptor 2 on every start of a
-    CPU-only machine; the CLI works on the CPU there, so the line is noise. Everything else
-    Warp writes during initialization is passed on unchanged.
-    """
-    import tempfile
-
-    import warp as wp
-
-    sys.stderr.flush()
-    saved = os.dup(2)
-    with tempfile.TemporaryFile() as captured:
-        os.dup2(captured.fileno(), 2)
-        try:
-            wp.init()
-        finally:
-            os.dup2(saved, 2)
-            os.close(saved)
-        captured.seek(0)
-        text = captured.read().decode(errors="replace")
-    for line in text.splitlines(keepends=True):
-        if _NO_DRIVER_NOTICE not in line:
-            sys.stderr.write(line)
-
-
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the process exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    warnings.showwarning = _show_warning
+    warnings.showwarning = show_warning
     import warp as wp
 
     # stdout carries only the command's own output: no Warp banner or module-load lines.
     wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
-    _init_warp_without_driver_notice()
+    init_warp_quietly()
     from ..atomic import Terminated, raise_on_sigterm
 
     previous = raise_on_sigterm()  # kill cleans up like Ctrl-C: no temporary files left

@@ -2,20 +2,7 @@
 
 from __future__ import annotations
 
-from ..errors import DeviceError
-
-__all__ = ["DeviceError", "add_weld_option", "read_mesh", "resolve_device"]
-
-
-def resolve_device(name: str):
-    """The Warp device called ``name`` (``cpu``, ``cuda:0`` ...).
-
-    Raises:
-        DeviceError: If there is no such device here; the message lists the available ones.
-    """
-    from ..mesh import get_device
-
-    return get_device(name)
+__all__ = ["add_weld_option", "read_mesh"]
 
 
 def add_weld_option(parser) -> None:

@@ -14,9 +14,9 @@ import math
 import sys
 import time
 
+from ..devices import get_device
 from ..errors import WarpskinError
 from ..report import format_bytes, require_free_space
-from ._common import DeviceError, resolve_device  # noqa: F401 - DeviceError re-exported
 
 ORDER = 1
 
@@ -132,7 +132,7 @@ def run(args: argparse.Namespace) -> int:
 
     check_usd_path(args.output)
     _check_frames_and_fps(args.frames, args.fps)
-    device = resolve_device(args.device)
+    device = get_device(args.device)
     meters = args.meters_per_unit
     if meters is not None and not (math.isfinite(meters) and meters > 0):
         raise WarpskinError(f"--meters-per-unit must be a finite number > 0, got {meters}")

@@ -58,7 +58,7 @@ class ChunkProgress:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..batch.engine import _has_dashboard, open_client, run_batch
+    from ..batch.engine import _has_dashboard, open_client, run_batch, sweep_temporaries
     from ..batch.jobs import load_jobs
     from ..errors import WarpskinError
 
@@ -68,13 +68,17 @@ def run(args: argparse.Namespace) -> int:
         raise WarpskinError(f"--workers must be at least 1, got {args.workers}")
     jobs = load_jobs(args.jobs)
     progress = ChunkProgress(enabled=not args.no_progress and not args.json)
-    with open_client(workers=args.workers, scheduler=args.scheduler) as client:
-        if not args.json and getattr(client, "dashboard_link", None) and _has_dashboard(client):
-            print(f"dashboard: {client.dashboard_link}", file=sys.stderr)
-        try:
-            summary = run_batch(jobs, client, flatten=args.flatten, progress=progress)
-        finally:
-            progress.close()
+    try:
+        with open_client(workers=args.workers, scheduler=args.scheduler) as client:
+            if not args.json and getattr(client, "dashboard_link", None) and _has_dashboard(
+                    client):
+                print(f"dashboard: {client.dashboard_link}", file=sys.stderr)
+            try:
+                summary = run_batch(jobs, client, flatten=args.flatten, progress=progress)
+            finally:
+                progress.close()
+    finally:  # the workers are gone: what a killed one was writing is stale
+        sweep_temporaries(jobs)
     if args.json:
         print(json.dumps(summary.to_json(), indent=2))
         return 0 if summary.ok else 1
@@ -86,6 +90,8 @@ def run(args: argparse.Namespace) -> int:
                   f"{job.skipped} skipped, {job.retried} retried")
         frames = f"{job.frames} frames, " if job.frames else ""
         print(f"{job.status:<7} {job.name}: {frames}{chunks} -> {job.output}")
+        for note in job.notes:
+            print(f"  note: {note}")
     t = summary.totals()
     print(f"{len(summary.jobs)} jobs on {summary.workers} workers in {summary.seconds:.1f} s: "
           f"{t['jobs_done']} done, {t['jobs_skipped']} skipped, {t['jobs_failed']} failed; "

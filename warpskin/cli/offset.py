@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from ._common import add_weld_option, read_mesh, resolve_device
+from ..devices import get_device
+from ._common import add_weld_option, read_mesh
 
 ORDER = 41
 
@@ -33,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
     from ..deform.surface import NormalOffset
     from ..io import save_mesh
 
-    device = resolve_device(args.device)
+    device = get_device(args.device)
     mesh, merged = read_mesh(args.input, weld=args.weld)
     # relative to the centre (float64), so float32 rounds to the mesh's size, not its position
     local, centre = mesh.centred()

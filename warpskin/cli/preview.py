@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import re
 
-from ._common import resolve_device
+from ..devices import get_device
 
 ORDER = 30
 
@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
 
     size = parse_size(args.size) if args.size else DEFAULT_PREVIEW_SIZE
     frames = parse_frames(args.frames) if args.frames is not None else None
-    device = resolve_device(args.device)
+    device = get_device(args.device)
     out = preview_usd(args.usd, args.output, frames=frames, every=args.every, size=size,
                       device=device)
     print(out)

@@ -5,8 +5,9 @@ from __future__ import annotations
 import argparse
 import warnings
 
+from ..devices import get_device
 from ..errors import StabilityWarning
-from ._common import add_weld_option, read_mesh, resolve_device
+from ._common import add_weld_option, read_mesh
 
 ORDER = 40
 
@@ -50,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
     from ..measures import enclosed_volume
     from ..smoothing import smooth_mesh
 
-    device = resolve_device(args.device)
+    device = get_device(args.device)
     mesh, merged = read_mesh(args.input, weld=args.weld)
     options = {"pin_boundary": True} if args.pin_boundary else {}
     smoothed = smooth_mesh(mesh, method=args.method, lam=args.lam, iterations=args.iterations,
