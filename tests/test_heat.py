@@ -548,3 +548,16 @@ def test_non_manifold_book_is_solved_and_warned_about(device):
     assert np.isfinite(w.joint_weights).all()
     np.testing.assert_allclose(w.joint_weights.sum(axis=1), 1.0, atol=1e-6)
     assert (w.joint_weights >= 0).all() and (w.joint_weights <= 1).all()
+
+
+@pytest.mark.parametrize("influences", [2.5, True, "4", 0, 9])
+def test_heat_refuses_influence_counts_as_the_distance_weights_do(influences):
+    """``influences=2.5`` is not silently truncated to 2: both entry points refuse it alike."""
+    mesh = cylinder_mesh(rings=4, sides=6)
+    skeleton = Skeleton.from_positions(["a", "b"], [None, "a"], [[0, 0, 0], [0.5, 0, 0]])
+    with pytest.raises(SkeletonError) as distance:
+        compute_skin_weights(mesh, skeleton, influences=influences)
+    with pytest.raises(SkeletonError) as heat:
+        compute_heat_weights(mesh, skeleton, influences=influences)
+    assert str(heat.value) == str(distance.value)
+    assert "influences must be" in str(heat.value)

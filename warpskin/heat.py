@@ -58,7 +58,12 @@ from .kernels import visibility as visibility_kernels
 from .launch import launch_elements
 from .mesh import Mesh, get_device
 from .skeleton import Skeleton
-from .weights import MAX_INFLUENCES, SkinWeights, WeightsWarning, bone_segments
+from .weights import (
+    SkinWeights,
+    WeightsWarning,
+    bone_segments,
+    check_influences,
+)
 
 __all__ = [
     "HEAT_SOLVERS",
@@ -374,9 +379,7 @@ def compute_heat_weights(
 
     t_start = time.perf_counter()
     seconds: dict[str, float] = {}
-    k = int(influences)
-    if not 1 <= k <= MAX_INFLUENCES:
-        raise SkeletonError(f"influences must be in [1, {MAX_INFLUENCES}], got {influences}")
+    k = check_influences(influences)
     if not (np.isfinite(heat_c) and heat_c > 0):
         raise SkeletonError(f"heat_c must be a finite number > 0, got {heat_c}")
     if not (np.isfinite(prune) and 0 <= prune < 1):

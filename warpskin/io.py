@@ -23,6 +23,7 @@ import numpy as np
 from .atomic import atomic_write_path
 from .errors import MeshError
 from .mesh import Mesh
+from .names import identifier
 
 __all__ = ["load_mesh", "save_mesh", "parse_off", "triangulate_polygon", "weld_on_load"]
 
@@ -196,7 +197,7 @@ def parse_off(text: str, *, source: str | None = None, name: str | None = None) 
                         f"({vertex_count} vertices, {face_count} faces)", path=where,
                         line=extra[0][0])
     stem = name or (Path(source).stem if source else "mesh")
-    return Mesh(points, triangles, vertex_colors=colors, name=_prim_name(stem), source=source,
+    return Mesh(points, triangles, vertex_colors=colors, name=identifier(stem), source=source,
                 polygon_of_face=polygon_of_face,
                 polygons=polygons if len(polygons[1]) > 3 * len(polygons[0][1:]) else None)
 
@@ -375,7 +376,7 @@ def _load_stl(path: Path) -> Mesh:
     rank = np.empty_like(order)
     rank[order] = np.arange(order.size)
     faces = rank[inverse.ravel()].reshape(-1, 3)
-    return Mesh(unique[order], faces, name=_prim_name(path.stem), source=str(path))
+    return Mesh(unique[order], faces, name=identifier(path.stem), source=str(path))
 
 
 def _load_with_trimesh(path: Path) -> Mesh:
@@ -398,7 +399,7 @@ def _load_with_trimesh(path: Path) -> Mesh:
     if getattr(visual, "kind", None) == "vertex":
         colors = np.asarray(visual.vertex_colors, dtype=np.float64) / 255.0
     return Mesh(np.asarray(vertices), np.asarray(faces), vertex_colors=colors,
-                name=_prim_name(path.stem), source=str(path))
+                name=identifier(path.stem), source=str(path))
 
 
 def save_mesh(mesh: Mesh, path: str | os.PathLike) -> None:
@@ -493,7 +494,3 @@ def _write_ply(mesh: Mesh, path: Path) -> None:
         out.write(faces.tobytes())
 
 
-def _prim_name(stem: str) -> str:
-    """A valid USD prim name derived from a file stem."""
-    name = re.sub(r"[^A-Za-z0-9_]", "_", stem) or "mesh"
-    return name if not name[0].isdigit() else f"_{name}"

@@ -23,7 +23,6 @@ Typical use::
 from __future__ import annotations
 
 import os
-import re
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -34,6 +33,7 @@ import warp as wp
 from .deform.base import Deformer, DeformerStack, SphereHelper
 from .errors import SceneError
 from .mesh import DeviceMesh, Mesh, get_device
+from .names import identifier as prim_name  # re-exported: USD prim names of scene objects
 from .timeline import FrameTime, Timeline
 
 __all__ = [
@@ -48,12 +48,6 @@ __all__ = [
 ]
 
 _UP_AXES = ("Y", "Z")
-
-
-def prim_name(text: str) -> str:
-    """``text`` made a valid USD prim name: letters, digits and ``_``, not starting with a digit."""
-    name = re.sub(r"[^A-Za-z0-9_]", "_", str(text)) or "_"
-    return "_" + name if name[0].isdigit() else name
 
 
 @dataclass(eq=False)

@@ -44,6 +44,7 @@ __all__ = [
     "SkinWeights",
     "WeightsWarning",
     "bone_segments",
+    "check_influences",
     "compute_bone_distances",
     "compute_skin_weights",
 ]
@@ -216,6 +217,20 @@ def bone_segments(
 WEIGHT_METHODS = ("distance", "heat")
 
 
+def check_influences(influences: Any) -> int:
+    """``influences`` as the ``K`` of a weights computation: an integer in ``[1, MAX_INFLUENCES]``.
+
+    Raises:
+        SkeletonError: For a non-integer (``2.5``, ``True``, ``"4"``) or a count out of range.
+    """
+    if isinstance(influences, (bool, np.bool_)) or not isinstance(influences, (int, np.integer)):
+        raise SkeletonError(f"influences must be an integer in [1, {MAX_INFLUENCES}], got "
+                            f"{influences!r}")
+    if not 1 <= int(influences) <= MAX_INFLUENCES:
+        raise SkeletonError(f"influences must be in [1, {MAX_INFLUENCES}], got {influences}")
+    return int(influences)
+
+
 def compute_skin_weights(
     mesh: Mesh,
     skeleton: Skeleton,
@@ -266,9 +281,7 @@ def compute_skin_weights(
         raise SkeletonError(
             f"unknown weight method {method!r}; expected one of {list(WEIGHT_METHODS)}"
         )
-    if isinstance(influences, (bool, np.bool_)) or not isinstance(influences, (int, np.integer)):
-        raise SkeletonError(f"influences must be an integer in [1, {MAX_INFLUENCES}], got "
-                            f"{influences!r}")
+    check_influences(influences)
     if method == "heat":
         from .heat import compute_heat_weights
 
@@ -284,8 +297,6 @@ def compute_skin_weights(
         )
     if falloff not in _FALLOFFS:
         raise SkeletonError(f"unknown falloff {falloff!r}; expected one of {sorted(_FALLOFFS)}")
-    if not 1 <= int(influences) <= MAX_INFLUENCES:
-        raise SkeletonError(f"influences must be in [1, {MAX_INFLUENCES}], got {influences}")
     if not (np.isfinite(power) and power > 0):
         raise SkeletonError(f"falloff power must be > 0, got {power}")
     if falloff == "compact" and radius is None:
