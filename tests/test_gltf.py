@@ -440,6 +440,24 @@ def test_clip_samplers_through_the_skinning(tmp_path, rng, interpolation):
     assert_matches_reference(path, character, fps=8.0, frames=11, start=0.5)
 
 
+def test_constant_scale_channels_are_not_sampled_per_frame(tmp_path):
+    """A scale keyed with one value is a constant track; the clip's sampler holds only the
+    channels that change (here the rotation), and the pose still matches the spec's."""
+    b = GltfBuilder()
+    _, mid, tip = chain_rig(b)
+    times = np.array([0.0, 0.5, 1.0])
+    b.animation([(mid, "rotation", times, np.stack([quat_z(a) for a in (0.0, 0.6, 0.2)]),
+                  "LINEAR"),
+                 (tip, "scale", times, [[1.5, 1.5, 1.5]] * 3, "LINEAR")], "c")
+    path = b.write(tmp_path / "constant.gltf")
+    character = load_character(path)
+    tracks = character.clip("c").animation.tracks
+    scale = tracks[character.skeleton.index("tip")].scale
+    np.testing.assert_array_equal(scale, [1.5, 1.5, 1.5])
+    assert tracks[character.skeleton.index("mid")].rotation.sampler.count == 1
+    assert_matches_reference(path, character, fps=8.0, frames=9)
+
+
 # -- errors ----------------------------------------------------------------------------------
 
 

@@ -578,17 +578,20 @@ class _Importer:
             channels[key] = (interpolation, times, values)
         start = float(min(t[0] for t in all_times)) if all_times else 0.0
         end = float(max(t[-1] for t in all_times)) if all_times else 0.0
-        sampler = _ClipSampler(
-            [(path, interp, times - start, values)
-             for (_, path), (interp, times, values) in channels.items()]
-        )
+        # a scale keyed with one value (3ds Max exports): a constant, so that the UsdSkel rig
+        # can fold it exactly instead of rounding it to half3 (warpskin.usd.skel); the sampler
+        # only samples the other channels
+        constants = {key: _constant_keys(interp, values) if key[1] == "scale" else None
+                     for key, (interp, _, values) in channels.items()}
+        sampled = [key for key, constant in constants.items() if constant is None]
+        sampler = _ClipSampler([(key[1], channels[key][0], channels[key][1] - start,
+                                 channels[key][2]) for key in sampled])
+        rows = {key: k for k, key in enumerate(sampled)}
         tracks: dict[int, dict[str, Any]] = {}
-        for k, ((joint, path), (interp, _, values)) in enumerate(channels.items()):
-            # a scale keyed with one value (3ds Max exports): a constant, so that the UsdSkel
-            # rig can fold it exactly instead of rounding it to half3 (warpskin.usd.skel)
-            constant = _constant_keys(interp, values) if path == "scale" else None
+        for (joint, path), constant in constants.items():
             tracks.setdefault(joint, {})[path] = (
-                _ChannelValue(sampler, k, _PATH_WIDTH[path]) if constant is None else constant
+                _ChannelValue(sampler, rows[joint, path], _PATH_WIDTH[path])
+                if constant is None else constant
             )
         names = self.skeleton.names
         animation = SkeletonAnimation(
