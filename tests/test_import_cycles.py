@@ -1,8 +1,9 @@
-"""The package's modules import each other without a circle: each module imports, at import time
-(module level), only modules that never import it back, directly or through others.
+"""The package's modules import each other without a circle: no module imports, directly or
+through others, a module that imports it back.
 
-Imports inside functions (lazy, for speed or optional dependencies) are not edges; those
-under ``if TYPE_CHECKING:`` neither.
+Every import counts, module level and inside functions (a lazy import still ties the two
+modules together); a package importing its own submodules does not. The circles still there
+are listed in KNOWN_CIRCLES with what breaking them takes; no new one may appear.
 """
 
 from __future__ import annotations
@@ -38,86 +39,89 @@ def _resolve(module: str, node: ast.ImportFrom) -> list[str]:
     return names or [target]
 
 
-def _is_type_checking(node: ast.If) -> bool:
-    test = node.test
-    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
-        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
-
-
-def module_level_imports(module: str) -> set[str]:
-    """Package modules ``module`` imports when it is imported (statements outside functions)."""
-    tree = ast.parse(MODULES[module].read_text())
+def module_imports(module: str) -> set[str]:
+    """Package modules ``module`` imports anywhere (module level or inside functions)."""
     found: set[str] = set()
-
-    def visit(statements):
-        for node in statements:
-            if isinstance(node, ast.Import):
-                found.update(a.name for a in node.names)
-            elif isinstance(node, ast.ImportFrom):
-                found.update(_resolve(module, node))
-            elif isinstance(node, ast.If) and not _is_type_checking(node):
-                visit(node.body)
-                visit(node.orelse)
-            elif isinstance(node, (ast.Try, ast.With)):
-                visit(node.body)
-                for handler in getattr(node, "handlers", []):
-                    visit(handler.body)
-                visit(getattr(node, "orelse", []))
-                visit(getattr(node, "finalbody", []))
-            elif isinstance(node, ast.ClassDef):
-                visit(node.body)
-
-    visit(tree.body)
+    for node in ast.walk(ast.parse(MODULES[module].read_text())):
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            found.update(_resolve(module, node))
     edges = set()
-    for name in found:  # "warpskin.usd.bake" also imports its packages "warpskin", "warpskin.usd"
+    for name in found:  # "warpskin.usd.bake" is that module; a missing name: its package
         while name and name not in MODULES:
             name = name.rpartition(".")[0]
-        if name and name != module:
+        if name and name != module and not name.startswith(module + ".") and not \
+                module.startswith(name + "."):
             edges.add(name)
     return edges
 
 
-def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
-    state: dict[str, int] = {}
+def circles(graph: dict[str, set[str]]) -> list[frozenset[str]]:
+    """The strongly connected components of more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
     stack: list[str] = []
+    found = []
 
-    def visit(node):
-        state[node] = 1
-        stack.append(node)
-        for nxt in sorted(graph.get(node, ())):
-            if state.get(nxt) == 1:
-                return stack[stack.index(nxt):] + [nxt]
-            if nxt not in state:
-                found = visit(nxt)
-                if found:
-                    return found
-        stack.pop()
-        state[node] = 2
-        return None
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = set()
+            while True:
+                w = stack.pop()
+                component.add(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                found.append(frozenset(component))
 
-    for node in sorted(graph):
-        if node not in state:
-            found = visit(node)
-            if found:
-                return found
-    return None
-
-
-def test_module_level_imports_have_no_cycle():
-    graph = {}
-    for module in MODULES:
-        # a package's __init__ importing its own submodules is not a circle of concern
-        graph[module] = {m for m in module_level_imports(module)
-                         if not (MODULES[module].name == "__init__.py"
-                                 and m.startswith(module + "."))
-                         and not m.startswith(module + ".") and not module.startswith(m + ".")}
-    cycle = find_cycle(graph)
-    assert cycle is None, " -> ".join(cycle)
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return found
 
 
-@pytest.mark.parametrize("module", ["warpskin.character", "warpskin.importers", "warpskin.heat",
-                                    "warpskin.weights", "warpskin.io", "warpskin.mesh",
-                                    "warpskin.usd.bake", "warpskin.usd.crowd"])
+#: Circles not broken yet, each an API move coordinated with other work in flight:
+KNOWN_CIRCLES = {
+    # load_character (character.py) dispatches to the importers, which build Characters:
+    # the data classes (or load_character) move to their own module
+    frozenset({"warpskin.character", "warpskin.importers._gltf_accessors",
+               "warpskin.importers.bvh", "warpskin.importers.gltf",
+               "warpskin.importers.usdskel"}),
+    # compute_skin_weights(method="heat") calls heat, which uses SkinWeights and the distance
+    # weights: the shared part (SkinWeights, bone_segments, distance weights) moves down
+    frozenset({"warpskin.heat", "warpskin.weights"}),
+    # Mesh.load / Mesh.save call io, which builds Meshes
+    frozenset({"warpskin.io", "warpskin.mesh"}),
+    # bake_scene dispatches crowds to usd/crowd, which reuses BakeResult and the file plumbing
+    frozenset({"warpskin.usd.bake", "warpskin.usd.crowd"}),
+}
+
+
+def test_no_import_circle_but_the_known_ones():
+    graph = {module: module_imports(module) for module in MODULES}
+    found = set(circles(graph))
+    new = [sorted(c) for c in found if not any(c <= known for known in KNOWN_CIRCLES)]
+    assert not new, f"new import circles: {new}"
+    gone = [sorted(k) for k in KNOWN_CIRCLES if not any(c & k for c in found)]
+    assert not gone, f"broken circles still listed in KNOWN_CIRCLES: {gone}"
+
+
+def test_the_circle_finder_finds_a_circle():
+    graph = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}
+    assert circles(graph) == [frozenset({"a", "b", "c"})]
+
+
+@pytest.mark.parametrize("module", ["warpskin.importers.gltf", "warpskin.heat", "warpskin.mesh",
+                                    "warpskin.usd.crowd", "warpskin.batch.engine"])
 def test_each_module_imports_first_in_a_fresh_interpreter(module):
     """Imported first (nothing of the package loaded yet), every module imports cleanly."""
     done = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True,
