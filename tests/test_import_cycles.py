@@ -96,9 +96,6 @@ KNOWN_CIRCLES = {
     frozenset({"warpskin.character", "warpskin.importers._gltf_accessors",
                "warpskin.importers.bvh", "warpskin.importers.gltf",
                "warpskin.importers.usdskel"}),
-    # compute_skin_weights(method="heat") calls heat, which uses SkinWeights and the distance
-    # weights: the shared part (SkinWeights, bone_segments, distance weights) moves down
-    frozenset({"warpskin.heat", "warpskin.weights"}),
     # Mesh.load / Mesh.save call io, which builds Meshes
     frozenset({"warpskin.io", "warpskin.mesh"}),
     # bake_scene dispatches crowds to usd/crowd, which reuses BakeResult and the file plumbing

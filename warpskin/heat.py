@@ -34,7 +34,7 @@ Robustness (each case warned about with :class:`~warpskin.weights.WeightsWarning
   the solve (positions equal to ``weld_tolerance``) and the weights mapped back, so a seam
   does not cut the surface.
 * A piece in which no vertex sees a bone, and vertices in no face, get distance weights
-  (:func:`~warpskin.weights.compute_skin_weights` with ``method="distance"``).
+  (:func:`~warpskin.skin_weights.compute_distance_weights`).
 * Open boundaries need nothing (the natural boundary condition), several pieces are solved
   together (block diagonal), non-manifold edges are assembled like any other.
 * A vertex whose weights all fall below ``prune`` keeps its nearest visible joint. No NaN.
@@ -58,11 +58,12 @@ from .kernels import visibility as visibility_kernels
 from .launch import launch_elements
 from .mesh import Mesh, get_device
 from .skeleton import Skeleton
-from .weights import (
+from .skin_weights import (
     SkinWeights,
     WeightsWarning,
     bone_segments,
     check_influences,
+    compute_distance_weights,
 )
 
 __all__ = [
@@ -375,8 +376,6 @@ def compute_heat_weights(
     Raises:
         SkeletonError: On a bad option (K out of range, ``heat_c`` ≤ 0, unknown solver ...).
     """
-    from .weights import compute_skin_weights
-
     t_start = time.perf_counter()
     seconds: dict[str, float] = {}
     k = check_influences(influences)
@@ -483,8 +482,8 @@ def compute_heat_weights(
     t = time.perf_counter()
     if fallback_rows.size:  # only those vertices (a point cloud: one degenerate face)
         cloud = Mesh(pts[fallback_rows], np.zeros((1, 3), dtype=np.int32), source=mesh.source)
-        distance_weights = compute_skin_weights(
-            cloud, skeleton, method="distance", influences=k, leaf_length=leaf_length,
+        distance_weights = compute_distance_weights(
+            cloud, skeleton, influences=k, leaf_length=leaf_length,
             deforming=deforming, device=device, warn=False, **(fallback or {}),
         )
         out_w[fallback_rows] = distance_weights.joint_weights
