@@ -119,7 +119,7 @@ def test_sequence_is_root_continuous_and_sums_durations(pig):
 
 def test_speed_two_is_every_other_frame(pig):
     _, walk, _ = pig
-    fast = walk.warped(speed=2.0)
+    fast = warp(walk, speed=2.0)
     assert fast.duration == pytest.approx(walk.duration / 2)
     a = sample_clip(walk, 2 * frames_of(fast))
     b = sample_clip(fast, frames_of(fast))
@@ -134,7 +134,7 @@ def test_speed_two_is_every_other_frame(pig):
 def test_ping_pong_is_symmetric_and_loop_continues_the_root(pig):
     skeleton, walk, _ = pig
     d = walk.duration
-    ping = walk.warped(loop="pingpong", duration=2 * d)
+    ping = warp(walk, loop="pingpong", duration=2 * d)
     times = frames_of(ping)
     forth = sample_clip(ping, times)
     back = sample_clip(ping, 2 * d - times)
@@ -150,7 +150,7 @@ def test_ping_pong_is_symmetric_and_loop_continues_the_root(pig):
         got = sample_clip(looped, [cycle * d + x]).translations[0, body]
         want = sample_clip(walk, [x]).translations[0, body] + cycle * step
         np.testing.assert_allclose(got, want, atol=1e-12)
-    same = walk.warped(loop=True, duration=3 * d)  # True: the plain loop
+    same = warp(walk, loop=True, duration=3 * d)  # True: the plain loop
     np.testing.assert_allclose(sample_clip(same, [2.3]).translations,
                                sample_clip(looped, [2.3]).translations, atol=1e-15)
     with pytest.raises(MotionError, match="loop must be one of"):

@@ -277,9 +277,9 @@ def main(argv: list[str] | None = None) -> int:
 
     wp.config.quiet = True
     wp.init()
-    from warpskin.cli._common import resolve_device
+    from warpskin.devices import get_device
 
-    resolve_device(args.device)
+    get_device(args.device)
     results: dict = {"date": dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
                      "device": args.device, "cores": os.cpu_count(), "load_before": load(),
                      "command": "python tools/bench_bake.py " + " ".join(sys.argv[1:])}

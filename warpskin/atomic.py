@@ -17,8 +17,12 @@ from pathlib import Path
 
 from .errors import OutputError
 
-__all__ = ["Terminated", "atomic_write_path", "deferred_signals", "raise_on_sigterm",
-           "remove_temporaries"]
+__all__ = ["TEMPORARY_PART", "Terminated", "atomic_write_path", "deferred_signals",
+           "raise_on_sigterm", "remove_temporaries"]
+
+#: Regular expression of the random part of a temporary name (``tempfile.mkstemp``'s eight
+#: characters): :class:`atomic_write_path` writes ``.<stem>.<random><suffix>`` beside the output.
+TEMPORARY_PART = r"[a-z0-9_]{8}"
 
 
 class Terminated(KeyboardInterrupt):

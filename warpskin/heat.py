@@ -34,7 +34,7 @@ Robustness (each case warned about with :class:`~warpskin.weights.WeightsWarning
   the solve (positions equal to ``weld_tolerance``) and the weights mapped back, so a seam
   does not cut the surface.
 * A piece in which no vertex sees a bone, and vertices in no face, get distance weights
-  (:func:`~warpskin.weights.compute_skin_weights` with ``method="distance"``).
+  (:func:`~warpskin.skin_weights.compute_distance_weights`).
 * Open boundaries need nothing (the natural boundary condition), several pieces are solved
   together (block diagonal), non-manifold edges are assembled like any other.
 * A vertex whose weights all fall below ``prune`` keeps its nearest visible joint. No NaN.
@@ -58,7 +58,13 @@ from .kernels import visibility as visibility_kernels
 from .launch import launch_elements
 from .mesh import Mesh, get_device
 from .skeleton import Skeleton
-from .weights import MAX_INFLUENCES, SkinWeights, WeightsWarning, bone_segments
+from .skin_weights import (
+    SkinWeights,
+    WeightsWarning,
+    bone_segments,
+    check_influences,
+    compute_distance_weights,
+)
 
 __all__ = [
     "HEAT_SOLVERS",
@@ -394,12 +400,8 @@ def compute_heat_weights(
     Raises:
         SkeletonError: On a bad option (K out of range, ``heat_c`` ≤ 0, unknown solver ...).
     """
-    from .weights import compute_skin_weights
-
     clock = _StageClock()
-    k = int(influences)
-    if not 1 <= k <= MAX_INFLUENCES:
-        raise SkeletonError(f"influences must be in [1, {MAX_INFLUENCES}], got {influences}")
+    k = check_influences(influences)
     if not (np.isfinite(heat_c) and heat_c > 0):
         raise SkeletonError(f"heat_c must be a finite number > 0, got {heat_c}")
     if not (np.isfinite(prune) and 0 <= prune < 1):
@@ -498,14 +500,14 @@ def compute_heat_weights(
     if fallback_rows.size:  # only those vertices (a point cloud: one degenerate face)
         # The cloud also holds the mesh's two bounding-box corners: its diagonal, which sets
         # the falloff's epsilon, is then the mesh's own, and each row gets the very bits that
-        # compute_skin_weights gives the whole mesh (the corners' rows are dropped).
+        # compute_distance_weights gives the whole mesh (the corners' rows are dropped).
         corners = mesh.bounds
         cloud = Mesh(np.vstack([mesh.points[fallback_rows], corners]),
                      np.zeros((1, 3), dtype=np.int32), source=mesh.source)
-        distance_weights = compute_skin_weights(
-            cloud, skeleton, method="distance", influences=k, leaf_length=leaf_length,
-            deforming=deforming, points=np.vstack([pts[fallback_rows], corners]),
-            device=device, warn=False, **(fallback or {}),
+        distance_weights = compute_distance_weights(
+            cloud, skeleton, influences=k, leaf_length=leaf_length, deforming=deforming,
+            points=np.vstack([pts[fallback_rows], corners]), device=device, warn=False,
+            **(fallback or {}),
         )
         out_w[fallback_rows] = distance_weights.joint_weights[:-2]
         out_j[fallback_rows] = distance_weights.joint_indices[:-2]

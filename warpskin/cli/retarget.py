@@ -17,8 +17,8 @@ import contextlib
 import json
 import sys
 
+from ..devices import get_device
 from ..errors import WarpskinError
-from ._common import resolve_device
 
 ORDER = 2
 
@@ -65,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
 
     check_usd_path(args.output)
     _check_frames_and_fps(args.frames, args.fps)
-    device = resolve_device(args.device)
+    device = get_device(args.device)
     source = load_character(args.motion)
     target = load_character(args.onto)
     if not target.meshes and args.format not in (None, "skel"):

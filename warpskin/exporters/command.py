@@ -53,7 +53,7 @@ def check_gltf_options(args: argparse.Namespace) -> bool:
 
 def bake_scene_gltf(args: argparse.Namespace, scene, device, *, clip_names=None) -> int:
     """Export ``scene`` (or several clip scenes) to ``args.output`` and report it."""
-    from ..cli.bake import ProgressBar, _size
+    from ..report import ProgressBar, format_bytes
     from .gltf import export_gltf
 
     scenes = scene if isinstance(scene, list) else [scene]
@@ -72,7 +72,7 @@ def bake_scene_gltf(args: argparse.Namespace, scene, device, *, clip_names=None)
         parts.append(f"{result.morph_meshes} morph meshes, {result.morph_targets} targets")
     clips = ", ".join(repr(c) for c in result.clips)
     print(f"wrote {result.path} (glTF, {'; '.join(parts)}; clips {clips}, {result.frames} "
-          f"frames at {scenes[0].timeline.fps:g} fps, {_size(result.file_size)}, "
+          f"frames at {scenes[0].timeline.fps:g} fps, {format_bytes(result.file_size)}, "
           f"{result.seconds:.2f} s)")
     for extra in result.files[1:]:
         print(f"  buffer: {extra}")

@@ -3,7 +3,7 @@
 Retargeting (:mod:`.retarget`, :mod:`.mapping`): :func:`retarget` plays a clip of one
 character on another (other names, proportions, rest pose); :func:`auto_map` pairs joints by
 name. Layering (:mod:`.layering`): :func:`crossfade`, :func:`sequence`, :func:`additive`,
-:func:`warp` (also :meth:`warpskin.character.Clip.warped`). See ``docs/MOTION.md``.
+:func:`warp`. See ``docs/MOTION.md``.
 
 IK (:mod:`.ik`, :mod:`.ik_solver`): analytic two-bone IK and look-at batched in one launch,
 a damped least-squares solver for any joints with Jacobians from ``wp.Tape``; foot locking

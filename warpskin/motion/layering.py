@@ -20,7 +20,7 @@ back to the clip's own start position; heights are kept.
   (its pose at a time, the skeleton's rest, or another clip's first pose), added onto
   ``base``: ``q = q_base ⊗ (q_ref⁻¹ ⊗ q_layer)^weight``, ``t = t_base + weight (t_layer −
   t_ref)``, ``s = s_base · (s_layer / s_ref)^weight``.
-* :func:`warp` ``(clip, speed=, offset=, loop=)`` (also :meth:`Clip.warped`): clip time
+* :func:`warp` ``(clip, speed=, offset=, loop=)``: clip time
   ``offset + speed · τ``, held at the ends, looped (``"loop"``) or played back and forth
   (``"pingpong"``).
 """
@@ -261,7 +261,7 @@ def warp(clip: Clip, *, speed: float = 1.0, offset: float = 0.0, loop: str | Non
         MotionError: For an unknown loop mode, a non-finite speed or offset, or no duration
             with speed 0.
     """
-    if loop is True or loop is False:  # Clip.warped(loop=True): the plain loop
+    if loop is True or loop is False:  # warp(clip, loop=True): the plain loop
         loop = "loop" if loop else None
     if loop not in LOOP_MODES:
         raise MotionError(f"loop must be one of {list(LOOP_MODES)}, got {loop!r}")
