@@ -31,10 +31,10 @@ STAGE=/tmp/devstage
 SHARED_DATA=${SHARED_DATA:-/work/shared/data}
 
 # Wheels the device image lacks (KINDS.md's package list), pinned as in pyproject.toml or as the
-# project's venv resolved them. Group "py" holds the small pure-Python ones.
+# project's venv resolved them. Group "py" holds the small ones (cholespy: the heat solver).
 WHEELS_usd="usd-core==26.11"
 WHEELS_igl="libigl==2.6.3"
-WHEELS_py="trimesh==5.2.0 pygltflib==1.16.5 dataclasses-json==0.6.7 marshmallow==3.26.2
+WHEELS_py="trimesh==5.2.0 pygltflib==1.16.5 dataclasses-json==0.6.7 marshmallow==3.26.2 cholespy==2.2.0
   Deprecated==1.3.1 dask==2026.8.0 distributed==2026.8.0 partd==1.4.2 locket==1.0.0
   tblib==3.2.2 tornado==6.6.2 zict==3.0.0"
 

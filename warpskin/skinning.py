@@ -249,22 +249,29 @@ def _as_array(name: str, value, device) -> wp.array:
     return wp.array(array, dtype=dtype, device=device)
 
 
-def _new_record(device: wp.context.Device) -> wp.array:
-    """A ``(1,)`` int32 error record holding :data:`NO_ERROR`, set now even under a capture."""
+#: Error records a device holds in one array (slot 0: the matrices; one per checked joint-index
+#: array after it): allocated once, outside any capture, and read in one copy.
+_RECORD_SLOTS = 1024
+
+
+def _new_records(device: wp.context.Device, count: int) -> wp.array:
+    """``(count,)`` int32 error records holding :data:`NO_ERROR`, set now even under a capture."""
     with outside_capture(device):
-        return wp.full(1, NO_ERROR, dtype=wp.int32, device=device)
+        return wp.full(count, NO_ERROR, dtype=wp.int32, device=device)
 
 
 class _IndexCheck:
     """The device record of one joint-index array's range check against ``joint_count``."""
 
-    def __init__(self, joint_indices: wp.array, joint_count: int, captured: bool):
+    def __init__(self, joint_indices: wp.array, joint_count: int, captured: bool,
+                 first_bad: wp.array):
         self.indices = weakref.ref(joint_indices)
         self.joint_count = joint_count
         self.width = joint_indices.shape[1]
         #: Recorded into a capture: the kernel runs at each replay, so it is read at every check.
         self.captured = captured
-        self.first_bad = _new_record(joint_indices.device)
+        #: ``(1,)`` view of its slot: the smallest ``v·K + k`` of an out-of-range index.
+        self.first_bad = first_bad
 
 
 class _DeviceChecks:
@@ -272,8 +279,13 @@ class _DeviceChecks:
 
     def __init__(self, device: wp.context.Device):
         self.device = device
+        #: ``(_RECORD_SLOTS,)`` the records; a slot is never reused (no reset can race a graph).
+        self.records = _new_records(device, _RECORD_SLOTS)
+        self._next_slot = 1
         #: ``(1,)`` smallest index of a non-finite skinning matrix since the last read.
-        self.matrix_first_bad = _new_record(device)
+        self.matrix_first_bad = self.records[0:1]
+        #: On the CPU, a numpy view of :attr:`records` (reading it copies nothing).
+        self.host_records = self.records.numpy() if device.is_cpu else None
         #: Whether a matrix check was launched since the last read (no read otherwise).
         self.matrix_pending = False
         #: Whether a matrix check was recorded into a capture (its replays write the record, so
@@ -281,6 +293,14 @@ class _DeviceChecks:
         self.matrix_captured = False
         #: Index checks whose record has not been read clean yet (captured ones stay).
         self.index_pending: list[_IndexCheck] = []
+
+    def slot(self) -> wp.array:
+        """A fresh ``(1,)`` record (past the array's slots: a separate one-int array)."""
+        if self._next_slot >= _RECORD_SLOTS:
+            return _new_records(self.device, 1)
+        k = self._next_slot
+        self._next_slot += 1
+        return self.records[k:k + 1]
 
 
 def update_dual_quat_flags(dual_quats: DualQuatBuffers) -> wp.array:
@@ -334,7 +354,8 @@ def _index_error(record: _IndexCheck, flat: int) -> SkeletonError:
 def _read_matrix_record(checks: _DeviceChecks) -> None:
     """Raise for a recorded non-finite matrix, resetting the record (host waits for the device)."""
     record = checks.matrix_first_bad
-    first_bad = int(record.numpy()[0])
+    first_bad = int(checks.host_records[0] if checks.host_records is not None
+                    else record.numpy()[0])
     checks.matrix_pending = False
     if first_bad != NO_ERROR:
         record.fill_(NO_ERROR)
@@ -419,12 +440,12 @@ def _check_joint_indices(joint_indices: wp.array, joint_count: int) -> None:
         return
     device = joint_indices.device
     capturing = device.is_capturing
-    record = _IndexCheck(joint_indices, joint_count, capturing)
+    checks = _checks_of(device)
+    record = _IndexCheck(joint_indices, joint_count, capturing, checks.slot())
     with single_threaded():
         launch_elements(check_kernels.check_joint_indices_kernel, joint_indices.shape[0],
                         inputs=[joint_indices, joint_count], outputs=[record.first_bad],
                         device=device)
-    checks = _checks_of(device)
     checks.index_pending.append(record)
     _checked_indices[joint_indices] = record
     if not capturing:
@@ -440,6 +461,20 @@ def _check_influences(values: wp.array, joint_indices: wp.array, joint_weights: 
         )
     if joint_indices.shape[0] != v:
         raise SkeletonError(f"{joint_indices.shape[0]} influence rows for {v} vertices")
+
+
+#: Per joint-index array, its weights array and the two as :func:`influence_views` gives them
+#: (a view costs ~20 µs of Python per call).
+_influence_views: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _views_of(joint_indices: wp.array, joint_weights: wp.array) -> tuple[wp.array, wp.array]:
+    cached = _influence_views.get(joint_indices)
+    if cached is not None and cached[0]() is joint_weights:
+        return cached[1], cached[2]
+    views = influence_views(joint_indices, joint_weights)
+    _influence_views[joint_indices] = (weakref.ref(joint_weights), *views)
+    return views
 
 
 def _is_packed(joint_indices: wp.array) -> bool:
@@ -529,7 +564,7 @@ def _skin(
     _check_joint_indices(joint_indices, joint_skin.shape[0])
     if out is None:
         out = wp.empty_like(values)
-    indices, weights = influence_views(joint_indices, joint_weights)
+    indices, weights = _views_of(joint_indices, joint_weights)
     if method == "dqs":
         if dual_quats is None:
             dual_quats = convert_skin_dual_quats(joint_skin)
