@@ -9,6 +9,7 @@ one-vertex-per-thread layout on the CPU by more than the noise.
 import warp as wp
 
 from .indexing import NON_NEGATIVE
+from .skinning import dual_quat8, dual_quat8_point, pivot_influence4
 
 wp.set_module_options({"enable_backward": False})
 
@@ -281,3 +282,47 @@ def skin_points_lbs4_shared_kernel(
             )
             out[r] = a * p[0] + b * p[1] + c * p[2] + d
         points_out[i] = out
+
+
+@wp.kernel
+def skin_points_dqs_rigid4_shared_kernel(
+    points: wp.array(dtype=wp.vec3),
+    joint_indices: wp.array(dtype=wp.vec4i),
+    joint_weights: wp.array(dtype=wp.vec4),
+    joint_dq: wp.array2d(dtype=wp.float32),
+    aligned: int,
+    points_out: wp.array(dtype=wp.vec3),
+):
+    """Four-influence rigid DQS gathering the joints' dual quaternions from shared memory.
+
+    :func:`warpskin.kernels.skinning.skin_points_dqs_rigid4_kernel` with each block of
+    ``SHARED_BLOCK`` vertices staging the ``(J ≤ SHARED_JOINTS, 8)`` packed ``(q, d)`` once in
+    shared memory (a GPU experiment of ``tools/lbs_layouts.py``, as the LBS ``shared`` one).
+
+    Args:
+        points: ``(V,)`` bind-pose positions (metres).
+        joint_indices: ``(V,)`` the four joints of each vertex (``< SHARED_JOINTS``).
+        joint_weights: ``(V,)`` their weights (rows sum to 1).
+        joint_dq: ``(J, 8)`` ``(q, d)`` per joint (``DualQuatBuffers.packed`` as floats).
+        aligned: 1 if no two joints' rotation quaternions have a negative dot product.
+        points_out: ``(V,)`` skinned positions.
+    """
+    block, lane = wp.tid()
+    dq = wp.tile_load(joint_dq, shape=(SHARED_JOINTS, 8), storage="shared")
+    last = wp.min((block + 1) * SHARED_BLOCK, points.shape[0])
+    for i in range(block * SHARED_BLOCK + lane, last, wp.block_dim()):
+        idx = joint_indices[i]
+        w = joint_weights[i]
+        pivot = pivot_influence4(idx, w)
+        blend = dual_quat8(0.0)
+        for k in range(4):
+            j = idx[k]
+            d = dual_quat8(dq[j, 0], dq[j, 1], dq[j, 2], dq[j, 3], dq[j, 4], dq[j, 5], dq[j, 6],
+                           dq[j, 7])
+            weight = w[k]
+            if aligned == 0:
+                side = (d[0] * dq[pivot, 0] + d[1] * dq[pivot, 1] + d[2] * dq[pivot, 2]
+                        + d[3] * dq[pivot, 3])
+                weight = wp.where(side < 0.0, -weight, weight)
+            blend += weight * d
+        points_out[i] = dual_quat8_point(blend, points[i])

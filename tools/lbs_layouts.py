@@ -238,15 +238,39 @@ def main(argv=None) -> int:
                         skin_points(points, idx2, w2, skin, method="dqs", dual_quats=dual,
                                     rigid=False, out=out)
                     variants["dqs"] = (dqs, 56)
+
+                    def dqs_rigid(idx2=idx2, w2=w2, dual=dual, skin=skin):
+                        convert_skin_dual_quats(skin, out=dual)
+                        skin_points(points, idx2, w2, skin, method="dqs", dual_quats=dual,
+                                    out=out)
+                    variants["dqs_rigid"] = (dqs_rigid, 56)
+                    if joints <= lay.SHARED_JOINTS and not cpu:
+                        convert_skin_dual_quats(skin, out=dual)
+                        packed = dual.packed.view(wp.float32).reshape((joints, 8))
+                        aligned = int(dual.aligned())
+
+                        def dqs_shared(idx=idx, wgt=wgt, dual=dual, skin=skin, packed=packed,
+                                       aligned=aligned):
+                            convert_skin_dual_quats(skin, out=dual)
+                            block = lay.SHARED_BLOCK
+                            wp.launch_tiled(lay.skin_points_dqs_rigid4_shared_kernel,
+                                            dim=[(v + block - 1) // block],
+                                            inputs=[points, idx, wgt, packed, aligned],
+                                            outputs=[out], block_dim=block, device=device)
+                        variants["dqs_shared"] = (dqs_shared, 56)
                 for name, (run, floor) in variants.items():
                     out.fill_(np.nan)
                     run()
                     got = out.numpy()[rows_check].astype(np.float64)
                     if name == "soa":
                         got = np.stack([a.numpy()[rows_check] for a in soa_out], 1)
-                    err = float(np.abs(got - ref).max() / scale) if name != "dqs" else None
-                    if name == "dqs":
+                    dqs_name = name.startswith("dqs")
+                    err = float(np.abs(got - ref).max() / scale) if not dqs_name else None
+                    if name in ("dqs", "dqs_rigid"):
                         err = float(np.isfinite(got).all() == 0)  # DQS differs from LBS: finite
+                        dqs_got = got
+                    elif dqs_name:  # the shared-memory DQS against the public one
+                        err = float(np.abs(got - dqs_got).max() / scale)
                     if args.profile:  # the check launch above is the one ncu profiles
                         wp.synchronize_device(device)
                         row = dict(joints=joints, pattern=pattern, order=order, variant=name)

@@ -439,7 +439,7 @@ def _check_joint_indices(joint_indices: wp.array, joint_count: int) -> None:
     if record is not None and record.joint_count == joint_count:
         return
     device = joint_indices.device
-    capturing = device.is_capturing
+    capturing = bool(device.is_capturing)  # CUDA answers with its (later emptied) dict
     checks = _checks_of(device)
     record = _IndexCheck(joint_indices, joint_count, capturing, checks.slot())
     with single_threaded():
