@@ -76,9 +76,11 @@ def reference(points, indices, weights, matrices, rows):
 
 
 class Timer:
-    def __init__(self, wp, device, repeat, stat="median"):
+    def __init__(self, wp, device, repeat, stat="median", clock="wall"):
         self.wp, self.device, self.repeat = wp, wp.get_device(device), repeat
         self.stat = statistics.median if stat == "median" else min
+        #: CPU timings: wall seconds, or the process's CPU seconds (every thread) for "cpu"
+        self.clock = time.process_time if clock == "cpu" else time.perf_counter
 
     def time(self, run, inner=20):
         """Median seconds of one ``run`` (events around ``inner`` runs on CUDA)."""
@@ -97,9 +99,9 @@ class Timer:
                 wp.synchronize_event(end)
                 samples.append(wp.get_event_elapsed_time(start, end) / 1000.0 / inner)
             else:
-                t0 = time.perf_counter()
+                t0 = self.clock()
                 run()
-                samples.append(time.perf_counter() - t0)
+                samples.append(self.clock() - t0)
         return self.stat(samples)
 
     def time_graph(self, run, inner=20):

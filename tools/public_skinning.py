@@ -144,6 +144,8 @@ def main(argv=None) -> int:
                         help="skin_mesh size (default: --vertices)")
     parser.add_argument("--stat", choices=("median", "min"), default="median",
                         help="statistic of the repeats (min resists a loaded machine)")
+    parser.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                        help="CPU device: wall seconds or process CPU seconds (a loaded host)")
     parser.add_argument("--profile", action="store_true",
                         help="run each case once, bare then public (for ncu), and stop")
     parser.add_argument("--json", type=Path, default=None)
@@ -157,11 +159,11 @@ def main(argv=None) -> int:
 
     launch.set_cpu_thread_count(args.threads)
     device = wp.get_device(args.device)
-    timer = Timer(wp, device, args.repeat, args.stat)
+    timer = Timer(wp, device, args.repeat, args.stat, args.clock)
     load = os.getloadavg()
     stamp = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
     print(f"{device.name} ({device}), {args.vertices} vertices, J={args.joints} "
-          f"({args.pattern}), "
+          f"({args.pattern}), {args.clock} clock, "
           f"{launch.cpu_thread_count()} CPU threads, {stamp}, load {load[0]:.2f} "
           f"{load[1]:.2f} {load[2]:.2f}", flush=True)
     rig = _rig(wp, device, args.vertices, args.joints, args.pattern)

@@ -264,13 +264,14 @@ class _IndexCheck:
     """The device record of one joint-index array's range check against ``joint_count``."""
 
     def __init__(self, joint_indices: wp.array, joint_count: int, captured: bool,
-                 first_bad: wp.array):
+                 first_bad: wp.array | None):
         self.indices = weakref.ref(joint_indices)
         self.joint_count = joint_count
         self.width = joint_indices.shape[1]
         #: Recorded into a capture: the kernel runs at each replay, so it is read at every check.
         self.captured = captured
-        #: ``(1,)`` view of its slot: the smallest ``v·K + k`` of an out-of-range index.
+        #: ``(1,)`` view of its slot: the smallest ``v·K + k`` of an out-of-range index (None
+        #: when the indices were checked on the host, e.g. by :meth:`SkinWeights.check`).
         self.first_bad = first_bad
 
 
@@ -426,6 +427,11 @@ def _check_joint_skin(joint_skin: wp.array) -> None:
         checks.matrix_captured = True
     elif device.is_cpu:  # host memory: reading it costs nothing
         _read_matrix_record(checks)
+
+
+def _checked_on_host(joint_indices: wp.array, joint_count: int) -> None:
+    """Record ``joint_indices`` as checked against ``joint_count`` (its host copy was checked)."""
+    _checked_indices[joint_indices] = _IndexCheck(joint_indices, joint_count, False, None)
 
 
 def _check_joint_indices(joint_indices: wp.array, joint_count: int) -> None:
@@ -708,6 +714,7 @@ def skin_mesh(
     dev.local.assign(local.astype(np.float32))
     dev.update()
     indices, values = weights.to_device(device)
+    _checked_on_host(indices, skeleton.joint_count)  # weights.check() above read every index
     points = mesh.to_device(device).points
     result = skin_points(points, indices, values, dev.skin, method=method).numpy()
     check(device)  # the host has waited for the result: read the device checks too
