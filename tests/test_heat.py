@@ -474,6 +474,21 @@ def test_weld_points_keeps_order_and_merges_within_tolerance():
     assert rep0.tolist() == [0, 1, 3, 4] and inv0.tolist() == [0, 1, 0, 2, 3]
 
 
+@pytest.mark.parametrize("tolerance", [0.0, 0.01])
+def test_weld_points_equals_a_unique_rows_reference(rng, tolerance):
+    pts = np.round(rng.random((5000, 3)) * 8) / 8  # many exact and near duplicates
+    pts[::7] += 1e-4
+    rep, inv = weld_points(pts, tolerance)
+    # reference: unique quantized rows, numbered by their first occurrence
+    keys = pts if tolerance <= 0 else np.round(pts / tolerance)
+    first_of = {}
+    want_inv = np.array([first_of.setdefault(tuple(row), len(first_of)) for row in keys])
+    want_rep = np.array([int(np.flatnonzero(want_inv == g)[0]) for g in range(len(first_of))])
+    np.testing.assert_array_equal(inv, want_inv)
+    np.testing.assert_array_equal(rep, want_rep)
+    np.testing.assert_array_equal(weld_points(pts[:0], tolerance)[0], np.zeros(0))
+
+
 def test_meshes_of_one_character_are_solved_as_one_welded_surface(device):
     """A cylinder cut into two meshes at a ring (the ring duplicated): the shared solve equals
     the solve of the whole cylinder; each half alone differs (its cut is a boundary)."""
