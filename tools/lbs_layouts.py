@@ -135,6 +135,8 @@ def main(argv=None) -> int:
     parser.add_argument("--profile", action="store_true", help="one launch each (ncu)")
     parser.add_argument("--stat", choices=("median", "min"), default="median",
                         help="statistic of the repeats (min resists a loaded machine)")
+    parser.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                        help="CPU device: wall seconds or process CPU seconds (a loaded host)")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args(argv)
 
@@ -151,7 +153,7 @@ def main(argv=None) -> int:
     launch.set_cpu_thread_count(args.threads)
     device = wp.get_device(args.device)
     cpu = device.is_cpu
-    timer = Timer(wp, device, args.repeat, args.stat)
+    timer = Timer(wp, device, args.repeat, args.stat, args.clock)
     bandwidth = None if args.profile else (
         copy_bandwidth(wp, device) if not cpu else None
     )
