@@ -142,6 +142,7 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--json", help="also write the numbers to this file")
+    parser.add_argument("--device", default="cpu", help="Warp device of the build")
     args = parser.parse_args(argv)
 
     import warp as wp
@@ -160,10 +161,13 @@ def main(argv=None) -> int:
     # qhull does not orient its triangles; their orientation does not matter to the 1-star
     used = np.unique(faces)
     compact = np.searchsorted(used, faces).astype(np.int32)
-    build_topology(np.array([[0, 1, 2]]), 3)  # load the kernels once
+    device = args.device
+    build_topology(np.array([[0, 1, 2]]), 3, device=device)  # load the kernels once
 
-    all_s, all_topology = best_of(args.repeats, lambda: build_topology(faces, args.points))
-    hull_s, hull_topology = best_of(args.repeats, lambda: build_topology(compact, used.size))
+    all_s, all_topology = best_of(args.repeats,
+                                  lambda: build_topology(faces, args.points, device=device))
+    hull_s, hull_topology = best_of(args.repeats,
+                                    lambda: build_topology(compact, used.size, device=device))
     first = int(hull_topology.faces[0, 0])
     three = [first, first + 1, first + 2] if first + 2 < used.size else [0, 1, 2]
     remove_s, _ = best_of(args.repeats,

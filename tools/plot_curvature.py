@@ -27,10 +27,13 @@ ROOT = Path(__file__).resolve().parents[1]
 R_SPHERE = 1.0
 R_BIG, R_SMALL = 1.0, 0.4
 
+#: Warp device of the kernels (``--device``).
+DEVICE = "cpu"
+
 
 def offset_curvature(mesh: Mesh, lam: float, weighting: str):
-    points = NormalOffset(lam, weighting=weighting).deform(mesh, device="cpu")
-    return points, compute_curvature(mesh, points, device="cpu")
+    points = NormalOffset(lam, weighting=weighting).deform(mesh, device=DEVICE)
+    return points, compute_curvature(mesh, points, device=DEVICE)
 
 
 def sphere_series(lams, weighting):
@@ -70,7 +73,7 @@ def cube_analysis() -> None:
     lam = 0.1 * side
     print(f"cube of side a = {side:g}, offset λ = {lam:g}")
     for name, mesh in (("8-vertex cube", coarse), ("subdivided cube", fine)):
-        c0 = compute_curvature(mesh, device="cpu")
+        c0 = compute_curvature(mesh, device=DEVICE)
         centre = mesh.points.mean(axis=0)
         rel = np.abs(mesh.points - centre)
         corner = np.all(np.isclose(rel, side / 2), axis=1)
@@ -106,7 +109,7 @@ def linearity_analysis() -> None:
     lam = 0.2
 
     def y(points, distance=lam):
-        return NormalOffset(distance).deform(mesh, points=points, device="cpu").astype(np.float64)
+        return NormalOffset(distance).deform(mesh, points=points, device=DEVICE).astype(np.float64)
 
     other = x + 0.1 * rng.standard_normal(x.shape)
     print("linearity of y = x + λ n(x)")
@@ -127,7 +130,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default=str(ROOT / "docs" / "img" / "curvature_vs_lambda.png"))
     parser.add_argument("--weighting", default="angle", choices=("uniform", "area", "angle"))
+    parser.add_argument("--device", default="cpu", help="Warp device of the kernels")
     args = parser.parse_args()
+    global DEVICE
+    DEVICE = args.device
     wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
 
     sphere_lams = np.linspace(-0.7, 2.0, 28)

@@ -34,11 +34,14 @@ RUNS = [
     ("implicit λ=5", "implicit", 5.0, "-"),
 ]
 
+#: Warp device of the kernels (``--device``).
+DEVICE = "cpu"
+
 
 def volume_curve(mesh, method, lam, iterations):
     """Relative volume and area after 0..iterations steps, and seconds per step."""
-    smoother = LaplacianSmoother(mesh, method=method, device="cpu")
-    a = wp.array(mesh.points.astype(np.float32), dtype=wp.vec3, device="cpu")
+    smoother = LaplacianSmoother(mesh, method=method, device=DEVICE)
+    a = wp.array(mesh.points.astype(np.float32), dtype=wp.vec3, device=DEVICE)
     b = wp.empty_like(a)
     v0, s0 = enclosed_volume(mesh), surface_area(mesh)
     volumes, areas = [1.0], [1.0]
@@ -47,7 +50,7 @@ def volume_curve(mesh, method, lam, iterations):
         start = time.perf_counter()
         # the figure's Taubin curve uses the classic fixed μ = −0.53 (default: taubin_mu(λ))
         smoother.smooth(a, b, lam=lam, iterations=1, mu=-0.53 if method == "taubin" else None)
-        wp.synchronize_device("cpu")
+        wp.synchronize_device(DEVICE)
         elapsed += time.perf_counter() - start
         a, b = b, a
         points = a.numpy()
@@ -81,7 +84,7 @@ def eigen_analysis(mesh, name) -> None:
     for lam in (0.5, 1.0, 1.2, 1.4, 1.8):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            out = smooth_points(mesh, points, lam=lam, iterations=1, device="cpu")
+            out = smooth_points(mesh, points, lam=lam, iterations=1, device=DEVICE)
         ratio = float(np.sum(out * points) / np.sum(points * points))
         print(f"  {lam:4.1f}   {1 - lam * k_max:12.5f}   {ratio:14.5f}")
 
@@ -91,7 +94,10 @@ def main() -> None:
     parser.add_argument("--mesh", default=str(ROOT / "data" / "cow.off"))
     parser.add_argument("--iterations", type=int, default=100)
     parser.add_argument("--out", default=str(ROOT / "docs" / "img" / "smoothing_volume.png"))
+    parser.add_argument("--device", default="cpu", help="Warp device of the kernels")
     args = parser.parse_args()
+    global DEVICE
+    DEVICE = args.device
     wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
     mesh = load_mesh(args.mesh)
     n = args.iterations
