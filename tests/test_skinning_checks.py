@@ -180,3 +180,25 @@ def test_first_use_of_an_index_array_under_capture_is_checked_at_replay(device, 
 
 def test_a_clean_check_costs_no_read_when_nothing_ran(device):
     check(device)  # never raises with nothing recorded
+
+
+def test_a_first_call_inside_a_capture_sets_its_records_outside_the_graph(device, rng,
+                                                                           monkeypatch):
+    import warpskin.skinning as skinning
+
+    (points, idx, w, skin), mats = _rig(device, rng)
+    out = wp.empty_like(points)
+    skin_points(points, idx, w, skin, out=out)  # modules loaded
+    monkeypatch.setattr(skinning, "_device_checks", {})  # as in a fresh process
+    monkeypatch.setattr(skinning, "_checked_indices", type(skinning._checked_indices)())
+    with wp.ScopedCapture(device=device) as capture:
+        skin_points(points, idx, w, skin, out=out)  # records created (capture paused)
+    check(device)  # before any replay the records hold NO_ERROR, not uninitialized memory
+    assert int(skinning._device_checks[str(wp.get_device(device))].records.numpy().min()) \
+        == NO_ERROR
+    bad = mats.astype(np.float32)
+    bad[2, 2, 2] = np.nan
+    skin.assign(bad)
+    wp.capture_launch(capture.graph)
+    with pytest.raises(SkeletonError, match=r"^skinning matrix 2 has a non-finite entry$"):
+        check(device)
