@@ -76,9 +76,11 @@ def reference(points, indices, weights, matrices, rows):
 
 
 class Timer:
-    def __init__(self, wp, device, repeat, stat="median"):
+    def __init__(self, wp, device, repeat, stat="median", clock="wall"):
         self.wp, self.device, self.repeat = wp, wp.get_device(device), repeat
         self.stat = statistics.median if stat == "median" else min
+        #: CPU timings: wall seconds, or the process's CPU seconds (every thread) for "cpu"
+        self.clock = time.process_time if clock == "cpu" else time.perf_counter
 
     def time(self, run, inner=20):
         """Median seconds of one ``run`` (events around ``inner`` runs on CUDA)."""
@@ -97,9 +99,9 @@ class Timer:
                 wp.synchronize_event(end)
                 samples.append(wp.get_event_elapsed_time(start, end) / 1000.0 / inner)
             else:
-                t0 = time.perf_counter()
+                t0 = self.clock()
                 run()
-                samples.append(time.perf_counter() - t0)
+                samples.append(self.clock() - t0)
         return self.stat(samples)
 
     def time_graph(self, run, inner=20):
@@ -133,6 +135,8 @@ def main(argv=None) -> int:
     parser.add_argument("--profile", action="store_true", help="one launch each (ncu)")
     parser.add_argument("--stat", choices=("median", "min"), default="median",
                         help="statistic of the repeats (min resists a loaded machine)")
+    parser.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                        help="CPU device: wall seconds or process CPU seconds (a loaded host)")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args(argv)
 
@@ -149,7 +153,7 @@ def main(argv=None) -> int:
     launch.set_cpu_thread_count(args.threads)
     device = wp.get_device(args.device)
     cpu = device.is_cpu
-    timer = Timer(wp, device, args.repeat, args.stat)
+    timer = Timer(wp, device, args.repeat, args.stat, args.clock)
     bandwidth = None if args.profile else (
         copy_bandwidth(wp, device) if not cpu else None
     )
@@ -238,15 +242,39 @@ def main(argv=None) -> int:
                         skin_points(points, idx2, w2, skin, method="dqs", dual_quats=dual,
                                     rigid=False, out=out)
                     variants["dqs"] = (dqs, 56)
+
+                    def dqs_rigid(idx2=idx2, w2=w2, dual=dual, skin=skin):
+                        convert_skin_dual_quats(skin, out=dual)
+                        skin_points(points, idx2, w2, skin, method="dqs", dual_quats=dual,
+                                    out=out)
+                    variants["dqs_rigid"] = (dqs_rigid, 56)
+                    if joints <= lay.SHARED_JOINTS and not cpu:
+                        convert_skin_dual_quats(skin, out=dual)
+                        packed = dual.packed.view(wp.float32).reshape((joints, 8))
+                        aligned = int(dual.aligned())
+
+                        def dqs_shared(idx=idx, wgt=wgt, dual=dual, skin=skin, packed=packed,
+                                       aligned=aligned):
+                            convert_skin_dual_quats(skin, out=dual)
+                            block = lay.SHARED_BLOCK
+                            wp.launch_tiled(lay.skin_points_dqs_rigid4_shared_kernel,
+                                            dim=[(v + block - 1) // block],
+                                            inputs=[points, idx, wgt, packed, aligned],
+                                            outputs=[out], block_dim=block, device=device)
+                        variants["dqs_shared"] = (dqs_shared, 56)
                 for name, (run, floor) in variants.items():
                     out.fill_(np.nan)
                     run()
                     got = out.numpy()[rows_check].astype(np.float64)
                     if name == "soa":
                         got = np.stack([a.numpy()[rows_check] for a in soa_out], 1)
-                    err = float(np.abs(got - ref).max() / scale) if name != "dqs" else None
-                    if name == "dqs":
+                    dqs_name = name.startswith("dqs")
+                    err = float(np.abs(got - ref).max() / scale) if not dqs_name else None
+                    if name in ("dqs", "dqs_rigid"):
                         err = float(np.isfinite(got).all() == 0)  # DQS differs from LBS: finite
+                        dqs_got = got
+                    elif dqs_name:  # the shared-memory DQS against the public one
+                        err = float(np.abs(got - dqs_got).max() / scale)
                     if args.profile:  # the check launch above is the one ncu profiles
                         wp.synchronize_device(device)
                         row = dict(joints=joints, pattern=pattern, order=order, variant=name)
