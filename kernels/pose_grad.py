@@ -21,6 +21,16 @@ fixed order, so the gradients are deterministic and CPU and CUDA agree:
 5. :func:`sum_entry_points_kernel` (thread per vertex): the sum over its ``K`` influences
    (stored at ``v · K + k``), LBS's skinned point.
 
+DQS (rigid skinning matrices, as the forward kernels' ``*_rigid_*`` path) replaces 4–5 with
+:func:`blend_entry_dual_quats_kernel` (thread per joint: its matrix's unit dual quaternion,
+weighted per influence), :func:`sum_entry_dual_quats_kernel` (thread per vertex: the
+influences flipped into the hemisphere of the most-weighted one, as UsdSkel does, summed) and
+:func:`apply_dual_quats_kernel` (normalized and applied).
+
+Warp differentiates a loop whose bounds are read at run time by replaying its body; a value
+carried out of such a loop must be used linearly (stored, summed) for the adjoint to be right,
+which is why every nonlinear step sits in its own loop-free kernel.
+
 :func:`compute_target_residual_kernel` gives IK's residuals (position and orientation of a
 joint against its target).
 """
@@ -29,7 +39,7 @@ import warp as wp
 
 from .crowd import trs_matrix
 from .ik import matrix_position
-from .skinning import affine_point
+from .skinning import affine_point, dual_quat_point, linear_part
 
 wp.set_module_options({"enable_backward": True})
 
@@ -189,3 +199,76 @@ def world_positions_kernel(
     """One thread per joint: the translation column of its world transform."""
     j = element_offset + wp.tid()
     joint_position_out[j] = matrix_position(joint_world[j])
+
+
+@wp.kernel
+def blend_entry_dual_quats_kernel(
+    element_offset: int,
+    joint_entry_start: wp.array(dtype=wp.int32),
+    joint_entries: wp.array(dtype=wp.int32),
+    entry_weight: wp.array(dtype=wp.float32),
+    joint_skin: wp.array(dtype=wp.mat44),
+    entry_real_out: wp.array(dtype=wp.quat),
+    entry_dual_out: wp.array(dtype=wp.quat),
+):
+    """One thread per joint: ``w_e (q, ½ (t, 0) ⊗ q)`` of its rigid skinning matrix per influence.
+
+    Args:
+        element_offset: First joint of this launch.
+        joint_entry_start: ``(J + 1,)`` CSR offsets into ``joint_entries``.
+        joint_entries: ``(V·K,)`` influence entries of each joint.
+        entry_weight: ``(V·K,)`` weights.
+        joint_skin: ``(J,)`` rigid skinning matrices (rotation and translation).
+        entry_real_out / entry_dual_out: ``(V·K,)`` weighted real and dual parts.
+    """
+    j = element_offset + wp.tid()
+    m = joint_skin[j]
+    q = wp.normalize(wp.quat_from_matrix(linear_part(m)))
+    d = 0.5 * (wp.quat(m[0, 3], m[1, 3], m[2, 3], 0.0) * q)
+    for n in range(joint_entry_start[j], joint_entry_start[j + 1]):
+        e = joint_entries[n]
+        entry_real_out[e] = entry_weight[e] * q
+        entry_dual_out[e] = entry_weight[e] * d
+
+
+@wp.kernel
+def sum_entry_dual_quats_kernel(
+    element_offset: int,
+    influences: int,
+    vertex_pivot: wp.array(dtype=wp.int32),
+    entry_real: wp.array(dtype=wp.quat),
+    entry_dual: wp.array(dtype=wp.quat),
+    vertex_real_out: wp.array(dtype=wp.quat),
+    vertex_dual_out: wp.array(dtype=wp.quat),
+):
+    """One thread per vertex: the sum of its ``K`` weighted dual quaternions (``v · K + k``).
+
+    Each is flipped into the hemisphere of the vertex's pivot entry (its most-weighted
+    influence, chosen on the host). Only a sum: the normalization is
+    :func:`apply_dual_quats_kernel`'s (Warp's adjoint of a dynamic loop is right for a
+    result used linearly only).
+    """
+    v = element_offset + wp.tid()
+    reference = entry_real[vertex_pivot[v]]
+    real = wp.quat(0.0, 0.0, 0.0, 0.0)
+    dual = wp.quat(0.0, 0.0, 0.0, 0.0)
+    for k in range(influences):
+        e = v * influences + k
+        sign = wp.where(wp.dot(entry_real[e], reference) < 0.0, -1.0, 1.0)
+        real += sign * entry_real[e]
+        dual += sign * entry_dual[e]
+    vertex_real_out[v] = real
+    vertex_dual_out[v] = dual
+
+
+@wp.kernel
+def apply_dual_quats_kernel(
+    element_offset: int,
+    vertex_real: wp.array(dtype=wp.quat),
+    vertex_dual: wp.array(dtype=wp.quat),
+    points: wp.array(dtype=wp.vec3),
+    points_out: wp.array(dtype=wp.vec3),
+):
+    """One thread per vertex: the normalized blended dual quaternion applied to the bind point."""
+    v = element_offset + wp.tid()
+    points_out[v] = dual_quat_point(vertex_real[v], vertex_dual[v], points[v])

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import warp as wp
 from conftest import shared_file
 from motion_rigs import legs_skeleton, points_near_bones
 
@@ -17,6 +18,24 @@ def _lbs_reference(skel, local, points, weights) -> np.ndarray:
     idx, w = weights.joint_indices, weights.joint_weights.astype(np.float64)
     blend = np.einsum("vk,vkij->vij", w, skin[idx])
     return np.einsum("vij,vj->vi", blend[:, :3, :3], points) + blend[:, :3, 3]
+
+
+def _dqs_reference(skel, local, points, weights) -> np.ndarray:
+    """DQS in float64: unit dual quaternions blended in the pivot's hemisphere, normalized."""
+    skin = skel.world_transforms(local) @ skel.inverse_bind
+    real = np.array([transforms.quat_from_matrix(m) for m in skin])
+    dual = np.array([0.5 * transforms.quat_multiply(np.append(m[:3, 3], 0.0), q)
+                     for m, q in zip(skin, real, strict=True)])
+    out = np.empty_like(points)
+    for v, (idx, w) in enumerate(zip(weights.joint_indices, weights.joint_weights, strict=True)):
+        pivot = real[idx[np.argmax(w)]]
+        sign = np.where(real[idx] @ pivot < 0, -1.0, 1.0) * w
+        r, d = sign @ real[idx], sign @ dual[idx]
+        norm = np.linalg.norm(r)
+        r, d = r / norm, d / norm
+        t = 2.0 * transforms.quat_multiply(d, r * [-1, -1, -1, 1])[:3]
+        out[v] = transforms.matrix_from_quat(r) @ points[v] + t
+    return out
 
 
 def _quat_reference(base, delta):
@@ -105,6 +124,46 @@ def test_gradients_agree_with_float64_finite_differences(device, rng):
     np.testing.assert_allclose(d_translation[0], fd_root, rtol=1e-3)
     # the root translation moves every point rigidly: dL/dt = Σ seed
     np.testing.assert_allclose(d_translation[0], seed.sum(axis=0), rtol=1e-4)
+
+
+def test_dqs_forward_and_gradients_agree_with_float64_references(device, rng):
+    from warpskin.skinning import skin_points
+
+    skel = legs_skeleton()
+    points, weights = points_near_bones(skel, rng, 60)
+    model = PoseModel(skel, points, weights, method="dqs", device=device)
+    delta = rng.normal(0, 0.6, (skel.joint_count, 3))
+    translation = model.parameters()[1]
+    translation[0] += [0.1, -0.2, 0.3]
+    model.set_parameters(delta, translation)
+    model.forward()
+    local = model.local_transforms()
+    np.testing.assert_allclose(model.points_numpy(), _dqs_reference(skel, local, points, weights),
+                               atol=2e-6)
+    bind = wp.array(points.astype(np.float32), dtype=wp.vec3, device=device)
+    kernel = skin_points(bind, weights.joint_indices, weights.joint_weights,
+                         skel.skinning_matrices(local).astype(np.float32), method="dqs").numpy()
+    np.testing.assert_allclose(model.points_numpy(), kernel, atol=2e-6)  # the forward kernels
+    seed = rng.normal(size=points.shape)
+    d_delta, d_translation = model.gradients({model.points: seed})
+    base, scale = skel.rest_trs()[1], skel.rest_trs()[2]
+
+    def loss(dl, tr):
+        return float((_dqs_reference(skel, pose_local(skel, base, dl, tr, scale), points,
+                                     weights) * seed).sum())
+
+    fd = np.zeros_like(delta)
+    for j in range(skel.joint_count):
+        for c in range(3):
+            e = np.zeros_like(delta)
+            e[j, c] = 1e-6
+            fd[j, c] = (loss(delta + e, translation) - loss(delta - e, translation)) / 2e-6
+    assert np.linalg.norm(d_delta - fd) <= 1e-3 * np.linalg.norm(fd)
+    np.testing.assert_allclose(d_translation[0], seed.sum(axis=0), rtol=1e-4)
+    scaled = skel.rest_local.copy()
+    scaled[2, :3, :3] *= 1.5
+    with pytest.raises(Exception, match="rigid skinning matrices"):
+        model.set_pose(scaled)
 
 
 def test_gradients_are_deterministic_and_the_tape_rezeroed(device, rng):

@@ -30,6 +30,7 @@ from ..errors import SkeletonError
 from ..kernels import pose_grad as grad_kernels
 from ..launch import launch_elements, single_threaded
 from ..skeleton import Skeleton, decompose_local
+from ..skinning import check_method, matrices_are_rigid
 from ..weights import SkinWeights
 
 __all__ = [
@@ -108,6 +109,8 @@ class PoseModel:
         skeleton: The skeleton.
         points: Optional ``(V, 3)`` bind-pose points in skeleton space (metres).
         weights: Their :class:`~warpskin.weights.SkinWeights` (required with ``points``).
+        method: ``"lbs"`` or ``"dqs"`` (dual quaternions of rigid skinning matrices: poses
+            that keep the bind scales; :meth:`set_pose` refuses others).
         device: Warp device.
 
     Attributes:
@@ -118,8 +121,9 @@ class PoseModel:
     """
 
     def __init__(self, skeleton: Skeleton, points: Any = None, weights: SkinWeights | None = None,
-                 *, device: wp.context.Device | str | None = None):
+                 *, method: str = "lbs", device: wp.context.Device | str | None = None):
         self.skeleton = skeleton
+        self.method = check_method(method)
         self.device = device = wp.get_device(device)
         count = skeleton.joint_count
 
@@ -148,13 +152,14 @@ class PoseModel:
         self.tape: wp.Tape | None = None
 
     @classmethod
-    def from_character(cls, character, *, device=None) -> PoseModel:
+    def from_character(cls, character, *, method: str = "lbs", device=None) -> PoseModel:
         """All of a character's skinned meshes end to end (meshes without weights skipped)."""
         bound = [(b.mesh.points, b.weights) for b in character.meshes if b.weights is not None]
         if not bound:
             raise SkeletonError(f"{character.name}: no mesh with skin weights")
         points, indices, weights = _concatenate_weights(bound)
-        return cls(character.skeleton, points, SkinWeights(indices, weights), device=device)
+        return cls(character.skeleton, points, SkinWeights(indices, weights), method=method,
+                   device=device)
 
     def _bind_points(self, points: np.ndarray, weights: SkinWeights, dev) -> None:
         idx, w = weights.joint_indices, weights.joint_weights
@@ -176,6 +181,16 @@ class PoseModel:
         self._bind = dev(points.astype(np.float32), wp.vec3)
         self._entry_point = wp.zeros(flat.size, dtype=wp.vec3, device=self.device,
                                      requires_grad=True)
+        dq = flat.size if self.method == "dqs" else 0
+        self._entry_real = wp.zeros(dq, dtype=wp.quat, device=self.device, requires_grad=True)
+        self._entry_dual = wp.zeros(dq, dtype=wp.quat, device=self.device, requires_grad=True)
+        dq_vertices = self.vertex_count if self.method == "dqs" else 0
+        self._vertex_real = wp.zeros(dq_vertices, dtype=wp.quat, device=self.device,
+                                     requires_grad=True)
+        self._vertex_dual = wp.zeros(dq_vertices, dtype=wp.quat, device=self.device,
+                                     requires_grad=True)
+        pivot = np.argmax(w, axis=1) + np.arange(self.vertex_count) * self.influences
+        self._vertex_pivot = dev(pivot.astype(np.int32), wp.int32)  # the first on ties
         self.points = wp.zeros(self.vertex_count, dtype=wp.vec3, device=self.device,
                                requires_grad=True)
 
@@ -207,7 +222,11 @@ class PoseModel:
     # -- parameters ------------------------------------------------------------------------
     def set_pose(self, local: Any) -> None:
         """Base rotations, translations and scales from ``(J, 4, 4)`` local transforms; δ = 0."""
-        t, r, s = decompose_local(np.asarray(local, np.float64))
+        local = np.asarray(local, np.float64)
+        if self.method == "dqs" and not matrices_are_rigid(self.skeleton.skinning_matrices(local)):
+            raise SkeletonError("PoseModel: differentiable DQS needs rigid skinning matrices "
+                                "(a pose keeping the bind scales)")
+        t, r, s = decompose_local(local)
         self._base = r
         self._scale = s
         self.base_rotation.assign(r.astype(np.float32))
@@ -247,14 +266,34 @@ class PoseModel:
                 launch_elements(grad_kernels.compose_skin_kernel, count,
                                 inputs=[self.world, self.inverse_bind], outputs=[self.skin],
                                 device=self.device)
-                launch_elements(grad_kernels.blend_entry_points_kernel, count,
-                                inputs=[self._joint_entry_start, self._joint_entries,
-                                        self._entry_weight, self._entry_vertex, self._bind,
-                                        self.skin], outputs=[self._entry_point],
-                                device=self.device)
-                launch_elements(grad_kernels.sum_entry_points_kernel, self.vertex_count,
-                                inputs=[self.influences, self._entry_point],
-                                outputs=[self.points], device=self.device)
+                if self.method == "dqs":
+                    self._skin_dqs()
+                else:
+                    self._skin_lbs()
+
+    def _skin_lbs(self) -> None:
+        k = grad_kernels
+        launch_elements(k.blend_entry_points_kernel, self.skeleton.joint_count,
+                        inputs=[self._joint_entry_start, self._joint_entries, self._entry_weight,
+                                self._entry_vertex, self._bind, self.skin],
+                        outputs=[self._entry_point], device=self.device)
+        launch_elements(k.sum_entry_points_kernel, self.vertex_count,
+                        inputs=[self.influences, self._entry_point], outputs=[self.points],
+                        device=self.device)
+
+    def _skin_dqs(self) -> None:
+        k = grad_kernels
+        launch_elements(k.blend_entry_dual_quats_kernel, self.skeleton.joint_count,
+                        inputs=[self._joint_entry_start, self._joint_entries, self._entry_weight,
+                                self.skin], outputs=[self._entry_real, self._entry_dual],
+                        device=self.device)
+        launch_elements(k.sum_entry_dual_quats_kernel, self.vertex_count,
+                        inputs=[self.influences, self._vertex_pivot, self._entry_real,
+                                self._entry_dual],
+                        outputs=[self._vertex_real, self._vertex_dual], device=self.device)
+        launch_elements(k.apply_dual_quats_kernel, self.vertex_count,
+                        inputs=[self._vertex_real, self._vertex_dual, self._bind],
+                        outputs=[self.points], device=self.device)
 
     def world_positions(self) -> wp.array:
         """``(J,)`` ``wp.vec3`` joint positions of the last :meth:`forward`, added to its tape."""
