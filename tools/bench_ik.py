@@ -162,9 +162,16 @@ def bench_cmu(args, device, rows, result):
     out = lock_feet(walk, frames=args.cmu_frames, device=device)
     seconds = time.perf_counter() - start
     frames = out.local.shape[0]
-    rows.append(row("foot locking CMU 01_01 (whole clip)", seconds, frames, "frames"))
+    clip = walk.clips[0]
+    start = time.perf_counter()
+    for t in out.times:  # the host sampling lock_feet starts with
+        clip.animation.sample_local(float(t))
+    sampling = time.perf_counter() - start
+    rows.append(row("foot locking CMU 01_01 (whole clip)", seconds, frames, "frames",
+                    f"of which host clip sampling {sampling:.2f} s"))
     result["cmu_01_01"] = {
-        "frames": frames, "seconds": seconds, "feet": out.contacts.feet,
+        "frames": frames, "seconds": seconds, "host_sampling_seconds": sampling,
+        "feet": out.contacts.feet,
         "contacts": [len(out.contacts.intervals(k)) for k in range(len(out.contacts.feet))],
         "contact_fraction": out.contacts.contact.mean(axis=0).tolist(),
         "sliding_before_leg_lengths": out.sliding_before.tolist(),
