@@ -47,6 +47,16 @@ def _quat_reference(base, delta):
     return q / np.linalg.norm(q)
 
 
+def _posed(model, rng, spread: float, root_offset) -> np.ndarray:
+    """Random rotations of every joint and a root offset set on ``model``; its local poses."""
+    delta = rng.normal(0, spread, (model.skeleton.joint_count, 3))
+    translation = model.parameters()[1]
+    translation[0] += root_offset
+    model.set_parameters(delta, translation)
+    model.forward()
+    return model.local_transforms()
+
+
 def _model(device, rng, count=60):
     skel = legs_skeleton()
     points, weights = points_near_bones(skel, rng, count)
@@ -82,12 +92,7 @@ def test_the_parametrization_matches_an_independent_quaternion_formula(rng):
 
 def test_forward_matches_float64_fk_and_lbs(device, rng):
     skel, points, weights, model = _model(device, rng)
-    delta = rng.normal(0, 0.4, (skel.joint_count, 3))
-    _, translation = model.parameters()
-    translation[0] += [0.3, -0.1, 0.2]
-    model.set_parameters(delta, translation)
-    model.forward()
-    local = model.local_transforms()
+    local = _posed(model, rng, 0.4, [0.3, -0.1, 0.2])
     np.testing.assert_allclose(model.points_numpy(), _lbs_reference(skel, local, points, weights),
                                atol=2e-6)
     np.testing.assert_allclose(model.world.numpy(), skel.world_transforms(local), atol=2e-6)
@@ -132,12 +137,8 @@ def test_dqs_forward_and_gradients_agree_with_float64_references(device, rng):
     skel = legs_skeleton()
     points, weights = points_near_bones(skel, rng, 60)
     model = PoseModel(skel, points, weights, method="dqs", device=device)
-    delta = rng.normal(0, 0.6, (skel.joint_count, 3))
-    translation = model.parameters()[1]
-    translation[0] += [0.1, -0.2, 0.3]
-    model.set_parameters(delta, translation)
-    model.forward()
-    local = model.local_transforms()
+    local = _posed(model, rng, 0.6, [0.1, -0.2, 0.3])
+    delta, translation = model.parameters()
     np.testing.assert_allclose(model.points_numpy(), _dqs_reference(skel, local, points, weights),
                                atol=2e-6)
     bind = wp.array(points.astype(np.float32), dtype=wp.vec3, device=device)

@@ -276,7 +276,10 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     result = run(args)
     if args.json:
-        args.json.write_text(json.dumps(result, indent=2))
+        from warpskin.atomic import atomic_write_path
+
+        with atomic_write_path(args.json) as tmp:
+            tmp.write_text(json.dumps(result, indent=2) + "\n")
     return 0
 
 

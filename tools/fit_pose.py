@@ -115,7 +115,10 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     out = run(args)
     if args.json:
-        args.json.write_text(json.dumps(out, indent=2))
+        from warpskin.atomic import atomic_write_path
+
+        with atomic_write_path(args.json) as tmp:
+            tmp.write_text(json.dumps(out, indent=2) + "\n")
     return 0
 
 
