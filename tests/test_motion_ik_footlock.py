@@ -19,7 +19,7 @@ from warpskin.motion.footlock import (
     pin_targets,
 )
 from warpskin.motion.ik import IKError
-from warpskin.transforms import quat_from_axis_angle, translation_matrix
+from warpskin.transforms import axis_angle_matrix4, quat_from_axis_angle, translation_matrix
 
 
 def _stepping_world(skel, frames=40):
@@ -147,3 +147,35 @@ def test_crowd_foot_lock_pins_every_instance_in_one_launch(device):
             :, untouched], local_before[:, untouched])
     lock.step(0.3)  # pose, lock, skin
     assert np.isfinite(model.all_points()).all()
+
+
+def test_two_bone_ik_on_a_crowd_solves_every_instance_in_one_launch(device):
+    from warpskin.motion.ik import TwoBoneChain, TwoBoneIK, two_bone_ik_reference
+
+    roots = [np.eye(4), translation_matrix((2.0, 0.0, 1.0)),
+             translation_matrix((-1.0, 0.5, 0)) @ axis_angle_matrix4((0.0, 1.0, 0.0), 0.7)]
+    skel, crowd = _bobbing_crowd([CrowdInstance("legs", "bob", offset=0.3 * k, transform=m)
+                                  for k, m in enumerate(roots)])
+    model = crowd.finalize(device)
+    chains = [TwoBoneChain.from_joints(skel, "hip_l", "knee_l", "ankle_l"),
+              TwoBoneChain.from_end(skel, "ankle_r")]
+    ik = TwoBoneIK(skel, chains, joint_start=model.joint_start[:-1], device=device)
+    model.pose(0.4)
+    local = model.joint_local.numpy().reshape(3, -1, 4, 4).astype(np.float64)
+    world = model.joint_world.numpy().reshape(3, -1, 4, 4)
+    offsets = np.array([[0.05, 0.08, 0.1], [-0.06, 0.1, 0.05]])
+    targets = np.stack([[world[i, c.end, :3, 3] + offsets[k] for k, c in enumerate(chains)]
+                        for i in range(3)])
+    ik.targets.assign(targets.reshape(-1, 3).astype(np.float32))
+    ik.apply(model.joint_world, model.joint_local)
+    model.update_world()
+    after = model.joint_world.numpy().reshape(3, -1, 4, 4)
+    solved = model.joint_local.numpy().reshape(3, -1, 4, 4)
+    for i, root in enumerate(roots):
+        expected = local[i]
+        inverse = np.linalg.inv(root)
+        for k, c in enumerate(chains):
+            np.testing.assert_allclose(after[i, c.end, :3, 3], targets[i, k], atol=2e-5)
+            skeleton_target = inverse[:3, :3] @ targets[i, k] + inverse[:3, 3]
+            expected = two_bone_ik_reference(skel, expected, c, skeleton_target)
+        np.testing.assert_allclose(solved[i], expected, atol=5e-5)

@@ -100,5 +100,8 @@ def test_solver_errors():
     with pytest.raises(IKError, match="above upper"):
         solve_ik(skel, skel.rest_local, [IKTarget("ankle_l", position=(0, 0, 0))],
                  limits={"knee_l": ((1, 0, 0), (0, 0, 0))})
+    with pytest.raises(IKError, match="two IK targets on one joint"):
+        solve_ik(skel, skel.rest_local, [IKTarget("ankle_l", position=(0, 0, 0)),
+                                         IKTarget("ankle_l", rotation=np.eye(3))])
     with pytest.raises(IKError, match="quaternion or a 3x3"):
         solve_ik(skel, skel.rest_local, [IKTarget("ankle_l", rotation=(1, 0))])

@@ -116,6 +116,9 @@ class _Residuals:
                  0.0 if t.rotation is None else float(t.rotation_weight))
             rows.append((j, pos, rot, w))
         self.joints = np.array([r[0] for r in rows], np.int32)
+        if len(set(self.joints.tolist())) < len(rows):
+            raise IKError("two IK targets on one joint: give one target with both a position "
+                          "and a rotation")  # one thread per joint keeps the adjoints exact
         self.positions = np.array([r[1] for r in rows])
         self.rotations = np.array([r[2] for r in rows])
         self.weights = np.array([r[3] for r in rows])
