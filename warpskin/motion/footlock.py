@@ -28,7 +28,7 @@ import numpy as np
 import warp as wp
 
 from .. import transforms
-from ..animation import JointTrack, RotationKeys, SkeletonAnimation
+from ..animation import JointTrack, RotationKeys, SkeletonAnimation, _trs_matrices
 from ..kernels import ik as ik_kernels
 from ..launch import launch_elements
 from ..params import Keyframes
@@ -302,9 +302,10 @@ class CrowdFootLock:
             rig = crowd.rigs[inst.rig]
             clip = rig.clips[inst.clip]
             t, r, s = sample_clip_table(clip)
-            world = np.stack([rig.skeleton.world_transforms(
-                [transforms.trs_matrix(t[k, j], r[k, j], s[k, j]) for j in range(rig.joint_count)])
-                for k in range(t.shape[0])])
+            local = np.empty((t.shape[0] * rig.joint_count, 4, 4))
+            _trs_matrices(t.reshape(-1, 3), r.reshape(-1, 4), s.reshape(-1, 3), local)
+            local = local.reshape(t.shape[0], rig.joint_count, 4, 4)
+            world = np.stack([rig.skeleton.world_transforms(m) for m in local])
             rate = (t.shape[0] - 1) / clip.duration if clip.duration > 0 else 1.0
             names = [rig.skeleton.names[c.end] for c in rig_chains[inst.rig]]
             contacts = detect_contacts(rig.skeleton, world, rate, feet=names, up_axis=up_axis)
