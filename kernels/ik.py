@@ -17,6 +17,9 @@ its chain's joints: chains in one launch must not share joints.
 
 Look-at turns a joint by the shortest rotation taking one of its local axes (an eye's or a
 head's forward axis) onto the direction to a target, limited to a largest angle.
+
+:func:`sample_crowd_pins_kernel` gives every crowd leg its foot-locking target and weight at
+its instance's clip time (the pin tables of :class:`warpskin.motion.CrowdFootLock`).
 """
 
 import warp as wp

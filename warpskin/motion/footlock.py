@@ -291,6 +291,10 @@ class CrowdFootLock:
         for name, rig in crowd.rigs.items():
             names = (feet or {}).get(name) or find_feet(rig.skeleton)
             rig_chains[name] = [TwoBoneChain.from_end(rig.skeleton, n) for n in names]
+            for chain in rig_chains[name]:
+                if rig.skeleton.parents[chain.upper] < 0:  # its parent frame: the instance root
+                    raise IKError(f"rig {name!r}: leg {rig.skeleton.names[chain.upper]!r} is "
+                                  "the root joint; crowd IK needs legs below the root")
         # pin tables: one per played clip, rows (sample, foot), pins in skeleton space
         table_index, weights, pins = {}, [], []
         starts, samples, table_feet, durations, loops = [], [], [], [], []

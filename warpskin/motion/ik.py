@@ -176,6 +176,9 @@ class TwoBoneIK:
                     keep_end_rotation: bool = True) -> TwoBoneIK:
         """Chains given as ``(C, 3)`` flat joint and parent indices (several rigs of a crowd).
 
+        A parent ``-1`` means skeleton space (the identity): in a crowd, whose world
+        transforms include each instance's root transform, upper joints must have parents.
+
         Raises:
             IKError: If two chains share a joint.
         """
