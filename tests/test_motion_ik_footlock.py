@@ -179,3 +179,22 @@ def test_two_bone_ik_on_a_crowd_solves_every_instance_in_one_launch(device):
             skeleton_target = inverse[:3, :3] @ targets[i, k] + inverse[:3, 3]
             expected = two_bone_ik_reference(skel, expected, c, skeleton_target)
         np.testing.assert_allclose(solved[i], expected, atol=5e-5)
+
+
+def test_crowd_legs_must_hang_below_the_root():
+    from warpskin.skeleton import Skeleton
+
+    skel = Skeleton.from_positions(
+        ["hips", "knee_l", "ankle_l", "knee_r", "ankle_r"], [None, "hips", "knee_l", "hips",
+                                                           "knee_r"],
+        [[0, 1, 0], [0.1, 0.5, 0], [0.1, 0, 0], [-0.1, 0.5, 0], [-0.1, 0, 0]])
+    clip = CrowdClip("still", SkeletonAnimation(skel, time_unit="seconds"), 1.0)
+    points = np.array([[0.1, 0.2, 0.0], [0.1, 0.3, 0.1], [0.2, 0.2, 0.0]])
+    from warpskin.weights import SkinWeights
+
+    weights = SkinWeights(np.array([[2], [2], [1]], np.int32), np.ones((3, 1), np.float32))
+    rig = CrowdRig("short", skel, [(Mesh(points, np.array([[0, 1, 2]], np.int32)), weights)],
+                   clips=[clip])
+    model = Crowd("c", [rig], [CrowdInstance("short", "still")]).finalize("cpu")
+    with pytest.raises(IKError, match="root joint"):
+        CrowdFootLock(model)
