@@ -198,3 +198,19 @@ def test_crowd_legs_must_hang_below_the_root():
     model = Crowd("c", [rig], [CrowdInstance("short", "still")]).finalize("cpu")
     with pytest.raises(IKError, match="root joint"):
         CrowdFootLock(model)
+
+
+def test_sample_poses_matches_the_host_sampling(device):
+    from warpskin.character import load_character
+    from warpskin.motion.footlock import sample_poses
+
+    with pytest.warns(UserWarning):
+        human = load_character(shared_file("rigged", "bcn_human.glb"))  # glTF: baked joints
+    walk = load_character(shared_file("rigged", "cmu_01_01.bvh"))  # BVH: compiled keys
+    for character in (human, walk):
+        clip = character.clips[0]
+        timeline = clip.timeline(frames=12)
+        poses = sample_poses(clip.animation, timeline, device)
+        expected = np.stack([clip.animation.sample_local(ft.seconds) for ft in timeline])
+        scale = np.abs(expected).max()
+        np.testing.assert_allclose(poses.local_numpy(), expected, atol=2e-6 * scale)

@@ -11,7 +11,8 @@ Cases (``--device cpu`` or ``cuda:0``):
   2 launches), the lock (pins + IK + FK, 3 launches), the whole locked frame (pose, lock, LBS)
   against the unlocked frame;
 * ``foot locking CMU 01_01`` — :func:`warpskin.motion.lock_feet` on the whole BVH clip (2,752
-  frames: host sampling, one FK, one IK launch, one FK), seconds and sliding before / after;
+  frames: device sampling, one launch per frame; one FK, one IK, one FK launch over all
+  frames), seconds and sliding before / after;
 * ``general IK`` — :func:`warpskin.motion.solve_ik`, both hands of the human to targets
   (Jacobians from ``wp.Tape``): ms per solve and iterations;
 * ``pose gradient`` — :class:`warpskin.motion.PoseModel` forward + backward over the human's
@@ -153,8 +154,11 @@ def bench_crowd_lock(args, device, sync, character, rows):
 
 
 def bench_cmu(args, device, rows, result):
+    import warp as wp
+
     from warpskin.character import load_character
     from warpskin.motion import lock_feet
+    from warpskin.motion.footlock import sample_poses
 
     walk = load_character(SHARED / "rigged" / "cmu_01_01.bvh")
     lock_feet(walk, frames=10, device=device)  # compile / load the kernels
@@ -164,13 +168,13 @@ def bench_cmu(args, device, rows, result):
     frames = out.local.shape[0]
     clip = walk.clips[0]
     start = time.perf_counter()
-    for t in out.times:  # the host sampling lock_feet starts with
-        clip.animation.sample_local(float(t))
+    sample_poses(clip.animation, clip.timeline(frames=frames), device)  # lock_feet's first step
+    wp.synchronize_device(device)
     sampling = time.perf_counter() - start
     rows.append(row("foot locking CMU 01_01 (whole clip)", seconds, frames, "frames",
-                    f"of which host clip sampling {sampling:.2f} s"))
+                    f"of which clip sampling {sampling:.2f} s (one launch per frame)"))
     result["cmu_01_01"] = {
-        "frames": frames, "seconds": seconds, "host_sampling_seconds": sampling,
+        "frames": frames, "seconds": seconds, "sampling_seconds": sampling,
         "feet": out.contacts.feet,
         "contacts": [len(out.contacts.intervals(k)) for k in range(len(out.contacts.feet))],
         "contact_fraction": out.contacts.contact.mean(axis=0).tolist(),

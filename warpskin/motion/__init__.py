@@ -12,6 +12,8 @@ from .footlock import (
     find_feet,
     foot_sliding,
     lock_feet,
+    pin_targets,
+    sample_poses,
 )
 from .gradients import FitResult, PoseModel, fit_pose, fk_batches, pose_local
 from .ik import (
@@ -35,6 +37,8 @@ __all__ = [
     "find_feet",
     "foot_sliding",
     "lock_feet",
+    "pin_targets",
+    "sample_poses",
     "FitResult",
     "IKError",
     "IKResult",

@@ -1,6 +1,8 @@
 """Foot locking: find a clip's foot contacts and pin the feet there with two-bone IK.
 
-:func:`detect_contacts` marks the frames where a foot joint (an ankle) is both low — within
+:func:`sample_poses` samples every frame of a clip on the device (one launch per frame of
+the compiled clip, :func:`warpskin.device_frame.compile_clip`); :func:`detect_contacts` marks
+the frames where a foot joint (an ankle) is both low — within
 ``height_tolerance`` of its lowest height over the clip, along the up axis — and slow — its
 speed below ``speed_tolerance`` (defaults relative to the leg's length: 0.1 and 0.5 leg
 lengths per second); runs shorter than ``min_frames`` are dropped. :func:`lock_feet` pins each
@@ -44,6 +46,8 @@ __all__ = [
     "find_feet",
     "foot_sliding",
     "lock_feet",
+    "pin_targets",
+    "sample_poses",
 ]
 
 _FOOT = re.compile(r"(foot|ankle)", re.IGNORECASE)
@@ -219,6 +223,28 @@ def clip_from_locals(skeleton: Skeleton, local: np.ndarray, times: np.ndarray
     return SkeletonAnimation(skeleton, tracks, time_unit="seconds")
 
 
+def sample_poses(animation: SkeletonAnimation, timeline, device) -> FlatPoses:
+    """Every frame of ``timeline`` sampled on the device, one pose after the other.
+
+    The clip is compiled once (:func:`warpskin.device_frame.compile_clip`: key tables; joints
+    driven by Python functions baked at the timeline's frames, exact there) and sampled by
+    one launch per frame into consecutive slices of the poses' local transforms.
+    """
+    from ..device_frame import compile_clip
+
+    skeleton = animation.skeleton
+    frames = list(timeline)
+    count = skeleton.joint_count
+    poses = FlatPoses.upload(skeleton, np.broadcast_to(skeleton.rest_local,
+                                                       (len(frames), count, 4, 4)), device)
+    clip = compile_clip(animation, timeline=timeline, device=device)
+    clock = wp.array(np.array([animation.time_value(ft) for ft in frames], np.float32),
+                     dtype=wp.float32, device=device)
+    for f in range(len(frames)):
+        clip.launch(clock[f:f + 1], poses.local[f * count:(f + 1) * count])
+    return poses
+
+
 def lock_feet(character, clip: Any = None, *, feet: Sequence[str] | None = None,
               fps: float | None = None, frames: int | None = None, blend_frames: int = 3,
               height_tolerance: float | None = None, speed_tolerance: float | None = None,
@@ -240,12 +266,10 @@ def lock_feet(character, clip: Any = None, *, feet: Sequence[str] | None = None,
     device = wp.get_device(device)
     timeline = chosen.timeline(fps, frames)
     times = np.array([ft.seconds for ft in timeline])
-    local = np.empty((len(times), skeleton.joint_count, 4, 4))
-    for f, time in enumerate(times):
-        chosen.animation.sample_local(float(time), out=local[f])
-    poses = FlatPoses.upload(skeleton, local, device)
+    poses = sample_poses(chosen.animation, timeline, device)
+    shape = (len(times), skeleton.joint_count, 4, 4)
     poses.forward()
-    world = poses.world.numpy().astype(np.float64).reshape(local.shape)
+    world = poses.world.numpy().astype(np.float64).reshape(shape)
     contacts = detect_contacts(skeleton, world, timeline.fps, feet=feet,
                                up_axis=character.up_axis, height_tolerance=height_tolerance,
                                speed_tolerance=speed_tolerance)
@@ -256,7 +280,7 @@ def lock_feet(character, clip: Any = None, *, feet: Sequence[str] | None = None,
     solver.apply(poses.world, poses.local)
     poses.forward()
     locked = poses.local_numpy()
-    after = poses.world.numpy().astype(np.float64).reshape(local.shape)[
+    after = poses.world.numpy().astype(np.float64).reshape(shape)[
         :, [c.end for c in contacts.chains]][..., :3, 3]
     planted = weights >= 1.0
     pin_error = np.array([np.linalg.norm(after[planted[:, k], k] - targets[planted[:, k], k],
