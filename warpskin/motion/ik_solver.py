@@ -6,11 +6,11 @@ runs FK on the device with the differentiable kernels (:class:`~warpskin.motion.
 PoseModel`), computes the targets' residuals there
 (:func:`warpskin.kernels.pose_grad.compute_target_residual_kernel`) and gets the Jacobian of
 the residuals with respect to each joint's rotation vector from ``wp.Tape``, one backward pass
-per residual row (six per target); the damped least-squares step ``Δ = Jᵀ (J Jᵀ + λ² I)⁻¹
-(−r)`` is solved on the host in float64, with Levenberg–Marquardt damping (``λ`` grows when a
-step would increase the error and shrinks when it decreases it). Joint limits bound each
-joint's rotation vector relative to its rest rotation (per axis, radians, in the joint's
-frame): a hinge is a box that is flat on two axes.
+per residual row (three per position and three per orientation target); the damped
+least-squares step ``Δ = Jᵀ (J Jᵀ + λ² I)⁻¹ (−r)`` is solved on the host in float64, with
+Levenberg–Marquardt damping (``λ`` grows when a step would increase the error and shrinks
+when it decreases it). Joint limits bound each joint's rotation vector relative to its rest
+rotation (per axis, radians, in the joint's frame): a hinge is a box that is flat on two axes.
 """
 
 from __future__ import annotations
@@ -246,10 +246,13 @@ def solve_ik(
         if np.abs(r).max() <= tolerance:
             done -= 1
             break
-        jac = np.concatenate([model.jacobian_rows(residuals.position_residual, residuals.count),
-                              model.jacobian_rows(residuals.rotation_residual,
-                                                  residuals.count)])[:, active, :3]
-        jac = jac.reshape(jac.shape[0], -1)
+        jac = np.zeros((6 * residuals.count, len(active) * 3))
+        for part, output in enumerate((residuals.position_residual,
+                                       residuals.rotation_residual)):
+            if residuals.weights[:, part].any():  # rows of an unused part stay 0
+                rows = model.jacobian_rows(output, residuals.count)[:, active, :3]
+                jac[part * 3 * residuals.count:(part + 1) * 3 * residuals.count] = rows.reshape(
+                    rows.shape[0], -1)
         cost = float(r @ r)
         while True:
             step = jac.T @ np.linalg.solve(jac @ jac.T + lam**2 * np.eye(jac.shape[0]), -r)
