@@ -199,8 +199,8 @@ def test_jacobian_rows_of_a_joint_position_agree_with_finite_differences(device,
     assert np.abs(jac[3 * knee:3 * knee + 3, ankle]).max() == 0.0  # a child cannot move its parent
 
 
-def test_fit_recovers_a_random_pose_of_a_small_rig(rng):
-    skel, points, weights, model = _model("cpu", rng, count=200)
+def test_fit_recovers_a_random_pose_of_a_small_rig(device, rng):
+    skel, points, weights, model = _model(device, rng, count=200)
     delta = rng.normal(0, 0.5, (skel.joint_count, 3))
     translation = model.parameters()[1]
     translation[0] += [0.2, 0.0, -0.1]
@@ -214,8 +214,8 @@ def test_fit_recovers_a_random_pose_of_a_small_rig(rng):
     assert result.history[-1] < result.history[0]
 
 
-def test_fit_to_markers_moves_them_onto_their_targets(rng):
-    skel, points, weights, model = _model("cpu", rng, count=200)
+def test_fit_to_markers_moves_them_onto_their_targets(device, rng):
+    skel, points, weights, model = _model(device, rng, count=200)
     delta = rng.normal(0, 0.3, (skel.joint_count, 3))
     target = _lbs_reference(skel, pose_local(skel, skel.rest_trs()[1], delta,
                                              skel.rest_trs()[0], skel.rest_trs()[2]),
