@@ -93,6 +93,25 @@ def test_joint_limits_hold_and_an_unreachable_target_straightens_the_limb(device
         p[chain.end] - p[chain.upper]) / np.linalg.norm(to_goal) > 1 - 1e-6
 
 
+def test_many_poses_are_solved_together_as_each_alone(device, rng):
+    skel = legs_skeleton()
+    chain, length = _limb(skel)
+    poses = random_poses(skel, rng, 4, spread=0.3)
+    goals = np.stack([skel.world_transforms(p)[chain.end][:3, 3] for p in poses])
+    goals += rng.normal(0, 0.08, goals.shape)
+    turn = transforms.quat_from_axis_angle((0.0, 1.0, 0.0), 0.3)
+    targets = [IKTarget("ankle_l", position=goals), IKTarget("ankle_r", rotation=turn)]
+    together = solve_ik(skel, poses, targets, device=device)
+    assert together.local.shape == poses.shape
+    assert together.position_error.shape == (4, 2)
+    assert together.position_error[:, 0].max() <= 1e-4 * length
+    assert together.rotation_error[:, 1].max() <= 1e-4
+    for i, pose in enumerate(poses):
+        alone = solve_ik(skel, pose, [IKTarget("ankle_l", position=goals[i]),
+                                      IKTarget("ankle_r", rotation=turn)], device=device)
+        np.testing.assert_allclose(together.local[i], alone.local, atol=1e-6)
+
+
 def test_solver_errors():
     skel = legs_skeleton()
     with pytest.raises(IKError, match="at least one target"):
@@ -103,5 +122,5 @@ def test_solver_errors():
     with pytest.raises(IKError, match="two IK targets on one joint"):
         solve_ik(skel, skel.rest_local, [IKTarget("ankle_l", position=(0, 0, 0)),
                                          IKTarget("ankle_l", rotation=np.eye(3))])
-    with pytest.raises(IKError, match="quaternion or a 3x3"):
+    with pytest.raises(IKError, match="rotation must have shape"):
         solve_ik(skel, skel.rest_local, [IKTarget("ankle_l", rotation=(1, 0))])

@@ -205,6 +205,20 @@ def bench_solver(args, device, character, rows, result):
                     f"{result_ik.position_error.max():.1e} m"))
     result["general_ik"] = {"iterations": result_ik.iterations,
                             "position_error_m": result_ik.position_error.tolist()}
+    n = max(2, min(args.poses, 100))
+    clip = character.clips[0]
+    poses = np.stack([clip.animation.sample_local(float(t))
+                      for t in np.linspace(0.0, clip.duration, n)])
+    hands = [skel.index("B_Hand_Left"), skel.index("B_Hand_Right")]
+    goals = np.stack([skel.world_transforms(p)[hands, :3, 3] for p in poses])
+    goals += np.array([[0.1, 0.15, 0.1], [-0.05, 0.2, 0.1]])
+    batch_targets = [IKTarget("B_Hand_Left", position=goals[:, 0]),
+                     IKTarget("B_Hand_Right", position=goals[:, 1])]
+    start = time.perf_counter()
+    batch = solve_ik(skel, poses, batch_targets, device=device)
+    seconds = time.perf_counter() - start
+    rows.append(row(f"general IK, {n} poses together", seconds, n, "poses",
+                    f"{batch.iterations} iterations, error {batch.position_error.max():.1e} m"))
 
 
 def bench_gradient(args, device, sync, character, rows, result):

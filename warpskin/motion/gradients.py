@@ -26,6 +26,7 @@ import numpy as np
 import warp as wp
 
 from .. import transforms
+from ..animation import _trs_matrices
 from ..errors import SkeletonError
 from ..kernels import pose_grad as grad_kernels
 from ..launch import launch_elements, single_threaded
@@ -232,6 +233,25 @@ class PoseModel:
         self.base_rotation.assign(r.astype(np.float32))
         self.scale.assign(s.astype(np.float32))
         self.set_parameters(np.zeros_like(t), t)
+
+    def base_quaternions(self) -> np.ndarray:
+        """``(J, 4)`` float64 base rotations (``(x, y, z, w)``) the deltas turn from."""
+        return self._base.copy()
+
+    def set_rotations(self, quaternions: Any) -> None:
+        """New base rotations ``(J, 4)`` (unit quaternions), deltas 0; translations kept."""
+        q = np.asarray(quaternions, np.float64).reshape(-1, 4)
+        self._base = q.copy()
+        self.base_rotation.assign(q.astype(np.float32))
+        self.set_parameters(np.zeros_like(self._translation), self._translation)
+
+    def local_with(self, quaternions: Any) -> np.ndarray:
+        """``(J, 4, 4)`` float64 local transforms of rotations ``(J, 4)`` (model's t and s)."""
+        q = np.asarray(quaternions, np.float64).reshape(-1, 4)
+        out = np.empty((q.shape[0], 4, 4))
+        _trs_matrices(self._translation, q / np.linalg.norm(q, axis=1, keepdims=True),
+                      self._scale, out)
+        return out
 
     def set_parameters(self, rotation_delta: Any, translation: Any) -> None:
         """Upload ``(J, 3)`` rotation vectors and translations."""

@@ -23,13 +23,14 @@ import numpy as np
 import warp as wp
 
 from .. import transforms
+from ..animation import _quat_multiply_rows
 from ..kernels import pose_grad as grad_kernels
 from ..launch import launch_elements, single_threaded
 from ..skeleton import Skeleton
 from .gradients import PoseModel
 from .ik import IKError, _joint
 
-__all__ = ["IKResult", "IKTarget", "quat_exp", "quat_log", "solve_ik"]
+__all__ = ["IKResult", "IKTarget", "quat_exp", "quat_log", "solve_ik", "tiled_skeleton"]
 
 
 @dataclass(frozen=True)
@@ -57,11 +58,12 @@ class IKResult:
     """What :func:`solve_ik` reached.
 
     Attributes:
-        local: ``(J, 4, 4)`` float64 local transforms.
-        position_error: ``(T,)`` distance of each target joint to its position (metres;
-            0 where none was asked).
-        rotation_error: ``(T,)`` angle to each target orientation (radians; 0 where none).
-        iterations: Iterations run.
+        local: ``(J, 4, 4)`` (or ``(N, J, 4, 4)``) float64 local transforms.
+        position_error: ``(T,)`` (or ``(N, T)``) distance of each target joint to its position
+            (metres; 0 where none was asked).
+        rotation_error: ``(T,)`` (or ``(N, T)``) angle to each target orientation (radians;
+            0 where none).
+        iterations: Iterations run (until the last pose converged).
     """
 
     local: np.ndarray
@@ -71,23 +73,23 @@ class IKResult:
 
 
 def quat_exp(v: Any) -> np.ndarray:
-    """Unit quaternion ``(x, y, z, w)`` of the rotation vector ``v`` (radians)."""
+    """Unit quaternions ``(..., 4)`` ``(x, y, z, w)`` of rotation vectors ``v`` ``(..., 3)``."""
     v = np.asarray(v, np.float64)
-    angle = float(np.linalg.norm(v))
-    if angle < 1e-12:
-        return np.array([0.5 * v[0], 0.5 * v[1], 0.5 * v[2], 1.0]) / np.sqrt(
-            1.0 + 0.25 * angle**2)
-    return np.append(np.sin(0.5 * angle) * v / angle, np.cos(0.5 * angle))
+    angle = np.linalg.norm(v, axis=-1, keepdims=True)
+    # sin(a/2)/a, with its limit 1/2 at 0
+    factor = np.where(angle > 1e-12, np.sin(0.5 * angle) / np.where(angle > 1e-12, angle, 1.0),
+                      0.5)
+    return np.concatenate([factor * v, np.cos(0.5 * angle)], axis=-1)
 
 
 def quat_log(q: Any) -> np.ndarray:
-    """Rotation vector (radians, angle in ``[0, π]``) of the unit quaternion ``q``."""
+    """Rotation vectors ``(..., 3)`` (radians, angles in ``[0, π]``) of unit quaternions ``q``."""
     q = np.asarray(q, np.float64)
-    q = q if q[3] >= 0 else -q
-    s = float(np.linalg.norm(q[:3]))
-    if s < 1e-12:
-        return 2.0 * q[:3]
-    return 2.0 * np.arctan2(s, q[3]) * q[:3] / s
+    q = np.where(q[..., 3:] < 0, -q, q)
+    s = np.linalg.norm(q[..., :3], axis=-1, keepdims=True)
+    factor = np.where(s > 1e-12, 2.0 * np.arctan2(s, q[..., 3:]) / np.where(s > 1e-12, s, 1.0),
+                      2.0)
+    return factor * q[..., :3]
 
 
 def _rotation_matrix(value: Any) -> np.ndarray:
@@ -103,26 +105,46 @@ def _conjugate(q: np.ndarray) -> np.ndarray:
     return np.array([-q[0], -q[1], -q[2], q[3]])
 
 
-class _Residuals:
-    """Targets on the device and their residual buffers."""
+def _per_pose(value: Any, n: int, shape: tuple[int, ...], name: str) -> np.ndarray:
+    """``value`` of ``shape`` or ``(n, *shape)`` as ``(n, *shape)`` float64."""
+    a = np.asarray(value, np.float64)
+    if a.shape == shape:
+        return np.broadcast_to(a, (n, *shape))
+    if a.shape == (n, *shape):
+        return a
+    raise IKError(f"IK target {name} must have shape {shape} or {(n, *shape)}, got {a.shape}")
 
-    def __init__(self, skeleton: Skeleton, targets: Sequence[IKTarget], device):
-        rows = []
+
+class _Residuals:
+    """Targets of ``n`` poses on the device (entry ``i · T + t``) and their residual buffers."""
+
+    def __init__(self, skeleton: Skeleton, targets: Sequence[IKTarget], n: int, device):
+        count = skeleton.joint_count
+        joints, positions, rotations, weights = [], [], [], []
         for t in targets:
-            j = _joint(skeleton, t.joint)
-            pos = np.zeros(3) if t.position is None else np.asarray(t.position, np.float64)
-            rot = np.eye(3) if t.rotation is None else _rotation_matrix(t.rotation)
-            w = (0.0 if t.position is None else float(t.position_weight),
-                 0.0 if t.rotation is None else float(t.rotation_weight))
-            rows.append((j, pos, rot, w))
-        self.joints = np.array([r[0] for r in rows], np.int32)
-        if len(set(self.joints.tolist())) < len(rows):
+            joints.append(_joint(skeleton, t.joint))
+            positions.append(np.zeros((n, 3)) if t.position is None
+                             else _per_pose(t.position, n, (3,), "position"))
+            if t.rotation is None:
+                rotations.append(np.broadcast_to(np.eye(3), (n, 3, 3)))
+            else:
+                r = np.asarray(t.rotation, np.float64)
+                quats = r.shape[-1:] == (4,)
+                r = _per_pose(r, n, (4,) if quats else (3, 3), "rotation")
+                rotations.append(np.stack([_rotation_matrix(x) for x in r]))
+            weights.append((0.0 if t.position is None else float(t.position_weight),
+                            0.0 if t.rotation is None else float(t.rotation_weight)))
+        if len(set(joints)) < len(joints):
             raise IKError("two IK targets on one joint: give one target with both a position "
                           "and a rotation")  # one thread per joint keeps the adjoints exact
-        self.positions = np.array([r[1] for r in rows])
-        self.rotations = np.array([r[2] for r in rows])
-        self.weights = np.array([r[3] for r in rows])
-        self.count = len(rows)
+        self.targets = len(joints)
+        self.poses = n
+        self.count = n * self.targets
+        self.joints = (np.array(joints, np.int64)[None] + count * np.arange(n)[:, None]).reshape(
+            -1).astype(np.int32)
+        self.positions = np.stack(positions, axis=1).reshape(-1, 3)
+        self.rotations = np.stack(rotations, axis=1).reshape(-1, 3, 3)
+        self.weights = np.tile(np.array(weights), (n, 1))
         self.device = device
         self.joint = wp.array(self.joints, dtype=wp.int32, device=device)
         self.position = wp.array(self.positions.astype(np.float32), dtype=wp.vec3, device=device)
@@ -134,26 +156,65 @@ class _Residuals:
                                           requires_grad=True)
 
     def record(self, model: PoseModel) -> np.ndarray:
-        """Residuals of the model's last forward, appended to its tape: ``(6T,)`` float64."""
+        """Residuals of the model's last forward, appended to its tape: ``(n, 6T)`` float64.
+
+        Row ``i`` holds pose ``i``'s position residuals (``3T``), then its orientation ones.
+        """
         with single_threaded(), model.tape:
             launch_elements(grad_kernels.compute_target_residual_kernel, self.count,
                             inputs=[self.joint, self.position, self.rotation, self.weight,
                                     model.world],
                             outputs=[self.position_residual, self.rotation_residual],
                             device=self.device)
-        return np.concatenate([self.position_residual.numpy().reshape(-1),
-                               self.rotation_residual.numpy().reshape(-1)]).astype(np.float64)
+        shape = (self.poses, 3 * self.targets)
+        return np.concatenate([self.position_residual.numpy().reshape(shape),
+                               self.rotation_residual.numpy().reshape(shape)],
+                              axis=1).astype(np.float64)
+
+    def jacobian(self, model: PoseModel, active: list[int], joint_count: int) -> np.ndarray:
+        """``(n, 6T, 3A)`` Jacobians of every pose's residuals over its active joints' rotations.
+
+        One backward pass per residual row of one pose, seeded in every pose at once (the
+        poses are independent, so the gradient of the sum is each pose's own).
+        """
+        n, t_count = self.poses, self.targets
+        jac = np.zeros((n, 6 * t_count, 3 * len(active)))
+        seed = np.zeros((self.count, 3), np.float32)
+        for part, output in enumerate((self.position_residual, self.rotation_residual)):
+            if not self.weights[:, part].any():  # rows of an unused part stay 0
+                continue
+            for t in range(t_count):
+                for c in range(3):
+                    seed[t::t_count, c] = 1.0
+                    d, _ = model.gradients({output: seed})
+                    seed[t::t_count, c] = 0.0
+                    rows = d.reshape(n, joint_count, 3)[:, active, :].reshape(n, -1)
+                    jac[:, part * 3 * t_count + 3 * t + c] = rows
+        return jac
 
     def errors(self, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Distances and angles to the targets in float64 (0 where a part was not asked)."""
+        """``(n, T)`` distances and angles to the targets (0 where a part was not asked)."""
         pos = np.linalg.norm(world[self.joints, :3, 3] - self.positions, axis=1)
         ang = np.empty(self.count)
         for k, j in enumerate(self.joints):
             lin = world[j, :3, :3] / np.linalg.norm(world[j, :3, :3], axis=0)
             rel = self.rotations[k].T @ lin
             ang[k] = np.arccos(np.clip((np.trace(rel) - 1.0) / 2.0, -1.0, 1.0))
-        return np.where(self.weights[:, 0] > 0, pos, 0.0), np.where(self.weights[:, 1] > 0,
-                                                                     ang, 0.0)
+        shape = (self.poses, self.targets)
+        return (np.where(self.weights[:, 0] > 0, pos, 0.0).reshape(shape),
+                np.where(self.weights[:, 1] > 0, ang, 0.0).reshape(shape))
+
+
+def tiled_skeleton(skeleton: Skeleton, count: int) -> Skeleton:
+    """``count`` copies of ``skeleton`` end to end (joint ``i · J + j``; names ``<name>_<i>``)."""
+    if count == 1:
+        return skeleton
+    j = skeleton.joint_count
+    names = [f"{name}_{i}" for i in range(count) for name in skeleton.names]
+    parents = np.concatenate([np.where(skeleton.parents >= 0, skeleton.parents + i * j, -1)
+                              for i in range(count)])
+    return Skeleton(names, parents.tolist(), np.tile(skeleton.rest_local, (count, 1, 1)),
+                    single_root=False, bind_world=np.tile(skeleton.bind_world, (count, 1, 1)))
 
 
 def _limit_table(skeleton: Skeleton, limits: Mapping[Any, Any] | None) -> dict[int, tuple]:
@@ -167,11 +228,12 @@ def _limit_table(skeleton: Skeleton, limits: Mapping[Any, Any] | None) -> dict[i
     return table
 
 
-def _active_joints(skeleton: Skeleton, targets: _Residuals, joints: Sequence | None) -> list[int]:
+def _active_joints(skeleton: Skeleton, target_joints: np.ndarray,
+                   joints: Sequence | None) -> list[int]:
     if joints is not None:
         return sorted({_joint(skeleton, j) for j in joints})
     active: set[int] = set()
-    for j in targets.joints:
+    for j in target_joints:
         p = int(skeleton.parents[j])
         while p >= 0:
             active.add(p)
@@ -193,75 +255,103 @@ def solve_ik(
 ) -> IKResult:
     """Damped least-squares IK with Jacobians from ``wp.Tape`` over the device FK.
 
+    ``N`` poses (instances, frames) are solved together: one FK and one residual launch over
+    all of them per evaluation, one backward pass per residual row of one pose for all of
+    them, and each pose's own damped step (its own ``λ``).
+
     Args:
         skeleton: The skeleton.
-        local: ``(J, 4, 4)`` starting local transforms.
-        targets: The :class:`IKTarget` s.
+        local: ``(J, 4, 4)`` or ``(N, J, 4, 4)`` starting local transforms.
+        targets: The :class:`IKTarget` s; a position may be ``(N, 3)`` and a rotation
+            ``(N, 3, 3)`` / ``(N, 4)``: one per pose.
         joints: Joints allowed to turn (default: every ancestor of a target joint; a target
             joint's own rotation is included when it has an orientation target).
         limits: ``{joint: (lower (3,), upper (3,))}`` bounds of the rotation vector from the
             joint's rest rotation (radians, joint frame).
         iterations: Most iterations.
         damping: Initial ``λ`` (metres).
-        tolerance: Stop when every residual component is below this (float32 FK: about
-            1e-7 of the skeleton's size is noise).
+        tolerance: Stop a pose when every residual component is below this (float32 FK:
+            about 1e-7 of the skeleton's size is noise).
         device: Warp device.
+
+    Returns:
+        An :class:`IKResult` (arrays with a leading ``N`` axis when ``local`` had one).
     """
     if not targets:
         raise IKError("solve_ik needs at least one target")
     device = wp.get_device(device)
-    model = PoseModel(skeleton, device=device)
-    residuals = _Residuals(skeleton, targets, device)
-    active = _active_joints(skeleton, residuals, joints)
+    start = np.array(local, np.float64)
+    single = start.ndim == 3
+    current = start[None] if single else start
+    if current.shape[1:] != (skeleton.joint_count, 4, 4):
+        raise IKError(f"local transforms must have shape (N, {skeleton.joint_count}, 4, 4) or "
+                      f"({skeleton.joint_count}, 4, 4), got {start.shape}")
+    n, count = current.shape[0], skeleton.joint_count
+    model = PoseModel(tiled_skeleton(skeleton, n), device=device)
+    model.set_pose(current.reshape(-1, 4, 4))  # translations and scales: fixed from here
+    residuals = _Residuals(skeleton, targets, n, device)
+    own = residuals.joints[:residuals.targets]
+    active = _active_joints(skeleton, own, joints)
     if joints is None:
-        active = sorted(set(active) | {int(j) for j, w in zip(residuals.joints,
-                                                              residuals.weights, strict=True)
+        own_weights = residuals.weights[:residuals.targets]
+        active = sorted(set(active) | {int(j) for j, w in zip(own, own_weights, strict=True)
                                        if w[1] > 0})
     limit = _limit_table(skeleton, limits)
+    limited = [a for a, j in enumerate(active) if j in limit]
     rest_q = skeleton.rest_trs()[1]
-    current = np.array(local, np.float64)
-    lam = float(damping)
+    lam = np.full(n, float(damping))
+    quats = model.base_quaternions().reshape(n, count, 4)
 
-    def evaluate(pose):
-        model.set_pose(pose)
+    def evaluate(q):
+        model.set_rotations(q.reshape(-1, 4))
         model.forward()
         return residuals.record(model)
 
-    def turned(pose, step):
-        out = pose.copy()
-        for n, j in enumerate(active):
-            t, q, s = transforms.decompose_trs(pose[j])
-            q = transforms.quat_multiply(q, quat_exp(step[3 * n:3 * n + 3]))
-            if j in limit:
-                lower, upper = limit[j]
-                rho = np.clip(quat_log(transforms.quat_multiply(_conjugate(rest_q[j]), q)),
-                              lower, upper)
-                q = transforms.quat_multiply(rest_q[j], quat_exp(rho))
-            out[j] = transforms.trs_matrix(t, q, s)
+    def turned(q, step):
+        """``q`` ``(J, 4)`` with the active joints turned by ``step`` ``(3A,)``, limits applied."""
+        out = q.copy()
+        new = _quat_multiply_rows(q[active], quat_exp(step.reshape(-1, 3)))
+        for a in limited:
+            j = active[a]
+            lower, upper = limit[j]
+            rho = np.clip(quat_log(transforms.quat_multiply(_conjugate(rest_q[j]), new[a])),
+                          lower, upper)
+            new[a] = transforms.quat_multiply(rest_q[j], quat_exp(rho))
+        out[active] = new / np.linalg.norm(new, axis=1, keepdims=True)
         return out
 
-    r = evaluate(current)
+    r = evaluate(quats)
+    changed = np.zeros(n, dtype=bool)  # poses never stepped are returned as given
     done = 0
     for done in range(1, iterations + 1):
-        if np.abs(r).max() <= tolerance:
+        moving = np.abs(r).max(axis=1) > tolerance
+        if not moving.any():
             done -= 1
             break
-        jac = np.zeros((6 * residuals.count, len(active) * 3))
-        for part, output in enumerate((residuals.position_residual,
-                                       residuals.rotation_residual)):
-            if residuals.weights[:, part].any():  # rows of an unused part stay 0
-                rows = model.jacobian_rows(output, residuals.count)[:, active, :3]
-                jac[part * 3 * residuals.count:(part + 1) * 3 * residuals.count] = rows.reshape(
-                    rows.shape[0], -1)
-        cost = float(r @ r)
-        while True:
-            step = jac.T @ np.linalg.solve(jac @ jac.T + lam**2 * np.eye(jac.shape[0]), -r)
-            trial = turned(current, step)
+        jac = residuals.jacobian(model, active, count)
+        cost = np.einsum("ij,ij->i", r, r)
+        rows = jac.shape[1]
+        pending = moving.copy()
+        trial = quats.copy()
+        while pending.any():
+            for i in np.flatnonzero(pending):
+                system = jac[i] @ jac[i].T + lam[i] ** 2 * np.eye(rows)
+                trial[i] = turned(quats[i], jac[i].T @ np.linalg.solve(system, -r[i]))
             r_trial = evaluate(trial)
-            if float(r_trial @ r_trial) <= cost or lam > 1e6:
-                current, r = trial, r_trial
-                lam = max(lam * 0.5, 1e-9)
-                break
-            lam *= 10.0
-    pos_err, rot_err = residuals.errors(skeleton.world_transforms(current))
+            better = np.einsum("ij,ij->i", r_trial, r_trial) <= cost
+            accept = pending & (better | (lam > 1e6))
+            quats[accept] = trial[accept]
+            r[accept] = r_trial[accept]
+            changed |= accept
+            lam[accept] = np.maximum(lam[accept] * 0.5, 1e-9)
+            pending &= ~accept
+            lam[pending] *= 10.0
+            trial[pending] = quats[pending]
+        # the last evaluation was of ``quats`` for every pose: the tape is at the new point
+    solved = model.local_with(quats.reshape(-1, 4)).reshape(current.shape)
+    current = np.where(changed[:, None, None, None], solved, current)
+    world = np.stack([skeleton.world_transforms(pose) for pose in current]).reshape(-1, 4, 4)
+    pos_err, rot_err = residuals.errors(world)
+    if single:
+        return IKResult(current[0], pos_err[0], rot_err[0], done)
     return IKResult(current, pos_err, rot_err, done)
