@@ -26,7 +26,7 @@ from .ik import (
     solve_two_bone_ik,
     two_bone_ik_reference,
 )
-from .ik_solver import IKResult, IKTarget, quat_exp, quat_log, solve_ik
+from .ik_solver import IKResult, IKTarget, quat_exp, quat_log, solve_ik, tiled_skeleton
 
 __all__ = [
     "CrowdFootLock",
@@ -56,5 +56,6 @@ __all__ = [
     "solve_ik",
     "solve_look_at",
     "solve_two_bone_ik",
+    "tiled_skeleton",
     "two_bone_ik_reference",
 ]
