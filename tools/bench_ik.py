@@ -12,7 +12,8 @@ Cases (``--device cpu`` or ``cuda:0``):
   against the unlocked frame;
 * ``foot locking CMU 01_01`` — :func:`warpskin.motion.lock_feet` on the whole BVH clip (2,752
   frames: device sampling, one launch per frame; one FK, one IK, one FK launch over all
-  frames), seconds and sliding before / after;
+  frames), seconds and sliding before / after; where ``warpskin.motion.retarget`` exists,
+  also the clip retargeted onto the human;
 * ``general IK`` — :func:`warpskin.motion.solve_ik`, both hands of the human to targets
   (Jacobians from ``wp.Tape``): ms per solve and iterations;
 * ``pose gradient`` — :class:`warpskin.motion.PoseModel` forward + backward over the human's
@@ -58,12 +59,17 @@ def parse_args(argv=None):
     return parser.parse_args(argv)
 
 
-def human():
+def load_character_quiet(path: Path):
+    """A character loaded without its import warnings (materials are not imported ...)."""
     from warpskin.character import load_character
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return load_character(SHARED / "rigged" / "bcn_human.glb")
+        return load_character(path)
+
+
+def human():
+    return load_character_quiet(SHARED / "rigged" / "bcn_human.glb")
 
 
 def limb_chains(skeleton):
@@ -178,6 +184,24 @@ def bench_cmu(args, device, rows, result):
         "feet": out.contacts.feet,
         "contacts": [len(out.contacts.intervals(k)) for k in range(len(out.contacts.feet))],
         "contact_fraction": out.contacts.contact.mean(axis=0).tolist(),
+        "sliding_before_leg_lengths": out.sliding_before.tolist(),
+        "sliding_after_leg_lengths": out.sliding_after.tolist(),
+        "pin_error_over_leg": (out.pin_error / out.contacts.leg_length).tolist(),
+    }
+    try:  # CMU 01_01 retargeted onto the human (issue 19 item 1), where the branch is merged
+        from warpskin.motion import retarget
+    except ImportError:
+        return
+    human = load_character_quiet(SHARED / "rigged" / "bcn_human.glb")
+    on_human = retarget(walk, human)
+    start = time.perf_counter()
+    out = lock_feet(human, on_human, frames=args.cmu_frames, device=device)
+    seconds = time.perf_counter() - start
+    rows.append(row("foot locking CMU 01_01 on the human", seconds, out.local.shape[0],
+                    "frames", "retargeted clip"))
+    result["cmu_01_01_on_human"] = {
+        "frames": out.local.shape[0], "seconds": seconds, "feet": out.contacts.feet,
+        "contacts": [len(out.contacts.intervals(k)) for k in range(len(out.contacts.feet))],
         "sliding_before_leg_lengths": out.sliding_before.tolist(),
         "sliding_after_leg_lengths": out.sliding_after.tolist(),
         "pin_error_over_leg": (out.pin_error / out.contacts.leg_length).tolist(),
