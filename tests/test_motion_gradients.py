@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import warp as wp
 from conftest import shared_file
 from motion_rigs import legs_skeleton, points_near_bones
 
@@ -19,6 +20,24 @@ def _lbs_reference(skel, local, points, weights) -> np.ndarray:
     return np.einsum("vij,vj->vi", blend[:, :3, :3], points) + blend[:, :3, 3]
 
 
+def _dqs_reference(skel, local, points, weights) -> np.ndarray:
+    """DQS in float64: unit dual quaternions blended in the pivot's hemisphere, normalized."""
+    skin = skel.world_transforms(local) @ skel.inverse_bind
+    real = np.array([transforms.quat_from_matrix(m) for m in skin])
+    dual = np.array([0.5 * transforms.quat_multiply(np.append(m[:3, 3], 0.0), q)
+                     for m, q in zip(skin, real, strict=True)])
+    out = np.empty_like(points)
+    for v, (idx, w) in enumerate(zip(weights.joint_indices, weights.joint_weights, strict=True)):
+        pivot = real[idx[np.argmax(w)]]
+        sign = np.where(real[idx] @ pivot < 0, -1.0, 1.0) * w
+        r, d = sign @ real[idx], sign @ dual[idx]
+        norm = np.linalg.norm(r)
+        r, d = r / norm, d / norm
+        t = 2.0 * transforms.quat_multiply(d, r * [-1, -1, -1, 1])[:3]
+        out[v] = transforms.matrix_from_quat(r) @ points[v] + t
+    return out
+
+
 def _quat_reference(base, delta):
     """``normalize(q_base ⊗ (δ/2, 1))`` written out on its own."""
     x, y, z, w = base
@@ -26,6 +45,16 @@ def _quat_reference(base, delta):
     q = np.array([w * a + x + y * c - z * b, w * b - x * c + y + z * a,
                   w * c + x * b - y * a + z, w - x * a - y * b - z * c])
     return q / np.linalg.norm(q)
+
+
+def _posed(model, rng, spread: float, root_offset) -> np.ndarray:
+    """Random rotations of every joint and a root offset set on ``model``; its local poses."""
+    delta = rng.normal(0, spread, (model.skeleton.joint_count, 3))
+    translation = model.parameters()[1]
+    translation[0] += root_offset
+    model.set_parameters(delta, translation)
+    model.forward()
+    return model.local_transforms()
 
 
 def _model(device, rng, count=60):
@@ -63,12 +92,7 @@ def test_the_parametrization_matches_an_independent_quaternion_formula(rng):
 
 def test_forward_matches_float64_fk_and_lbs(device, rng):
     skel, points, weights, model = _model(device, rng)
-    delta = rng.normal(0, 0.4, (skel.joint_count, 3))
-    _, translation = model.parameters()
-    translation[0] += [0.3, -0.1, 0.2]
-    model.set_parameters(delta, translation)
-    model.forward()
-    local = model.local_transforms()
+    local = _posed(model, rng, 0.4, [0.3, -0.1, 0.2])
     np.testing.assert_allclose(model.points_numpy(), _lbs_reference(skel, local, points, weights),
                                atol=2e-6)
     np.testing.assert_allclose(model.world.numpy(), skel.world_transforms(local), atol=2e-6)
@@ -107,6 +131,42 @@ def test_gradients_agree_with_float64_finite_differences(device, rng):
     np.testing.assert_allclose(d_translation[0], seed.sum(axis=0), rtol=1e-4)
 
 
+def test_dqs_forward_and_gradients_agree_with_float64_references(device, rng):
+    from warpskin.skinning import skin_points
+
+    skel = legs_skeleton()
+    points, weights = points_near_bones(skel, rng, 60)
+    model = PoseModel(skel, points, weights, method="dqs", device=device)
+    local = _posed(model, rng, 0.6, [0.1, -0.2, 0.3])
+    delta, translation = model.parameters()
+    np.testing.assert_allclose(model.points_numpy(), _dqs_reference(skel, local, points, weights),
+                               atol=2e-6)
+    bind = wp.array(points.astype(np.float32), dtype=wp.vec3, device=device)
+    kernel = skin_points(bind, weights.joint_indices, weights.joint_weights,
+                         skel.skinning_matrices(local).astype(np.float32), method="dqs").numpy()
+    np.testing.assert_allclose(model.points_numpy(), kernel, atol=2e-6)  # the forward kernels
+    seed = rng.normal(size=points.shape)
+    d_delta, d_translation = model.gradients({model.points: seed})
+    base, scale = skel.rest_trs()[1], skel.rest_trs()[2]
+
+    def loss(dl, tr):
+        return float((_dqs_reference(skel, pose_local(skel, base, dl, tr, scale), points,
+                                     weights) * seed).sum())
+
+    fd = np.zeros_like(delta)
+    for j in range(skel.joint_count):
+        for c in range(3):
+            e = np.zeros_like(delta)
+            e[j, c] = 1e-6
+            fd[j, c] = (loss(delta + e, translation) - loss(delta - e, translation)) / 2e-6
+    assert np.linalg.norm(d_delta - fd) <= 1e-3 * np.linalg.norm(fd)
+    np.testing.assert_allclose(d_translation[0], seed.sum(axis=0), rtol=1e-4)
+    scaled = skel.rest_local.copy()
+    scaled[2, :3, :3] *= 1.5
+    with pytest.raises(Exception, match="rigid skinning matrices"):
+        model.set_pose(scaled)
+
+
 def test_gradients_are_deterministic_and_the_tape_rezeroed(device, rng):
     skel, points, _, model = _model(device, rng)
     model.set_parameters(rng.normal(0, 0.3, (skel.joint_count, 3)), model.parameters()[1])
@@ -139,8 +199,8 @@ def test_jacobian_rows_of_a_joint_position_agree_with_finite_differences(device,
     assert np.abs(jac[3 * knee:3 * knee + 3, ankle]).max() == 0.0  # a child cannot move its parent
 
 
-def test_fit_recovers_a_random_pose_of_a_small_rig(rng):
-    skel, points, weights, model = _model("cpu", rng, count=200)
+def test_fit_recovers_a_random_pose_of_a_small_rig(device, rng):
+    skel, points, weights, model = _model(device, rng, count=200)
     delta = rng.normal(0, 0.5, (skel.joint_count, 3))
     translation = model.parameters()[1]
     translation[0] += [0.2, 0.0, -0.1]
@@ -154,8 +214,8 @@ def test_fit_recovers_a_random_pose_of_a_small_rig(rng):
     assert result.history[-1] < result.history[0]
 
 
-def test_fit_to_markers_moves_them_onto_their_targets(rng):
-    skel, points, weights, model = _model("cpu", rng, count=200)
+def test_fit_to_markers_moves_them_onto_their_targets(device, rng):
+    skel, points, weights, model = _model(device, rng, count=200)
     delta = rng.normal(0, 0.3, (skel.joint_count, 3))
     target = _lbs_reference(skel, pose_local(skel, skel.rest_trs()[1], delta,
                                              skel.rest_trs()[0], skel.rest_trs()[2]),

@@ -21,6 +21,8 @@ from .footlock import (
     find_feet,
     foot_sliding,
     lock_feet,
+    pin_targets,
+    sample_poses,
 )
 from .gradients import FitResult, PoseModel, fit_pose, fk_batches, pose_local
 from .ik import (
@@ -33,7 +35,7 @@ from .ik import (
     solve_two_bone_ik,
     two_bone_ik_reference,
 )
-from .ik_solver import IKResult, IKTarget, quat_exp, quat_log, solve_ik
+from .ik_solver import IKResult, IKTarget, quat_exp, quat_log, solve_ik, tiled_skeleton
 from .layering import additive, crossfade, sequence, sequence_clips, warp
 from .mapping import JointMapping, auto_map, load_joint_map, map_joints
 from .retarget import Retargeter, character_with_clip, retarget
@@ -70,16 +72,19 @@ __all__ = [
     "lock_feet",
     "look_at_reference",
     "map_joints",
+    "pin_targets",
     "pose_local",
     "quat_exp",
     "quat_log",
     "retarget",
     "sample_clip",
+    "sample_poses",
     "sequence",
     "sequence_clips",
     "solve_ik",
     "solve_look_at",
     "solve_two_bone_ik",
+    "tiled_skeleton",
     "two_bone_ik_reference",
     "warp",
     "world_poses",
