@@ -24,22 +24,12 @@ Radii (``hitRadius``, collider radii) are not scaled by world scale, as in the r
 
 import warp as wp
 
+from .crowd import trs_matrix
+
 #: Collider shapes (``collider_kind``).
 SPHERE = wp.constant(0)
 CAPSULE = wp.constant(1)
 PLANE = wp.constant(2)
-
-
-@wp.func
-def compose_trs(t: wp.vec3, q: wp.quat, s: wp.vec3) -> wp.mat44:
-    """``T · R(q) · S`` as a column-vector 4×4 (``q`` unit, ``(x, y, z, w)``)."""
-    r = wp.quat_to_matrix(q)
-    return wp.mat44(
-        r[0, 0] * s[0], r[0, 1] * s[1], r[0, 2] * s[2], t[0],
-        r[1, 0] * s[0], r[1, 1] * s[1], r[1, 2] * s[2], t[1],
-        r[2, 0] * s[0], r[2, 1] * s[1], r[2, 2] * s[2], t[2],
-        0.0, 0.0, 0.0, 1.0,
-    )
 
 
 @wp.func
@@ -219,7 +209,7 @@ def pose_spring_links_kernel(
     simulation's rotations (not the clip's) and their descendants follow.
     """
     k = element_offset + wp.tid()
-    joint_local_out[link_joint[k]] = compose_trs(
+    joint_local_out[link_joint[k]] = trs_matrix(
         link_rest_translation[k], rotation[k], link_rest_scale[k]
     )
 
@@ -313,7 +303,7 @@ def step_spring_chains_kernel(
         direction = wp.normalize(wp.transform_point(wp.inverse(rest_world), next_tail))
         q = link_rest_rotation[k] * quat_from_unit_vectors(link_axis[k], direction)
         rotation_out[k] = q
-        local = compose_trs(link_rest_translation[k], q, link_rest_scale[k])
+        local = trs_matrix(link_rest_translation[k], q, link_rest_scale[k])
         world = parent @ local
         j = link_joint[k]
         joint_local_out[j] = local

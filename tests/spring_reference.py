@@ -10,20 +10,12 @@ colliders are plain dicts.
 from __future__ import annotations
 
 import numpy as np
-
-
-def quat_matrix(q) -> np.ndarray:
-    x, y, z, w = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+from gltf_builder import reference_quat_matrix
 
 
 def compose(t, q, s) -> np.ndarray:
     m = np.eye(4)
-    m[:3, :3] = quat_matrix(q) * np.asarray(s, float)[None, :]
+    m[:3, :3] = reference_quat_matrix(q) * np.asarray(s, float)[None, :]
     m[:3, 3] = t
     return m
 

@@ -61,6 +61,7 @@ def _list(value: Any) -> list:
 
 
 def _node(value: Any, count: int) -> int | None:
+    """``value`` when it is an index ``0 .. count − 1`` (node, collider or group), else None."""
     if isinstance(value, int) and not isinstance(value, bool) and 0 <= value < count:
         return value
     return None
@@ -177,8 +178,7 @@ class _Reader:
             return None
         used = []
         for g in _list(spring.get("colliderGroups")):
-            index = g if isinstance(g, int) and not isinstance(g, bool) \
-                and 0 <= g < len(groups) else None
+            index = _node(g, len(groups))
             if index is None or groups[index] is None:
                 _warn(self.path, f"{what} refers to collider group {g!r}, which does not exist; "
                       "skipped")
@@ -233,8 +233,7 @@ def read_springs(ext: dict | None, joint_name: Callable[[int], str], node_count:
     for g, group in enumerate(_list(ext.get("colliderGroups"))):
         members = []
         for c in _list(group.get("colliders") if isinstance(group, dict) else None):
-            index = c if isinstance(c, int) and not isinstance(c, bool) \
-                and 0 <= c < len(slot) else None
+            index = _node(c, len(slot))
             if index is None or slot[index] is None:
                 _warn(reader.path, f"collider group {g} refers to collider {c!r}, which does not "
                       "exist; skipped")
