@@ -303,3 +303,21 @@ def test_the_shared_humans_ponytail_swings(tmp_path):
     assert np.allclose(lengths, rest, rtol=1e-4)
     scene = simulated.scene(fps=24.0, frames=3)  # the meshes follow (a Scene, as for any clip)
     assert len(scene.objects) == len(character.meshes)
+
+
+def test_batch_rig_jobs_simulate_the_springs(tmp_path):
+    from warpskin.batch.jobs import Job
+    from warpskin.batch.tasks import build_job_scene
+
+    path = spring_file(tmp_path, frames=31, mesh=True)
+    job = Job(1, "springs", str(path), "rig", tmp_path / "o.usda", fps=30.0)
+    scene = build_job_scene(job)
+    animation = scene.objects[0].skinning.animation
+    character = load_character(path)
+    want = simulate_clip(character, fps=30.0).clip().animation
+    hair1 = character.skeleton.index("hair1")
+    for k in (10, 30):
+        assert np.allclose(animation.sample_local(k / 30)[hair1],
+                           want.sample_local(k / 30)[hair1])
+    kinematic = character.clip().animation.sample_local(1.0)[hair1]
+    assert not np.allclose(animation.sample_local(1.0)[hair1], kinematic, atol=1e-3)

@@ -126,7 +126,12 @@ def build_job_scene(job: Job):
     if job.kind == "rig":
         from ..character import load_character
 
-        return load_character(job.scene).scene(
+        character = load_character(job.scene)
+        if character.springs:  # as `warpskin bake`: the file's springs, simulated from frame 0
+            from ..dynamics import simulate_clip
+
+            character = simulate_clip(character, job.clip, fps=job.fps, frames=job.frames)
+        return character.scene(
             job.clip, fps=job.fps, frames=job.frames, method=job.method,  # None: the file's
             weights=job.weights,
         )
