@@ -197,3 +197,41 @@ def test_joint_falloff_values_and_errors():
 def test_bad_parameters(kwargs, message):
     with pytest.raises(DeformerError, match=message):
         Jiggle(**kwargs)
+
+
+def test_weights_painted_in_a_gltf_vertex_attribute(tmp_path, device):
+    """A ``_JIGGLE`` attribute of a glTF primitive becomes the jiggle weight map."""
+    from gltf_builder import GltfBuilder
+
+    from warpskin.character import load_character
+    from warpskin.dynamics import add_jiggle
+
+    mesh = cylinder_mesh(length=1.0, radius=0.1, sides=8, rings=6)
+    b = GltfBuilder()
+    root = b.node("base", translation=(0, 0, 0))
+    count = mesh.vertex_count
+    joints = np.zeros((count, 4), np.uint16)
+    weights = np.zeros((count, 4))
+    weights[:, 0] = 1.0
+    m = b.mesh(mesh.points, mesh.faces, joints=[joints], weights=[weights], name="tube")
+    paint = np.clip(mesh.points[:, 0], 0.0, 1.0)  # 0 at the base, 1 at the far end
+    b.doc["meshes"][m]["primitives"][0]["attributes"]["_JIGGLE"] = b.accessor(paint)
+    b.node("tube", mesh=m, skin=b.skin([root]))
+    times = np.arange(25) / 24.0
+    b.animation([(root, "translation", times,
+                  np.stack([np.zeros(25), 0.3 * np.sin(2 * np.pi * 2 * times), np.zeros(25)],
+                           axis=1), "LINEAR")])
+    character = load_character(b.write(tmp_path / "tube.glb"))
+    assert np.allclose(character.meshes[0].attributes["_JIGGLE"], paint, atol=1e-6)
+    scene = character.scene(fps=24.0)
+    assert add_jiggle(scene, character, frequency=1.5) == 1
+    model = scene.finalize(device)
+    state = model.state()
+    evaluator = Evaluator(model)
+    lags = []
+    for time in scene.timeline:
+        evaluator.step(state, time)
+        moved = state.objects[0].points.numpy() - state.objects[0].skinned.numpy()
+        assert np.abs(moved[paint == 0]).max() == 0.0
+        lags.append(np.abs(moved).max())
+    assert max(lags) > 0.01

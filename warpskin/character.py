@@ -68,6 +68,9 @@ class SkinBinding:
             the spec ignores a skinned mesh node's own transform).
         method: The file's skinning method (``"lbs"``/``"dqs"``: UsdSkel
             ``skel:skinningMethod``), or None when the file does not say (glTF: LBS).
+        attributes: The file's custom vertex attributes (glTF ``_NAME``), ``(V,)`` or
+            ``(V, C)`` float64, e.g. a painted jiggle weight map
+            (:func:`warpskin.dynamics.add_jiggle`).
     """
 
     name: str
@@ -75,6 +78,7 @@ class SkinBinding:
     weights: SkinWeights | None = None
     transform: np.ndarray = field(default_factory=lambda: np.eye(4))
     method: str | None = None
+    attributes: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 @dataclass(eq=False)

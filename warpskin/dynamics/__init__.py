@@ -6,13 +6,14 @@
   :meth:`SpringModel.step` (``state_in → state_out``);
 * :mod:`.simulate` — a clip driving the chain roots: :func:`simulate_animation`;
 * :mod:`.character` — a character's springs over one of its clips: :func:`simulate_clip`;
-* :mod:`.jiggle` — :class:`Jiggle`, a deformer of damped vertex springs.
+* :mod:`.jiggle` — :class:`Jiggle`, a deformer of damped vertex springs; :func:`add_jiggle`
+  (weights painted in a vertex attribute).
 
 See docs/DYNAMICS.md.
 """
 
 from .character import simulate_clip
-from .jiggle import Jiggle, joint_falloff
+from .jiggle import Jiggle, add_jiggle, joint_falloff
 from .model import SpringModel, SpringState
 from .simulate import SpringSimulator, simulate_animation
 from .springs import Collider, ColliderGroup, SpringChain, SpringError, SpringSet
@@ -27,6 +28,7 @@ __all__ = [
     "SpringSet",
     "SpringSimulator",
     "SpringState",
+    "add_jiggle",
     "joint_falloff",
     "simulate_animation",
     "simulate_clip",

@@ -13,6 +13,7 @@ at rest on the skinned positions, so a bake split into chunks restarts at each c
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -25,7 +26,7 @@ from ..launch import launch_elements
 from ..mesh import Mesh
 from ..timeline import FrameTime
 
-__all__ = ["Jiggle", "joint_falloff"]
+__all__ = ["Jiggle", "add_jiggle", "custom_vertex_attributes", "joint_falloff"]
 
 
 def joint_falloff(points: Any, center: Any, radius: float, *, power: float = 2.0) -> np.ndarray:
@@ -46,6 +47,56 @@ def joint_falloff(points: Any, center: Any, radius: float, *, power: float = 2.0
         raise DeformerError(f"joint falloff power must be > 0, got {power}")
     d = np.linalg.norm(np.asarray(points, np.float64) - np.asarray(center, np.float64), axis=1)
     return np.clip(1.0 - d / radius, 0.0, 1.0) ** power
+
+
+def custom_vertex_attributes(reader: Any, attributes: Any, count: int,
+                             error: Callable[[str], Exception]) -> dict[str, np.ndarray]:
+    """A glTF primitive's custom vertex attributes (names starting with ``_``), decoded.
+
+    Args:
+        reader: The file's accessor reader (``_gltf_accessors.AccessorReader``).
+        attributes: The primitive's ``attributes`` (pygltflib object).
+        count: The primitive's vertex count.
+        error: Makes the importer's one-line error from a message.
+
+    Returns:
+        ``{name: (V,) or (V, C) float64}``.
+
+    Raises:
+        CharacterError: (through ``error``) for an accessor of another length.
+    """
+    out = {}
+    for name, index in vars(attributes).items():
+        if not name.startswith("_") or index is None:
+            continue
+        values = np.array(reader.read(index), dtype=np.float64)
+        if values.shape[0] != count:
+            raise error(f"attribute {name}: accessor {index} has {values.shape[0]} elements, "
+                        f"the primitive {count} vertices")
+        out[name] = values[:, 0] if values.shape[1] == 1 else values
+    return out
+
+
+def add_jiggle(scene: Any, character: Any, attribute: str = "_JIGGLE", **options) -> int:
+    """Append a :class:`Jiggle` to every object of ``character.scene(...)`` painted with it.
+
+    Args:
+        scene: The scene :meth:`~warpskin.character.Character.scene` made (objects in mesh
+            order).
+        character: The character (its meshes' ``attributes`` hold the weight maps).
+        attribute: The vertex attribute holding the weights (glTF ``_JIGGLE``).
+        **options: :class:`Jiggle` options (``frequency``, ``damping_ratio``, ``substeps``).
+
+    Returns:
+        How many objects got a jiggle.
+    """
+    added = 0
+    for obj, binding in zip(scene.objects, character.meshes, strict=True):
+        weights = binding.attributes.get(attribute)
+        if weights is not None:
+            obj.deformers.append(Jiggle(np.clip(weights, 0.0, 1.0), **options))
+            added += 1
+    return added
 
 
 class Jiggle(Deformer):

@@ -47,6 +47,7 @@ import numpy as np
 from .. import transforms
 from ..animation import JointTrack, SkeletonAnimation
 from ..character import Character, CharacterError, CharacterWarning, Clip, NoRigError, SkinBinding
+from ..dynamics.jiggle import custom_vertex_attributes  # glTF _NAME (jiggle weight maps)
 from ..errors import WarpskinError
 from ..mesh import Mesh
 from ..skeleton import Skeleton, parent_first_order
@@ -509,7 +510,9 @@ class _Importer:
                 else:
                     geometry = self._rigid_points(geometry, i, joint)
                     weights = SkinWeights.rigid(np.full(geometry.vertex_count, joint))
-                out.append(SkinBinding(name, geometry, weights))
+                attributes = custom_vertex_attributes(self.reader, prim.attributes,
+                                                      geometry.vertex_count, self.error)
+                out.append(SkinBinding(name, geometry, weights, attributes=attributes))
                 names.append(_identifier(name, "mesh"))
         for binding, name in zip(out, unique_names(names), strict=True):
             binding.name = name
