@@ -386,3 +386,22 @@ def test_step_allocates_nothing_and_replays_from_a_capture(monkeypatch):
         model.step(c, d, 1 / 60, dev)
         c.assign(d)
     assert np.array_equal(dev.world.numpy(), replayed)
+
+
+def test_several_characters_in_one_model_equal_each_alone(device):
+    from warpskin.dynamics import simulate_animations
+
+    first, second = skeleton(), skeleton()
+    slow = animation(first)
+    fast = SkeletonAnimation(second, {"n0": JointTrack(matrix=lambda t: root_motion(2.0 * t))},
+                             time_unit="seconds")
+    timeline = Timeline(61, 30.0)
+    rigs = [(first, slow, spring_set([HAIR, BRAID])), (second, fast, spring_set([BRAID]))]
+    together = simulate_animations(rigs, timeline, substeps=2, device=device)
+    for (skel, clip, springs), joined in zip(rigs, together, strict=True):
+        alone = simulate_animation(skel, clip, springs, timeline, substeps=2, device=device)
+        assert joined.skeleton is skel
+        for frame in (0, 17, 60):
+            t = frame / 30.0
+            assert np.allclose(joined.sample_local(t), alone.sample_local(t), atol=1e-6)
+    assert not np.allclose(together[0].sample_local(1.0), together[1].sample_local(1.0))

@@ -6,6 +6,7 @@
   :meth:`SpringModel.step` (``state_in → state_out``);
 * :mod:`.simulate` — a clip driving the chain roots: :func:`simulate_animation`;
 * :mod:`.character` — a character's springs over one of its clips: :func:`simulate_clip`;
+* :mod:`.combine` — several characters in one model: :func:`simulate_animations`;
 * :mod:`.jiggle` — :class:`Jiggle`, a deformer of damped vertex springs; :func:`add_jiggle`
   (weights painted in a vertex attribute).
 
@@ -13,6 +14,7 @@ See docs/DYNAMICS.md.
 """
 
 from .character import simulate_clip
+from .combine import simulate_animations
 from .jiggle import Jiggle, add_jiggle, joint_falloff
 from .model import SpringModel, SpringState
 from .simulate import SpringSimulator, simulate_animation
@@ -31,5 +33,6 @@ __all__ = [
     "add_jiggle",
     "joint_falloff",
     "simulate_animation",
+    "simulate_animations",
     "simulate_clip",
 ]
