@@ -405,3 +405,9 @@ def test_several_characters_in_one_model_equal_each_alone(device):
             t = frame / 30.0
             assert np.allclose(joined.sample_local(t), alone.sample_local(t), atol=1e-6)
     assert not np.allclose(together[0].sample_local(1.0), together[1].sample_local(1.0))
+
+
+def test_a_simulation_too_long_to_keep_is_refused():
+    skel = skeleton()
+    with pytest.raises(SpringError, match="rotation keys; bake fewer frames"):
+        simulate_animation(skel, animation(skel), spring_set([HAIR]), Timeline(20_000_000, 24.0))

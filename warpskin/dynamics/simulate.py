@@ -36,6 +36,8 @@ __all__ = ["SpringSimulator", "simulate_animation"]
 MAX_SUBSTEPS = 64
 #: Longest ``--settle`` (seconds).
 MAX_SETTLE = 600.0
+#: Most rotation keys (frames × simulated joints) a simulation keeps (1.6 GB of float64).
+MAX_KEYS = 50_000_000
 
 
 class SpringSimulator:
@@ -136,6 +138,9 @@ def simulate_animation(
     sim = SpringSimulator(skeleton, animation, springs, device)
     fps = timeline.fps
     frames = timeline.frame_count
+    if frames * sim.model.link_count > MAX_KEYS:
+        raise SpringError(f"{frames} frames of {sim.model.link_count} spring joints would keep "
+                          f"more than {MAX_KEYS} rotation keys; bake fewer frames (--frames)")
     last = max(frames - 1, 1)
 
     def value(frame: float) -> float:  # the tracks' time of a (fractional) frame
