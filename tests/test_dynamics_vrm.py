@@ -134,7 +134,8 @@ def test_bake_writes_the_simulated_rotations(tmp_path, capsys):
     path = spring_file(tmp_path, frames=61)
     out = tmp_path / "out.usda"
     assert main(["bake", str(path), "-o", str(out), "--fps", "60", "--no-progress"]) == 0
-    assert "skel" in capsys.readouterr().out
+    stdout = capsys.readouterr().out
+    assert "springs: 2 simulated (5 joints, 1 step(s) per frame" in stdout and "skel" in stdout
     written = skel_world_positions(out, NODES)
     character = load_character(path)
     clip = character.clip()
