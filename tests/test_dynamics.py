@@ -411,3 +411,10 @@ def test_a_simulation_too_long_to_keep_is_refused():
     skel = skeleton()
     with pytest.raises(SpringError, match="rotation keys; bake fewer frames"):
         simulate_animation(skel, animation(skel), spring_set([HAIR]), Timeline(20_000_000, 24.0))
+
+
+@pytest.mark.skipif(not wp.is_cuda_available(), reason="needs a CUDA device")
+def test_cpu_and_cuda_agree():
+    cpu, _ = run_both("cpu", [HAIR, BRAID], frames=200)
+    cuda, _ = run_both("cuda:0", [HAIR, BRAID], frames=200)
+    assert np.abs(cpu - cuda).max() < 1e-5 * CHAIN * 10
