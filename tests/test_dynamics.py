@@ -417,4 +417,4 @@ def test_a_simulation_too_long_to_keep_is_refused():
 def test_cpu_and_cuda_agree():
     cpu, _ = run_both("cpu", [HAIR, BRAID], frames=200)
     cuda, _ = run_both("cuda:0", [HAIR, BRAID], frames=200)
-    assert np.abs(cpu - cuda).max() < 1e-5 * CHAIN * 10
+    assert np.abs(cpu - cuda).max() < 1e-4 * CHAIN
