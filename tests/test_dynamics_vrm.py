@@ -249,10 +249,10 @@ def reference_positions(path, fps, frames, tmp_path):
     return np.array(json.loads(out.read_text())["positions"])
 
 
-@pytest.mark.parametrize("colliders", [False, True])
-def test_matches_three_vrm_springbone(tmp_path, device, colliders):
+@pytest.mark.parametrize("colliders, mesh", [(False, False), (True, False), (True, True)])
+def test_matches_three_vrm_springbone(tmp_path, device, colliders, mesh):
     """The same glTF, root motion and dt in three-vrm: joint positions within 1e-4 chain."""
-    path = spring_file(tmp_path, frames=300, colliders=colliders)
+    path = spring_file(tmp_path, frames=300, colliders=colliders, mesh=mesh)
     reference = reference_positions(path, 60, 300, tmp_path)
     character = load_character(path)
     clip = character.clip()
@@ -263,6 +263,7 @@ def test_matches_three_vrm_springbone(tmp_path, device, colliders):
                                        record_world=True)
     index = [character.skeleton.index(n) for n in NODES]
     got = worlds[:, index][..., :3, 3]
+    reference = reference[:, :len(NODES)]  # the skinned file has a mesh node after them
     assert reference.shape == got.shape == (300, len(NODES), 3)
     assert np.abs(got - reference).max() < 1e-4 * HAIR_LENGTH
     kinematic = np.array([character.skeleton.world_transforms(clip.animation.sample_local(
