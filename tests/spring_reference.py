@@ -87,14 +87,17 @@ class ReferenceRig:
         springs: ``[{"joints": [...], "stiffness", "drag", "gravity_power", "gravity_dir",
             "hit_radius", "colliders": [...], "center": node or None}]`` (settings per spring).
         colliders: ``[{"node", "kind", "offset", "radius", "tail", "normal", "inside"}]``.
+        fixed_length: Keep each bone's rest length (the specification's pseudo-code) instead
+            of re-measuring it every update (three-vrm).
     """
 
-    def __init__(self, parents, rest, springs, colliders=()):
+    def __init__(self, parents, rest, springs, colliders=(), *, fixed_length: bool = False):
         self.parents = list(parents)
         self.rest = [(np.asarray(t, float), np.asarray(q, float), np.asarray(s, float))
                      for t, q, s in rest]
         self.springs = springs
         self.colliders = list(colliders)
+        self.fixed_length = fixed_length  # the spec's pseudo-code: the rest length, kept
         self.joints = []  # one per simulated link, in spring order (the manager's sort order)
         for spring in springs:
             nodes = spring["joints"]
@@ -132,6 +135,7 @@ class ReferenceRig:
             joint["current"] = point(to_center, tail)
             joint["prev"] = joint["current"].copy()
             joint["child_world"] = tail  # the child's world position as of the last update
+            joint["rest_length"] = float(np.linalg.norm(tail - world[bone][:3, 3]))
         self.last_world = world
 
     def update(self, overrides: dict, dt: float) -> list[np.ndarray]:
@@ -146,7 +150,8 @@ class ReferenceRig:
             parent = world[self.parents[bone]] if self.parents[bone] >= 0 else np.eye(4)
             world[bone] = parent @ local[bone]
             position = world[bone][:3, 3]
-            length = np.linalg.norm(position - joint["child_world"])
+            length = joint["rest_length"] if self.fixed_length else \
+                np.linalg.norm(position - joint["child_world"])
             rest_local = compose(*self.rest[bone])
             axis_world = direction(parent, direction(rest_local, joint["axis"]))
             center = spring.get("center")

@@ -418,3 +418,15 @@ def test_cpu_and_cuda_agree():
     cpu, _ = run_both("cpu", [HAIR, BRAID], frames=200)
     cuda, _ = run_both("cuda:0", [HAIR, BRAID], frames=200)
     assert np.abs(cpu - cuda).max() < 1e-4 * CHAIN
+
+
+def test_the_specs_fixed_length_would_play_differently(device):
+    """Matching three-vrm (length re-measured) is a choice: the spec's fixed length is apart."""
+    got, want = run_both(device, [dict(HAIR, colliders=[])], frames=300)
+    fixed = ReferenceRig(PARENTS, REST, [dict(HAIR, colliders=[])], COLLIDERS, fixed_length=True)
+    fixed.init({0: root_motion(0.0)})
+    spec = [fixed.last_world[5][:3, 3]]
+    for k in range(1, 301):
+        spec.append(fixed.update({0: root_motion(k / 60)}, 1 / 60)[5][:3, 3])
+    assert np.abs(got[:, 5] - want[:, 5]).max() < 1e-4 * CHAIN
+    assert np.linalg.norm(got[:, 5] - np.array(spec), axis=1).max() > 0.01 * CHAIN
