@@ -119,12 +119,11 @@ def push_out(
     if kind == CAPSULE:
         length_sq = wp.dot(axis, axis)
         d = wp.dot(axis, target)
-        if d <= 0.0:
-            target = target
-        elif length_sq <= d:
-            target = target - axis
-        else:
-            target = target - axis * (d / length_sq)
+        if d > 0.0:  # else the head is the nearest point of the segment
+            if length_sq <= d:
+                target = target - axis
+            else:
+                target = target - axis * (d / length_sq)
     length = wp.length(target)
     distance = length - hit_radius - radius
     if inside != 0:

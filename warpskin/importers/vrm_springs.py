@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -44,7 +44,7 @@ def _warn(path: Path, message: str) -> None:
 
 def spring_extension(extensions_used: Any, extensions: Any, path: Path) -> dict | None:
     """The extension object when the file uses it in a version the reference plays, else None."""
-    if not isinstance(extensions, dict) or EXTENSION not in (extensions_used or []):
+    if not isinstance(extensions, Mapping) or EXTENSION not in (extensions_used or []):
         return None
     ext = extensions.get(EXTENSION)
     if not isinstance(ext, dict):
