@@ -3,7 +3,8 @@
 The rig: ``root`` (animated: sways and turns) → ``hips`` → ``head`` → ``hair1..hair4`` (a
 spring of four joints, hair4 the tail) and ``hips`` → ``tail1..tail3`` (a second spring, in
 the space of a center node). Colliders: a sphere on the head, a capsule on the hips, an
-extended plane under the hips and an extended inside-sphere around the tail.
+extended plane under the hips and an extended inside-sphere around the tail. The head is
+scaled by 1.25: its collider's offset scales, its radius (and the hair's hit radius) does not.
 """
 
 from __future__ import annotations
@@ -18,8 +19,8 @@ from warpskin import transforms
 NODES = ["root", "hips", "head", "hair1", "hair2", "hair3", "hair4", "tail1", "tail2", "tail3"]
 HAIR = ["hair1", "hair2", "hair3", "hair4"]
 TAIL = ["tail1", "tail2", "tail3"]
-#: Length of the hair chain (hair1 → hair4), metres.
-HAIR_LENGTH = 0.34
+#: Length of the hair chain (hair1 → hair4, under the head's scale 1.25), metres.
+HAIR_LENGTH = 0.34 * 1.25
 
 
 def root_motion(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -40,7 +41,7 @@ def write_spring_file(path: Path, *, frames: int = 301, fps: float = 60.0,
     b = GltfBuilder()
     root = b.node("root")
     hips = b.node("hips", parent=root, translation=(0, 1.0, 0))
-    head = b.node("head", parent=hips, translation=(0, 0.5, 0))
+    head = b.node("head", parent=hips, translation=(0, 0.5, 0), scale=(1.25, 1.25, 1.25))
     h1 = b.node("hair1", parent=head, translation=(0, 0.08, -0.1),
                 rotation=transforms.quat_from_axis_angle((1, 0, 0), 2.4))
     h2 = b.node("hair2", parent=h1, translation=(0, 0.12, 0),
@@ -54,9 +55,10 @@ def write_spring_file(path: Path, *, frames: int = 301, fps: float = 60.0,
     if mesh:
         box = np.array([[x, y, z] for x in (-0.02, 0.02) for y in (0.0, 0.1)
                         for z in (-0.02, 0.02)])
-        world = transforms.compose(
-            transforms.translation_matrix((0, 1.58, -0.1)),
-            transforms.axis_angle_matrix4((1, 0, 0), 2.4))
+        head_world = transforms.compose(transforms.translation_matrix((0, 1.5, 0)),
+                                        transforms.scale_matrix(1.25))
+        world = transforms.compose(head_world, transforms.translation_matrix((0, 0.08, -0.1)),
+                                   transforms.axis_angle_matrix4((1, 0, 0), 2.4))
         points = transforms.transform_points(world, box)
         faces = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
                           [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
@@ -65,8 +67,7 @@ def write_spring_file(path: Path, *, frames: int = 301, fps: float = 60.0,
         weights = np.zeros((8, 4))
         weights[:, 0] = 1.0
         m = b.mesh(points, faces, joints=[joints], weights=[weights], name="hairbox")
-        inverse_bind = np.stack([np.linalg.inv(transforms.translation_matrix((0, 1.5, 0))),
-                                 np.linalg.inv(world)])
+        inverse_bind = np.stack([np.linalg.inv(head_world), np.linalg.inv(world)])
         skin = b.skin([head, h1], inverse_bind)
         b.node("hairbox", mesh=m, skin=skin)
     times = np.arange(frames) / fps
