@@ -167,17 +167,22 @@ def test_jiggle_after_skinning_in_a_scene(device):
     scene = Scene("jiggle", timeline=Timeline(48, 24.0))
     skinning = Skinning(skeleton, animation, SkinWeights.rigid(np.zeros(mesh.vertex_count, int)))
     scene.add(mesh, skinning=skinning, deformers=[Jiggle(weights, frequency=1.5)])
+    lags = jiggle_lags(scene, device, weights == 0)
+    assert lags[0] == 0.0 and max(lags) > 0.01
+
+
+def jiggle_lags(scene, device, still: np.ndarray) -> list[float]:
+    """Per frame: how far the jiggle moves the skinned points (``still`` ones: exactly 0)."""
     model = scene.finalize(device)
     state = model.state()
     evaluator = Evaluator(model)
     lags = []
     for time in scene.timeline:
         evaluator.step(state, time)
-        skinned = state.objects[0].skinned.numpy()
-        points = state.objects[0].points.numpy()
-        assert np.array_equal(points[weights == 0], skinned[weights == 0])
-        lags.append(np.abs(points - skinned).max())
-    assert lags[0] == 0.0 and max(lags) > 0.01
+        moved = state.objects[0].points.numpy() - state.objects[0].skinned.numpy()
+        assert not moved[still].any()
+        lags.append(np.abs(moved).max())
+    return lags
 
 
 def test_joint_falloff_values_and_errors():
@@ -225,13 +230,4 @@ def test_weights_painted_in_a_gltf_vertex_attribute(tmp_path, device):
     assert np.allclose(character.meshes[0].attributes["_JIGGLE"], paint, atol=1e-6)
     scene = character.scene(fps=24.0)
     assert add_jiggle(scene, character, frequency=1.5) == 1
-    model = scene.finalize(device)
-    state = model.state()
-    evaluator = Evaluator(model)
-    lags = []
-    for time in scene.timeline:
-        evaluator.step(state, time)
-        moved = state.objects[0].points.numpy() - state.objects[0].skinned.numpy()
-        assert np.abs(moved[paint == 0]).max() == 0.0
-        lags.append(np.abs(moved).max())
-    assert max(lags) > 0.01
+    assert max(jiggle_lags(scene, device, paint == 0)) > 0.01

@@ -86,6 +86,18 @@ def spring_nodes(ext: dict | None, node_count: int) -> set[int]:
     return out
 
 
+def _resolve(path: Path, refs: Any, table: list, what: str, kind: str) -> list:
+    """``table[i]`` for each index ``i`` in ``refs``; a missing one is warned about and skipped."""
+    out = []
+    for ref in _list(refs):
+        index = _node(ref, len(table))
+        if index is None or table[index] is None:
+            _warn(path, f"{what} refers to {kind} {ref!r}, which does not exist; skipped")
+            continue
+        out.append(table[index])
+    return out
+
+
 class _Reader:
     def __init__(self, path: Path, joint_name: Callable[[int], str], node_count: int):
         self.path = path
@@ -176,14 +188,7 @@ class _Reader:
         if len(nodes) < 2:
             _warn(self.path, f"{what} has {len(nodes)} joint(s); nothing to simulate, skipped")
             return None
-        used = []
-        for g in _list(spring.get("colliderGroups")):
-            index = _node(g, len(groups))
-            if index is None or groups[index] is None:
-                _warn(self.path, f"{what} refers to collider group {g!r}, which does not exist; "
-                      "skipped")
-                continue
-            used.append(groups[index])
+        used = _resolve(self.path, spring.get("colliderGroups"), groups, what, "collider group")
         center = spring.get("center")
         if center is not None and _node(center, self.node_count) is None:
             _warn(self.path, f"{what}: center node {center!r} does not exist; world space used")
@@ -231,14 +236,8 @@ def read_springs(ext: dict | None, joint_name: Callable[[int], str], node_count:
     groups: list[ColliderGroup] = []
     group_slot: list[int | None] = []
     for g, group in enumerate(_list(ext.get("colliderGroups"))):
-        members = []
-        for c in _list(group.get("colliders") if isinstance(group, dict) else None):
-            index = _node(c, len(slot))
-            if index is None or slot[index] is None:
-                _warn(reader.path, f"collider group {g} refers to collider {c!r}, which does not "
-                      "exist; skipped")
-                continue
-            members.append(slot[index])
+        members = _resolve(reader.path, group.get("colliders") if isinstance(group, dict) else
+                           None, slot, f"collider group {g}", "collider")
         group_slot.append(len(groups))
         groups.append(ColliderGroup(members, str(group.get("name") or "")))
     chains = []
