@@ -323,3 +323,25 @@ def test_batch_rig_jobs_simulate_the_springs(tmp_path):
                            want.sample_local(k / 30)[hair1])
     kinematic = character.clip().animation.sample_local(1.0)[hair1]
     assert not np.allclose(animation.sample_local(1.0)[hair1], kinematic, atol=1e-3)
+
+
+@pytest.mark.parametrize("human", [None, "missing.glb"])
+def test_the_bundled_ponytail_scene(tmp_path, human):
+    """`warpskin bake ponytail`: the human's ponytail, or a stand-in tail without the human."""
+    from warpskin.animation import RotationKeys
+    from warpskin.scenes import load_scene
+
+    if human is None:
+        from conftest import shared_file
+
+        shared_file("rigged", "bcn_human.glb")
+    options = {} if human is None else {"human": str(tmp_path / human)}
+    scene = load_scene("ponytail", frames=12, **options)
+    skinning = scene.objects[0].skinning
+    names = skinning.skeleton.names
+    simulated = {names[j] for j, t in skinning.animation.tracks.items()
+                 if isinstance(t.rotation, RotationKeys)}
+    expected = {"B_PTail1", "B_PTail2", "B_PTail3"} if human is None else \
+        {"tail1", "tail2", "tail3", "tail4"}
+    assert simulated == expected
+    assert scene.timeline.frame_count == 12
