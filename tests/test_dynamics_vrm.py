@@ -345,3 +345,27 @@ def test_the_bundled_ponytail_scene(tmp_path, human):
         {"tail1", "tail2", "tail3", "tail4"}
     assert simulated == expected
     assert scene.timeline.frame_count == 12
+
+
+@pytest.mark.parametrize("edit", [
+    lambda ext: ext.update(springs="x"),
+    lambda ext: ext.update(springs=[1, None, {"joints": "a"}]),
+    lambda ext: ext.update(colliders=[None, 3, {"node": 1, "shape": "s"}]),
+    lambda ext: ext["colliders"][0].update(extensions={
+        "VRMC_springBone_extended_collider": {"specVersion": "1.0", "shape": 5}}),
+    lambda ext: ext.update(colliderGroups=[{"colliders": "x"}, 5]),
+    lambda ext: ext["springs"][0].update(colliderGroups=[True, -1, 99], center="x"),
+])
+def test_malformed_extensions_warn_instead_of_failing(tmp_path, edit):
+    path = rewrite(spring_file(tmp_path), lambda d: edit(d["extensions"]["VRMC_springBone"]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CharacterWarning)
+        character = load_character(path)  # no traceback: what is readable is read
+    assert character.skeleton.joint_count >= 1
+
+
+def test_a_joint_that_is_not_an_object_is_a_one_line_error(tmp_path):
+    path = rewrite(spring_file(tmp_path), lambda d: d["extensions"]["VRMC_springBone"][
+        "springs"][0].update(joints=[1, 2]))
+    with pytest.raises(CharacterError, match=r"spring 0 joint 0: not an object \(1\)"):
+        load_character(path)

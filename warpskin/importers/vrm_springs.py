@@ -60,6 +60,10 @@ def _list(value: Any) -> list:
     return value if isinstance(value, list) else []
 
 
+def _dict(value: Any) -> dict:
+    return value if isinstance(value, dict) else {}
+
+
 def _node(value: Any, count: int) -> int | None:
     """``value`` when it is an index ``0 .. count − 1`` (node, collider or group), else None."""
     if isinstance(value, int) and not isinstance(value, bool) and 0 <= value < count:
@@ -126,7 +130,7 @@ class _Reader:
             body = shape.get(kind)
             if not isinstance(body, dict):
                 continue
-            inside = bool(body.get("inside", False)) if extended and kind != "plane" else False
+            inside = body.get("inside") is True if extended and kind != "plane" else False
             try:
                 return Collider(
                     joint, kind,
@@ -153,16 +157,16 @@ class _Reader:
                   "exist; skipped")
             return None
         joint = self.joint_name(node)
-        ext = (collider.get("extensions") or {}).get(EXTENDED_COLLIDER)
+        ext = _dict(collider.get("extensions")).get(EXTENDED_COLLIDER)
         if isinstance(ext, dict):
             if ext.get("specVersion") in _EXTENDED_VERSIONS:
-                shape = self.shape(joint, ext.get("shape") or {}, what, True)
+                shape = self.shape(joint, _dict(ext.get("shape")), what, True)
                 if shape is not None:
                     return shape
             else:
                 _warn(self.path, f"{what}: unknown {EXTENDED_COLLIDER} specVersion "
                       f"{ext.get('specVersion')!r}; the base shape is used")
-        shape = self.shape(joint, collider.get("shape") or {}, what, False)
+        shape = self.shape(joint, _dict(collider.get("shape")), what, False)
         if shape is None:
             _warn(self.path, f"{what} has no valid shape; skipped")
         return shape
@@ -171,11 +175,13 @@ class _Reader:
         what = f"spring {s}"
         nodes, settings = [], []
         for k, joint in enumerate(_list(spring.get("joints"))):
-            node = _node(joint.get("node"), self.node_count) if isinstance(joint, dict) else None
+            if not isinstance(joint, dict):
+                raise CharacterError(f"{self.path}: {EXTENSION} {what} joint {k}: not an object "
+                                     f"({joint!r})")
+            node = _node(joint.get("node"), self.node_count)
             if node is None:
                 raise CharacterError(f"{self.path}: {EXTENSION} {what} joint {k}: node "
-                                     f"{joint.get('node') if isinstance(joint, dict) else joint!r}"
-                                     " does not exist")
+                                     f"{joint.get('node')!r} does not exist")
             nodes.append(node)
             where = f"{what} joint {k}"
             settings.append((
@@ -236,8 +242,9 @@ def read_springs(ext: dict | None, joint_name: Callable[[int], str], node_count:
     groups: list[ColliderGroup] = []
     group_slot: list[int | None] = []
     for g, group in enumerate(_list(ext.get("colliderGroups"))):
-        members = _resolve(reader.path, group.get("colliders") if isinstance(group, dict) else
-                           None, slot, f"collider group {g}", "collider")
+        group = _dict(group)
+        members = _resolve(reader.path, group.get("colliders"), slot, f"collider group {g}",
+                           "collider")
         group_slot.append(len(groups))
         groups.append(ColliderGroup(members, str(group.get("name") or "")))
     chains = []
