@@ -66,19 +66,19 @@ class SkinBinding:
             file has none (automatic weights are then computed at bind time).
         transform: ``(4, 4)`` placement of the mesh prim (identity for glTF skinned meshes:
             the spec ignores a skinned mesh node's own transform).
-        method: The file's skinning method (``"lbs"``/``"dqs"``: UsdSkel
-            ``skel:skinningMethod``), or None when the file does not say (glTF: LBS).
         attributes: The file's custom vertex attributes (glTF ``_NAME``), ``(V,)`` or
             ``(V, C)`` float64, e.g. a painted jiggle weight map
             (:func:`warpskin.dynamics.add_jiggle`).
+        method: The file's skinning method (``"lbs"``/``"dqs"``: UsdSkel
+            ``skel:skinningMethod``), or None when the file does not say (glTF: LBS).
     """
 
     name: str
     mesh: Mesh
     weights: SkinWeights | None = None
     transform: np.ndarray = field(default_factory=lambda: np.eye(4))
-    method: str | None = None
     attributes: dict[str, np.ndarray] = field(default_factory=dict)
+    method: str | None = None
 
 
 @dataclass(eq=False)

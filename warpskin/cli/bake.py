@@ -210,12 +210,12 @@ def _run_rig(args: argparse.Namespace, device, meters: float | None) -> int:
     if character.springs and not args.no_dynamics:  # the clip with its springs simulated
         from ..dynamics import simulate_clip
 
-        character = simulate_clip(character, args.clip, fps=args.fps, frames=args.frames,
-                                  substeps=args.substeps, settle=args.settle, device=device)
         chains = character.springs.chains
         print(f"springs: {len(chains)} simulated ({sum(c.link_count for c in chains)} joints, "
               f"{args.substeps} step(s) per frame, settled {args.settle:g} s; --no-dynamics: "
               "the clip alone)")
+        character = simulate_clip(character, args.clip, fps=args.fps, frames=args.frames,
+                                  substeps=args.substeps, settle=args.settle, device=device)
     if not character.meshes:
         if args.format not in (None, "skel"):
             raise WarpskinError(

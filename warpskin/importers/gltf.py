@@ -47,7 +47,7 @@ import numpy as np
 from .. import transforms
 from ..animation import JointTrack, SkeletonAnimation
 from ..character import Character, CharacterError, CharacterWarning, Clip, NoRigError, SkinBinding
-from ..dynamics.jiggle import custom_vertex_attributes  # glTF _NAME (jiggle weight maps)
+from ..dynamics.jiggle import custom_vertex_attributes
 from ..errors import WarpskinError
 from ..mesh import Mesh
 from ..skeleton import Skeleton, parent_first_order
@@ -488,6 +488,7 @@ class _Importer:
     def bindings(self, skinned: list[int], rigid: list[tuple[int, int]]) -> list[SkinBinding]:
         out: list[SkinBinding] = []
         names: list[str] = []
+        custom: list[dict] = []  # each binding's _NAME vertex attributes (jiggle weight maps)
         meshes = self.doc.meshes or []
         entries = [(i, None) for i in skinned] + rigid
         for i, joint in entries:
@@ -503,6 +504,8 @@ class _Importer:
                 geometry = self.primitive_mesh(m, p, prim, name)
                 if geometry is None:
                     continue
+                custom.append(custom_vertex_attributes(self.reader, prim.attributes,
+                                                       geometry.vertex_count, self.error))
                 if prim.material is not None:
                     self.warn("material", "materials are not imported")
                 if joint is None:
@@ -510,13 +513,13 @@ class _Importer:
                 else:
                     geometry = self._rigid_points(geometry, i, joint)
                     weights = SkinWeights.rigid(np.full(geometry.vertex_count, joint))
-                attributes = custom_vertex_attributes(self.reader, prim.attributes,
-                                                      geometry.vertex_count, self.error)
-                out.append(SkinBinding(name, geometry, weights, attributes=attributes))
+                out.append(SkinBinding(name, geometry, weights))
                 names.append(_identifier(name, "mesh"))
         for binding, name in zip(out, unique_names(names), strict=True):
             binding.name = name
             binding.mesh.name = name
+        for binding, attributes in zip(out, custom, strict=True):
+            binding.attributes = attributes
         return out
 
     def _rigid_points(self, mesh: Mesh, node: int, joint: int) -> Mesh:
