@@ -386,3 +386,47 @@ def test_step_allocates_nothing_and_replays_from_a_capture(monkeypatch):
         model.step(c, d, 1 / 60, dev)
         c.assign(d)
     assert np.array_equal(dev.world.numpy(), replayed)
+
+
+def test_several_characters_in_one_model_equal_each_alone(device):
+    from warpskin.dynamics import simulate_animations
+
+    first, second = skeleton(), skeleton()
+    slow = animation(first)
+    fast = SkeletonAnimation(second, {"n0": JointTrack(matrix=lambda t: root_motion(2.0 * t))},
+                             time_unit="seconds")
+    timeline = Timeline(61, 30.0)
+    rigs = [(first, slow, spring_set([HAIR, BRAID])), (second, fast, spring_set([BRAID]))]
+    together = simulate_animations(rigs, timeline, substeps=2, device=device)
+    for (skel, clip, springs), joined in zip(rigs, together, strict=True):
+        alone = simulate_animation(skel, clip, springs, timeline, substeps=2, device=device)
+        assert joined.skeleton is skel
+        for frame in (0, 17, 60):
+            t = frame / 30.0
+            assert np.allclose(joined.sample_local(t), alone.sample_local(t), atol=1e-6)
+    assert not np.allclose(together[0].sample_local(1.0), together[1].sample_local(1.0))
+
+
+def test_a_simulation_too_long_to_keep_is_refused():
+    skel = skeleton()
+    with pytest.raises(SpringError, match="rotation keys; bake fewer frames"):
+        simulate_animation(skel, animation(skel), spring_set([HAIR]), Timeline(20_000_000, 24.0))
+
+
+@pytest.mark.skipif(not wp.is_cuda_available(), reason="needs a CUDA device")
+def test_cpu_and_cuda_agree():
+    cpu, _ = run_both("cpu", [HAIR, BRAID], frames=200)
+    cuda, _ = run_both("cuda:0", [HAIR, BRAID], frames=200)
+    assert np.abs(cpu - cuda).max() < 1e-4 * CHAIN
+
+
+def test_the_specs_fixed_length_would_play_differently(device):
+    """Matching three-vrm (length re-measured) is a choice: the spec's fixed length is apart."""
+    got, want = run_both(device, [dict(HAIR, colliders=[])], frames=300)
+    fixed = ReferenceRig(PARENTS, REST, [dict(HAIR, colliders=[])], COLLIDERS, fixed_length=True)
+    fixed.init({0: root_motion(0.0)})
+    spec = [fixed.last_world[5][:3, 3]]
+    for k in range(1, 301):
+        spec.append(fixed.update({0: root_motion(k / 60)}, 1 / 60)[5][:3, 3])
+    assert np.abs(got[:, 5] - want[:, 5]).max() < 1e-4 * CHAIN
+    assert np.linalg.norm(got[:, 5] - np.array(spec), axis=1).max() > 0.01 * CHAIN

@@ -134,7 +134,8 @@ def test_bake_writes_the_simulated_rotations(tmp_path, capsys):
     path = spring_file(tmp_path, frames=61)
     out = tmp_path / "out.usda"
     assert main(["bake", str(path), "-o", str(out), "--fps", "60", "--no-progress"]) == 0
-    assert "skel" in capsys.readouterr().out
+    stdout = capsys.readouterr().out
+    assert "springs: 2 simulated (5 joints, 1 step(s) per frame" in stdout and "skel" in stdout
     written = skel_world_positions(out, NODES)
     character = load_character(path)
     clip = character.clip()
@@ -248,10 +249,10 @@ def reference_positions(path, fps, frames, tmp_path):
     return np.array(json.loads(out.read_text())["positions"])
 
 
-@pytest.mark.parametrize("colliders", [False, True])
-def test_matches_three_vrm_springbone(tmp_path, device, colliders):
+@pytest.mark.parametrize("colliders, mesh", [(False, False), (True, False), (True, True)])
+def test_matches_three_vrm_springbone(tmp_path, device, colliders, mesh):
     """The same glTF, root motion and dt in three-vrm: joint positions within 1e-4 chain."""
-    path = spring_file(tmp_path, frames=300, colliders=colliders)
+    path = spring_file(tmp_path, frames=300, colliders=colliders, mesh=mesh)
     reference = reference_positions(path, 60, 300, tmp_path)
     character = load_character(path)
     clip = character.clip()
@@ -262,6 +263,7 @@ def test_matches_three_vrm_springbone(tmp_path, device, colliders):
                                        record_world=True)
     index = [character.skeleton.index(n) for n in NODES]
     got = worlds[:, index][..., :3, 3]
+    reference = reference[:, :len(NODES)]  # the skinned file has a mesh node after them
     assert reference.shape == got.shape == (300, len(NODES), 3)
     assert np.abs(got - reference).max() < 1e-4 * HAIR_LENGTH
     kinematic = np.array([character.skeleton.world_transforms(clip.animation.sample_local(
@@ -303,3 +305,67 @@ def test_the_shared_humans_ponytail_swings(tmp_path):
     assert np.allclose(lengths, rest, rtol=1e-4)
     scene = simulated.scene(fps=24.0, frames=3)  # the meshes follow (a Scene, as for any clip)
     assert len(scene.objects) == len(character.meshes)
+
+
+def test_batch_rig_jobs_simulate_the_springs(tmp_path):
+    from warpskin.batch.jobs import Job
+    from warpskin.batch.tasks import build_job_scene
+
+    path = spring_file(tmp_path, frames=31, mesh=True)
+    job = Job(1, "springs", str(path), "rig", tmp_path / "o.usda", fps=30.0)
+    scene = build_job_scene(job)
+    animation = scene.objects[0].skinning.animation
+    character = load_character(path)
+    want = simulate_clip(character, fps=30.0).clip().animation
+    hair1 = character.skeleton.index("hair1")
+    for k in (10, 30):
+        assert np.allclose(animation.sample_local(k / 30)[hair1],
+                           want.sample_local(k / 30)[hair1])
+    kinematic = character.clip().animation.sample_local(1.0)[hair1]
+    assert not np.allclose(animation.sample_local(1.0)[hair1], kinematic, atol=1e-3)
+
+
+@pytest.mark.parametrize("human", [None, "missing.glb"])
+def test_the_bundled_ponytail_scene(tmp_path, human):
+    """`warpskin bake ponytail`: the human's ponytail, or a stand-in tail without the human."""
+    from warpskin.animation import RotationKeys
+    from warpskin.scenes import load_scene
+
+    if human is None:
+        from conftest import shared_file
+
+        shared_file("rigged", "bcn_human.glb")
+    options = {} if human is None else {"human": str(tmp_path / human)}
+    scene = load_scene("ponytail", frames=12, **options)
+    skinning = scene.objects[0].skinning
+    names = skinning.skeleton.names
+    simulated = {names[j] for j, t in skinning.animation.tracks.items()
+                 if isinstance(t.rotation, RotationKeys)}
+    expected = {"B_PTail1", "B_PTail2", "B_PTail3"} if human is None else \
+        {"tail1", "tail2", "tail3", "tail4"}
+    assert simulated == expected
+    assert scene.timeline.frame_count == 12
+
+
+@pytest.mark.parametrize("edit", [
+    lambda ext: ext.update(springs="x"),
+    lambda ext: ext.update(springs=[1, None, {"joints": "a"}]),
+    lambda ext: ext.update(colliders=[None, 3, {"node": 1, "shape": "s"}]),
+    lambda ext: ext["colliders"][0].update(extensions={
+        "VRMC_springBone_extended_collider": {"specVersion": "1.0", "shape": 5}}),
+    lambda ext: ext.update(colliderGroups=[{"colliders": "x"}, 5]),
+    lambda ext: ext["springs"][0].update(colliderGroups=[True, -1, 99], center="x"),
+])
+def test_malformed_extensions_warn_instead_of_failing(tmp_path, edit):
+    path = rewrite(spring_file(tmp_path), lambda d: edit(d["extensions"]["VRMC_springBone"]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CharacterWarning)
+        character = load_character(path)  # no traceback: what is readable is read
+    assert character.skeleton.joint_count >= 1
+
+
+def test_a_joint_that_is_not_an_object_is_a_one_line_error(tmp_path):
+    path = rewrite(spring_file(tmp_path), lambda d: d["extensions"]["VRMC_springBone"][
+        "springs"][0].update(joints=[1, 2]))
+    with pytest.raises(CharacterError, match=r"spring 0 joint 0: not an object \(1\)"):
+        load_character(path)

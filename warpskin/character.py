@@ -68,6 +68,9 @@ class SkinBinding:
             file has none (automatic weights are then computed at bind time).
         transform: ``(4, 4)`` placement of the mesh prim (identity for glTF skinned meshes:
             the spec ignores a skinned mesh node's own transform).
+        attributes: The file's custom vertex attributes (glTF ``_NAME``), ``(V,)`` or
+            ``(V, C)`` float64, e.g. a painted jiggle weight map
+            (:func:`warpskin.dynamics.add_jiggle`).
         method: The file's skinning method (``"lbs"``/``"dqs"``: UsdSkel
             ``skel:skinningMethod``), or None when the file does not say (glTF: LBS).
         blend_shapes: The mesh's blend shapes (glTF morph targets), applied before skinning.
@@ -79,6 +82,7 @@ class SkinBinding:
     mesh: Mesh
     weights: SkinWeights | None = None
     transform: np.ndarray = field(default_factory=lambda: np.eye(4))
+    attributes: dict[str, np.ndarray] = field(default_factory=dict)
     method: str | None = None
     blend_shapes: list[BlendShape] = field(default_factory=list)
     default_weights: np.ndarray | None = None

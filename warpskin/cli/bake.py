@@ -215,6 +215,10 @@ def _run_rig(args: argparse.Namespace, device, meters: float | None) -> int:
     if character.springs and not args.no_dynamics:  # the clip with its springs simulated
         from ..dynamics import simulate_clip
 
+        chains = character.springs.chains
+        print(f"springs: {len(chains)} simulated ({sum(c.link_count for c in chains)} joints, "
+              f"{args.substeps} step(s) per frame, settled {args.settle:g} s; --no-dynamics: "
+              "the clip alone)")
         character = simulate_clip(character, args.clip, fps=args.fps, frames=args.frames,
                                   substeps=args.substeps, settle=args.settle, device=device)
     if args.then or args.crossfade is not None:

@@ -56,6 +56,7 @@ from .. import transforms
 from ..animation import CONSTANT_SCALE_TOLERANCE, JointTrack, SkeletonAnimation, _trs_matrices
 from ..blendshapes import BlendShape, MorphWeights
 from ..character import Character, CharacterError, CharacterWarning, Clip, NoRigError, SkinBinding
+from ..dynamics.jiggle import custom_vertex_attributes
 from ..errors import WarpskinError
 from ..mesh import Mesh
 from ..skeleton import Skeleton, parent_first_order
@@ -582,6 +583,7 @@ class _Importer:
     def bindings(self, skinned: list[int], rigid: list[tuple[int, int]]) -> list[SkinBinding]:
         out: list[SkinBinding] = []
         names: list[str] = []
+        custom: list[dict] = []  # each binding's _NAME vertex attributes (jiggle weight maps)
         meshes = self.doc.meshes or []
         entries = [(i, None) for i in skinned] + rigid
         for i, joint in entries:
@@ -597,6 +599,8 @@ class _Importer:
                 geometry = self.primitive_mesh(m, p, prim, name)
                 if geometry is None:
                     continue
+                custom.append(custom_vertex_attributes(self.reader, prim.attributes,
+                                                       geometry.vertex_count, self.error))
                 if prim.material is not None:
                     self.warn("material", "materials are not imported")
                 shapes = self.primitive_blend_shapes(m, p, prim, mesh, geometry.vertex_count)
@@ -619,6 +623,8 @@ class _Importer:
         for binding, name in zip(out, unique_names(names), strict=True):
             binding.name = name
             binding.mesh.name = name
+        for binding, attributes in zip(out, custom, strict=True):
+            binding.attributes = attributes
         return out
 
     def _rigid_matrix(self, node: int, joint: int) -> np.ndarray:

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -44,7 +44,7 @@ def _warn(path: Path, message: str) -> None:
 
 def spring_extension(extensions_used: Any, extensions: Any, path: Path) -> dict | None:
     """The extension object when the file uses it in a version the reference plays, else None."""
-    if not isinstance(extensions, dict) or EXTENSION not in (extensions_used or []):
+    if not isinstance(extensions, Mapping) or EXTENSION not in (extensions_used or []):
         return None
     ext = extensions.get(EXTENSION)
     if not isinstance(ext, dict):
@@ -60,7 +60,12 @@ def _list(value: Any) -> list:
     return value if isinstance(value, list) else []
 
 
+def _dict(value: Any) -> dict:
+    return value if isinstance(value, dict) else {}
+
+
 def _node(value: Any, count: int) -> int | None:
+    """``value`` when it is an index ``0 .. count − 1`` (node, collider or group), else None."""
     if isinstance(value, int) and not isinstance(value, bool) and 0 <= value < count:
         return value
     return None
@@ -82,6 +87,18 @@ def spring_nodes(ext: dict | None, node_count: int) -> set[int]:
     for collider in _list(ext.get("colliders")):
         if isinstance(collider, dict) and _node(collider.get("node"), node_count) is not None:
             out.add(collider["node"])
+    return out
+
+
+def _resolve(path: Path, refs: Any, table: list, what: str, kind: str) -> list:
+    """``table[i]`` for each index ``i`` in ``refs``; a missing one is warned about and skipped."""
+    out = []
+    for ref in _list(refs):
+        index = _node(ref, len(table))
+        if index is None or table[index] is None:
+            _warn(path, f"{what} refers to {kind} {ref!r}, which does not exist; skipped")
+            continue
+        out.append(table[index])
     return out
 
 
@@ -113,7 +130,7 @@ class _Reader:
             body = shape.get(kind)
             if not isinstance(body, dict):
                 continue
-            inside = bool(body.get("inside", False)) if extended and kind != "plane" else False
+            inside = body.get("inside") is True if extended and kind != "plane" else False
             try:
                 return Collider(
                     joint, kind,
@@ -140,16 +157,16 @@ class _Reader:
                   "exist; skipped")
             return None
         joint = self.joint_name(node)
-        ext = (collider.get("extensions") or {}).get(EXTENDED_COLLIDER)
+        ext = _dict(collider.get("extensions")).get(EXTENDED_COLLIDER)
         if isinstance(ext, dict):
             if ext.get("specVersion") in _EXTENDED_VERSIONS:
-                shape = self.shape(joint, ext.get("shape") or {}, what, True)
+                shape = self.shape(joint, _dict(ext.get("shape")), what, True)
                 if shape is not None:
                     return shape
             else:
                 _warn(self.path, f"{what}: unknown {EXTENDED_COLLIDER} specVersion "
                       f"{ext.get('specVersion')!r}; the base shape is used")
-        shape = self.shape(joint, collider.get("shape") or {}, what, False)
+        shape = self.shape(joint, _dict(collider.get("shape")), what, False)
         if shape is None:
             _warn(self.path, f"{what} has no valid shape; skipped")
         return shape
@@ -158,11 +175,13 @@ class _Reader:
         what = f"spring {s}"
         nodes, settings = [], []
         for k, joint in enumerate(_list(spring.get("joints"))):
-            node = _node(joint.get("node"), self.node_count) if isinstance(joint, dict) else None
+            if not isinstance(joint, dict):
+                raise CharacterError(f"{self.path}: {EXTENSION} {what} joint {k}: not an object "
+                                     f"({joint!r})")
+            node = _node(joint.get("node"), self.node_count)
             if node is None:
                 raise CharacterError(f"{self.path}: {EXTENSION} {what} joint {k}: node "
-                                     f"{joint.get('node') if isinstance(joint, dict) else joint!r}"
-                                     " does not exist")
+                                     f"{joint.get('node')!r} does not exist")
             nodes.append(node)
             where = f"{what} joint {k}"
             settings.append((
@@ -175,15 +194,7 @@ class _Reader:
         if len(nodes) < 2:
             _warn(self.path, f"{what} has {len(nodes)} joint(s); nothing to simulate, skipped")
             return None
-        used = []
-        for g in _list(spring.get("colliderGroups")):
-            index = g if isinstance(g, int) and not isinstance(g, bool) \
-                and 0 <= g < len(groups) else None
-            if index is None or groups[index] is None:
-                _warn(self.path, f"{what} refers to collider group {g!r}, which does not exist; "
-                      "skipped")
-                continue
-            used.append(groups[index])
+        used = _resolve(self.path, spring.get("colliderGroups"), groups, what, "collider group")
         center = spring.get("center")
         if center is not None and _node(center, self.node_count) is None:
             _warn(self.path, f"{what}: center node {center!r} does not exist; world space used")
@@ -231,15 +242,9 @@ def read_springs(ext: dict | None, joint_name: Callable[[int], str], node_count:
     groups: list[ColliderGroup] = []
     group_slot: list[int | None] = []
     for g, group in enumerate(_list(ext.get("colliderGroups"))):
-        members = []
-        for c in _list(group.get("colliders") if isinstance(group, dict) else None):
-            index = c if isinstance(c, int) and not isinstance(c, bool) \
-                and 0 <= c < len(slot) else None
-            if index is None or slot[index] is None:
-                _warn(reader.path, f"collider group {g} refers to collider {c!r}, which does not "
-                      "exist; skipped")
-                continue
-            members.append(slot[index])
+        group = _dict(group)
+        members = _resolve(reader.path, group.get("colliders"), slot, f"collider group {g}",
+                           "collider")
         group_slot.append(len(groups))
         groups.append(ColliderGroup(members, str(group.get("name") or "")))
     chains = []
