@@ -1,4 +1,4 @@
-"""Soft-tissue jiggle (warpskin.dynamics.Jiggle): a float64 reference and stability truths."""
+"""Soft-tissue jiggle (warpskin.dynamics.Jiggle): a float64 reference, stability truths."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The shared human's ponytail as a spring chain: tip path and contact sheet (docs/DYNAMICS.md).
+"""The shared human's ponytail as a spring chain: tip path, contact sheet (docs/DYNAMICS.md).
 
     .venv/bin/python tools/plot_dynamics.py --out-dir docs/img
 
