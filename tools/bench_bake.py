@@ -100,6 +100,50 @@ def writer_seconds(vertices: int, frames: int, folder: Path, *, from_numpy: bool
     return best
 
 
+def writer_breakdown(vertices: int, frames: int, folder: Path) -> dict:
+    """Milliseconds per frame of each step of the writer (the profile of docs/BAKE.md)."""
+    from pxr import Sdf, Usd, UsdGeom, Vt
+
+    from warpskin.usd.stage import vec3f_array
+
+    rng = np.random.default_rng(1)
+    base = rng.standard_normal((vertices, 3)).astype(np.float32)
+    data = [base + np.float32(1e-3 * k) for k in range(frames)]
+    steps = dict.fromkeys(("FromNumpy (x2)", "view fill (x2)", "Set points+normals",
+                           "Set in Sdf.ChangeBlock", "extent", "save"), 0.0)
+    path = folder / "breakdown.usdc"
+    stage = Usd.Stage.CreateNew(str(path))
+    mesh = UsdGeom.Mesh.Define(stage, "/mesh")
+    attrs = mesh.GetPointsAttr(), mesh.CreateNormalsAttr(), mesh.GetExtentAttr()
+    other = UsdGeom.Mesh.Define(stage, "/other")
+    blocked = other.GetPointsAttr(), other.CreateNormalsAttr()
+    for f, values in enumerate(data):
+        t0 = time.perf_counter()
+        Vt.Vec3fArray.FromNumpy(values), Vt.Vec3fArray.FromNumpy(values)
+        t1 = time.perf_counter()
+        p, n = vec3f_array(values), vec3f_array(values)
+        t2 = time.perf_counter()
+        attrs[0].Set(p, f)
+        attrs[1].Set(n, f)
+        t3 = time.perf_counter()
+        with Sdf.ChangeBlock():
+            blocked[0].Set(p, f)
+            blocked[1].Set(n, f)
+        t4 = time.perf_counter()
+        attrs[2].Set(UsdGeom.PointBased.ComputeExtent(p), f)
+        t5 = time.perf_counter()
+        for key, dt_ in zip(steps, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4)):
+            steps[key] += dt_
+    other.GetPrim().SetActive(False)
+    stage.RemovePrim("/other")
+    t0 = time.perf_counter()
+    stage.GetRootLayer().Save()
+    steps["save"] = time.perf_counter() - t0
+    del stage
+    path.unlink()
+    return {key: 1000 * value / frames for key, value in steps.items()}
+
+
 def bench_writer(args, folder: Path) -> dict:
     vertices = 100_000
     frames = args.writer_frames
@@ -112,6 +156,9 @@ def bench_writer(args, folder: Path) -> dict:
         print(f"writer ({name:9s}) {vertices} vertices x {frames} frames: "
               f"{megabytes / seconds:7.0f} MB/s, {1000 * seconds / frames:6.2f} ms/frame "
               f"(load {load()})")
+    out["breakdown_ms_per_frame"] = writer_breakdown(vertices, frames, folder)
+    print("writer steps, ms/frame: " + ", ".join(
+        f"{key} {value:.3f}" for key, value in out["breakdown_ms_per_frame"].items()))
     return out
 
 
