@@ -61,12 +61,12 @@ def test_plan_chunks_fits_the_budget_and_covers_every_frame():
 
 
 @pytest.mark.parametrize("ext", [".usda", ".usdc"])
-def test_a_chunked_points_bake_equals_the_single_file_bake(tmp_path, ext):
+def test_a_chunked_points_bake_equals_the_single_file_bake(tmp_path, ext, device):
     single = tmp_path / f"single{ext}"
-    bake_scene(spin(23), single, device="cpu")
+    bake_scene(spin(23), single, device=device)
     chunked = tmp_path / f"take{ext}"
     scene = spin(23)
-    result = bake_scene(scene, chunked, device="cpu", memory_budget=budget_for(scene, "points", 4))
+    result = bake_scene(scene, chunked, device=device, memory_budget=budget_for(scene, "points", 4))
     assert result.chunks == 6
     folder = chunk_folder(chunked)
     names = sorted(p.name for p in folder.iterdir())

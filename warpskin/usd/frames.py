@@ -5,7 +5,8 @@ A *frame source* evaluates frame ``k`` into one of two slots while the writer wr
 
 * :class:`SceneFrames` steps the scene's :class:`~warpskin.scene.Evaluator` (any scene), one
   :class:`~warpskin.scene.State` per slot. On the CPU the evaluation runs in a worker thread
-  (Warp's CPU kernels release the GIL), on CUDA in the calling thread.
+  (Warp's CPU kernels release the GIL); on CUDA in the calling thread, the results copied
+  asynchronously into pinned buffers as below.
 * :class:`DeviceFrames` runs one :class:`~warpskin.device_frame.DeviceFrame` per skinned mesh
   (clock, track sampling, FK, skinning, normals: one CUDA graph launch per frame), launches the
   finiteness check, and copies points, normals and the check's flags into *pinned* host
@@ -162,8 +163,74 @@ def _bone_segments(skinning, time: FrameTime, world: np.ndarray | None = None) -
     return bone_curve_points(world, skeleton.parents)
 
 
+class _HostCopies:
+    """Per-slot host copies of objects' points, normals and finiteness flags.
+
+    :meth:`enqueue` launches the finiteness check of both arrays into device flags and copies
+    the arrays and flags into the slot's host buffers; on CUDA the buffers are pinned, so the
+    copies are asynchronous, all on the device's stream, and :meth:`record` puts the slot's
+    event after them. :meth:`wait` blocks until the slot's copies are done.
+
+    Args:
+        device: The device the arrays live on.
+        sizes: Vertex count per object index.
+    """
+
+    def __init__(self, device: wp.context.Device, sizes: dict[int, int]):
+        self.device = device
+        pinned = device.is_cuda
+        self._flags: dict[int, tuple[wp.array, wp.array]] = {}
+        self._host: list[dict[int, tuple[wp.array, ...]]] = [{}, {}]
+        for k, count in sizes.items():
+            blocks = _finite_blocks(count)
+            self._flags[k] = (wp.empty(blocks, dtype=wp.int32, device=device),
+                              wp.empty(blocks, dtype=wp.int32, device=device))
+            for slot in (0, 1):
+                self._host[slot][k] = (
+                    wp.empty(count, dtype=wp.vec3, device="cpu", pinned=pinned),
+                    wp.empty(count, dtype=wp.vec3, device="cpu", pinned=pinned),
+                    wp.empty(blocks, dtype=wp.int32, device="cpu", pinned=pinned),
+                    wp.empty(blocks, dtype=wp.int32, device="cpu", pinned=pinned),
+                )
+        self._events = [wp.Event(device), wp.Event(device)] if device.is_cuda else None
+
+    def enqueue(self, slot: int, k: int, points: wp.array, normals: wp.array) -> None:
+        """Check and copy object ``k``'s ``points`` and ``normals`` into ``slot``."""
+        points_flags, normals_flags = self._flags[k]
+        _launch_finite_check(points, points_flags)
+        _launch_finite_check(normals, normals_flags)
+        host = self._host[slot][k]
+        for target, source in zip(host, (points, normals, points_flags, normals_flags)):
+            wp.copy(target, source)  # pinned destination: asynchronous on CUDA
+
+    def record(self, slot: int) -> None:
+        """Mark the end of ``slot``'s copies on the stream (CUDA)."""
+        if self._events is not None:
+            self.device.stream.record_event(self._events[slot])
+
+    def wait(self, slot: int) -> None:
+        """Block until ``slot``'s copies are on the host."""
+        if self._events is not None:
+            wp.synchronize_event(self._events[slot])
+
+    def arrays(self, slot: int, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Host views of object ``k``'s points and normals in ``slot``."""
+        points, normals, _, _ = self._host[slot][k]
+        return points.numpy(), normals.numpy()
+
+    def first_bad(self, slot: int, k: int) -> tuple[int, int]:
+        """``(first non-finite point, first non-finite normal)`` of ``slot`` (−1: none)."""
+        _, _, points_flags, normals_flags = self._host[slot][k]
+        return _first_flagged(points_flags.numpy()), _first_flagged(normals_flags.numpy())
+
+
 class SceneFrames:
     """Frames of the scene's :class:`~warpskin.scene.Evaluator` (see the module docstring).
+
+    On the CPU each slot is a :class:`~warpskin.scene.State` read in place (zero-copy) by the
+    writer; on CUDA the state's points and normals are copied asynchronously into the slot's
+    pinned buffers (:class:`_HostCopies`), so the device evaluates frame ``k + 1`` while the
+    host writes frame ``k``.
 
     Args:
         model: The finalized scene.
@@ -185,21 +252,13 @@ class SceneFrames:
         self.states = [state, model.state() if self.evaluate else state]
         self.threaded = model.device.is_cpu
         self.evaluate_seconds = 0.0
-        self._staging: dict[tuple[int, int, int], wp.array] = {}
+        self._copies = None
+        if model.device.is_cuda:
+            self._copies = _HostCopies(model.device, {
+                k: o.device_mesh.vertex_count
+                for k, (o, n) in enumerate(zip(model.objects, self.needs)) if n.points})
         self._flags: dict[int, wp.array] = {}
         self._frames: list[Frame | None] = [None, None]
-
-    def _host(self, array: wp.array, key: tuple[int, int, int]) -> np.ndarray:
-        """A host view of a device array: zero-copy on the CPU, else the slot's pinned buffer."""
-        if array.device.is_cpu:
-            return array.numpy()
-        staging = self._staging.get(key)
-        if staging is None or staging.shape != array.shape:
-            staging = wp.empty(array.shape, dtype=array.dtype, device="cpu", pinned=True)
-            self._staging[key] = staging
-        wp.copy(staging, array)
-        wp.synchronize_device(array.device)
-        return staging.numpy()
 
     def _check_finite(self, index: int, buffers, model_object, time: FrameTime) -> None:
         flags = self._flags.get(index)
@@ -215,34 +274,61 @@ class SceneFrames:
             raise _normals_error(time, name)
 
     def submit(self, time: FrameTime, slot: int) -> None:
-        """Evaluate ``time`` into ``slot`` and gather what it writes (synchronous)."""
+        """Evaluate ``time`` into ``slot`` and gather what it writes.
+
+        CPU: synchronous (the evaluation and the finiteness check are done on return). CUDA:
+        the launches and copies are enqueued; :meth:`collect` waits for them.
+        """
         t0 = _time.perf_counter()
         state = self.states[slot]
+        copies = self._copies
         if self.evaluate:
             self.evaluator.step(state, time)
-            wp.synchronize_device(self.model.device)
+            if copies is None:
+                wp.synchronize_device(self.model.device)
         objects = []
         for k, (needs, model_object) in enumerate(zip(self.needs, self.model.objects)):
             part = ObjectFrame(helpers=model_object.helpers(time))
             if needs.points:
                 buffers = state.objects[k]
-                self._check_finite(k, buffers, model_object, time)
-                part.points = self._host(buffers.points, (slot, k, 0))
-                part.normals = self._host(buffers.normals, (slot, k, 1))
+                if copies is None:  # CPU: checked now, read in place
+                    self._check_finite(k, buffers, model_object, time)
+                    part.points, part.normals = buffers.points.numpy(), buffers.normals.numpy()
+                else:
+                    copies.enqueue(slot, k, buffers.points, buffers.normals)
+                    part.points, part.normals = copies.arrays(slot, k)
             if needs.bones:
                 skinning = model_object.object.skinning
                 device_skeleton = getattr(skinning, "device_skeleton", None)
                 world = None
-                if self.evaluate and device_skeleton is not None:  # this frame's FK result
-                    world = device_skeleton.world.numpy().astype(np.float64)
+                if copies is None and self.evaluate and device_skeleton is not None:
+                    world = device_skeleton.world.numpy().astype(np.float64)  # this frame's FK
                 part.bones = _bone_segments(skinning, time, world)
             objects.append(part)
+        if copies is not None:
+            copies.record(slot)
         self._frames[slot] = Frame(time, objects, [rig.sample(time) for rig in self.rigs])
         self.evaluate_seconds += _time.perf_counter() - t0
 
     def collect(self, slot: int) -> Frame:
-        """The frame submitted into ``slot``."""
-        return self._frames[slot]
+        """The frame submitted into ``slot`` (CUDA: once its copies are done and checked)."""
+        frame = self._frames[slot]
+        copies = self._copies
+        if copies is not None:
+            t0 = _time.perf_counter()
+            copies.wait(slot)
+            self.evaluate_seconds += _time.perf_counter() - t0
+            for k, needs in enumerate(self.needs):
+                if not needs.points:
+                    continue
+                model_object = self.model.objects[k]
+                points_bad, normals_bad = copies.first_bad(slot, k)
+                if points_bad >= 0:
+                    label, vertex = _blame(model_object, frame.time)
+                    raise _non_finite_error(frame.time, model_object.object.name, label, vertex)
+                if normals_bad >= 0:
+                    raise _normals_error(frame.time, model_object.object.name)
+        return frame
 
 
 def device_frame_ready(model: Model, needs: Sequence[ObjectNeeds]) -> str | None:
@@ -279,15 +365,11 @@ class DeviceFrames:
         from ..device_frame import DeviceFrame
 
         self.model = model
-        self.device = device = model.device
         self.needs = list(needs)
         self.rigs = list(rigs)
-        self.threaded = device.is_cpu
+        self.threaded = model.device.is_cpu
         self.evaluate_seconds = 0.0
         self.frames: dict[int, DeviceFrame] = {}
-        self._flags: dict[int, tuple[wp.array, wp.array]] = {}
-        pinned = device.is_cuda
-        self._host: list[dict[int, tuple[wp.array, ...]]] = [{}, {}]
         for k, (model_object, need) in enumerate(zip(model.objects, self.needs)):
             if not need.points:
                 continue
@@ -295,20 +377,11 @@ class DeviceFrames:
             skin = obj.skinning
             frame = DeviceFrame(obj.mesh, skin.skeleton, skin.animation, skin.weights,
                                 timeline=timeline, method=skin.method,
-                                normals=obj.normal_weighting, device=device)
+                                normals=obj.normal_weighting, device=model.device)
             frame.seek(first)
             self.frames[k] = frame
-            blocks = _finite_blocks(obj.mesh.vertex_count)
-            self._flags[k] = (wp.empty(blocks, dtype=wp.int32, device=device),
-                              wp.empty(blocks, dtype=wp.int32, device=device))
-            for slot in (0, 1):
-                self._host[slot][k] = (
-                    wp.empty_like(frame.points, device="cpu", pinned=pinned),
-                    wp.empty_like(frame.points, device="cpu", pinned=pinned),
-                    wp.empty(blocks, dtype=wp.int32, device="cpu", pinned=pinned),
-                    wp.empty(blocks, dtype=wp.int32, device="cpu", pinned=pinned),
-                )
-        self._events = [wp.Event(device), wp.Event(device)] if device.is_cuda else None
+        self._copies = _HostCopies(model.device, {
+            k: frame.points.shape[0] for k, frame in self.frames.items()})
         self._pending: list[Frame | None] = [None, None]
 
     @property
@@ -325,22 +398,13 @@ class DeviceFrames:
         t0 = _time.perf_counter()
         for k, frame in self.frames.items():
             frame.step()
-            points_flags, normals_flags = self._flags[k]
-            _launch_finite_check(frame.points, points_flags)
-            _launch_finite_check(frame.normals, normals_flags)
-            points, normals, host_points_flags, host_normals_flags = self._host[slot][k]
-            wp.copy(points, frame.points)  # pinned destination: asynchronous on CUDA
-            wp.copy(normals, frame.normals)
-            wp.copy(host_points_flags, points_flags)
-            wp.copy(host_normals_flags, normals_flags)
-        if self._events is not None:
-            self.device.stream.record_event(self._events[slot])
+            self._copies.enqueue(slot, k, frame.points, frame.normals)
+        self._copies.record(slot)
         objects = []
         for k, (needs, model_object) in enumerate(zip(self.needs, self.model.objects)):
             part = ObjectFrame(helpers=model_object.helpers(time))
             if needs.points:
-                points, normals, _, _ = self._host[slot][k]
-                part.points, part.normals = points.numpy(), normals.numpy()
+                part.points, part.normals = self._copies.arrays(slot, k)
             if needs.bones:  # host FK: the device's joints are the next frame's by now
                 part.bones = _bone_segments(model_object.object.skinning, time)
             objects.append(part)
@@ -349,18 +413,16 @@ class DeviceFrames:
 
     def collect(self, slot: int) -> Frame:
         """Wait for ``slot``'s copies; check its points and normals; the frame."""
-        if self._events is not None:
-            t0 = _time.perf_counter()
-            wp.synchronize_event(self._events[slot])
-            self.evaluate_seconds += _time.perf_counter() - t0
+        t0 = _time.perf_counter()
+        self._copies.wait(slot)
+        self.evaluate_seconds += _time.perf_counter() - t0
         frame = self._pending[slot]
         for k in self.frames:
-            _, _, points_flags, normals_flags = self._host[slot][k]
             name = self.model.objects[k].object.name
-            vertex = _first_flagged(points_flags.numpy())
-            if vertex >= 0:
-                raise _non_finite_error(frame.time, name, "skinning", vertex)
-            if _first_flagged(normals_flags.numpy()) >= 0:
+            points_bad, normals_bad = self._copies.first_bad(slot, k)
+            if points_bad >= 0:
+                raise _non_finite_error(frame.time, name, "skinning", points_bad)
+            if normals_bad >= 0:
                 raise _normals_error(frame.time, name)
         return frame
 
