@@ -2,7 +2,9 @@
 
 The stage is written to a temporary file next to the output (same extension, so the same
 format) and renamed at the end: an interrupted bake never leaves a truncated file nor replaces a
-good one.
+good one. A take whose frames do not fit the memory budget is written as value-clip chunks in
+``<stem>.chunks/`` beside the output, which opens them (see :func:`bake_scene`, docs/BAKE.md);
+each chunk has the layout below for its frames.
 
 Layout of a baked file (``/<scene>`` is the default prim)::
 
@@ -40,7 +42,7 @@ from __future__ import annotations
 import os
 import time as _time
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager, nullcontext
+from contextlib import closing, contextmanager, nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -416,9 +418,9 @@ def bake_scene(
     Frames are evaluated one ahead of the writer (double-buffered: :mod:`warpskin.usd.frames`)
     and written as they come. A take whose frames need more than ``memory_budget`` bytes in
     memory (:func:`memory_frame_bytes`) is written in value-clip chunks, each saved (and
-    released) as soon as it is full, and stitched by :func:`warpskin.batch.stitch.stitch_take`
-    (layout: module docstring of :mod:`warpskin.batch.stitch`); so peak memory is bounded by
-    the budget whatever the frame count.
+    released) as soon as it is full, and stitched by :func:`warpskin.batch.stitch.assemble_take`
+    (layout: module docstring of :mod:`warpskin.batch.stitch`; docs/BAKE.md); so peak memory
+    is bounded by the budget whatever the frame count.
 
     Args:
         scene: The scene (its timeline sets the frames and fps).
@@ -487,12 +489,13 @@ def bake_scene(
             result.evaluated = any(writer.needs.points for writer in take.writers)
             result.setup_seconds = _time.perf_counter() - start
             times = [scene.timeline.at(f) for f in frames]
-            for done, frame in enumerate(stream_frames(source, times), start=1):
-                t0 = _time.perf_counter()
-                take.write(frame)
-                result.write_seconds += _time.perf_counter() - t0
-                if progress is not None:
-                    progress(done, len(frames))
+            with closing(stream_frames(source, times)) as stream:  # the worker joined on exit
+                for done, frame in enumerate(stream, start=1):
+                    t0 = _time.perf_counter()
+                    take.write(frame)
+                    result.write_seconds += _time.perf_counter() - t0
+                    if progress is not None:
+                        progress(done, len(frames))
             result.evaluate_seconds = source.evaluate_seconds
             take.finish()
         except BaseException:
