@@ -72,8 +72,11 @@ class PointCacheWriter:
         if self.origin is not None:
             points = np.asarray(points, dtype=np.float64) - self.origin
         values = vec3f_array(points)
-        self._points.Set(values, time)
-        if normals is not None:
-            self._normals.Set(vec3f_array(normals), time)
+        normal_values = vec3f_array(normals) if normals is not None else None
         # USD's own extent of the Vt array (numpy's min over axis 0 of (V, 3) is 25× slower)
-        self._extent.Set(UsdGeom.PointBased.ComputeExtent(values), time)
+        extent = UsdGeom.PointBased.ComputeExtent(values)
+        with Sdf.ChangeBlock():  # one change notification for the three (docs/BAKE.md)
+            self._points.Set(values, time)
+            if normal_values is not None:
+                self._normals.Set(normal_values, time)
+            self._extent.Set(extent, time)

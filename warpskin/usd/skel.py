@@ -216,10 +216,13 @@ class SkelAnimationWriter:
         """Time-sample ``stored`` (:meth:`JointSampler.sample`'s second value) at ``frame``."""
         translations, rotations, scales = stored
         code = Usd.TimeCode(frame)
-        self._translations.Set(vec3f_array(translations), code)
-        # Gf.Quatf's memory layout is (x, y, z, w) (imaginary first), the same as warpskin's.
-        self._rotations.Set(Vt.QuatfArray.FromNumpy(rotations), code)
-        self._scales.Set(Vt.Vec3hArray.FromNumpy(scales), code)
+        values = (vec3f_array(translations),
+                  # Gf.Quatf's memory layout is (x, y, z, w) (imaginary first), as warpskin's
+                  Vt.QuatfArray.FromNumpy(rotations), Vt.Vec3hArray.FromNumpy(scales))
+        with Sdf.ChangeBlock():  # one change notification for the three
+            for attribute, value in zip((self._translations, self._rotations, self._scales),
+                                        values):
+                attribute.Set(value, code)
 
 
 class RigSampler:
