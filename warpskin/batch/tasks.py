@@ -7,6 +7,7 @@ job that land on the same worker bind the mesh once.
 from __future__ import annotations
 
 import os
+import sys
 import threading
 import time
 from collections import OrderedDict
@@ -227,8 +228,10 @@ def bake_chunk(job: Job, key: str, chunk: Chunk, path: str, run_id: str | None =
             model = scene.finalize(resolve_device(job.device))
             models[job.device] = model
         setup = time.perf_counter() - start
+        # one file: the batch sizes its chunks itself (CHUNK_BYTES or the job's chunk_frames)
         result = bake_scene(scene, Path(path), device=model.device, format=job.format,
-                            model=model, frame_range=(chunk.first, chunk.stop))
+                            model=model, frame_range=(chunk.first, chunk.stop),
+                            memory_budget=sys.maxsize)
     return ChunkResult(
         path=str(result.path),
         frames=result.frames,
