@@ -12,7 +12,7 @@ from pxr import Usd, Vt
 from usd_checks import assert_same_samples
 
 from warpskin import Mesh, Timeline
-from warpskin.atomic import deferred_signals
+from warpskin.atomic import Terminated, atomic_write_path, deferred_signals, raise_on_sigterm
 from warpskin.batch.stitch import chunk_folder
 from warpskin.deform.base import Deformer
 from warpskin.deform.rigid import Rotate
@@ -23,6 +23,7 @@ from warpskin.scene import Scene
 from warpskin.scenes import data_path
 from warpskin.usd.bake import bake_scene, memory_frame_bytes, plan_chunks
 from warpskin.usd.stage import vec3f_array
+from warpskin.usd.validate import validate_file
 
 FPS = 24.0
 
@@ -78,6 +79,7 @@ def test_a_chunked_points_bake_equals_the_single_file_bake(tmp_path, ext, device
     assert result.file_size == chunked.stat().st_size + sum(
         p.stat().st_size for p in folder.iterdir())
     assert_same_samples(chunked, single)
+    assert validate_file(chunked) == []
 
 
 @pytest.mark.parametrize("fmt", ["skel", "both"])
@@ -218,3 +220,30 @@ def test_deferred_signals_deliver_the_signal_after_the_block():
             reached.append("after the signal")
     assert reached == ["after the signal"]
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_deferred_signals_deliver_sigterm_as_terminated_and_nest():
+    previous = raise_on_sigterm()
+    try:
+        with pytest.raises(Terminated):
+            with deferred_signals():
+                with deferred_signals():  # an inner block leaves the signal to the outer one
+                    os.kill(os.getpid(), signal.SIGTERM)
+                delivered_inside = False
+            delivered_inside = True  # not reached: raised when the outer block ends
+        assert delivered_inside is False
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def test_a_failed_write_removes_the_writers_own_temporaries_and_nothing_else(tmp_path):
+    keep = [tmp_path / ".other.x1y2z3.usda", tmp_path / "out.usda", tmp_path / "out.x.usda"]
+    for path in keep:
+        path.write_text("keep")
+    with pytest.raises(RuntimeError, match="USD failed"):
+        with atomic_write_path(tmp_path / "out.usda") as tmp:
+            (tmp.parent / f"{tmp.stem}.Ub02uH").write_text("USD's temporary")
+            tmp.write_text("half")
+            raise RuntimeError("USD failed")
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in keep)
+    assert (tmp_path / "out.usda").read_text() == "keep"
