@@ -15,9 +15,9 @@ Sections (``--what``, comma-separated; default ``writer,bake,rig``):
   skinned mesh, same skeleton and clip) on ``--device``, with the scene evaluator and with
   the device frame (:class:`warpskin.device_frame.DeviceFrame`: one graph launch per frame on
   CUDA), beside the writer's ceiling for that many vertices.
-* ``rss`` — peak resident memory (``ru_maxrss`` of a fresh process) of dragon bakes of
-  ``--rss-frames`` frames with the default 1 GB budget, and of one-file bakes (unbounded
-  budget) up to ``--rss-single-max`` frames.
+* ``rss`` — peak resident memory (``ru_maxrss`` of a fresh process) of bakes of the dragon
+  (or ``--rss-scene human_1M``) of ``--rss-frames`` frames with the default 1 GB budget, and
+  of one-file bakes (unbounded budget) up to ``--rss-single-max`` frames.
 
 Every figure comes with the machine's load (``os.getloadavg``), the device and the date;
 ``--json PATH`` writes them all.
@@ -254,14 +254,15 @@ def bench_rig(args, folder: Path) -> dict:
     return out
 
 
-def rss_child(frames: int, budget: int | None, path: str) -> None:
-    """Bake the dragon in this (fresh) process; print its peak RSS in MB as JSON."""
+def rss_child(frames: int, budget: int | None, path: str, scene_name: str, copies: int) -> None:
+    """Bake ``scene_name`` in this (fresh) process; print its peak RSS in MB as JSON."""
     import warp as wp
 
     wp.config.quiet = True
     from warpskin.usd.bake import bake_scene
 
-    result = bake_scene(dragon_scene(frames), path, device="cpu", memory_budget=budget)
+    scene = dragon_scene(frames) if scene_name == "dragon" else tiled_scene(frames, copies)
+    result = bake_scene(scene, path, device="cpu", memory_budget=budget, format="points")
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # kB on Linux
     size = result.file_size
     print(json.dumps({"frames": frames, "peak_rss_mb": peak, "chunks": result.chunks,
@@ -274,7 +275,8 @@ def bench_rss(args, folder: Path) -> list[dict]:
     runs += [(n, 10**15) for n in args.rss_frames if n <= args.rss_single_max]
     for frames, budget in runs:
         out = folder / f"rss_{frames}.usdc"
-        command = [sys.executable, __file__, "--rss-child", str(frames), "--rss-path", str(out)]
+        command = [sys.executable, __file__, "--rss-child", str(frames), "--rss-path", str(out),
+                   "--rss-scene", args.rss_scene, "--copies", str(args.copies)]
         if budget is not None:
             command += ["--rss-budget", str(budget)]
         before = load()
@@ -283,7 +285,7 @@ def bench_rss(args, folder: Path) -> list[dict]:
         row["budget"] = "unbounded (one file)" if budget else "default (1 GB)"
         row["load"] = f"{before} -> {load()}"
         rows.append(row)
-        print(f"rss dragon {frames:5d} frames, budget {row['budget']}: peak "
+        print(f"rss {args.rss_scene} {frames:5d} frames, budget {row['budget']}: peak "
               f"{row['peak_rss_mb']:6.0f} MB, {row['chunks']} chunk(s), "
               f"{row['bytes'] / 1e6:.0f} MB written, {row['seconds']:.0f} s (load {row['load']})")
         for leftover in folder.glob("rss_*"):
@@ -310,6 +312,8 @@ def main(argv: list[str] | None = None) -> int:
                         default=[100, 1000], help="frame counts of the rss section")
     parser.add_argument("--rss-single-max", type=int, default=1000,
                         help="largest frame count also baked as one file (unbounded budget)")
+    parser.add_argument("--rss-scene", choices=("dragon", "human_1M"), default="dragon",
+                        help="the scene of the rss section")
     parser.add_argument("--folder", help="scratch folder (default: a temporary one)")
     parser.add_argument("--json", help="write the figures here")
     parser.add_argument("--rss-child", type=int, help=argparse.SUPPRESS)
@@ -318,7 +322,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     sys.path.insert(0, str(ROOT))
     if args.rss_child is not None:
-        rss_child(args.rss_child, args.rss_budget, args.rss_path)
+        rss_child(args.rss_child, args.rss_budget, args.rss_path, args.rss_scene, args.copies)
         return 0
     import warp as wp
 
