@@ -4,7 +4,7 @@ Layout of a chunked job writing ``out/walk.usda``::
 
     out/walk.usda                          the stage to open: metadata, sublayers the topology,
                                            value clips (clip set "default") on the root prim
-    out/walk.chunks/walk.topology.<h>.usda every time-independent opinion of the chunks
+    out/walk.chunks/walk.topology.<h>.usdc every time-independent opinion of the chunks
                                            (mesh topology, rest points, rig, helpers)
     out/walk.chunks/walk.manifest.<h>.usda the clip manifest: which attributes the clips serve
     out/walk.chunks/walk.<first>-<last>.<h>.usdc   one chunk: frames first .. last (+ the next
@@ -92,7 +92,8 @@ def stitch_take(
     folder = folder if folder is not None else chunk_folder(output)
     stem = stem if stem is not None else output.stem
     tag = digest[:_HASH]
-    topology_path = folder / f"{stem}.topology.{tag}.usda"
+    # binary: a big mesh's faces, rest points and weights as text take seconds to write and read
+    topology_path = folder / f"{stem}.topology.{tag}.usdc"
     manifest_path = folder / f"{stem}.manifest.{tag}.usda"
     files = [str(path) for _, path in chunk_files]
     root = Sdf.Path.absoluteRootPath.AppendChild(scene_name)
