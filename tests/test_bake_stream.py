@@ -71,7 +71,7 @@ def test_a_chunked_points_bake_equals_the_single_file_bake(tmp_path, ext, device
     assert result.chunks == 6
     folder = chunk_folder(chunked)
     names = sorted(p.name for p in folder.iterdir())
-    assert len([n for n in names if n.endswith(".usdc")]) == 6
+    assert len([n for n in names if n.startswith("take.0")]) == 6  # take.<first>-<last>.<tag>
     assert any(".topology." in n for n in names) and any(".manifest." in n for n in names)
     assert {p.name for p in result.files} == set(names)
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(

@@ -190,7 +190,7 @@ def test_a_take_over_the_memory_budget_is_chunked_and_flatten_makes_one_file(tmp
     assert code == 0, stderr
     folder = tmp_path / "twist.chunks"
     assert f"value-clip chunks in {folder}" in stdout
-    chunks = sorted(p.name for p in folder.iterdir() if p.suffix == ".usdc")
+    chunks = sorted(p.name for p in folder.iterdir() if p.name.startswith("twist.0"))
     assert len(chunks) == 5 and chunks[0].startswith("twist.000000-000003.")
     stage = Usd.Stage.Open(str(out))
     points = stage.GetAttributeAtPath("/twist/pig/mesh.points")
