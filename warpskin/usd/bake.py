@@ -42,7 +42,7 @@ from __future__ import annotations
 import os
 import time as _time
 from collections.abc import Callable, Iterator
-from contextlib import closing, contextmanager, nullcontext
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -481,6 +481,7 @@ def bake_scene(
     )
     chunks = plan_chunks(frames, memory_frame_bytes(scene, fmt), budget)
     take = _Take(scene, path, fmt, result, format is not None, chunks, flatten)
+    stream = None
     with _writing(path, result, start):
         try:
             take.open(0)
@@ -489,16 +490,18 @@ def bake_scene(
             result.evaluated = any(writer.needs.points for writer in take.writers)
             result.setup_seconds = _time.perf_counter() - start
             times = [scene.timeline.at(f) for f in frames]
-            with closing(stream_frames(source, times)) as stream:  # the worker joined on exit
-                for done, frame in enumerate(stream, start=1):
-                    t0 = _time.perf_counter()
-                    take.write(frame)
-                    result.write_seconds += _time.perf_counter() - t0
-                    if progress is not None:
-                        progress(done, len(frames))
+            stream = stream_frames(source, times)
+            for done, frame in enumerate(stream, start=1):
+                t0 = _time.perf_counter()
+                take.write(frame)
+                result.write_seconds += _time.perf_counter() - t0
+                if progress is not None:
+                    progress(done, len(frames))
             result.evaluate_seconds = source.evaluate_seconds
             take.finish()
         except BaseException:
+            if stream is not None:
+                stream.close()  # the worker thread finishes its frame and is joined
             take.abort()
             raise
     return result
