@@ -7,7 +7,6 @@ job that land on the same worker bind the mesh once.
 from __future__ import annotations
 
 import os
-import sys
 import threading
 import time
 from collections import OrderedDict
@@ -214,7 +213,7 @@ def bake_chunk(job: Job, key: str, chunk: Chunk, path: str, run_id: str | None =
     Raises:
         WarpskinError: If the scene cannot be built or the file cannot be written.
     """
-    from ..usd.bake import bake_scene
+    from ..usd.bake import UNBOUNDED, bake_scene
 
     if run_id is not None:
         _log_start(run_id)
@@ -231,7 +230,7 @@ def bake_chunk(job: Job, key: str, chunk: Chunk, path: str, run_id: str | None =
         # one file: the batch sizes its chunks itself (CHUNK_BYTES or the job's chunk_frames)
         result = bake_scene(scene, Path(path), device=model.device, format=job.format,
                             model=model, frame_range=(chunk.first, chunk.stop),
-                            memory_budget=sys.maxsize)
+                            memory_budget=UNBOUNDED)
     return ChunkResult(
         path=str(result.path),
         frames=result.frames,

@@ -71,6 +71,7 @@ from .stage import check_usd_path, create_stage, set_transform
 __all__ = [
     "FORMATS",
     "MEMORY_BUDGET",
+    "UNBOUNDED",
     "BakeResult",
     "bake_scene",
     "baked_points",
@@ -375,6 +376,8 @@ class _ObjectWriter:
 
 #: Bytes of frames one layer of a bake holds in memory by default (``memory_budget=``).
 MEMORY_BUDGET = 1_000_000_000
+#: A ``memory_budget=`` that never chunks (for callers sizing their chunks themselves).
+UNBOUNDED = 2**63 - 1
 
 
 def memory_frame_bytes(scene: Scene, fmt: str) -> int:
