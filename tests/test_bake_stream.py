@@ -247,3 +247,60 @@ def test_a_failed_write_removes_the_writers_own_temporaries_and_nothing_else(tmp
             raise RuntimeError("USD failed")
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in keep)
     assert (tmp_path / "out.usda").read_text() == "keep"
+
+
+class NanAt(Deformer):
+    """Test deformer: copies points, but NaN into vertex 7 at one frame."""
+
+    name = "nan"
+
+    def __init__(self, frame: int):
+        self.frame = frame
+
+    def apply(self, points_in, points_out, time):
+        import warp as wp
+
+        points = points_in.numpy().copy()
+        if time.frame == self.frame:
+            points[7] = np.nan
+        wp.copy(points_out, wp.array(points, dtype=wp.vec3, device=points_out.device))
+
+
+def frames_of(source, count: int) -> list[np.ndarray]:
+    from warpskin.usd.frames import stream_frames
+
+    scene_times = [source.model.timeline.at(f) for f in range(count)]
+    return [np.concatenate([f.objects[0].points, f.objects[0].normals]).copy()
+            for f in stream_frames(source, scene_times)]
+
+
+def test_scene_frames_through_host_copies_equal_the_states_read_in_place(device):
+    """The asynchronous path of CUDA scene bakes (pinned copies, events), run on any device."""
+    from warpskin.scene import Evaluator
+    from warpskin.usd.frames import ObjectNeeds, SceneFrames
+
+    model = spin(7).finalize(device)
+    evaluator = Evaluator(model)
+    needs = [ObjectNeeds(points=True, bones=False)]
+    in_place = frames_of(SceneFrames(model, evaluator, model.state(), needs, [],
+                                     host_copies=False), 7)
+    copied = frames_of(SceneFrames(model, evaluator, model.state(), needs, [],
+                                   host_copies=True), 7)
+    assert len(in_place) == len(copied) == 7
+    for k, (a, b) in enumerate(zip(in_place, copied)):
+        assert np.array_equal(a, b), k
+    assert not np.array_equal(copied[0], copied[3])  # the frames differ: the slots alternate
+
+
+def test_host_copies_report_non_finite_points_with_the_step_that_made_them(device):
+    from warpskin.scene import Evaluator
+    from warpskin.usd.frames import ObjectNeeds, SceneFrames
+
+    scene = spin(6)
+    scene.objects[0].deformers.append(NanAt(4))
+    model = scene.finalize(device)
+    source = SceneFrames(model, Evaluator(model), model.state(),
+                         [ObjectNeeds(points=True, bones=False)], [], host_copies=True)
+    with pytest.raises(SceneError, match=r"frame 4: object 'ball': deformer 1 \(nan\) "
+                                         r"produced non-finite points \(vertex 7\)"):
+        frames_of(source, 6)

@@ -238,12 +238,14 @@ class SceneFrames:
         state: A state of ``model`` (slot 0; slot 1 is allocated here).
         needs: One :class:`ObjectNeeds` per model object.
         rigs: One :class:`~warpskin.usd.skel.RigSampler` per rig written.
+        host_copies: Copy into per-slot host buffers (:class:`_HostCopies`) instead of reading
+            the states in place; None: on CUDA only (True on the CPU tests that path).
     """
 
     name = "scene"
 
     def __init__(self, model: Model, evaluator: Evaluator, state, needs: Sequence[ObjectNeeds],
-                 rigs: Sequence):
+                 rigs: Sequence, *, host_copies: bool | None = None):
         self.model = model
         self.evaluator = evaluator
         self.needs = list(needs)
@@ -253,7 +255,7 @@ class SceneFrames:
         self.threaded = model.device.is_cpu
         self.evaluate_seconds = 0.0
         self._copies = None
-        if model.device.is_cuda:
+        if model.device.is_cuda if host_copies is None else host_copies:
             self._copies = _HostCopies(model.device, {
                 k: o.device_mesh.vertex_count
                 for k, (o, n) in enumerate(zip(model.objects, self.needs)) if n.points})
