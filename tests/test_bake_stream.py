@@ -12,7 +12,7 @@ from pxr import Usd, Vt
 from usd_checks import assert_same_samples
 
 from warpskin import Mesh, Timeline
-from warpskin.atomic import deferred_signals
+from warpskin.atomic import Terminated, atomic_write_path, deferred_signals, raise_on_sigterm
 from warpskin.batch.stitch import chunk_folder
 from warpskin.deform.base import Deformer
 from warpskin.deform.rigid import Rotate
@@ -23,6 +23,7 @@ from warpskin.scene import Scene
 from warpskin.scenes import data_path
 from warpskin.usd.bake import bake_scene, memory_frame_bytes, plan_chunks
 from warpskin.usd.stage import vec3f_array
+from warpskin.usd.validate import validate_file
 
 FPS = 24.0
 
@@ -61,16 +62,16 @@ def test_plan_chunks_fits_the_budget_and_covers_every_frame():
 
 
 @pytest.mark.parametrize("ext", [".usda", ".usdc"])
-def test_a_chunked_points_bake_equals_the_single_file_bake(tmp_path, ext):
+def test_a_chunked_points_bake_equals_the_single_file_bake(tmp_path, ext, device):
     single = tmp_path / f"single{ext}"
-    bake_scene(spin(23), single, device="cpu")
+    bake_scene(spin(23), single, device=device)
     chunked = tmp_path / f"take{ext}"
     scene = spin(23)
-    result = bake_scene(scene, chunked, device="cpu", memory_budget=budget_for(scene, "points", 4))
+    result = bake_scene(scene, chunked, device=device, memory_budget=budget_for(scene, "points", 4))
     assert result.chunks == 6
     folder = chunk_folder(chunked)
     names = sorted(p.name for p in folder.iterdir())
-    assert len([n for n in names if n.endswith(".usdc")]) == 6
+    assert len([n for n in names if n.startswith("take.0")]) == 6  # take.<first>-<last>.<tag>
     assert any(".topology." in n for n in names) and any(".manifest." in n for n in names)
     assert {p.name for p in result.files} == set(names)
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
@@ -78,6 +79,7 @@ def test_a_chunked_points_bake_equals_the_single_file_bake(tmp_path, ext):
     assert result.file_size == chunked.stat().st_size + sum(
         p.stat().st_size for p in folder.iterdir())
     assert_same_samples(chunked, single)
+    assert validate_file(chunked) == []
 
 
 @pytest.mark.parametrize("fmt", ["skel", "both"])
@@ -218,3 +220,87 @@ def test_deferred_signals_deliver_the_signal_after_the_block():
             reached.append("after the signal")
     assert reached == ["after the signal"]
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_deferred_signals_deliver_sigterm_as_terminated_and_nest():
+    previous = raise_on_sigterm()
+    try:
+        with pytest.raises(Terminated):
+            with deferred_signals():
+                with deferred_signals():  # an inner block leaves the signal to the outer one
+                    os.kill(os.getpid(), signal.SIGTERM)
+                delivered_inside = False
+            delivered_inside = True  # not reached: raised when the outer block ends
+        assert delivered_inside is False
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def test_a_failed_write_removes_the_writers_own_temporaries_and_nothing_else(tmp_path):
+    keep = [tmp_path / ".other.x1y2z3.usda", tmp_path / "out.usda", tmp_path / "out.x.usda"]
+    for path in keep:
+        path.write_text("keep")
+    with pytest.raises(RuntimeError, match="USD failed"):
+        with atomic_write_path(tmp_path / "out.usda") as tmp:
+            (tmp.parent / f"{tmp.stem}.Ub02uH").write_text("USD's temporary")
+            tmp.write_text("half")
+            raise RuntimeError("USD failed")
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in keep)
+    assert (tmp_path / "out.usda").read_text() == "keep"
+
+
+class NanAt(Deformer):
+    """Test deformer: copies points, but NaN into vertex 7 at one frame."""
+
+    name = "nan"
+
+    def __init__(self, frame: int):
+        self.frame = frame
+
+    def apply(self, points_in, points_out, time):
+        import warp as wp
+
+        points = points_in.numpy().copy()
+        if time.frame == self.frame:
+            points[7] = np.nan
+        wp.copy(points_out, wp.array(points, dtype=wp.vec3, device=points_out.device))
+
+
+def frames_of(source, count: int) -> list[np.ndarray]:
+    from warpskin.usd.frames import stream_frames
+
+    scene_times = [source.model.timeline.at(f) for f in range(count)]
+    return [np.concatenate([f.objects[0].points, f.objects[0].normals]).copy()
+            for f in stream_frames(source, scene_times)]
+
+
+def test_scene_frames_through_host_copies_equal_the_states_read_in_place(device):
+    """The asynchronous path of CUDA scene bakes (pinned copies, events), run on any device."""
+    from warpskin.scene import Evaluator
+    from warpskin.usd.frames import ObjectNeeds, SceneFrames
+
+    model = spin(7).finalize(device)
+    evaluator = Evaluator(model)
+    needs = [ObjectNeeds(points=True, bones=False)]
+    in_place = frames_of(SceneFrames(model, evaluator, model.state(), needs, [],
+                                     host_copies=False), 7)
+    copied = frames_of(SceneFrames(model, evaluator, model.state(), needs, [],
+                                   host_copies=True), 7)
+    assert len(in_place) == len(copied) == 7
+    for k, (a, b) in enumerate(zip(in_place, copied)):
+        assert np.array_equal(a, b), k
+    assert not np.array_equal(copied[0], copied[3])  # the frames differ: the slots alternate
+
+
+def test_host_copies_report_non_finite_points_with_the_step_that_made_them(device):
+    from warpskin.scene import Evaluator
+    from warpskin.usd.frames import ObjectNeeds, SceneFrames
+
+    scene = spin(6)
+    scene.objects[0].deformers.append(NanAt(4))
+    model = scene.finalize(device)
+    source = SceneFrames(model, Evaluator(model), model.state(),
+                         [ObjectNeeds(points=True, bones=False)], [], host_copies=True)
+    with pytest.raises(SceneError, match=r"frame 4: object 'ball': deformer 1 \(nan\) "
+                                         r"produced non-finite points \(vertex 7\)"):
+        frames_of(source, 6)

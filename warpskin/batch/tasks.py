@@ -255,7 +255,7 @@ def bake_chunk(job: Job, key: str, chunk: Chunk, path: str, run_id: str | None =
     Raises:
         WarpskinError: If the scene cannot be built or the file cannot be written.
     """
-    from ..usd.bake import bake_scene
+    from ..usd.bake import UNBOUNDED, bake_scene
 
     if run_id is not None:
         _log_start(run_id)
@@ -271,9 +271,11 @@ def bake_chunk(job: Job, key: str, chunk: Chunk, path: str, run_id: str | None =
         setup = time.perf_counter() - start
         _writing.add(Path(path))
         try:
+            # one file: the batch sizes its chunks itself (CHUNK_BYTES or the job's
+            # chunk_frames)
             result = bake_scene(scene, Path(path), device=model.device, format=job.format,
                                 model=model, frame_range=(chunk.first, chunk.stop),
-                                progress=_stop_when_closing)
+                                progress=_stop_when_closing, memory_budget=UNBOUNDED)
         finally:
             _writing.discard(Path(path))
     return ChunkResult(

@@ -2,7 +2,9 @@
 
 The stage is written to a temporary file next to the output (same extension, so the same
 format) and renamed at the end: an interrupted bake never leaves a truncated file nor replaces a
-good one.
+good one. A take whose frames do not fit the memory budget is written as value-clip chunks in
+``<stem>.chunks/`` beside the output, which opens them (see :func:`bake_scene`, docs/BAKE.md);
+each chunk has the layout below for its frames.
 
 Layout of a baked file (``/<scene>`` is the default prim)::
 
@@ -69,6 +71,7 @@ from .stage import Float32RangeError, check_usd_path, create_stage, set_transfor
 __all__ = [
     "FORMATS",
     "MEMORY_BUDGET",
+    "UNBOUNDED",
     "BakeResult",
     "bake_scene",
     "baked_points",
@@ -377,6 +380,8 @@ class _ObjectWriter:
 
 #: Bytes of frames one layer of a bake holds in memory by default (``memory_budget=``).
 MEMORY_BUDGET = 1_000_000_000
+#: A ``memory_budget=`` that never chunks (for callers sizing their chunks themselves).
+UNBOUNDED = 2**63 - 1
 
 
 def memory_frame_bytes(scene: Scene, fmt: str) -> int:
@@ -421,9 +426,9 @@ def bake_scene(
     Frames are evaluated one ahead of the writer (double-buffered: :mod:`warpskin.usd.frames`)
     and written as they come. A take whose frames need more than ``memory_budget`` bytes in
     memory (:func:`memory_frame_bytes`) is written in value-clip chunks, each saved (and
-    released) as soon as it is full, and stitched by :func:`warpskin.batch.stitch.stitch_take`
-    (layout: module docstring of :mod:`warpskin.batch.stitch`); so peak memory is bounded by
-    the budget whatever the frame count.
+    released) as soon as it is full, and stitched by :func:`warpskin.batch.stitch.assemble_take`
+    (layout: module docstring of :mod:`warpskin.batch.stitch`; docs/BAKE.md); so peak memory
+    is bounded by the budget whatever the frame count.
 
     Args:
         scene: The scene (its timeline sets the frames and fps).
@@ -488,6 +493,7 @@ def bake_scene(
     )
     chunks = plan_chunks(frames, memory_frame_bytes(scene, fmt), budget)
     take = _Take(scene, path, fmt, result, format is not None, chunks, flatten)
+    stream = None
     with _writing(path, result, start):
         try:
             take.open(0)
@@ -496,7 +502,8 @@ def bake_scene(
             result.evaluated = any(writer.needs.points for writer in take.writers)
             result.setup_seconds = _time.perf_counter() - start
             times = [scene.timeline.at(f) for f in frames]
-            for done, frame in enumerate(stream_frames(source, times), start=1):
+            stream = stream_frames(source, times)
+            for done, frame in enumerate(stream, start=1):
                 t0 = _time.perf_counter()
                 take.write(frame)
                 result.write_seconds += _time.perf_counter() - t0
@@ -511,6 +518,8 @@ def bake_scene(
                     result.notes.append(note)
             take.finish()
         except BaseException:
+            if stream is not None:
+                stream.close()  # the worker thread finishes its frame and is joined
             take.abort()
             raise
     return result
