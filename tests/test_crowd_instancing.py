@@ -9,21 +9,14 @@ does Blender (checked where a Python with ``bpy`` is found: ``WARPSKIN_BPY_PYTHO
 
 from __future__ import annotations
 
-import json
-import os
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
+from blender_client import bpy_python_or_skip, run_blender_script
 from pxr import Sdf, Usd, UsdGeom, UsdSkel
 from test_crowd import make_rigs, mixed_crowd, usd_instance_points
 
 from warpskin.errors import SceneError
 from warpskin.usd import bake_scene, validate_file
-
-BLENDER_SCRIPT = Path(__file__).parent / "blender" / "evaluated_points.py"
 
 
 @pytest.fixture(scope="module")
@@ -74,32 +67,16 @@ def test_instancing_is_refused_for_scenes_that_are_not_crowds(tmp_path, rigs):
         bake_scene(mixed_crowd(rigs), tmp_path / "c.usda", device="cpu", instancing="shared")
 
 
-def _bpy_python() -> str | None:
-    for candidate in (os.environ.get("WARPSKIN_BPY_PYTHON"), sys.executable):
-        if candidate and subprocess.run([candidate, "-c", "import bpy"],
-                                        capture_output=True).returncode == 0:
-            return candidate
-    return None
-
-
-def _blender_points(python: str, path: Path, frames: list[int]) -> dict:
-    done = subprocess.run([python, str(BLENDER_SCRIPT), str(path), ",".join(map(str, frames))],
-                          capture_output=True, text=True, timeout=600, cwd=path.parent)
-    line = next(x for x in done.stdout.splitlines() if x.startswith("JSON"))
-    return json.loads(line[4:])
-
-
 def test_blender_plays_instancing_none_and_not_the_instanceable_form(tmp_path, rigs):
-    python = _bpy_python()
-    if python is None:
-        pytest.skip("no Python with bpy (set WARPSKIN_BPY_PYTHON to one)")
+    bpy_python_or_skip()
     crowd = mixed_crowd(rigs)
     frames = [1, 3]
     seen = {}
     for instancing in ("instanceable", "none"):
         path = tmp_path / f"{instancing}.usdc"
         bake_scene(crowd, path, device="cpu", format="both", instancing=instancing)
-        seen[instancing] = _blender_points(python, path, frames)
+        seen[instancing] = run_blender_script("evaluated_points.py", path,
+                                              ",".join(map(str, frames)), cwd=tmp_path)
     # the instanceable form: collection instances of still prototypes (Blender 5.0)
     still = seen["instanceable"]
     assert still["instancers"] == len(crowd.instances) and still["with_action"] == 0

@@ -7,7 +7,8 @@
   positions as warpskin at frame times, to 1e-5 of the diagonal;
 * warpskin's own importer: the export read back and baked gives the source bake to 1e-6 of the
   diagonal;
-* Blender's importer, where ``bpy`` imports.
+* Blender's glTF importer, where a Python with ``bpy`` is found (``tests/blender_client.py``:
+  ``$WARPSKIN_BPY_PYTHON``, else this interpreter).
 
 The Node scripts are ``tests/js/``; the tests skip when ``node`` or the packages are missing.
 """
@@ -22,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from blender_client import bpy_python_or_skip, run_blender_script
 from conftest import shared_file
 
 from warpskin.character import load_character
@@ -275,46 +277,34 @@ def test_warpskin_reads_the_export_back_and_bakes_the_same(case, tmp_path):
 # -- Blender ---------------------------------------------------------------------------------------
 
 
-def blender_world(bpy, names: set[str], frame: int) -> np.ndarray:
-    """World points of the mesh objects called ``names`` at ``frame``, evaluated by Blender."""
-    bpy.context.scene.frame_set(frame)
-    graph = bpy.context.evaluated_depsgraph_get()
-    rows = []
-    for obj in sorted((o for o in bpy.data.objects if o.type == "MESH" and o.name in names),
-                      key=lambda o: o.name):
-        evaluated = obj.evaluated_get(graph)
-        mesh = evaluated.to_mesh()
-        points = np.array([v.co[:] for v in mesh.vertices], dtype=np.float64)
-        world = np.array(evaluated.matrix_world, dtype=np.float64)
-        rows.append(points @ world[:3, :3].T + world[:3, 3])
-        evaluated.to_mesh_clear()
-    return np.concatenate(rows)
+def to_blender(points: np.ndarray) -> np.ndarray:
+    """glTF's Y-up ``(..., 3)`` points in Blender's Z-up axes: ``(x, y, z) → (x, −z, y)``."""
+    return np.stack([points[..., 0], -points[..., 2], points[..., 1]], axis=-1)
 
 
 @pytest.mark.parametrize("case", [RIGS[0], SKELETAL[2], DEFORMERS[-1]], ids=lambda c: c.name)
 def test_blender_plays_the_export_like_warpskin(case, tmp_path):
-    """Blender's glTF importer (bpy): frame k plays warpskin's frame k, to 1e-5 of the size.
+    """Blender's glTF importer: frame k plays warpskin's frame k, to 1e-5 of the size.
 
-    Blender is Z-up: its importer turns glTF's (x, y, z) into (x, −z, y). Its vertex order is
-    its own, so the points are compared as sets (nearest neighbours, both ways).
+    Run in a Python with ``bpy`` (``tests/blender_client.py``; skipped without one) by
+    ``tests/blender/evaluated_points.py``, the scene's frame rate set to the bake's first.
+    Blender's vertex order is its own, so the points are compared as sets (nearest
+    neighbours, both ways).
     """
-    bpy = pytest.importorskip("bpy")
     from scipy.spatial import cKDTree
 
+    bpy_python_or_skip()
     path = export(case, tmp_path)
     scene = case.scene()
     frames = sample_frames(scene)
-    expected = warpskin_world(scene, frames)
-    expected = np.stack([expected[..., 0], -expected[..., 2], expected[..., 1]], axis=-1)
+    expected = to_blender(warpskin_world(scene, frames))
     size = world_diagonal(expected)
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    fps = scene.timeline.fps
-    bpy.context.scene.render.fps = round(fps)
-    bpy.context.scene.render.fps_base = round(fps) / fps
-    assert bpy.ops.import_scene.gltf(filepath=str(path)) == {"FINISHED"}
+    seen = run_blender_script("evaluated_points.py", path, ",".join(map(str, frames)),
+                              scene.timeline.fps, cwd=tmp_path)
     names = {obj.name for obj in scene.objects}
     for k, frame in enumerate(frames):
-        got = blender_world(bpy, names, frame)
+        meshes = zip(seen["names"][str(frame)], seen["frames"][str(frame)], strict=True)
+        got = np.concatenate([np.asarray(points) for name, points in meshes if name in names])
         assert got.shape == expected[k].shape
         apart = max(cKDTree(got).query(expected[k])[0].max(),
                     cKDTree(expected[k]).query(got)[0].max())

@@ -1,10 +1,10 @@
 """``warpskin bake … -o OUT.glb|OUT.gltf``: the glTF side of the bake command.
 
 :mod:`warpskin.cli.bake` adds these options (:func:`add_arguments`) and hands a glTF output
-here: a scene (:func:`bake_scene_gltf`), the clips of a rig file (:func:`bake_rig_gltf`) or a
-character without mesh (:func:`write_motion_gltf`: joint nodes and animations only). Options
-this module adds are read with defaults, so a command that reuses the bake's reporting with
-its own arguments (``warpskin retarget``) gets glTF output too.
+here: a scene or a crowd (:func:`bake_scene_gltf`), the clips of a rig file
+(:func:`bake_rig_gltf`) or a character without mesh (:func:`write_motion_gltf`: joint nodes and
+animations only). Options this module adds are read with defaults, so a command that reuses the
+bake's reporting with its own arguments (``warpskin retarget``) gets glTF output too.
 """
 
 from __future__ import annotations
@@ -18,13 +18,14 @@ __all__ = ["add_arguments", "bake_rig_gltf", "bake_scene_gltf", "check_gltf_opti
            "write_motion_gltf"]
 
 _GLTF_ONLY = ("all_clips", "gltf_morph", "gltf_embed")
-_USD_ONLY = ("format", "preview")
+_USD_ONLY = ("format", "preview", "instancing")
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The bake options that apply to glTF output only."""
-    parser.add_argument("--all-clips", action="store_true",
-                        help="glTF output of a rig file: every clip as its own animation")
+def add_arguments(parser: argparse.ArgumentParser, *, all_clips: bool = True) -> None:
+    """The bake options that apply to glTF output only (``all_clips``: ``--all-clips`` too)."""
+    if all_clips:
+        parser.add_argument("--all-clips", action="store_true",
+                            help="glTF output of a rig file: every clip as its own animation")
     parser.add_argument("--gltf-morph", action="store_true",
                         help="glTF output: write every object as morph targets (one per frame), "
                         "skinned ones too (the way to keep dual-quaternion skinning)")
@@ -46,7 +47,7 @@ def check_gltf_options(args: argparse.Namespace) -> bool:
             kind = "USD" if gltf else "glTF (.glb, .gltf)"
             raise WarpskinError(f"--{option.replace('_', '-')} applies to {kind} output only, "
                                 f"not to {args.output}")
-    if gltf and args.gltf_embed and not args.output.lower().endswith(".gltf"):
+    if gltf and getattr(args, "gltf_embed", False) and not args.output.lower().endswith(".gltf"):
         raise WarpskinError(f"--gltf-embed applies to .gltf output; {args.output} is a GLB")
     return gltf
 
@@ -65,7 +66,7 @@ def bake_scene_gltf(args: argparse.Namespace, scene, device, *, clip_names=None)
                          morph=getattr(args, "gltf_morph", False),
                          embed=getattr(args, "gltf_embed", False), clip_names=clip_names,
                          progress=progress)
-    parts = []
+    parts = [f"{result.instances} crowd instances"] if result.instances else []
     if result.skinned_meshes:
         parts.append(f"{result.skinned_meshes} skinned meshes, {result.joints} joints")
     if result.morph_meshes:

@@ -24,6 +24,8 @@ What is written (docs/GLTF.md has the clients' checks):
   exactly, ``LINEAR`` blends neighbouring frames in between. The size grows as frames ×
   vertices × 24 bytes (docs/GLTF.md). The mesh-building step takes any ``targets`` (a
   list of ``{"POSITION": deltas, "NORMAL": deltas}``), so imported blend shapes can use it.
+* **Crowds** (:class:`~warpskin.crowd.Crowd`): each rig's meshes once, a skin per instance
+  and one animation (:mod:`warpskin.exporters.gltf_crowd`).
 * **Axes and units**: glTF is Y-up in metres; a Z-up scene or one in other units gets the
   conversion on its placement nodes (the coordinates in the buffers are the scene's own).
 
@@ -63,7 +65,7 @@ _IDENTITY_TOLERANCE = 1e-12
 
 
 class GltfExportError(WarpskinError, ValueError):
-    """A scene glTF cannot hold as asked (dual-quaternion skinning, a crowd ...)."""
+    """A scene glTF cannot hold as asked (dual-quaternion skinning, objects that differ ...)."""
 
 
 @dataclass
@@ -76,6 +78,7 @@ class GltfExportResult:
         clips: Animation names, one per clip.
         frames: Keyed frames over all clips.
         joints: Joint nodes written.
+        instances: Crowd instances written (0 for other scenes).
         skinned_meshes: Meshes with a skin.
         morph_meshes: Meshes animated by morph targets.
         morph_targets: Targets over all morph meshes.
@@ -88,6 +91,7 @@ class GltfExportResult:
     clips: list[str] = field(default_factory=list)
     frames: int = 0
     joints: int = 0
+    instances: int = 0
     skinned_meshes: int = 0
     morph_meshes: int = 0
     morph_targets: int = 0
@@ -412,12 +416,16 @@ def _shape_weight_keys(skinning, timeline) -> np.ndarray:
                      for time in timeline]).astype(np.float32)
 
 
-def _check_exportable(scene, morph: bool) -> None:
+def _is_crowd(scene) -> bool:
     from ..crowd import Crowd
 
-    if isinstance(scene, Crowd):
-        raise GltfExportError(f"scene {scene.name!r} is a crowd: glTF export of crowds is not "
-                              "available yet; bake it to USD")
+    return isinstance(scene, Crowd)
+
+
+def _check_exportable(scene, morph: bool) -> None:
+    if _is_crowd(scene):
+        raise GltfExportError(f"scene {scene.name!r} is a crowd: export it alone (one glTF "
+                              "animation for the whole crowd), not among the clips of a character")
     if not scene.objects:
         raise GltfExportError(f"scene {scene.name!r} has no object")
     if morph:
@@ -447,6 +455,9 @@ def export_gltf(
         scenes: A :class:`~warpskin.scene.Scene`, or several scenes with the same objects
             (the clips of one character: :meth:`~warpskin.character.Character.scene` per
             clip): the first gives meshes, skeletons and placements, each gives one animation.
+            A :class:`~warpskin.crowd.Crowd` alone goes to
+            :func:`~warpskin.exporters.gltf_crowd.export_crowd_gltf` (each rig's meshes once,
+            a skin per instance, one animation).
         path: ``.glb`` or ``.gltf`` output, written atomically.
         device: Warp device evaluating the morph-target frames (and automatic weights).
         morph: Write every object as morph targets (one per frame), skinned ones too.
@@ -458,7 +469,8 @@ def export_gltf(
         A :class:`GltfExportResult`.
 
     Raises:
-        GltfExportError: For a crowd, an empty scene, DQS skinning without ``morph``,
+        GltfExportError: For a crowd among other scenes, an empty scene, DQS skinning
+            without ``morph``,
             non-finite evaluated points or scenes that do not share their objects.
         OutputError: If the file cannot be written.
     """
@@ -470,6 +482,11 @@ def export_gltf(
     if not is_gltf_path(path):
         raise GltfExportError(f"{path}: a glTF output ends in .glb or .gltf")
     first = scenes[0]
+    if len(scenes) == 1 and _is_crowd(first):  # shared meshes, a skin per instance
+        from .gltf_crowd import export_crowd_gltf
+
+        return export_crowd_gltf(first, path, device=device, morph=morph, embed=embed,
+                                 progress=progress)
     for scene in scenes:
         _check_exportable(scene, morph)
         if len(scene.objects) != len(first.objects) or any(
