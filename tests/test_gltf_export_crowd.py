@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from blender_client import run_blender_script
+from blender_client import bpy_python_or_skip, run_blender_script
 from conftest import shared_file
 from gltf_builder import reference_document, reference_morph_points, reference_skinned_points
 from test_crowd import dqs_crowd, make_rigs, mixed_crowd
@@ -191,6 +191,7 @@ def test_usd_only_crowd_options_are_refused_for_gltf(tmp_path, capsys):
 def test_blender_plays_the_crowd_glb(tmp_path):
     """Blender's glTF importer: an armature with an action per instance; its frames 1 and 6 differ
     and each evaluated mesh is where warpskin puts that instance (Blender is Z-up)."""
+    bpy_python_or_skip()
     path = tmp_path / "crowd.glb"
     assert main(["bake", "crowd", "--frames", "8", "-o", str(path), "--no-progress"]) == 0
     crowd = load_scene("crowd", frames=8)

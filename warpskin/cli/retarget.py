@@ -1,13 +1,15 @@
-"""``warpskin retarget MOTION --onto CHARACTER -o OUT.usda|.usdc``: play one rig's clip on another.
+"""``warpskin retarget MOTION --onto CHARACTER -o OUT.usd*|.glb|.gltf``: one rig's clip on another.
 
 MOTION and CHARACTER are anything :func:`warpskin.character.load_character` reads (BVH, glTF,
 UsdSkel, the skeleton-only USD this command writes for a bare skeleton). The clip is retargeted
 by :func:`warpskin.motion.retarget` (joints mapped by name unless ``--map MAP.toml`` says
 otherwise) and written like ``warpskin bake`` writes a rig's clip: a point cache, a UsdSkel
 rig or both for a character with meshes, a Skeleton + SkelAnimation for a bare skeleton
-(``--format skel``). ``--json`` prints one JSON object: the joint map (``mapped`` {target:
-source}, ``unmapped_target`` and ``unmapped_source`` {joint: reason}), ``root_scale``, the
-output and its frames.
+(``--format skel``); a ``.glb``/``.gltf`` output goes through the glTF exporter as ``warpskin
+bake`` sends it (:mod:`warpskin.exporters.command`: a skinned character, or joint nodes and the
+animation for a bare skeleton). ``--json`` prints one JSON object: the joint map (``mapped``
+{target: source}, ``unmapped_target`` and ``unmapped_source`` {joint: reason}), ``root_scale``,
+the output and its frames.
 """
 
 from __future__ import annotations
@@ -31,13 +33,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "name: Left/L/_l/.L sides; hips/pelvis, spine/back/chest, neck, head, shoulder/clavicle, "
         "arm/upperarm, forearm/elbow, hand/wrist, upleg/thigh/hip, leg/knee/shin/calf, "
         "foot/ankle, toe/toebase; a TOML [joints] table target = \"source\" overrides) and "
-        "write it as time-sampled USD. Frame k samples the source clip at k/FPS.",
+        "write it as time-sampled USD or glTF 2.0 (.glb, .gltf). Frame k samples the source "
+        "clip at k/FPS.",
     )
     parser.add_argument("motion", help="rig file with the clip (.bvh, .glb, .gltf, .usd*)")
     parser.add_argument("--onto", required=True, metavar="CHARACTER",
                         help="rig file that plays it (a mesh-less one, e.g. a BVH: --format skel)")
     parser.add_argument("-o", "--output", required=True,
-                        help="output file, .usda (text), .usdc or .usd (binary)")
+                        help="output file, .usda (text), .usdc or .usd (binary); .glb or "
+                        ".gltf: glTF 2.0 (docs/GLTF.md)")
     parser.add_argument("--clip", help="the source clip (default: the first)")
     parser.add_argument("--map", metavar="MAP.toml",
                         help="joint map overriding the automatic one: [joints] target = \"source\"")
@@ -54,16 +58,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--preview", action="store_true",
                         help="also render a PNG preview next to the output")
     parser.add_argument("--no-progress", action="store_true", help="never show a progress bar")
+    from ..exporters.command import add_arguments as add_gltf_arguments
+
+    add_gltf_arguments(parser, all_clips=False)  # one clip: --gltf-morph, --gltf-embed
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from ..character import load_character
+    from ..exporters.command import check_gltf_options
     from ..motion import Retargeter, character_with_clip
-    from ..usd import check_usd_path
     from .bake import _bake_and_report, _check_frames_and_fps, _write_motion
 
-    check_usd_path(args.output)
+    gltf = check_gltf_options(args)
+    if not gltf:  # glTF output goes to the exporter (warpskin.exporters.command)
+        from ..usd import check_usd_path
+
+        check_usd_path(args.output)
     _check_frames_and_fps(args.frames, args.fps)
     device = resolve_device(args.device)
     source = load_character(args.motion)
@@ -90,7 +101,12 @@ def run(args: argparse.Namespace) -> int:
             # the bake's text summary (its --json is this command's report, printed below)
             bake_args = argparse.Namespace(**{**vars(args), "json": False, "instancing": None,
                                               "allow_outside_uris": False})
-            _bake_and_report(bake_args, scene, device)
+            if gltf:  # the animation named after the clip, as `bake RIG -o OUT.glb` names it
+                from ..exporters.command import bake_scene_gltf
+
+                bake_scene_gltf(bake_args, scene, device, clip_names=[clip.name])
+            else:
+                _bake_and_report(bake_args, scene, device)
     if args.json:
         report = retargeter.report()
         report.update(output=str(args.output), clip=clip.name, frames=clip.default_frames(
