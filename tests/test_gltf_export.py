@@ -374,10 +374,12 @@ def test_motion_without_mesh_is_joint_nodes_and_an_animation(tmp_path):
         np.testing.assert_allclose(knee[:3, 3], 0.01 * expected[1, :3, 3], atol=1e-8)
 
 
-def test_crowd_is_refused(tmp_path):
+def test_a_crowd_among_clips_is_refused(tmp_path):
+    """A crowd is one glTF animation of its own (test_gltf_export_crowd.py), not a clip."""
     crowd = load_scene("crowd", rows=1, columns=1, frames=2)
-    with pytest.raises(GltfExportError, match="crowd"):
-        export_gltf(crowd, tmp_path / "crowd.glb")
+    with pytest.raises(GltfExportError, match="'crowd' is a crowd: export it alone"):
+        export_gltf([crowd, crowd], tmp_path / "crowd.glb")
+    assert not (tmp_path / "crowd.glb").exists()
 
 
 def test_bake_reporting_reused_with_other_arguments_writes_gltf(tmp_path, capsys):
