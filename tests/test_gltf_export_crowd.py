@@ -14,8 +14,15 @@ from blender_client import bpy_python_or_skip, run_blender_script
 from conftest import shared_file
 from gltf_builder import reference_document, reference_morph_points, reference_skinned_points
 from test_crowd import dqs_crowd, make_rigs, mixed_crowd
-from test_gltf_export_clients import assert_valid, three_positions, to_blender, world_diagonal
+from test_gltf_export_clients import (
+    assert_valid,
+    three_positions,
+    to_blender,
+    warpskin_world,
+    world_diagonal,
+)
 
+from warpskin.character import load_character
 from warpskin.cli import main
 from warpskin.exporters.gltf import GltfExportError, export_gltf, stage_to_gltf
 from warpskin.exporters.gltf_crowd import export_crowd_gltf
@@ -95,6 +102,23 @@ def test_the_specs_skinning_of_the_crowd_glb_is_warpskins_crowd(device, tmp_path
             assert error < 1e-6 * size, f"frame {frame} {name}: {error / size:.3g}"
     moved = max(np.abs(v - v[:1]).max() for v in expected.values())
     assert moved > 1e-2 * size
+
+
+def test_warpskins_importer_reads_the_crowd_back_and_bakes_the_same(tmp_path, rigs):
+    """One character: every instance's joints in one skeleton, a mesh per instance and part."""
+    crowd = mixed_crowd(rigs)
+    path = tmp_path / "mixed.glb"
+    export_gltf(crowd, path, device="cpu")
+    character = load_character(path)
+    # the joints, and the placement node of every instance not at the identity (all but one)
+    assert character.joint_count == crowd.joint_count + len(crowd.instances) - 1
+    scene = character.scene(fps=crowd.timeline.fps, frames=crowd.timeline.frame_count)
+    frames = list(range(crowd.timeline.frame_count))
+    expected = crowd_world(crowd, frames)
+    got = warpskin_world(scene, frames)
+    want = np.concatenate([expected[obj.name] for obj in scene.objects], axis=1)
+    error = np.abs(got - want).max() / crowd_size(expected)
+    assert error < 1e-6, f"re-imported crowd differs by {error:.3g} of the diagonal"
 
 
 def test_the_bundled_crowd_bakes_to_glb_from_the_cli_and_the_validator_accepts_it(tmp_path,
