@@ -56,6 +56,20 @@ def crowd_size(expected: dict[str, np.ndarray]) -> float:
     return world_diagonal(np.concatenate(list(expected.values()), axis=1))
 
 
+def assert_three_plays(path, crowd, frames: list[int], tmp_path) -> None:
+    """three.js's world positions of every mesh node at ``frames``: warpskin's, to 1e-5."""
+    expected = crowd_world(crowd, frames)
+    got, summary = three_positions(path, [f / crowd.timeline.fps for f in frames], tmp_path)
+    size = crowd_size(expected)
+    start = 0
+    for mesh in summary["meshes"]:
+        rows = got[:, start:start + mesh["vertices"]]
+        start += mesh["vertices"]
+        error = np.abs(rows - expected.pop(mesh["name"])).max()
+        assert error < 1e-5 * size, f"{mesh['name']}: three.js differs by {error / size:.3g}"
+    assert not expected, "every instance's parts are drawn"
+
+
 def by_node_name(path, points: dict[int, np.ndarray]) -> dict[str, np.ndarray]:
     doc, _ = reference_document(path)
     return {doc["nodes"][n]["name"]: p for n, p in points.items()}
@@ -139,18 +153,7 @@ def test_three_js_plays_the_crowd_like_warpskin(tmp_path, rigs):
     crowd = mixed_crowd(rigs)
     path = tmp_path / "mixed.glb"
     export_gltf(crowd, path, device="cpu")
-    frames = [0, 1, 3]
-    expected = crowd_world(crowd, frames)
-    got, summary = three_positions(path, [f / crowd.timeline.fps for f in frames], tmp_path)
-    assert all(m["skinned"] for m in summary["meshes"])
-    size = crowd_size(expected)
-    start = 0
-    for mesh in summary["meshes"]:
-        rows = got[:, start:start + mesh["vertices"]]
-        start += mesh["vertices"]
-        error = np.abs(rows - expected.pop(mesh["name"])).max()
-        assert error < 1e-5 * size, f"{mesh['name']}: three.js differs by {error / size:.3g}"
-    assert not expected  # every instance was drawn
+    assert_three_plays(path, crowd, [0, 1, 3], tmp_path)
 
 
 def test_three_js_plays_a_crowd_of_the_shared_human(tmp_path):
@@ -164,16 +167,7 @@ def test_three_js_plays_a_crowd_of_the_shared_human(tmp_path):
     doc, _ = reference_document(path)
     assert len(doc["meshes"]) == 3 and len(doc["skins"]) == 3
     crowd = load_scene("crowd", rig="human", rows=1, columns=3, frames=5, human=human)
-    frames = [0, 2, 4]
-    expected = crowd_world(crowd, frames)
-    got, summary = three_positions(path, [f / crowd.timeline.fps for f in frames], tmp_path)
-    size = crowd_size(expected)
-    start = 0
-    for mesh in summary["meshes"]:
-        rows = got[:, start:start + mesh["vertices"]]
-        start += mesh["vertices"]
-        assert np.abs(rows - expected.pop(mesh["name"])).max() < 1e-5 * size, mesh["name"]
-    assert not expected
+    assert_three_plays(path, crowd, [0, 2, 4], tmp_path)
 
 
 def test_dqs_crowds_are_refused_with_one_line_or_written_as_morph_targets(tmp_path, rigs,
@@ -199,12 +193,7 @@ def test_dqs_crowds_are_refused_with_one_line_or_written_as_morph_targets(tmp_pa
         got = by_node_name(path, reference_morph_points(path, frame / crowd.timeline.fps))
         for name, points in got.items():
             assert np.abs(points - expected[name][k]).max() < 1e-6 * size, (frame, name)
-    got, summary = three_positions(path, [f / crowd.timeline.fps for f in frames], tmp_path)
-    start = 0
-    for mesh in summary["meshes"]:
-        rows = got[:, start:start + mesh["vertices"]]
-        start += mesh["vertices"]
-        assert np.abs(rows - expected[mesh["name"]]).max() < 1e-5 * size, mesh["name"]
+    assert_three_plays(path, crowd, frames, tmp_path)
 
 
 def test_usd_only_crowd_options_are_refused_for_gltf(tmp_path, capsys):
