@@ -12,7 +12,12 @@ import numpy as np
 import pytest
 from blender_client import bpy_python_or_skip, run_blender_script
 from conftest import shared_file
-from gltf_builder import reference_document, reference_morph_points, reference_skinned_points
+from gltf_builder import (
+    reference_accessor,
+    reference_document,
+    reference_morph_points,
+    reference_skinned_points,
+)
 from test_crowd import dqs_crowd, make_rigs, mixed_crowd
 from test_gltf_export_clients import (
     assert_valid,
@@ -194,6 +199,30 @@ def test_dqs_crowds_are_refused_with_one_line_or_written_as_morph_targets(tmp_pa
         for name, points in got.items():
             assert np.abs(points - expected[name][k]).max() < 1e-6 * size, (frame, name)
     assert_three_plays(path, crowd, frames, tmp_path)
+
+
+def test_morph_targets_of_a_crowd_without_skinned_normals_carry_the_points_normals(tmp_path,
+                                                                                   rigs):
+    """``normals=False`` crowds skin no normals: each frame's come from its points."""
+    from warpskin.normals import vertex_normals
+
+    crowd = mixed_crowd(rigs, normals=False)
+    path = tmp_path / "morph.glb"
+    export_crowd_gltf(crowd, path, device="cpu", morph=True)
+    assert_valid(path)
+    doc, buffers = reference_document(path)
+    model = crowd.finalize("cpu")
+    frame = 2
+    model.step(crowd.timeline.at(frame))
+    node = next(n for n in doc["nodes"] if n["name"] == "pig_0002_pig")
+    primitive = doc["meshes"][node["mesh"]]["primitives"][0]
+    normals = (reference_accessor(doc, buffers, primitive["attributes"]["NORMAL"])
+               + reference_accessor(doc, buffers, primitive["targets"][frame]["NORMAL"]))
+    mesh = crowd.rigs["pig"].parts[0].mesh
+    expected = vertex_normals(mesh, model.instance_points(2).astype(np.float64), device="cpu")
+    np.testing.assert_allclose(normals, expected, atol=1e-6)
+    bind = vertex_normals(mesh, device="cpu")
+    assert np.abs(expected - bind).max() > 1e-2  # the frame's normals, not the bind pose's
 
 
 def test_usd_only_crowd_options_are_refused_for_gltf(tmp_path, capsys):
