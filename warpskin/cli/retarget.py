@@ -96,17 +96,18 @@ def run(args: argparse.Namespace) -> int:
     with contextlib.redirect_stdout(out):
         if not target.meshes:
             _write_motion(args, played, None)
+        elif gltf:  # the animation named after the clip, as `bake RIG -o OUT.glb` names it
+            from ..exporters.command import bake_scene_gltf
+
+            bake_scene_gltf(args, played.scene(clip.name, fps=clip.frame_rate,
+                                               method=args.method), device,
+                            clip_names=[clip.name])
         else:
             scene = played.scene(clip.name, fps=clip.frame_rate, method=args.method)
             # the bake's text summary (its --json is this command's report, printed below)
             bake_args = argparse.Namespace(**{**vars(args), "json": False, "instancing": None,
                                               "allow_outside_uris": False})
-            if gltf:  # the animation named after the clip, as `bake RIG -o OUT.glb` names it
-                from ..exporters.command import bake_scene_gltf
-
-                bake_scene_gltf(bake_args, scene, device, clip_names=[clip.name])
-            else:
-                _bake_and_report(bake_args, scene, device)
+            _bake_and_report(bake_args, scene, device)
     if args.json:
         report = retargeter.report()
         report.update(output=str(args.output), clip=clip.name, frames=clip.default_frames(
