@@ -196,8 +196,11 @@ def test_the_device_frame_source_refuses_non_finite_points(tmp_path, device):
         skinning.animation.tracks[skinning.skeleton.index(joint)] = JointTrack(
             translation=Keyframes([0.0, 0.1, 1.0], [[0, 0, 0], [0, 0, 0], [big, big, big]]))
     path = tmp_path / "bad.usdc"
-    with pytest.raises(SceneError, match=r"frame \d+: object 'wrapper0': skinning produced "
-                                         r"non-finite points \(vertex \d+\)"):
+    # which overflows first, a point or (from finite points near float32's limit) a normal,
+    # depends on the device's rounding (CUDA contracts multiply-adds): both refuse the frame
+    with pytest.raises(SceneError, match=r"frame \d+: object 'wrapper0': (skinning produced "
+                                         r"non-finite points \(vertex \d+\)|non-finite vertex "
+                                         r"normals)"):
         bake_scene(scene, path, device=device, format="points", frame_source="device")
     assert list(tmp_path.iterdir()) == []
 

@@ -26,9 +26,9 @@ from warpskin.character import Character, Clip, SkinBinding
 from warpskin.cli import main
 from warpskin.exporters import is_gltf_path
 from warpskin.exporters._gltf_document import GltfDocument
+from warpskin.exporters._gltf_parts import _skin_attributes
 from warpskin.exporters.gltf import (
     GltfExportError,
-    _skin_attributes,
     export_gltf,
     export_motion_gltf,
     stage_to_gltf,

@@ -18,7 +18,7 @@ from warpskin.motion.footlock import (
     lock_feet,
     pin_targets,
 )
-from warpskin.motion.ik import IKError
+from warpskin.motion.ik import IKError, TwoBoneChain
 from warpskin.transforms import axis_angle_matrix4, quat_from_axis_angle, translation_matrix
 
 
@@ -140,8 +140,11 @@ def test_crowd_foot_lock_pins_every_instance_in_one_launch(device):
         np.testing.assert_allclose(pinned, np.broadcast_to(mean, pinned.shape), atol=2e-5)
         bob = before[:, feet][..., 1, 3] - np.stack([m[1, 3] for m in roots])[:, None]
         assert np.ptp(bob) > 0.01 or seconds == 0.0  # the unlocked feet do bob
-        legs = {skel.index(n) for n in ("hip_l", "knee_l", "ankle_l", "hip_r", "knee_r",
-                                        "ankle_r")}
+        # the joints the lock solves: each foot's parent and grandparent (on the left leg the
+        # twist joint, not hip_l: TwoBoneChain.from_end), the knee and the ankle
+        legs = {j for foot in ("ankle_l", "ankle_r")
+                for j in TwoBoneChain.from_end(skel, foot).joints}
+        assert skel.index("twist_l") in legs and skel.index("hip_l") not in legs
         untouched = [j for j in range(skel.joint_count) if j not in legs]
         np.testing.assert_array_equal(model.joint_local.numpy().reshape(3, -1, 4, 4)[
             :, untouched], local_before[:, untouched])

@@ -35,14 +35,14 @@ import numpy as np
 
 from .. import transforms
 from ._gltf_document import GltfDocument
-from .gltf import (
+from ._gltf_parts import (
     GltfExportError,
     GltfExportResult,
     _Animation,
-    _finish,
     add_mesh,
     add_morph_node,
     add_skeleton,
+    finish,
     stage_to_gltf,
 )
 
@@ -100,7 +100,7 @@ def export_crowd_gltf(
     doc.add("scenes", {"name": crowd.name, "nodes": roots})
     doc.json["scene"] = 0
     animation.finish()
-    return _finish(doc, result, embed, start)
+    return finish(doc, result, embed, start)
 
 
 def _sample_frames(model, morph: bool, progress) -> dict[str, np.ndarray]:
