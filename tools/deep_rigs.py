@@ -8,7 +8,7 @@ default bake of the BVH, and prints wall seconds, peak RSS (GNU time's maximum r
 and the exit status with the first line of its output.
 
     .venv/bin/python tools/deep_rigs.py [--joints 20000] [--bvh-depth 10000] [--limit-gb 6]
-    PYTHONPATH=/path/to/other/checkout .venv/bin/python tools/deep_rigs.py   # another version
+    .venv/bin/python tools/deep_rigs.py --pythonpath /path/to/other/warpskin/parent  # before
 
 ``--limit-gb`` caps each run's address space (``ulimit -v``), so that a version taking
 quadratic memory fails instead of swapping the machine. The load (``uptime``) is printed.
@@ -24,46 +24,15 @@ import sys
 import tempfile
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
-from gltf_builder import GltfBuilder  # noqa: E402 - the test helper, beside this checkout
+# the crafted files of the tests (tests/test_hardening_limits.py), made bigger
+from test_hardening_limits import chain_bvh, chain_glb  # noqa: E402
 
 
-def chain_glb(path: Path, joints: int) -> Path:
-    """``joints`` nodes in a chain 1 mm apart; a triangle on the first and last joints."""
-    b = GltfBuilder()
-    nodes, parent = [], None
-    for k in range(joints):
-        parent = b.node(f"j{k}", parent=parent, translation=(0.0, 0.001 if k else 0.0, 0.0))
-        nodes.append(parent)
-    inverse_bind = np.repeat(np.eye(4)[None], joints, axis=0)
-    inverse_bind[:, 1, 3] = -0.001 * np.arange(joints)
-    index = np.array([[0, 0, 0, 0], [joints - 1, 0, 0, 0], [joints - 1, 0, 0, 0]])
-    mesh = b.mesh([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]], joints=[index],
-                  weights=[np.array([[1.0, 0, 0, 0]] * 3)])
-    b.node("body", mesh=mesh, skin=b.skin(nodes, inverse_bind))
-    b.animation([(nodes[0], "rotation", [0.0, 1.0],
-                  [[0, 0, 0, 1], [0, 0, np.sin(0.05), np.cos(0.05)]], "LINEAR")], "bend")
-    return b.write(path)
-
-
-def chain_bvh(path: Path, depth: int) -> Path:
-    """A BVH chain ``depth`` joints deep, 3 rotation channels each, 2 frames."""
-    lines = ["HIERARCHY"]
-    for k in range(depth):
-        lines += [f"{'ROOT' if k == 0 else 'JOINT'} j{k}", "{", "OFFSET 0 1 0",
-                  "CHANNELS 3 Zrotation Xrotation Yrotation"]
-    lines += ["End Site", "{", "OFFSET 0 1 0", "}"] + ["}"] * depth
-    lines += ["MOTION", "Frames: 2", "Frame Time: 0.0333333"]
-    lines += [" ".join(["1.0"] * (3 * depth))] * 2
-    path.write_text("\n".join(lines) + "\n")
-    return path
-
-
-def run(args: list[str], limit_gb: float, folder: Path) -> tuple[float, float, int, str]:
+def run(args: list[str], limit_gb: float, folder: Path, pythonpath: str | None = None
+        ) -> tuple[float, float, int, str]:
     """``(seconds, peak RSS GB, exit status, first output line)`` of ``warpskin *args``.
 
     Measured by GNU time (``/usr/bin/time``: elapsed seconds and maximum resident set size).
@@ -74,9 +43,10 @@ def run(args: list[str], limit_gb: float, folder: Path) -> tuple[float, float, i
         resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
 
     report = folder / "time.txt"
+    env = dict(os.environ, **({"PYTHONPATH": pythonpath} if pythonpath else {}))
     done = subprocess.run(["/usr/bin/time", "-o", str(report), "-f", "%e %M", sys.executable,
-                           "-m", "warpskin", *args, "--no-progress"],
-                          capture_output=True, text=True, preexec_fn=cap, env=os.environ)
+                           "-m", "warpskin", *args, "--no-progress"], capture_output=True,
+                          text=True, preexec_fn=cap, env=env, cwd=folder)
     seconds, kilobytes = report.read_text().split()[-2:]
     text = (done.stdout + done.stderr).strip().splitlines()
     first = next((line for line in text if not line.startswith(("Warp", "Command"))), "")
@@ -88,12 +58,14 @@ def main() -> None:
     parser.add_argument("--joints", type=int, default=20_000)
     parser.add_argument("--bvh-depth", type=int, default=10_000)
     parser.add_argument("--limit-gb", type=float, default=6.0)
+    parser.add_argument("--pythonpath", help="PYTHONPATH of the bakes: another warpskin "
+                        "version (e.g. an extracted older commit) to compare with")
     args = parser.parse_args()
     print(f"load: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f}")
     with tempfile.TemporaryDirectory() as folder:
         folder = Path(folder)
         glb = chain_glb(folder / "chain.glb", args.joints)
-        bvh = chain_bvh(folder / "deep.bvh", args.bvh_depth)
+        bvh = chain_bvh(folder / "deep.bvh", args.bvh_depth, frame_time=0.0333333)
         cases = [
             (f"glTF chain {args.joints}, points", [str(glb), "--format", "points"], ".usdc"),
             (f"glTF chain {args.joints}, skel", [str(glb), "--format", "skel"], ".usdc"),
@@ -104,7 +76,7 @@ def main() -> None:
         for k, (name, bake, suffix) in enumerate(cases):
             out = folder / f"out{k}{suffix}"
             seconds, peak, code, first = run(["bake", *bake, "-o", str(out)], args.limit_gb,
-                                             folder)
+                                             folder, args.pythonpath)
             size = f" ({out.stat().st_size / 1e6:.1f} MB)" if out.exists() else ""
             print(f"{name:<32} {seconds:8.2f} {peak:8.2f} {code:>4}  {first}{size}")
     print(f"load: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f}")

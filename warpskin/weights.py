@@ -66,18 +66,8 @@ def compute_skin_weights(
         skeleton: Its skeleton (bind pose = rest pose).
         method: ``"distance"`` (default) or ``"heat"`` (``falloff``, ``power`` and ``radius``
             then apply only to vertices heat cannot reach).
-        influences: ``K`` influences kept per vertex, 1 to 8.
-        falloff: ``"inverse_power"`` or ``"compact"``
-            (:func:`~warpskin.skin_weights.compute_distance_weights`).
-        power: Exponent ``p`` of the inverse-power falloff (> 0).
-        radius: Influence radius of each joint's bones (metres): a number, one per joint or
-            ``{name: radius}``; unlimited by default. Required for ``"compact"``.
-        leaf_length: Bone length of leaf joints (see :func:`bone_segments`).
-        deforming: Joints allowed to influence vertices (all by default).
-        points: ``(V, 3)`` positions to use instead of the mesh's.
-        device: Warp device for the kernel.
-        warn: Warn (:class:`WeightsWarning`) about a mesh of several pieces and deforming
-            joints that influence no vertex.
+        influences, falloff, power, radius, leaf_length, deforming, points, device, warn: As
+            for :func:`~warpskin.skin_weights.compute_distance_weights`.
         **heat_options: Options of the heat method only (``heat_c``, ``prune``,
             ``weld_tolerance``, ``ray_offset``, ``solver``, ``report``).
 
