@@ -153,3 +153,45 @@ def module_imports(path: Path, package: str) -> set[str]:
 def test_the_batch_never_imports_the_command_line(path):
     imported = module_imports(path, "warpskin.batch")
     assert not [m for m in imported if m == "warpskin.cli" or m.startswith("warpskin.cli.")]
+
+
+def test_bake_notes_reach_the_summary_and_the_disk_check_names_the_nearest_folder(
+        tmp_path, monkeypatch, capsys):
+    """One in-process batch (one worker): a skel job of a scene without skeleton reports the
+    bake's note; a job into folders that do not exist yet is measured on ``tmp_path``."""
+    from warpskin.batch.engine import open_client, run_batch
+    from warpskin.batch.jobs import load_jobs
+
+    batch = tmp_path / "jobs.toml"
+    batch.write_text("""
+[[job]]
+name = "wave"
+scene = "vertex_wave"
+output = "wave.usdc"
+frames = 3
+format = "skel"
+
+[[job]]
+name = "far"
+scene = "vertex_wave"
+output = "new/deeper/far.usdc"
+frames = 2000
+""")
+    real = __import__("shutil").disk_usage
+    asked = []
+
+    def usage(path):
+        asked.append(Path(path))
+        return real(path)._replace(free=100_000) if Path(path) == tmp_path else real(path)
+
+    with open_client(workers=1) as client:
+        monkeypatch.setattr("shutil.disk_usage", usage)
+        summary = run_batch(load_jobs(batch), client)
+    wave, far = summary.jobs
+    assert wave.status == "done", wave.error
+    assert any(note.endswith("no skeleton; written as a point cache") for note in wave.notes)
+    assert far.status == "failed"
+    # 2000 frames x 468 vertices x 25 B = 23.4 MB > 100 kB free in tmp_path
+    assert f"2000 frames need about 23.4 MB, but {tmp_path / 'new' / 'deeper'} has only " \
+           "100.0 kB free" in far.error
+    assert tmp_path in asked
