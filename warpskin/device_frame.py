@@ -33,7 +33,6 @@ import warp as wp
 
 from .animation import AxisAngleRotation, JointTrack, RotationKeys, SkeletonAnimation
 from .errors import SkeletonError
-from .kernels import skeleton as skeleton_kernels
 from .kernels import skinning as skinning_kernels
 from .kernels import tracks as tk
 from .launch import launch_elements
@@ -408,13 +407,7 @@ class DeviceFrame:
         )
         sk = self.skeleton_buffers
         self.clip.launch(self.clock_time, sk.local)
-        launch_elements(
-            skeleton_kernels.compute_joint_world_kernel,
-            sk.joint_count,
-            inputs=[sk.parents, sk.local, sk.inverse_bind],
-            outputs=[sk.world, sk.skin],
-            device=device,
-        )
+        sk.update()  # FK: per joint, or one parent-first pass past FK_WALK_DEPTH
         dq = None
         if self.method == "dqs":
             dq = self._dual_quats

@@ -37,6 +37,7 @@ import numpy as np
 import warp as wp
 
 from . import transforms
+from .devices import get_device
 from .errors import SkeletonError
 from .kernels import skeleton as skeleton_kernels
 from .launch import launch_elements
@@ -483,7 +484,7 @@ class Skeleton:
 
     def to_device(self, device: wp.context.Device | str | None = None) -> DeviceSkeleton:
         """Upload parents and inverse bind transforms; allocate FK buffers on ``device``."""
-        device = wp.get_device(device)
+        device = get_device(device)
         count = self.joint_count
         return DeviceSkeleton(
             device=device,
