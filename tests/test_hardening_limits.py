@@ -153,3 +153,23 @@ def test_the_default_frames_of_a_motion_go_through_the_disk_estimate(tmp_path, c
     assert_one_line_error(code, err, str(out), f"{3600 * 30 + 1} frames of 20 joints",
                           "1.0 MB free")
     assert not out.exists()
+
+
+def test_clip_timeline_applies_the_frame_limit_to_given_and_default_counts():
+    from warpskin.animation import SkeletonAnimation
+    from warpskin.character import CharacterError, Clip
+    from warpskin.skeleton import Skeleton
+
+    skeleton = Skeleton(["a"], [None], np.eye(4)[None])
+    clip = Clip("long", SkeletonAnimation(skeleton, time_unit="seconds"), WEEK)
+    with pytest.raises(CharacterError, match=r"clip 'long' lasts 604800 s: 14515201 frames at "
+                                             r"24 fps, .*at most 10000000"):
+        clip.timeline(24)
+    for frames in (MAX_FRAMES + 1, float(MAX_FRAMES + 1), np.int64(MAX_FRAMES + 1)):
+        with pytest.raises(CharacterError, match=f"at most {MAX_FRAMES}"):
+            clip.timeline(24, frames)
+    assert clip.timeline(24, MAX_FRAMES).frame_count == MAX_FRAMES
+    assert clip.timeline(1 / 60).frame_count == 10081  # a week at one frame a minute
+    infinite = Clip("endless", SkeletonAnimation(skeleton, time_unit="seconds"), float("inf"))
+    with pytest.raises(CharacterError, match="'endless' lasts inf s: no end"):
+        infinite.timeline(24)

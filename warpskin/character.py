@@ -16,6 +16,7 @@ Conventions:
 from __future__ import annotations
 
 import math
+import numbers
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -124,7 +125,8 @@ class Clip:
                     f"than a bake takes (at most {MAX_FRAMES}); give --frames or a lower --fps"
                 )
             frames = self.default_frames(rate)
-        elif isinstance(frames, (int, np.integer)) and frames > MAX_FRAMES:
+        elif isinstance(frames, numbers.Real) and not isinstance(frames, bool) and \
+                frames > MAX_FRAMES:  # other bad counts: the Timeline's own errors
             raise CharacterError(f"frame count must be at most {MAX_FRAMES}, got {frames}")
         try:
             return Timeline(frames, rate)
