@@ -64,11 +64,14 @@ def logged_frames(log: Path) -> list[tuple[float, int]]:
                                             if line.strip())]
 
 
-@pytest.mark.parametrize("chunk, sleep", [(10, 1.0), (2, 0.3)], ids=["long", "short"])
+@pytest.mark.parametrize("chunk, sleep", [(10, 1.0), (3, 6.0), (2, 0.3)],
+                         ids=["long", "killed", "short"])
 def test_sigterm_mid_chunk_leaves_no_temporary_and_starts_no_new_chunk(tmp_path, chunk, sleep):
-    """One worker; chunks of 10 s (beyond Dask's shutdown grace: the worker is killed) or of
-    0.6 s (more would start while the cluster closes). SIGTERM mid-chunk: exit 143, no
-    temporary left, no frame of another chunk evaluated after the signal."""
+    """One worker; chunks of 10 s (the closing worker stops at its next frame), of 6 s frames
+    (beyond Dask's shutdown grace: the worker is killed mid-frame, after its teardown deleted
+    the temporary; the CLI's sweep is tested on its own below) or of 0.6 s
+    (more would start while the cluster closes). SIGTERM mid-chunk: exit 143, no temporary
+    left, no frame of another chunk evaluated after the signal."""
     scene, log = tmp_path / "slow.py", tmp_path / "frames.log"
     scene.write_text(SLOW_SCENE)
     batch = tmp_path / "jobs.toml"
@@ -86,10 +89,10 @@ options = {{ log = "{log}", sleep = {sleep} }}
     chunks = tmp_path / "out" / "slow.chunks"
     deadline = time.monotonic() + 90
     try:
-        # until a chunk's temporary file exists and three frames (of the second chunk for
-        # short ones) have been evaluated
-        while not (chunks.is_dir() and hidden_files(chunks)
-                   and len(logged_frames(log)) >= 3 + chunk % 10):
+        # until a chunk's temporary file exists and its second frame was just evaluated (mid-
+        # chunk: one more frame at least to go, so no chunk is about to start)
+        while not (chunks.is_dir() and hidden_files(chunks) and len(logged_frames(log)) >= 3
+                   and logged_frames(log)[-1][1] % chunk == 1):
             assert process.poll() is None, process.communicate()
             assert time.monotonic() < deadline, "no chunk started"
             time.sleep(0.05)
@@ -195,3 +198,33 @@ frames = 2000
     assert f"2000 frames need about 23.4 MB, but {tmp_path / 'new' / 'deeper'} has only " \
            "100.0 kB free" in far.error
     assert tmp_path in asked
+
+
+def test_the_sweep_removes_only_this_batchs_temporaries(tmp_path):
+    """What a worker killed before it could clean up leaves (the CLI sweeps once the cluster
+    is closed): the temporaries of the job's output, record, chunks and take layers go; the
+    finished files, the record and other outputs' temporaries stay."""
+    from warpskin.atomic import atomic_write_path
+    from warpskin.batch.engine import sweep_temporaries
+    from warpskin.batch.jobs import load_jobs
+    from warpskin.batch.resume import record_path
+    from warpskin.batch.stitch import chunk_folder
+
+    batch = tmp_path / "jobs.toml"
+    batch.write_text('[[job]]\nscene = "twist"\noutput = "out/walk.usda"\n')
+    (job,) = load_jobs(batch)
+    chunks = chunk_folder(job.output)
+    chunks.mkdir(parents=True)
+    keep = [job.output, record_path(job.output), chunks / "walk.000000-000009.abc.usdc",
+            chunks / "walk.topology.abc.usda", tmp_path / "out" / "other.usda"]
+    for path in keep:
+        path.write_text("done")
+    stale = []
+    for target in (job.output, record_path(job.output), keep[2], keep[3]):
+        writer = atomic_write_path(target)  # a temporary as a killed writer leaves it
+        stale.append(writer.__enter__())
+    foreign = atomic_write_path(keep[4]).__enter__()  # another output's: not this batch's
+    assert all(p.is_file() for p in stale) and foreign.is_file()
+    assert sorted(sweep_temporaries([job])) == sorted(stale)
+    assert not any(p.exists() for p in stale)
+    assert all(p.is_file() for p in keep) and foreign.is_file()
