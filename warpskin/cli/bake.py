@@ -13,6 +13,7 @@ import contextlib
 import json
 import math
 import os
+import sys
 
 from ..devices import get_device
 from ..errors import WarpskinError
@@ -212,17 +213,20 @@ def _run_rig(args: argparse.Namespace, device, meters: float | None) -> int:
     if args.options:
         raise WarpskinError("--set applies to scene files, not to rig files")
     character = load_character(args.scene, allow_outside_uris=args.allow_outside_uris)
+    if not character.springs and (args.no_dynamics or args.substeps != 1 or args.settle != 0):
+        raise WarpskinError(f"{args.scene}: has no spring bones; --no-dynamics, --substeps and "
+                            "--settle apply to rigs with springs (VRMC_springBone)")
+    if args.then or args.crossfade is not None:  # the sequence first: springs simulate it all
+        character = _sequence(args, character)
     if character.springs and not args.no_dynamics:  # the clip with its springs simulated
         from ..dynamics import simulate_clip
 
         chains = character.springs.chains
         print(f"springs: {len(chains)} simulated ({sum(c.link_count for c in chains)} joints, "
               f"{args.substeps} step(s) per frame, settled {args.settle:g} s; --no-dynamics: "
-              "the clip alone)")
+              "the clip alone)", file=sys.stderr if args.json else sys.stdout)
         character = simulate_clip(character, args.clip, fps=args.fps, frames=args.frames,
                                   substeps=args.substeps, settle=args.settle, device=device)
-    if args.then or args.crossfade is not None:
-        character = _sequence(args, character)
     if is_gltf_path(args.output):
         from ..exporters.command import bake_rig_gltf
 
@@ -233,6 +237,10 @@ def _run_rig(args: argparse.Namespace, device, meters: float | None) -> int:
                 f"{args.scene}: has no mesh (motion only); --format {args.format} needs one: "
                 "use --format skel"
             )
+        for option in ("method", "weights"):
+            if getattr(args, option, None) is not None:
+                raise WarpskinError(f"{args.scene}: has no mesh (motion only); --{option} "
+                                    "applies to skinned meshes")
         return _write_motion(args, character, meters)
     scene = character.scene(
         args.clip,
@@ -282,6 +290,10 @@ def _write_motion(args: argparse.Namespace, character, meters: float | None) -> 
         from ..exporters.command import write_motion_gltf
 
         return write_motion_gltf(args, character, meters)
+    for option in ("memory_budget", "flatten"):
+        if getattr(args, option, None) not in (None, False):
+            raise WarpskinError(f"--{option.replace('_', '-')} applies to bakes of meshes; "
+                                "motion without mesh is written as one file")
     try:
         from ..usd.skel_only import write_skeleton_animation
     except ImportError as exc:
@@ -300,6 +312,11 @@ def _write_motion(args: argparse.Namespace, character, meters: float | None) -> 
     fps = timeline.fps
     result = write_skeleton_animation(character, args.output, clip=clip.name, fps=fps,
                                       frames=timeline.frame_count, meters_per_unit=meters)
+    if getattr(args, "json", False):
+        print(json.dumps({"path": str(result.path), "format": "skel", "clip": clip.name,
+                          "frames": result.frames, "fps": fps, "joints": character.joint_count,
+                          "bytes": Path(result.path).stat().st_size, "notes": []}))
+        return 0
     print(f"wrote {result.path} (skel, clip {clip.name!r}, {result.frames} frames at {fps:g} fps, "
           f"{character.joint_count} joints, no mesh)")
     return 0

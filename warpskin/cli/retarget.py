@@ -53,6 +53,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="frames per second (default: the source clip's rate)")
     parser.add_argument("--frames", type=int, help="number of frames (default: the whole clip)")
     parser.add_argument("--device", default="cpu", help="Warp device: cpu (default) or cuda:0")
+    parser.add_argument("--allow-outside-uris", action="store_true",
+                        help="glTF inputs: read buffers outside the file's folder (absolute "
+                        "paths, ..); refused by default (docs/IMPORT.md)")
     parser.add_argument("--json", action="store_true",
                         help="print one JSON object (joint map, root scale, output) on stdout")
     parser.add_argument("--preview", action="store_true",
@@ -77,8 +80,8 @@ def run(args: argparse.Namespace) -> int:
         check_usd_path(args.output)
     _check_frames_and_fps(args.frames, args.fps)
     device = get_device(args.device)
-    source = load_character(args.motion)
-    target = load_character(args.onto)
+    source = load_character(args.motion, allow_outside_uris=args.allow_outside_uris)
+    target = load_character(args.onto, allow_outside_uris=args.allow_outside_uris)
     if not target.meshes and args.format not in (None, "skel"):
         raise WarpskinError(f"{args.onto}: has no mesh (a bare skeleton); --format "
                             f"{args.format} needs one: use --format skel")

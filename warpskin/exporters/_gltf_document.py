@@ -15,10 +15,11 @@ import json
 import struct
 from contextlib import ExitStack
 from pathlib import Path
+from urllib.parse import quote
 
 import numpy as np
 
-from ..atomic import atomic_write_path
+from ..atomic import atomic_write_path, deferred_signals
 
 __all__ = ["ARRAY_BUFFER", "ELEMENT_ARRAY_BUFFER", "GltfDocument"]
 
@@ -135,13 +136,16 @@ class GltfDocument:
             bin_path = None
         else:
             bin_path = path.with_suffix(".bin")
-            uri = bin_path.name
+            uri = quote(bin_path.name)  # a URI: "my model#1.bin" is "my%20model%231.bin"
             files.append(bin_path)
         text = _dumps(self._json_with_buffer(uri))
-        with ExitStack() as stack:  # both renamed only when both are complete
+        # Both renamed only when both are complete, under deferred signals, the .gltf last
+        # (contexts exit last-in first-out): it never points at a .bin of another export.
+        with ExitStack() as stack:
+            stack.enter_context(deferred_signals())
+            stack.enter_context(atomic_write_path(path)).write_text(text, encoding="utf-8")
             if bin_path is not None:
                 stack.enter_context(atomic_write_path(bin_path)).write_bytes(binary)
-            stack.enter_context(atomic_write_path(path)).write_text(text, encoding="utf-8")
         return files
 
     def to_glb(self) -> bytes:

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import transforms
-from ..errors import WarpskinError
+from ..errors import OutputError, WarpskinError
 from ..skeleton import decompose_local
 from ._gltf_document import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfDocument
 
@@ -340,8 +340,16 @@ def add_morph_node(doc: GltfDocument, name: str, mesh, rest_normals: np.ndarray,
 
 def finish(doc: GltfDocument, result: GltfExportResult, embed: bool,
             start: float) -> GltfExportResult:
-    """Write ``doc`` to ``result.path``; fill in the files, their size and the wall time."""
-    result.files = doc.write(result.path, embed=embed)
+    """Write ``doc`` to ``result.path``; fill in the files, their size and the wall time.
+
+    Raises:
+        OutputError: The file (or its ``.bin``) cannot be written: one line naming it; what
+            was there before is kept.
+    """
+    try:
+        result.files = doc.write(result.path, embed=embed)
+    except OSError as exc:
+        raise OutputError(f"{result.path}: cannot write: {exc.strerror or exc}") from None
     result.file_size = sum(f.stat().st_size for f in result.files)
     result.seconds = _time.perf_counter() - start
     return result

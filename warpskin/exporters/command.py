@@ -10,6 +10,7 @@ bake's reporting with its own arguments (``warpskin retarget``) gets glTF output
 from __future__ import annotations
 
 import argparse
+import json
 
 from ..errors import WarpskinError
 from . import is_gltf_path
@@ -18,7 +19,7 @@ __all__ = ["add_arguments", "bake_rig_gltf", "bake_scene_gltf", "check_gltf_opti
            "write_motion_gltf"]
 
 _GLTF_ONLY = ("all_clips", "gltf_morph", "gltf_embed")
-_USD_ONLY = ("format", "preview", "instancing")
+_USD_ONLY = ("format", "preview", "instancing", "memory_budget", "flatten")
 
 
 def add_arguments(parser: argparse.ArgumentParser, *, all_clips: bool = True) -> None:
@@ -52,6 +53,15 @@ def check_gltf_options(args: argparse.Namespace) -> bool:
     return gltf
 
 
+def _summary(result, fps: float) -> dict:
+    """A glTF export's summary as JSON-ready values (``--json``: what the text tells)."""
+    return {"path": str(result.path), "format": "gltf", "files": [str(f) for f in result.files],
+            "bytes": result.file_size, "clips": list(result.clips), "frames": result.frames,
+            "fps": fps, "skinned_meshes": result.skinned_meshes, "joints": result.joints,
+            "morph_meshes": result.morph_meshes, "morph_targets": result.morph_targets,
+            "instances": result.instances, "seconds": result.seconds, "notes": []}
+
+
 def bake_scene_gltf(args: argparse.Namespace, scene, device, *, clip_names=None) -> int:
     """Export ``scene`` (or several clip scenes) to ``args.output`` and report it."""
     from ..report import ProgressBar, format_bytes
@@ -60,8 +70,9 @@ def bake_scene_gltf(args: argparse.Namespace, scene, device, *, clip_names=None)
     scenes = scene if isinstance(scene, list) else [scene]
     if getattr(args, "all_clips", False) and clip_names is None:
         raise WarpskinError("--all-clips applies to rig files (.glb, .gltf, .bvh, .usd*)")
+    as_json = getattr(args, "json", False)
     progress = ProgressBar(f"baking {scenes[0].name}",
-                           enabled=not getattr(args, "no_progress", False))
+                           enabled=not (getattr(args, "no_progress", False) or as_json))
     result = export_gltf(scenes, args.output, device=device,
                          morph=getattr(args, "gltf_morph", False),
                          embed=getattr(args, "gltf_embed", False), clip_names=clip_names,
@@ -71,6 +82,9 @@ def bake_scene_gltf(args: argparse.Namespace, scene, device, *, clip_names=None)
         parts.append(f"{result.skinned_meshes} skinned meshes, {result.joints} joints")
     if result.morph_meshes:
         parts.append(f"{result.morph_meshes} morph meshes, {result.morph_targets} targets")
+    if as_json:
+        print(json.dumps(_summary(result, scenes[0].timeline.fps)))
+        return 0
     clips = ", ".join(repr(c) for c in result.clips)
     print(f"wrote {result.path} (glTF, {'; '.join(parts)}; clips {clips}, {result.frames} "
           f"frames at {scenes[0].timeline.fps:g} fps, {format_bytes(result.file_size)}, "
@@ -110,6 +124,10 @@ def write_motion_gltf(args: argparse.Namespace, character, meters: float | None)
     clips = [c.name for c in character.clips] if all_clips and character.clips else [args.clip]
     result = export_motion_gltf(character, args.output, clips=clips, fps=args.fps,
                                 frames=args.frames, embed=getattr(args, "gltf_embed", False))
+    if getattr(args, "json", False):
+        fps = args.fps if args.fps is not None else character.clip(clips[0]).frame_rate
+        print(json.dumps(_summary(result, fps)))
+        return 0
     print(f"wrote {result.path} (glTF, {result.joints} joints, no mesh; clips "
           f"{', '.join(repr(c) for c in result.clips)}, {result.frames} frames)")
     return 0

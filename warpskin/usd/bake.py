@@ -465,6 +465,10 @@ def bake_scene(
     if isinstance(scene, Crowd):  # shared rigs and one launch per stage: warpskin.usd.crowd
         from .crowd import bake_crowd
 
+        if memory_budget is not None or flatten:
+            raise SceneError(f"{scene.name}: a crowd bake is not chunked (it holds one frame of "
+                             "every instance at a time); --memory-budget and --flatten apply "
+                             "to other scenes")
         return bake_crowd(scene, path, device=device, format=format, progress=progress,
                           model=model, frame_range=frame_range, instancing=instancing)
     if instancing is not None:

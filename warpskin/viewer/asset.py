@@ -55,7 +55,7 @@ def prepare_asset(path: str | os.PathLike, workdir: Path) -> ViewerAsset:
     if not path.is_file():
         raise ViewerError(f"{path}: no such file")
     suffix = path.suffix.lower()
-    if suffix == ".glb":
+    if suffix in (".glb", ".vrm"):  # a VRM file is a GLB
         return ViewerAsset(path.name, "model.glb", {"model.glb": path})
     if suffix == ".gltf":
         return _gltf_asset(path)
@@ -64,7 +64,7 @@ def prepare_asset(path: str | os.PathLike, workdir: Path) -> ViewerAsset:
         usd_to_gltf(path, out)
         return ViewerAsset(path.name, "model.glb", {"model.glb": out})
     raise ViewerError(f"{path}: cannot view {suffix or 'a file without suffix'}; expected .glb, "
-                      ".gltf, .usd, .usda or .usdc")
+                      ".vrm, .gltf, .usd, .usda or .usdc")
 
 
 def _gltf_asset(path: Path) -> ViewerAsset:
