@@ -26,11 +26,12 @@ def test_bench_ik_runs_every_case_small(tmp_path):
                 "--cmu-frames", "60", "--fit-evaluations", "3", "--json", str(out)])
     result = json.loads(out.read_text())
     cases = [r["case"] for r in result["rows"]]
-    on_human = "cmu_01_01_on_human" in result  # where the retargeting is there
-    assert len(cases) == 12 + on_human and all(r["ms"] > 0 for r in result["rows"])
+    assert len(cases) == 13 and all(r["ms"] > 0 for r in result["rows"])
     assert "max |Δlocal|" in result["rows"][2]["note"]
     assert result["general_ik"]["position_error_m"][0] < 1e-4
     assert result["cmu_01_01"]["frames"] == 60
+    on_human = result["cmu_01_01_on_human"]  # foot locking of the retargeted clip
+    assert on_human["frames"] == 60 and on_human["feet"] == ["B_Ankle_Left", "B_Ankle_Right"]
 
 
 def test_fit_pose_tool_runs_both_examples(tmp_path):

@@ -105,6 +105,37 @@ def test_locking_the_cmu_walk_removes_the_sliding():
                                result.local[7], rtol=1e-6, atol=2e-6)  # float32 rounding
 
 
+def test_locking_cmu_retargeted_onto_the_human_removes_the_sliding():
+    """Issue 19 item 3: CMU 01_01 on the shared human, feet locked (120 frames: the first
+    second, the feet shuffling)."""
+    import warnings
+
+    from warpskin.character import load_character
+    from warpskin.motion import retarget
+
+    cmu = load_character(shared_file("rigged", "cmu_01_01.bvh"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the human's materials are not imported
+        human = load_character(shared_file("rigged", "bcn_human.glb"))
+    clip = retarget(cmu, human, frames=120)
+    result = lock_feet(human, clip, device="cpu")
+    contacts = result.contacts
+    assert contacts.feet == ["B_Ankle_Left", "B_Ankle_Right"]
+    assert result.local.shape[0] == 120
+    assert (contacts.contact.sum(axis=0) >= 60).all()  # planted over half the slice
+    assert (result.sliding_before > 0.02).all()  # measured 0.050, 0.053 leg lengths
+    assert (result.sliding_after < 0.01 * result.sliding_before).all()  # measured 3.7e-5
+    assert (result.pin_error < 1e-4 * contacts.leg_length).all()
+    # the locked clip is a clip of the human: the feet stay on their pins when it is replayed
+    locked = result.clip(human.skeleton, "locked")
+    assert locked.animation.skeleton is human.skeleton
+    ankle = human.skeleton.index("B_Ankle_Left")
+    f = int(np.flatnonzero(contacts.contact[:, 0])[10])
+    replayed = human.skeleton.world_transforms(locked.animation.sample_local(
+        float(result.times[f])))[ankle, :3, 3]
+    np.testing.assert_allclose(replayed, result.positions_after[f, 0], atol=1e-5)
+
+
 def _bobbing_crowd(instances):
     """The legs rig, knees bent, its pelvis bobbing 2 cm at 1 Hz: both feet planted."""
     skel = legs_skeleton()

@@ -12,8 +12,8 @@ Cases (``--device cpu`` or ``cuda:0``):
   against the unlocked frame;
 * ``foot locking CMU 01_01`` — :func:`warpskin.motion.lock_feet` on the whole BVH clip (2,752
   frames: device sampling, one launch per frame; one FK, one IK, one FK launch over all
-  frames), seconds and sliding before / after; where ``warpskin.motion.retarget`` exists,
-  also the clip retargeted onto the human;
+  frames), seconds and sliding before / after; the same for the clip retargeted onto the
+  shared human (``--skip twobone crowd solver gradient`` runs only these two);
 * ``general IK`` — :func:`warpskin.motion.solve_ik`, both hands of the human to targets
   (Jacobians from ``wp.Tape``): ms per solve and iterations;
 * ``pose gradient`` — :class:`warpskin.motion.PoseModel` forward + backward over the human's
@@ -27,20 +27,18 @@ Cases (``--device cpu`` or ``cuda:0``):
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import sys
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-SHARED = Path(os.environ.get("WARPSKIN_SHARED_DATA") or ROOT.parent / "shared" / "data")
 sys.path.insert(0, str(ROOT / "tools"))
 from bench_crowd import lscpu_model, timed  # noqa: E402
+from motion_data import load_quietly, rigged, write_json  # noqa: E402
 
 
 def parse_args(argv=None):
@@ -59,17 +57,8 @@ def parse_args(argv=None):
     return parser.parse_args(argv)
 
 
-def load_character_quiet(path: Path):
-    """A character loaded without its import warnings (materials are not imported ...)."""
-    from warpskin.character import load_character
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return load_character(path)
-
-
 def human():
-    return load_character_quiet(SHARED / "rigged" / "bcn_human.glb")
+    return load_quietly(rigged("bcn_human.glb"))
 
 
 def limb_chains(skeleton):
@@ -131,11 +120,10 @@ def bench_two_bone(args, device, sync, character, rows):
 
 
 def bench_crowd_lock(args, device, sync, character, rows):
+    from bench_crowd import make_crowd
+
     from warpskin.crowd import CrowdRig
     from warpskin.motion import CrowdFootLock
-
-    sys.path.insert(0, str(ROOT / "tools"))
-    from bench_crowd import make_crowd
 
     rig = CrowdRig.from_character(character, name="human")
     crowd, _ = make_crowd(rig, args.instances)
@@ -163,10 +151,10 @@ def bench_cmu(args, device, rows, result):
     import warp as wp
 
     from warpskin.character import load_character
-    from warpskin.motion import lock_feet
+    from warpskin.motion import lock_feet, retarget
     from warpskin.motion.footlock import sample_poses
 
-    walk = load_character(SHARED / "rigged" / "cmu_01_01.bvh")
+    walk = load_character(rigged("cmu_01_01.bvh"))
     lock_feet(walk, frames=10, device=device)  # compile / load the kernels
     start = time.perf_counter()
     out = lock_feet(walk, frames=args.cmu_frames, device=device)
@@ -179,32 +167,34 @@ def bench_cmu(args, device, rows, result):
     sampling = time.perf_counter() - start
     rows.append(row("foot locking CMU 01_01 (whole clip)", seconds, frames, "frames",
                     f"of which clip sampling {sampling:.2f} s (one launch per frame)"))
-    result["cmu_01_01"] = {
-        "frames": frames, "seconds": seconds, "sampling_seconds": sampling,
-        "feet": out.contacts.feet,
-        "contacts": [len(out.contacts.intervals(k)) for k in range(len(out.contacts.feet))],
-        "contact_fraction": out.contacts.contact.mean(axis=0).tolist(),
-        "sliding_before_leg_lengths": out.sliding_before.tolist(),
-        "sliding_after_leg_lengths": out.sliding_after.tolist(),
-        "pin_error_over_leg": (out.pin_error / out.contacts.leg_length).tolist(),
-    }
-    try:  # CMU 01_01 retargeted onto the human (issue 19 item 1), where the branch is merged
-        from warpskin.motion import retarget
-    except ImportError:
-        return
-    human = load_character_quiet(SHARED / "rigged" / "bcn_human.glb")
+    result["cmu_01_01"] = {"frames": frames, "seconds": seconds, "sampling_seconds": sampling,
+                           **lock_figures(out)}
+    # CMU 01_01 retargeted onto the shared human (issue 19 items 1 and 3)
+    human = load_quietly(rigged("bcn_human.glb"))
     on_human = retarget(walk, human)
     start = time.perf_counter()
     out = lock_feet(human, on_human, frames=args.cmu_frames, device=device)
     seconds = time.perf_counter() - start
     rows.append(row("foot locking CMU 01_01 on the human", seconds, out.local.shape[0],
                     "frames", "retargeted clip"))
-    result["cmu_01_01_on_human"] = {
-        "frames": out.local.shape[0], "seconds": seconds, "feet": out.contacts.feet,
-        "contacts": [len(out.contacts.intervals(k)) for k in range(len(out.contacts.feet))],
+    result["cmu_01_01_on_human"] = {"frames": out.local.shape[0], "seconds": seconds,
+                                    **lock_figures(out)}
+
+
+def lock_figures(out) -> dict:
+    """Contacts and sliding of a :class:`~warpskin.motion.FootLockResult`, JSON-ready."""
+    contacts = out.contacts
+    seconds = contacts.contact.sum(axis=0) / contacts.fps
+    return {
+        "feet": contacts.feet,
+        "contacts": [len(contacts.intervals(k)) for k in range(len(contacts.feet))],
+        "contact_fraction": contacts.contact.mean(axis=0).tolist(),
         "sliding_before_leg_lengths": out.sliding_before.tolist(),
         "sliding_after_leg_lengths": out.sliding_after.tolist(),
-        "pin_error_over_leg": (out.pin_error / out.contacts.leg_length).tolist(),
+        "sliding_before_leg_per_s": (out.sliding_before / seconds).tolist(),
+        "sliding_after_leg_per_s": (out.sliding_after / seconds).tolist(),
+        "pin_error_over_leg": (out.pin_error / contacts.leg_length).tolist(),
+        "leg_length_m": contacts.leg_length.tolist(),
     }
 
 
@@ -318,10 +308,7 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     result = run(args)
     if args.json:
-        from warpskin.atomic import atomic_write_path
-
-        with atomic_write_path(args.json) as tmp:
-            tmp.write_text(json.dumps(result, indent=2) + "\n")
+        write_json(args.json, result)
     return 0
 
 

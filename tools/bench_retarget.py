@@ -17,25 +17,16 @@ Also the load times of the two files. Figures: median of ``--repeat`` runs, seco
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
+import sys
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def shared_data() -> Path:
-    env = os.environ.get("WARPSKIN_SHARED_DATA")
-    for candidate in ([Path(env)] if env else []) + [ROOT.parent / "shared" / "data",
-                                                      ROOT.parents[1] / "shared" / "data"]:
-        if (candidate / "rigged").is_dir():
-            return candidate
-    raise SystemExit("shared data not found: set WARPSKIN_SHARED_DATA")
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from motion_data import load_quietly, rigged, write_json  # noqa: E402
 
 
 def timed(fn, repeat: int) -> tuple[float, object]:
@@ -56,11 +47,8 @@ def main() -> None:
     from warpskin.motion import Retargeter
     from warpskin.motion.sampling import ClipSamples
 
-    data = shared_data() / "rigged"
-    load_bvh, cmu = timed(lambda: load_character(data / "cmu_01_01.bvh"), args.repeat)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        load_glb, human = timed(lambda: load_character(data / "bcn_human.glb"), args.repeat)
+    load_bvh, cmu = timed(lambda: load_character(rigged("cmu_01_01.bvh")), args.repeat)
+    load_glb, human = timed(lambda: load_quietly(rigged("bcn_human.glb")), args.repeat)
     clip = cmu.clips[0]
     frames = clip.default_frames(clip.frame_rate)
     setup, retargeter = timed(lambda: Retargeter(cmu, human), args.repeat)
@@ -83,7 +71,7 @@ def main() -> None:
     for key, value in figures.items():
         print(f"{key:18s} {value:.4g}" if isinstance(value, float) else f"{key:18s} {value}")
     if args.json:
-        Path(args.json).write_text(json.dumps(figures, indent=1))
+        write_json(args.json, figures)
 
 
 if __name__ == "__main__":

@@ -18,16 +18,15 @@ Two examples (docs/MOTION_IK.md):
 from __future__ import annotations
 
 import argparse
-import json
 import os
+import sys
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-SHARED = Path(os.environ.get("WARPSKIN_SHARED_DATA") or ROOT.parent / "shared" / "data")
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from motion_data import load_quietly, rigged, write_json  # noqa: E402
 
 
 def farthest_points(points: np.ndarray, count: int) -> np.ndarray:
@@ -45,12 +44,9 @@ def run(args) -> dict:
 
     wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
     wp.init()
-    from warpskin.character import load_character
     from warpskin.motion import PoseModel, fit_pose
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        human = load_character(args.human)
+    human = load_quietly(args.human)
     model = PoseModel.from_character(human, device=args.device)
     clip = human.clip(args.clip)
     model.set_pose(clip.animation.sample_local(args.time))
@@ -101,7 +97,8 @@ def run(args) -> dict:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--device", default="cpu")
-    parser.add_argument("--human", type=Path, default=SHARED / "rigged" / "bcn_human.glb")
+    parser.add_argument("--human", type=Path, default=None,
+                        help="default: the shared bcn_human.glb")
     parser.add_argument("--clip", default=None)
     parser.add_argument("--time", type=float, default=1.0, help="clip time of the target")
     parser.add_argument("--method", choices=["lbfgs", "gradient"], default="lbfgs")
@@ -113,12 +110,10 @@ def main(argv=None) -> int:
                         choices=["points", "markers"])
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args(argv)
+    args.human = args.human or rigged("bcn_human.glb")
     out = run(args)
     if args.json:
-        from warpskin.atomic import atomic_write_path
-
-        with atomic_write_path(args.json) as tmp:
-            tmp.write_text(json.dumps(out, indent=2) + "\n")
+        write_json(args.json, out)
     return 0
 
 

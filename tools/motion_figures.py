@@ -5,9 +5,10 @@ Prints a JSON object with the measures (and writes it with ``--json``):
 
 * per mapped bone, the angle between the source's and the target's world bone directions
   (mean and 95th percentile over the frames, degrees);
-* foot sliding during contacts over leg length (ankles; contacts: the source ankle within 5 %
-  of a leg length of its lowest point and slower than half a leg length per second), source vs
-  target on the source's contact frames, and the target on its own;
+* foot sliding during contacts over leg length (ankles; contacts:
+  :func:`warpskin.motion.detect_contacts`, the detector foot locking uses: within 0.1 leg
+  length of the ankle's lowest point, slower than 0.5 leg lengths per second, runs of 3
+  frames or more), source vs target on the source's contact frames, and the target on its own;
 * the A → B → A round trip (B: renamed, legs ×1.3, arms ×0.8, arms lowered 40°): largest
   local rotation error (radians) and root path error over A's height;
 * the crossfade's largest per-frame joint displacement inside the blend vs inside each clip.
@@ -21,6 +22,7 @@ sticks at the human's scale beside it; the view follows the hips) and ``motion_p
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import warnings
@@ -32,7 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))
 sys.path.insert(0, str(ROOT / "tests"))
 
-from bench_retarget import shared_data  # noqa: E402
+from motion_data import load_quietly, rigged, write_json  # noqa: E402
 
 
 def stick_mesh(starts: np.ndarray, ends: np.ndarray, radius: float):
@@ -79,22 +81,21 @@ def merge(parts: list[np.ndarray], faces: list[np.ndarray]):
 
 def cmu_on_human(images: Path | None) -> dict:
     from warpskin.character import load_character
-    from warpskin.motion import Retargeter, character_with_clip, retarget, sample_clip
-    from warpskin.motion.measures import (
-        bone_direction_angles,
-        foot_contacts,
+    from warpskin.motion import (
+        Retargeter,
+        character_with_clip,
+        detect_contacts,
         foot_sliding,
-        leg_length,
+        retarget,
+        sample_clip,
     )
+    from warpskin.motion.measures import bone_direction_angles
     from warpskin.motion.sampling import world_poses
     from warpskin.motion.variants import variant
     from warpskin.transforms import quat_from_axis_angle
 
-    data = shared_data() / "rigged"
-    cmu = load_character(data / "cmu_01_01.bvh")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        human = load_character(data / "bcn_human.glb")
+    cmu = load_character(rigged("cmu_01_01.bvh"))
+    human = load_quietly(rigged("bcn_human.glb"))
     r = Retargeter(cmu, human)
     clip = r.clip()
     source = sample_clip(cmu.clips[0])
@@ -105,29 +106,28 @@ def cmu_on_human(images: Path | None) -> dict:
              for n, a in zip(names, angles.T, strict=True)}
     _, ps = world_poses(cmu.skeleton, source.rotations, source.translations)
     _, pt = world_poses(human.skeleton, target.rotations, target.translations)
-    up = np.array([0.0, 1.0, 0.0])
-    dt = 1.0 / cmu.clips[0].frame_rate
-    cs, hs = cmu.skeleton, human.skeleton
+    fps = cmu.clips[0].frame_rate
+    cs = cmu.skeleton
     rest_s = cs.world_transforms(cs.rest_local)[:, :3, 3]
-    rest_t = hs.world_transforms(hs.rest_local)[:, :3, 3]
+    # the one contact detector (foot locking's): ankles low and slow, in leg lengths
+    src = detect_contacts(cs, ps, fps, feet=["LeftFoot", "RightFoot"], up_axis=cmu.up_axis)
+    own = detect_contacts(human.skeleton, pt, fps, feet=["B_Ankle_Left", "B_Ankle_Right"],
+                          up_axis=human.up_axis)
+    on_src = dataclasses.replace(own, contact=src.contact)  # the human on CMU's contact frames
+    slid = {"source": foot_sliding(src), "target": foot_sliding(on_src),
+            "own": foot_sliding(own)}
+    seconds, own_seconds = src.contact.sum(axis=0) / fps, own.contact.sum(axis=0) / fps
     feet = {}
-    for side, (sl, tl) in {"left": ("Left", "Left"), "right": ("Right", "Right")}.items():
-        schain = [cs.index(f"{sl}{n}") for n in ("UpLeg", "Leg", "Foot")]
-        tchain = [hs.index(f"B_{n}_{tl}") for n in ("Hip", "Knee", "Ankle")]
-        ls, lt = leg_length(rest_s, schain), leg_length(rest_t, tchain)
-        ankle_s, ankle_t = ps[:, schain[-1]], pt[:, tchain[-1]]
-        contacts = foot_contacts(ankle_s, up, dt, ls)
-        own = foot_contacts(ankle_t, up, dt, lt)
-        seconds, own_seconds = contacts.sum() * dt, own.sum() * dt
+    for k, side in enumerate(("left", "right")):
         feet[side] = {
-            "contact_frames": int(contacts.sum()),
-            "source_sliding_over_leg": foot_sliding(ankle_s, contacts, up) / ls,
-            "target_sliding_over_leg": foot_sliding(ankle_t, contacts, up) / lt,
-            "source_leg_per_s": foot_sliding(ankle_s, contacts, up) / ls / seconds,
-            "target_leg_per_s": foot_sliding(ankle_t, contacts, up) / lt / seconds,
-            "target_own_contact_frames": int(own.sum()),
-            "target_own_sliding_over_leg": foot_sliding(ankle_t, own, up) / lt,
-            "target_own_leg_per_s": foot_sliding(ankle_t, own, up) / lt / own_seconds,
+            "contact_frames": int(src.contact[:, k].sum()),
+            "source_sliding_over_leg": float(slid["source"][k]),
+            "target_sliding_over_leg": float(slid["target"][k]),
+            "source_leg_per_s": float(slid["source"][k] / seconds[k]),
+            "target_leg_per_s": float(slid["target"][k] / seconds[k]),
+            "target_own_contact_frames": int(own.contact[:, k].sum()),
+            "target_own_sliding_over_leg": float(slid["own"][k]),
+            "target_own_leg_per_s": float(slid["own"][k] / own_seconds[k]),
         }
     # round trip A -> B -> A
     legs = ("LeftUpLeg", "LeftLeg", "LeftFoot", "RightUpLeg", "RightLeg", "RightFoot")
@@ -236,10 +236,9 @@ def main() -> None:
     args = parser.parse_args()
     images = Path(args.images) if args.images else None
     figures = {"cmu_on_human": cmu_on_human(images), "pig_crossfade": pig_crossfade(images)}
-    text = json.dumps(figures, indent=1)
-    print(text)
+    print(json.dumps(figures, indent=1))
     if args.json:
-        Path(args.json).write_text(text)
+        write_json(args.json, figures)
 
 
 if __name__ == "__main__":

@@ -3,20 +3,23 @@
 Retargeting (:mod:`.retarget`, :mod:`.mapping`): :func:`retarget` plays a clip of one
 character on another (other names, proportions, rest pose); :func:`auto_map` pairs joints by
 name. Layering (:mod:`.layering`): :func:`crossfade`, :func:`sequence`, :func:`additive`,
-:func:`warp`. See ``docs/MOTION.md``.
+:func:`warp`. See ``docs/MOTION.md``, which leads and links the rest.
 
 IK (:mod:`.ik`, :mod:`.ik_solver`): analytic two-bone IK and look-at batched in one launch,
 a damped least-squares solver for any joints with Jacobians from ``wp.Tape``; foot locking
-(:mod:`.footlock`); gradients of skinned points through FK + LBS (:mod:`.gradients`). See
-``docs/MOTION_IK.md``.
+(:mod:`.footlock`: the one foot-contact detector and sliding measure); gradients of skinned
+points through FK + LBS (:mod:`.gradients`). See ``docs/MOTION_IK.md``.
+
+Shared pieces: :mod:`.sampling` (clips sampled at many times, clips from samples),
+:mod:`.quats` (batched quaternions), :mod:`.joints` (ancestry, up axis), :mod:`.errors`
+(:class:`MotionError`; :class:`IKError` is one, and a ``SkeletonError``).
 """
 
-from .errors import MotionError
+from .errors import IKError, MotionError
 from .footlock import (
     CrowdFootLock,
     FootContacts,
     FootLockResult,
-    clip_from_locals,
     detect_contacts,
     find_feet,
     foot_sliding,
@@ -26,7 +29,6 @@ from .footlock import (
 )
 from .gradients import FitResult, PoseModel, fit_pose, fk_batches, pose_local
 from .ik import (
-    IKError,
     LookAt,
     TwoBoneChain,
     TwoBoneIK,
@@ -35,9 +37,10 @@ from .ik import (
     solve_two_bone_ik,
     two_bone_ik_reference,
 )
-from .ik_solver import IKResult, IKTarget, quat_exp, quat_log, solve_ik, tiled_skeleton
+from .ik_solver import IKResult, IKTarget, solve_ik, tiled_skeleton
 from .layering import additive, crossfade, sequence, sequence_clips, warp
 from .mapping import JointMapping, auto_map, load_joint_map, map_joints
+from .quats import quat_exp, quat_log
 from .retarget import Retargeter, character_with_clip, retarget
 from .sampling import ClipSamples, clip_from_samples, sample_clip, world_poses
 
@@ -60,7 +63,6 @@ __all__ = [
     "additive",
     "auto_map",
     "character_with_clip",
-    "clip_from_locals",
     "clip_from_samples",
     "crossfade",
     "detect_contacts",

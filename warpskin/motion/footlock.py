@@ -2,10 +2,12 @@
 
 :func:`sample_poses` samples every frame of a clip on the device (one launch per frame of
 the compiled clip, :func:`warpskin.device_frame.compile_clip`); :func:`detect_contacts` marks
-the frames where a foot joint (an ankle) is both low — within
-``height_tolerance`` of its lowest height over the clip, along the up axis — and slow — its
-speed below ``speed_tolerance`` (defaults relative to the leg's length: 0.1 and 0.5 leg
-lengths per second); runs shorter than ``min_frames`` are dropped. :func:`lock_feet` pins each
+the frames where a foot joint (an ankle) is both low — within ``height_tolerance`` of its
+lowest height over the clip, along the up axis — and slow — its speed (3-D, central
+differences) below ``speed_tolerance`` (defaults relative to the leg's bind-pose length
+hip → knee → ankle: 0.1 leg length and 0.5 leg lengths per second); runs shorter than
+``min_frames`` (3) are dropped. It is the one contact detector of :mod:`warpskin.motion`: the
+retarget measures (``tools/motion_figures.py``) use it too. :func:`lock_feet` pins each
 contact at the foot's mean position over the contact and solves every frame's legs in one
 launch of the two-bone IK (:class:`~warpskin.motion.ik.TwoBoneIK`, feet keep their world
 rotations), fading the pin in and out over ``blend_frames`` frames on each side so that
@@ -29,19 +31,20 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from .. import transforms
-from ..animation import JointTrack, RotationKeys, SkeletonAnimation, _trs_matrices
+from ..animation import SkeletonAnimation, _trs_matrices
 from ..kernels import ik as ik_kernels
 from ..launch import launch_elements
-from ..params import Keyframes
-from ..skeleton import Skeleton
-from .ik import FlatPoses, IKError, TwoBoneChain, TwoBoneIK
+from ..skeleton import Skeleton, decompose_local
+from ..transforms import quat_sign_continuous
+from .errors import IKError
+from .ik import FlatPoses, TwoBoneChain, TwoBoneIK
+from .joints import up_index
+from .sampling import ClipSamples, clip_from_samples
 
 __all__ = [
     "CrowdFootLock",
     "FootContacts",
     "FootLockResult",
-    "clip_from_locals",
     "detect_contacts",
     "find_feet",
     "foot_sliding",
@@ -53,7 +56,6 @@ __all__ = [
 _FOOT = re.compile(r"(foot|ankle)", re.IGNORECASE)
 _SIDES = (re.compile(r"(^|[^a-z])(left|l)([^a-z]|$)|left", re.IGNORECASE),
           re.compile(r"(^|[^a-z])(right|r)([^a-z]|$)|right", re.IGNORECASE))
-_UP = {"X": 0, "Y": 1, "Z": 2}
 
 
 def find_feet(skeleton: Skeleton) -> list[str]:
@@ -106,11 +108,17 @@ def detect_contacts(skeleton: Skeleton, world: np.ndarray, fps: float, *,
                     feet: Sequence[str] | None = None, up_axis: str = "Y",
                     height_tolerance: float | None = None, speed_tolerance: float | None = None,
                     min_frames: int = 3) -> FootContacts:
-    """Frames where each foot is low and slow.
+    """Frames where each foot is low and slow (the thresholds: module docstring).
+
+    A frame is a contact of a foot when its height along the up axis is at most
+    ``height_tolerance`` above the foot's lowest height over the frames, and its speed
+    (``|np.gradient(position)| · fps``, metres per second) at most ``speed_tolerance``; runs
+    of fewer than ``min_frames`` contact frames are dropped.
 
     Args:
         skeleton: The skeleton.
-        world: ``(F, J, 4, 4)`` world transforms of every frame.
+        world: ``(F, J, 4, 4)`` world transforms of every frame, or ``(F, J, 3)`` world joint
+            positions (skeleton space, metres).
         fps: Frames per second of ``world``.
         feet: Foot joint names (default :func:`find_feet`).
         up_axis: ``"X"``, ``"Y"`` or ``"Z"``.
@@ -120,9 +128,11 @@ def detect_contacts(skeleton: Skeleton, world: np.ndarray, fps: float, *,
     """
     names = list(feet) if feet is not None else find_feet(skeleton)
     chains = [TwoBoneChain.from_end(skeleton, n) for n in names]
-    up = _UP[up_axis.upper()]
+    up = up_index(up_axis)
     leg = np.array([c.length(skeleton) for c in chains])
-    pos = np.asarray(world)[:, [c.end for c in chains]][..., :3, 3]
+    world = np.asarray(world)
+    ends = [c.end for c in chains]
+    pos = world[:, ends][..., :3, 3] if world.ndim == 4 else world[:, ends]
     height = pos[..., up]
     lowest = height.min(axis=0)
     velocity = np.gradient(pos, axis=0) * fps if len(pos) > 1 else np.zeros_like(pos)
@@ -204,23 +214,11 @@ class FootLockResult:
 
     def clip(self, skeleton: Skeleton, name: str):
         """The locked motion as a :class:`~warpskin.character.Clip` (keys at every frame)."""
-        from ..character import Clip
-
-        animation = clip_from_locals(skeleton, self.local, self.times)
-        fps = self.contacts.fps
-        return Clip(name, animation, float(self.times[-1]), frame_rate=fps)
-
-
-def clip_from_locals(skeleton: Skeleton, local: np.ndarray, times: np.ndarray
-                     ) -> SkeletonAnimation:
-    """Keyframed tracks (translation, rotation; rest scale) from ``(F, J, 4, 4)`` samples."""
-    tracks = {}
-    for j, name in enumerate(skeleton.names):
-        t = local[:, j, :3, 3]
-        q = transforms.quat_sign_continuous(
-            np.array([transforms.decompose_trs(m)[1] for m in local[:, j]]))
-        tracks[name] = JointTrack(translation=Keyframes(times, t), rotation=RotationKeys(times, q))
-    return SkeletonAnimation(skeleton, tracks, time_unit="seconds")
+        frames, count = self.local.shape[:2]
+        t, r, s = (a.reshape(frames, count, -1)
+                   for a in decompose_local(self.local.reshape(-1, 4, 4)))
+        samples = ClipSamples(skeleton, self.times, t, quat_sign_continuous(r), s)
+        return clip_from_samples(name, samples, frame_rate=self.contacts.fps)
 
 
 def sample_poses(animation: SkeletonAnimation, timeline, device) -> FlatPoses:

@@ -30,10 +30,13 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from ..errors import SkeletonError
 from ..kernels import ik as ik_kernels
 from ..launch import launch_elements
 from ..skeleton import Skeleton, compute_joint_world
+from ..transforms import axis_angle_matrix, matrix_from_quat
+from .errors import IKError
+from .joints import is_ancestor
+from .quats import perpendicular, rotation_between
 
 __all__ = [
     "IKError",
@@ -47,10 +50,6 @@ __all__ = [
 ]
 
 
-class IKError(SkeletonError):
-    """An IK set-up that cannot be solved: unknown joints, a chain that is not a chain."""
-
-
 def _joint(skeleton: Skeleton, joint: int | str) -> int:
     if isinstance(joint, str):
         return skeleton.index(joint)
@@ -58,15 +57,6 @@ def _joint(skeleton: Skeleton, joint: int | str) -> int:
     if not 0 <= j < skeleton.joint_count:
         raise IKError(f"joint index {j} out of range [0, {skeleton.joint_count})")
     return j
-
-
-def _is_ancestor(skeleton: Skeleton, ancestor: int, joint: int) -> bool:
-    p = int(skeleton.parents[joint])
-    while p >= 0:
-        if p == ancestor:
-            return True
-        p = int(skeleton.parents[p])
-    return False
 
 
 @dataclass(frozen=True)
@@ -91,7 +81,7 @@ class TwoBoneChain:
                 ``mid``.
         """
         a, b, c = (_joint(skeleton, j) for j in (upper, mid, end))
-        if not (_is_ancestor(skeleton, a, b) and _is_ancestor(skeleton, b, c)):
+        if not (is_ancestor(skeleton.parents, a, b) and is_ancestor(skeleton.parents, b, c)):
             names = skeleton.names
             raise IKError(f"joints {names[a]!r}, {names[b]!r}, {names[c]!r} are not a chain "
                           "(each must be below the one before)")
@@ -282,14 +272,23 @@ class FlatPoses:
         return self.local.numpy().astype(np.float64).reshape(self.count, -1, 4, 4)
 
 
-def _per_pose(values: Any, n: int, count: int, name: str, width: int) -> np.ndarray:
+def per_pose(values: Any, n: int, shape: tuple[int, ...], name: str) -> np.ndarray:
+    """``values`` of ``shape`` (the same for every pose) or ``(n, *shape)`` as ``(n, *shape)``.
+
+    Raises:
+        IKError: Naming ``name`` and both shapes, for any other shape.
+    """
     a = np.asarray(values, dtype=np.float64)
-    try:
-        return np.broadcast_to(a.reshape(-1, count, width) if a.ndim == 3 else a,
-                               (n, count, width)).reshape(-1, width)
-    except ValueError:
-        raise IKError(f"{name} must have shape ({count}, {width}) or (N, {count}, {width}), "
-                      f"got {a.shape}") from None
+    if a.shape == shape:
+        return np.broadcast_to(a, (n, *shape))
+    if a.shape == (n, *shape):
+        return a
+    raise IKError(f"{name} must have shape {shape} or {(n, *shape)}, got {a.shape}")
+
+
+def _per_chain(values: Any, n: int, count: int, name: str, width: int) -> np.ndarray:
+    """``(count, width)`` or ``(n, count, width)`` values as ``(n · count, width)``."""
+    return per_pose(values, n, (count, width), name).reshape(-1, width)
 
 
 def solve_two_bone_ik(
@@ -326,15 +325,15 @@ def solve_two_bone_ik(
     poses.forward()
     solver = TwoBoneIK(skeleton, chains, joint_start=poses.joint_start, device=device,
                        keep_end_rotation=keep_end_rotation)
-    wp.copy(solver.targets, wp.array(_per_pose(targets, n, c, "targets", 3).astype(np.float32),
+    wp.copy(solver.targets, wp.array(_per_chain(targets, n, c, "targets", 3).astype(np.float32),
                                      dtype=wp.vec3, device=device))
     if weights is not None:
-        w = _per_pose(np.asarray(weights, np.float64)[..., None], n, c, "weights", 1)
+        w = _per_chain(np.asarray(weights, np.float64)[..., None], n, c, "weights", 1)
         wp.copy(solver.weights, wp.array(w[:, 0].astype(np.float32), dtype=wp.float32,
                                          device=device))
     pole_array = None
     if poles is not None:
-        pole_array = wp.array(_per_pose(poles, n, c, "poles", 3).astype(np.float32),
+        pole_array = wp.array(_per_chain(poles, n, c, "poles", 3).astype(np.float32),
                               dtype=wp.vec3, device=device)
     solver.apply(poses.world, poses.local, poles=pole_array)
     out = poses.local_numpy()
@@ -348,26 +347,9 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
-def _perpendicular(u: np.ndarray) -> np.ndarray:
-    axis = np.cross([1.0, 0.0, 0.0], u)
-    if np.linalg.norm(axis) < 1e-3:
-        axis = np.cross([0.0, 1.0, 0.0], u)
-    return _unit(axis)
-
-
 def _rotation_between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """``(3, 3)`` shortest rotation taking the direction of ``u`` onto that of ``v``."""
-    from ..transforms import axis_angle_matrix
-
-    lu, lv = np.linalg.norm(u), np.linalg.norm(v)
-    if lu < 1e-12 or lv < 1e-12:
-        return np.eye(3)
-    a, b = u / lu, v / lv
-    axis = np.cross(a, b)
-    s, c = np.linalg.norm(axis), float(np.dot(a, b))
-    if s < 1e-12:
-        return np.eye(3) if c > 0 else axis_angle_matrix(_perpendicular(a), np.pi)
-    return axis_angle_matrix(axis / s, np.arctan2(s, c))
+    return matrix_from_quat(rotation_between(u, v))
 
 
 def _turned(m: np.ndarray, r: np.ndarray, center: np.ndarray) -> np.ndarray:
@@ -408,7 +390,7 @@ def two_bone_ik_reference(skeleton: Skeleton, local: Any, chain: TwoBoneChain, t
     side = (bend - pos_a) - np.dot(bend - pos_a, direction) * direction
     if np.linalg.norm(side) < 1e-6 * (l1 + l2):
         side = (pos_b - pos_a) - np.dot(pos_b - pos_a, direction) * direction
-    side = _unit(side) if np.linalg.norm(side) >= 1e-6 * (l1 + l2) else _perpendicular(direction)
+    side = _unit(side) if np.linalg.norm(side) >= 1e-6 * (l1 + l2) else perpendicular(direction)
     deficit = (l1 + l2) - reach  # 1 - cos(angle at A) = (2 l2 - deficit) deficit / (2 l1 reach)
     versine = np.clip((2 * l2 - deficit) * deficit / (2 * l1 * reach), 0.0, 2.0)
     new_b = pos_a + l1 * ((1 - versine) * direction + np.sqrt(versine * (2 - versine)) * side)
@@ -490,7 +472,7 @@ def solve_look_at(skeleton: Skeleton, local: Any, looks: Sequence[LookAt], targe
         ik_kernels.solve_look_at_kernel, n * count,
         inputs=[dev(joints.reshape(-1).astype(np.int32), wp.int32),
                 dev(parents.reshape(-1).astype(np.int32), wp.int32), dev(axes, wp.vec3),
-                dev(_per_pose(targets, n, count, "targets", 3).astype(np.float32), wp.vec3),
+                dev(_per_chain(targets, n, count, "targets", 3).astype(np.float32), wp.vec3),
                 dev(w.reshape(-1).astype(np.float32), wp.float32), dev(limits, wp.float32),
                 poses.world],
         outputs=[poses.local],
@@ -509,12 +491,10 @@ def look_at_reference(skeleton: Skeleton, local: Any, look: LookAt, target: Any,
     origin = world[j][:3, 3]
     aim = world[j][:3, :3] @ np.asarray(look.axis, np.float64)
     to = np.asarray(target, np.float64) - origin
-    from ..transforms import axis_angle_matrix
-
     axis = np.cross(aim, to)
     angle = np.arctan2(np.linalg.norm(axis), np.dot(aim, to))
     if np.linalg.norm(axis) < 1e-12:
-        axis = _perpendicular(_unit(aim))
+        axis = perpendicular(_unit(aim))
     turn = axis_angle_matrix(axis, min(angle * np.clip(weight, 0.0, 1.0), look.max_angle))
     p = int(skeleton.parents[j])
     parent = world[p] if p >= 0 else np.eye(4)

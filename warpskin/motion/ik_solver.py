@@ -23,12 +23,13 @@ import numpy as np
 import warp as wp
 
 from .. import transforms
-from ..animation import _quat_multiply_rows
 from ..kernels import pose_grad as grad_kernels
 from ..launch import launch_elements, single_threaded
 from ..skeleton import Skeleton
+from .errors import IKError
 from .gradients import PoseModel
-from .ik import IKError, _joint
+from .ik import _batched_local, _joint, per_pose
+from .quats import qconj, qmul, quat_exp, quat_log
 
 __all__ = ["IKResult", "IKTarget", "quat_exp", "quat_log", "solve_ik", "tiled_skeleton"]
 
@@ -72,26 +73,6 @@ class IKResult:
     iterations: int
 
 
-def quat_exp(v: Any) -> np.ndarray:
-    """Unit quaternions ``(..., 4)`` ``(x, y, z, w)`` of rotation vectors ``v`` ``(..., 3)``."""
-    v = np.asarray(v, np.float64)
-    angle = np.linalg.norm(v, axis=-1, keepdims=True)
-    # sin(a/2)/a, with its limit 1/2 at 0
-    factor = np.where(angle > 1e-12, np.sin(0.5 * angle) / np.where(angle > 1e-12, angle, 1.0),
-                      0.5)
-    return np.concatenate([factor * v, np.cos(0.5 * angle)], axis=-1)
-
-
-def quat_log(q: Any) -> np.ndarray:
-    """Rotation vectors ``(..., 3)`` (radians, angles in ``[0, π]``) of unit quaternions ``q``."""
-    q = np.asarray(q, np.float64)
-    q = np.where(q[..., 3:] < 0, -q, q)
-    s = np.linalg.norm(q[..., :3], axis=-1, keepdims=True)
-    factor = np.where(s > 1e-12, 2.0 * np.arctan2(s, q[..., 3:]) / np.where(s > 1e-12, s, 1.0),
-                      2.0)
-    return factor * q[..., :3]
-
-
 def _rotation_matrix(value: Any) -> np.ndarray:
     r = np.asarray(value, np.float64)
     if r.shape == (4,):
@@ -99,20 +80,6 @@ def _rotation_matrix(value: Any) -> np.ndarray:
     if r.shape != (3, 3):
         raise IKError(f"IK target rotation must be a quaternion or a 3x3 matrix, got {r.shape}")
     return r
-
-
-def _conjugate(q: np.ndarray) -> np.ndarray:
-    return np.array([-q[0], -q[1], -q[2], q[3]])
-
-
-def _per_pose(value: Any, n: int, shape: tuple[int, ...], name: str) -> np.ndarray:
-    """``value`` of ``shape`` or ``(n, *shape)`` as ``(n, *shape)`` float64."""
-    a = np.asarray(value, np.float64)
-    if a.shape == shape:
-        return np.broadcast_to(a, (n, *shape))
-    if a.shape == (n, *shape):
-        return a
-    raise IKError(f"IK target {name} must have shape {shape} or {(n, *shape)}, got {a.shape}")
 
 
 class _Residuals:
@@ -124,13 +91,13 @@ class _Residuals:
         for t in targets:
             joints.append(_joint(skeleton, t.joint))
             positions.append(np.zeros((n, 3)) if t.position is None
-                             else _per_pose(t.position, n, (3,), "position"))
+                             else per_pose(t.position, n, (3,), "IK target position"))
             if t.rotation is None:
                 rotations.append(np.broadcast_to(np.eye(3), (n, 3, 3)))
             else:
                 r = np.asarray(t.rotation, np.float64)
                 quats = r.shape[-1:] == (4,)
-                r = _per_pose(r, n, (4,) if quats else (3, 3), "rotation")
+                r = per_pose(r, n, (4,) if quats else (3, 3), "IK target rotation")
                 rotations.append(np.stack([_rotation_matrix(x) for x in r]))
             weights.append((0.0 if t.position is None else float(t.position_weight),
                             0.0 if t.rotation is None else float(t.rotation_weight)))
@@ -280,12 +247,7 @@ def solve_ik(
     if not targets:
         raise IKError("solve_ik needs at least one target")
     device = wp.get_device(device)
-    start = np.array(local, np.float64)
-    single = start.ndim == 3
-    current = start[None] if single else start
-    if current.shape[1:] != (skeleton.joint_count, 4, 4):
-        raise IKError(f"local transforms must have shape (N, {skeleton.joint_count}, 4, 4) or "
-                      f"({skeleton.joint_count}, 4, 4), got {start.shape}")
+    current, single = _batched_local(skeleton, local)
     n, count = current.shape[0], skeleton.joint_count
     model = PoseModel(tiled_skeleton(skeleton, n), device=device)
     model.set_pose(current.reshape(-1, 4, 4))  # translations and scales: fixed from here
@@ -310,13 +272,13 @@ def solve_ik(
     def turned(q, step):
         """``q`` ``(J, 4)`` with the active joints turned by ``step`` ``(3A,)``, limits applied."""
         out = q.copy()
-        new = _quat_multiply_rows(q[active], quat_exp(step.reshape(-1, 3)))
+        new = qmul(q[active], quat_exp(step.reshape(-1, 3)))
         for a in limited:
             j = active[a]
             lower, upper = limit[j]
-            rho = np.clip(quat_log(transforms.quat_multiply(_conjugate(rest_q[j]), new[a])),
+            rho = np.clip(quat_log(qmul(qconj(rest_q[j]), new[a])),
                           lower, upper)
-            new[a] = transforms.quat_multiply(rest_q[j], quat_exp(rho))
+            new[a] = qmul(rest_q[j], quat_exp(rho))
         out[active] = new / np.linalg.norm(new, axis=1, keepdims=True)
         return out
 

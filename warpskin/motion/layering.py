@@ -33,12 +33,12 @@ import numpy as np
 
 from ..character import Clip
 from .errors import MotionError
+from .joints import up_index
 from .quats import qconj, qmul, qslerp
 from .sampling import ClipSamples, clip_from_samples, sample_clip
 
 __all__ = ["additive", "crossfade", "sequence", "sequence_clips", "smoothstep", "warp"]
 
-_UP = {"X": 0, "Y": 1, "Z": 2}
 LOOP_MODES = (None, "loop", "pingpong")
 
 
@@ -71,9 +71,7 @@ def _same_skeleton(a: Clip, b: Clip) -> None:
 
 def _ground(vectors: np.ndarray, up_axis: str) -> np.ndarray:
     """``vectors`` ``(..., 3)`` with the up component zeroed."""
-    axis = _UP.get(str(up_axis).upper())
-    if axis is None:
-        raise MotionError(f"up_axis must be 'X', 'Y' or 'Z', got {up_axis!r}")
+    axis = up_index(up_axis)
     out = np.array(vectors, dtype=np.float64)
     out[..., axis] = 0.0
     return out

@@ -43,6 +43,7 @@ from pathlib import Path
 
 from ..skeleton import Skeleton
 from .errors import MotionError
+from .joints import is_ancestor
 
 __all__ = ["JointMapping", "auto_map", "joint_roles", "load_joint_map", "map_joints"]
 
@@ -143,22 +144,12 @@ def joint_roles(skeleton: Skeleton) -> dict[int, _Role]:
     return out
 
 
-def _is_ancestor(skeleton: Skeleton, a: int, b: int) -> bool:
-    """Whether joint ``a`` is a strict ancestor of joint ``b``."""
-    p = int(skeleton.parents[b])
-    while p >= 0:
-        if p == a:
-            return True
-        p = int(skeleton.parents[p])
-    return False
-
-
 def _chain(skeleton: Skeleton, candidates: list[int]) -> list[int]:
     """The candidates on one root-to-tip path: the longest such path, root first."""
     depth = skeleton.depths
     best: list[int] = []
     for tip in candidates:
-        path = [c for c in candidates if c == tip or _is_ancestor(skeleton, c, tip)]
+        path = [c for c in candidates if c == tip or is_ancestor(skeleton.parents, c, tip)]
         if len(path) > len(best):
             best = path
     return sorted(best, key=lambda c: depth[c])

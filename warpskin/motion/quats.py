@@ -10,7 +10,17 @@ import numpy as np
 
 from ..animation import _quat_multiply_rows, _slerp_rows
 
-__all__ = ["qconj", "qmul", "qrotate", "qslerp", "qangle", "rotation_between"]
+__all__ = [
+    "perpendicular",
+    "qangle",
+    "qconj",
+    "qmul",
+    "qrotate",
+    "qslerp",
+    "quat_exp",
+    "quat_log",
+    "rotation_between",
+]
 
 
 def qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -52,10 +62,22 @@ def qangle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return 2.0 * np.arccos(np.minimum(dot, 1.0))
 
 
+def perpendicular(u: np.ndarray) -> np.ndarray:
+    """A unit vector perpendicular to ``u`` ``(3,)``.
+
+    ``x × u`` normalized, or ``y × u`` when ``u`` is near the x axis: the device's
+    ``kernels.ik.any_perpendicular``.
+    """
+    axis = np.cross([1.0, 0.0, 0.0], u)
+    if np.linalg.norm(axis) < 1e-3 * max(float(np.linalg.norm(u)), 1e-300):
+        axis = np.cross([0.0, 1.0, 0.0], u)
+    return axis / np.linalg.norm(axis)
+
+
 def rotation_between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """The shortest-arc unit quaternion turning direction ``u`` ``(3,)`` onto ``v`` ``(3,)``.
 
-    Identity when either is zero; a half turn about an axis perpendicular to ``u`` when they
+    Identity when either is zero; a half turn about :func:`perpendicular` ``(u)`` when they
     are opposite. Turning ``v`` onto ``u`` gives the inverse rotation exactly (up to rounding).
     """
     u = np.asarray(u, np.float64)
@@ -66,10 +88,26 @@ def rotation_between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     u, v = u / nu, v / nv
     dot = float(np.dot(u, v))
     if dot < -1.0 + 1e-12:
-        axis = np.cross(u, (1.0, 0.0, 0.0))
-        if np.linalg.norm(axis) < 1e-6:
-            axis = np.cross(u, (0.0, 1.0, 0.0))
-        axis /= np.linalg.norm(axis)
-        return np.append(axis, 0.0)
+        return np.append(perpendicular(u), 0.0)
     q = np.append(np.cross(u, v), 1.0 + dot)
     return q / np.linalg.norm(q)
+
+
+def quat_exp(v) -> np.ndarray:
+    """Unit quaternions ``(..., 4)`` ``(x, y, z, w)`` of rotation vectors ``v`` ``(..., 3)``."""
+    v = np.asarray(v, np.float64)
+    angle = np.linalg.norm(v, axis=-1, keepdims=True)
+    # sin(a/2)/a, with its limit 1/2 at 0
+    factor = np.where(angle > 1e-12, np.sin(0.5 * angle) / np.where(angle > 1e-12, angle, 1.0),
+                      0.5)
+    return np.concatenate([factor * v, np.cos(0.5 * angle)], axis=-1)
+
+
+def quat_log(q) -> np.ndarray:
+    """Rotation vectors ``(..., 3)`` (radians, angles in ``[0, π]``) of unit quaternions ``q``."""
+    q = np.asarray(q, np.float64)
+    q = np.where(q[..., 3:] < 0, -q, q)
+    s = np.linalg.norm(q[..., :3], axis=-1, keepdims=True)
+    factor = np.where(s > 1e-12, 2.0 * np.arctan2(s, q[..., 3:]) / np.where(s > 1e-12, s, 1.0),
+                      2.0)
+    return factor * q[..., :3]

@@ -38,17 +38,15 @@ import numpy as np
 from ..character import Character, Clip
 from ..transforms import quat_from_matrix, quat_sign_continuous
 from .errors import MotionError
+from .joints import is_ancestor, up_vector
 from .mapping import JointMapping, joint_roles, load_joint_map, map_joints
 from .quats import qconj, qmul, qrotate, qslerp, rotation_between
 from .sampling import ClipSamples, clip_from_samples, sample_clip, world_poses
 
 __all__ = ["Retargeter", "character_with_clip", "hip_height", "retarget"]
 
-_UP = {"Y": np.array([0.0, 1.0, 0.0]), "Z": np.array([0.0, 0.0, 1.0])}
-
-
 def _up(character: Character) -> np.ndarray:
-    return _UP.get(str(character.up_axis).upper(), _UP["Y"])
+    return up_vector(character.up_axis)
 
 
 def _rest_world(character: Character, rest_trs=None) -> tuple[np.ndarray, np.ndarray]:
@@ -124,16 +122,6 @@ def _nearest_mapped_descendants(parents: np.ndarray, mapped: np.ndarray) -> list
     return out
 
 
-def _is_descendant(parents: np.ndarray, a: int, b: int) -> bool:
-    """Whether ``a`` is a strict descendant of ``b``."""
-    p = int(parents[a])
-    while p >= 0:
-        if p == b:
-            return True
-        p = int(parents[p])
-    return False
-
-
 def character_with_clip(character: Character, clip: Clip) -> Character:
     """A shallow copy of ``character`` whose only clip is ``clip`` (for bakes and writers)."""
     return dataclasses.replace(character, clips=[clip])
@@ -194,7 +182,7 @@ class Retargeter:
             us, vs = [], []
             for k in below[j]:
                 sk = int(self.pairs[k])
-                if not _is_descendant(src.parents, sk, s):
+                if not is_ancestor(src.parents, s, sk):
                     continue
                 u, v = c_dst_pos[k] - c_dst_pos[j], src_pos[sk] - src_pos[s]
                 if np.linalg.norm(u) > 1e-12 and np.linalg.norm(v) > 1e-12:
