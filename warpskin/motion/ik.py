@@ -272,6 +272,14 @@ class FlatPoses:
         return self.local.numpy().astype(np.float64).reshape(self.count, -1, 4, 4)
 
 
+def _posed(skeleton: Skeleton, local: Any, device) -> tuple[FlatPoses, bool]:
+    """One or ``N`` poses uploaded with their FK run, and whether ``local`` was one pose."""
+    values, single = _batched_local(skeleton, local)
+    poses = FlatPoses.upload(skeleton, values, device)
+    poses.forward()
+    return poses, single
+
+
 def per_pose(values: Any, n: int, shape: tuple[int, ...], name: str) -> np.ndarray:
     """``values`` of ``shape`` (the same for every pose) or ``(n, *shape)`` as ``(n, *shape)``.
 
@@ -319,10 +327,8 @@ def solve_two_bone_ik(
         float64 local transforms of the shape of ``local``, the chains' joints rewritten.
     """
     device = wp.get_device(device)
-    values, single = _batched_local(skeleton, local)
-    n, c = values.shape[0], len(chains)
-    poses = FlatPoses.upload(skeleton, values, device)
-    poses.forward()
+    poses, single = _posed(skeleton, local, device)
+    n, c = poses.count, len(chains)
     solver = TwoBoneIK(skeleton, chains, joint_start=poses.joint_start, device=device,
                        keep_end_rotation=keep_end_rotation)
     wp.copy(solver.targets, wp.array(_per_chain(targets, n, c, "targets", 3).astype(np.float32),
@@ -452,10 +458,8 @@ def solve_look_at(skeleton: Skeleton, local: Any, looks: Sequence[LookAt], targe
         float64 local transforms of the shape of ``local``.
     """
     device = wp.get_device(device)
-    values, single = _batched_local(skeleton, local)
-    n, count = values.shape[0], len(looks)
-    poses = FlatPoses.upload(skeleton, values, device)
-    poses.forward()
+    poses, single = _posed(skeleton, local, device)
+    n, count = poses.count, len(looks)
     starts = poses.joint_start[:, None]
     joints = np.array([lk.joint for lk in looks], np.int64)[None] + starts
     parents = np.array([skeleton.parents[lk.joint] for lk in looks], np.int64)[None]
