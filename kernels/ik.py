@@ -26,6 +26,7 @@ import warp as wp
 
 from .crowd import clip_sample_position
 from .skinning import affine_point, linear_part
+from .springbone import matrix_or_identity  # a root's parent (-1): the identity, skeleton space
 
 wp.set_module_options({"enable_backward": False})  # forward only: halves the compile time
 
@@ -80,14 +81,6 @@ def rotate_about(m: wp.mat44, q: wp.quat, center: wp.vec3) -> wp.mat44:
     """``m`` turned by ``q`` about the world point ``center``: ``T(c) R T(−c) · m``."""
     r = wp.quat_to_matrix(q)
     return affine_matrix(r @ linear_part(m), center + r @ (matrix_position(m) - center))
-
-
-@wp.func
-def world_or_identity(joint_world: wp.array(dtype=wp.mat44), j: int) -> wp.mat44:
-    """``joint_world[j]``, or the identity for ``j < 0`` (a root's parent: skeleton space)."""
-    if j < 0:
-        return wp.identity(n=4, dtype=float)
-    return joint_world[j]
 
 
 @wp.func
@@ -173,14 +166,14 @@ def solve_two_bone_ik_kernel(
     qb = quat_between(turned_c - new_b, new_c - new_b)
     # a: its parent does not move
     new_wa = rotate_about(wa, qa, pos_a)
-    joint_local_out[ids[0]] = wp.inverse(world_or_identity(joint_world, parents[0])) @ new_wa
+    joint_local_out[ids[0]] = wp.inverse(matrix_or_identity(joint_world, parents[0])) @ new_wa
     # b: its parent turned with a (it is a or below it)
-    parent_b = rotate_about(world_or_identity(joint_world, parents[1]), qa, pos_a)
+    parent_b = rotate_about(matrix_or_identity(joint_world, parents[1]), qa, pos_a)
     new_wb = rotate_about(rotate_about(wb, qa, pos_a), qb, new_b)
     joint_local_out[ids[1]] = wp.inverse(parent_b) @ new_wb
     if keep_end_rotation != 0:
         parent_c = rotate_about(
-            rotate_about(world_or_identity(joint_world, parents[2]), qa, pos_a), qb, new_b
+            rotate_about(matrix_or_identity(joint_world, parents[2]), qa, pos_a), qb, new_b
         )
         new_wc = affine_matrix(linear_part(wc), new_c)
         joint_local_out[ids[2]] = wp.inverse(parent_c) @ new_wc
@@ -225,7 +218,7 @@ def solve_look_at_kernel(
         axis = wp.vec3(q[0], q[1], q[2]) / sin_half
         turn = wp.quat_from_axis_angle(axis, limited)
     turned = rotate_about(wj, turn, origin)
-    joint_local_out[j] = wp.inverse(world_or_identity(joint_world, look_parent[k])) @ turned
+    joint_local_out[j] = wp.inverse(matrix_or_identity(joint_world, look_parent[k])) @ turned
 
 
 @wp.kernel
