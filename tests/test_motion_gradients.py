@@ -236,12 +236,8 @@ def test_fit_the_human_from_rest_to_a_frame_of_its_clip():
     with pytest.warns(UserWarning):
         human = load_character(shared_file("rigged", "bcn_human.glb"))
     model = PoseModel.from_character(human, device="cpu")
-    model.set_pose(human.clips[0].animation.sample_local(1.0))
-    model.forward()
-    target = model.points_numpy()
-    model.set_pose(human.skeleton.rest_local)
-    model.forward()
-    rest = model.points_numpy()
+    target = model.points_at(human.clips[0].animation.sample_local(1.0))
+    rest = model.points_at(human.skeleton.rest_local)
     diagonal = np.linalg.norm(rest.max(0) - rest.min(0))
     result = fit_pose(model, target, iterations=3000, tolerance=1e-4 * diagonal)
     assert result.max_error <= 1e-4 * diagonal

@@ -239,9 +239,7 @@ def bench_gradient(args, device, sync, character, rows, result):
     from warpskin.motion import PoseModel, fit_pose
 
     model = PoseModel.from_character(character, device=device)
-    model.set_pose(character.clips[0].animation.sample_local(1.0))
-    model.forward()
-    target = model.points_numpy()
+    target = model.points_at(character.clips[0].animation.sample_local(1.0))
     seed = np.ones((model.vertex_count, 3))
 
     def step(_):
@@ -250,9 +248,7 @@ def bench_gradient(args, device, sync, character, rows, result):
 
     rows.append(row("pose gradient (FK + LBS, fwd + bwd)", timed(step, sync, args.frames),
                     model.vertex_count, "points"))
-    model.set_pose(character.skeleton.rest_local)
-    model.forward()
-    rest = model.points_numpy()
+    rest = model.points_at(character.skeleton.rest_local)
     diagonal = float(np.linalg.norm(rest.max(0) - rest.min(0)))
     start = time.perf_counter()
     fit = fit_pose(model, target, iterations=args.fit_evaluations, tolerance=1e-4 * diagonal)

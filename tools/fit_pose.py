@@ -49,12 +49,8 @@ def run(args) -> dict:
     human = load_quietly(args.human)
     model = PoseModel.from_character(human, device=args.device)
     clip = human.clip(args.clip)
-    model.set_pose(clip.animation.sample_local(args.time))
-    model.forward()
-    target = model.points_numpy()
-    model.set_pose(human.skeleton.rest_local)
-    model.forward()
-    rest = model.points_numpy()
+    target = model.points_at(clip.animation.sample_local(args.time))
+    rest = model.points_at(human.skeleton.rest_local)
     diagonal = float(np.linalg.norm(rest.max(0) - rest.min(0)))
     out = {"device": args.device, "clip": clip.name, "time": args.time,
            "points": model.vertex_count, "joints": human.joint_count, "diagonal_m": diagonal,

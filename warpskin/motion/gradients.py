@@ -330,6 +330,16 @@ class PoseModel:
         """``(V, 3)`` float64 skinned points of the last :meth:`forward`."""
         return self.points.numpy().astype(np.float64)
 
+    def points_at(self, local: Any) -> np.ndarray:
+        """``(V, 3)`` float64 skinned points of the pose ``local`` ``(J, 4, 4)``.
+
+        :meth:`set_pose`, :meth:`forward`, :meth:`points_numpy`: the model is left at that
+        pose (δ = 0), its tape recorded.
+        """
+        self.set_pose(local)
+        self.forward()
+        return self.points_numpy()
+
     def gradients(self, grads: dict[wp.array, Any]) -> tuple[np.ndarray, np.ndarray]:
         """Backward pass of the last :meth:`forward` for output adjoints ``grads``.
 
