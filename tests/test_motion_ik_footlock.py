@@ -9,7 +9,9 @@ from motion_rigs import legs_skeleton, points_near_bones
 
 from warpskin.animation import JointTrack, SkeletonAnimation
 from warpskin.crowd import Crowd, CrowdClip, CrowdInstance, CrowdRig
+from warpskin.errors import SkeletonError
 from warpskin.mesh import Mesh
+from warpskin.motion.errors import MotionError
 from warpskin.motion.footlock import (
     CrowdFootLock,
     detect_contacts,
@@ -56,6 +58,17 @@ def test_contacts_are_the_low_and_slow_frames():
     assert not left[11:19].any()
     assert contacts.contact[:, 1].all()
     assert contacts.intervals(1) == [(0, 40)]
+    # joint positions (F, J, 3) instead of transforms: the same contacts (the retarget measures)
+    world = _stepping_world(skel)
+    same = detect_contacts(skel, world[..., :3, 3], fps=24.0)
+    np.testing.assert_array_equal(same.contact, contacts.contact)
+    np.testing.assert_array_equal(same.positions, contacts.positions)
+    with pytest.raises(MotionError, match="up_axis must be"):
+        detect_contacts(skel, world, fps=24.0, up_axis="W")
+
+
+def test_ik_errors_are_motion_and_skeleton_errors():
+    assert issubclass(IKError, MotionError) and issubclass(IKError, SkeletonError)
 
 
 def test_sliding_is_the_horizontal_travel_during_contacts():

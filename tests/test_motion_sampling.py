@@ -10,10 +10,20 @@ from conftest import shared_file
 from warpskin.animation import JointTrack, RotationKeys, SkeletonAnimation, axis_angle_rotation
 from warpskin.character import Clip, load_character
 from warpskin.motion import clip_from_samples, sample_clip, world_poses
-from warpskin.motion.quats import qangle, qmul, qrotate, rotation_between
+from warpskin.motion.errors import MotionError
+from warpskin.motion.joints import is_ancestor, up_index, up_vector
+from warpskin.motion.quats import (
+    perpendicular,
+    qangle,
+    qmul,
+    qrotate,
+    quat_exp,
+    quat_log,
+    rotation_between,
+)
 from warpskin.params import Keyframes
 from warpskin.rigs import make_pig_rig
-from warpskin.transforms import matrix_from_quat, quat_multiply
+from warpskin.transforms import axis_angle_matrix, matrix_from_quat, quat_multiply
 
 
 def per_frame(clip, times):
@@ -95,3 +105,26 @@ def test_batched_quaternions_match_the_host_helpers(rng):
                                atol=1e-15)
     half = rotation_between((1.0, 0, 0), (-1.0, 0, 0))
     np.testing.assert_allclose(qrotate(half, (1.0, 0, 0)), (-1, 0, 0), atol=1e-15)
+    for u in ((1.0, 0, 0), (0, 0, 2.0), (0.3, -0.2, 0.9)):
+        n = perpendicular(np.array(u))
+        assert abs(np.dot(n, u)) < 1e-15 and abs(np.linalg.norm(n) - 1.0) < 1e-15
+        half = rotation_between(u, -np.array(u))
+        np.testing.assert_allclose(qrotate(half, u), -np.array(u), atol=1e-15)
+    v = rng.normal(size=(5, 3))
+    v *= 3.0 * rng.uniform(0.0, 1.0, (5, 1)) / np.linalg.norm(v, axis=1, keepdims=True)  # < π
+    np.testing.assert_allclose(quat_log(quat_exp(v)), v, atol=1e-14)
+    small = np.array([[0.1, -0.2, 0.3], [0.0, 0.0, 0.0]])
+    np.testing.assert_allclose(quat_log(quat_exp(small)), small, atol=1e-15)
+    np.testing.assert_allclose(matrix_from_quat(quat_exp(small[0])), axis_angle_matrix(
+        small[0] / np.linalg.norm(small[0]), np.linalg.norm(small[0])), atol=1e-15)
+
+
+def test_ancestry_and_up_axes():
+    parents = np.array([-1, 0, 1, 0])
+    assert is_ancestor(parents, 0, 2) and is_ancestor(parents, 1, 2)
+    assert not is_ancestor(parents, 2, 0) and not is_ancestor(parents, 3, 2)
+    assert not is_ancestor(parents, 2, 2)  # strict
+    assert up_index("z") == 2
+    np.testing.assert_array_equal(up_vector("Y"), (0.0, 1.0, 0.0))
+    with pytest.raises(MotionError, match="'W'"):
+        up_vector("W")
