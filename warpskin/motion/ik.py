@@ -32,7 +32,7 @@ import warp as wp
 
 from ..kernels import ik as ik_kernels
 from ..launch import launch_elements
-from ..skeleton import Skeleton, compute_joint_world
+from ..skeleton import FK_WALK_DEPTH, DeviceSkeleton, Skeleton
 from ..transforms import axis_angle_matrix, matrix_from_quat
 from .errors import IKError
 from .joints import is_ancestor
@@ -232,32 +232,48 @@ def _batched_local(skeleton: Skeleton, local: Any) -> tuple[np.ndarray, bool]:
 
 @dataclass(eq=False)
 class FlatPoses:
-    """``N`` poses of one skeleton on a device, joints end to end, with their FK buffers."""
+    """``N`` poses of one skeleton on a device, joints end to end.
+
+    Pose ``i``'s joint ``j`` is entry ``i · J + j`` of one
+    :class:`~warpskin.skeleton.DeviceSkeleton` of ``N · J`` joints, whose FK buffers the IK
+    kernels read and write.
+    """
 
     skeleton: Skeleton
     count: int
-    parents: wp.array
-    inverse_bind: wp.array
-    local: wp.array
-    world: wp.array
-    skin: wp.array
+    joints: DeviceSkeleton
 
     @classmethod
     def upload(cls, skeleton: Skeleton, local: np.ndarray, device) -> FlatPoses:
         """``local``: ``(N, J, 4, 4)`` float64."""
+        device = wp.get_device(device)
         n, j = local.shape[:2]
         starts = (np.arange(n) * j)[:, None]
         parents = np.where(skeleton.parents[None] >= 0, skeleton.parents[None] + starts, -1)
         inverse_bind = np.broadcast_to(skeleton.inverse_bind, (n, j, 4, 4))
-        return cls(
-            skeleton, n,
-            wp.array(parents.reshape(-1).astype(np.int32), dtype=wp.int32, device=device),
-            wp.array(inverse_bind.reshape(-1, 4, 4).astype(np.float32), dtype=wp.mat44,
-                     device=device),
-            wp.array(local.reshape(-1, 4, 4).astype(np.float32), dtype=wp.mat44, device=device),
-            wp.zeros(n * j, dtype=wp.mat44, device=device),
-            wp.zeros(n * j, dtype=wp.mat44, device=device),
+        joints = DeviceSkeleton(
+            device=device,
+            parents=wp.array(parents.reshape(-1).astype(np.int32), dtype=wp.int32,
+                             device=device),
+            inverse_bind=wp.array(inverse_bind.reshape(-1, 4, 4).astype(np.float32),
+                                  dtype=wp.mat44, device=device),
+            local=wp.array(local.reshape(-1, 4, 4).astype(np.float32), dtype=wp.mat44,
+                           device=device),
+            world=wp.zeros(n * j, dtype=wp.mat44, device=device),
+            skin=wp.zeros(n * j, dtype=wp.mat44, device=device),
+            in_order=int(skeleton.depths.max()) > FK_WALK_DEPTH,  # as Skeleton.to_device
         )
+        return cls(skeleton, n, joints)
+
+    @property
+    def local(self) -> wp.array:
+        """``(N·J,)`` ``wp.mat44`` local transforms (FK's input)."""
+        return self.joints.local
+
+    @property
+    def world(self) -> wp.array:
+        """``(N·J,)`` ``wp.mat44`` world transforms of the last :meth:`forward`."""
+        return self.joints.world
 
     @property
     def joint_start(self) -> np.ndarray:
@@ -265,8 +281,7 @@ class FlatPoses:
 
     def forward(self) -> None:
         """FK of :attr:`local` into :attr:`world` (one launch)."""
-        compute_joint_world(self.parents, self.local, self.inverse_bind, world_out=self.world,
-                            skin_out=self.skin)
+        self.joints.update()
 
     def local_numpy(self) -> np.ndarray:
         return self.local.numpy().astype(np.float64).reshape(self.count, -1, 4, 4)
