@@ -9,7 +9,9 @@ from motion_rigs import legs_skeleton, points_near_bones
 
 from warpskin.animation import JointTrack, SkeletonAnimation
 from warpskin.crowd import Crowd, CrowdClip, CrowdInstance, CrowdRig
+from warpskin.errors import SkeletonError
 from warpskin.mesh import Mesh
+from warpskin.motion.errors import MotionError
 from warpskin.motion.footlock import (
     CrowdFootLock,
     detect_contacts,
@@ -56,6 +58,17 @@ def test_contacts_are_the_low_and_slow_frames():
     assert not left[11:19].any()
     assert contacts.contact[:, 1].all()
     assert contacts.intervals(1) == [(0, 40)]
+    # joint positions (F, J, 3) instead of transforms: the same contacts (the retarget measures)
+    world = _stepping_world(skel)
+    same = detect_contacts(skel, world[..., :3, 3], fps=24.0)
+    np.testing.assert_array_equal(same.contact, contacts.contact)
+    np.testing.assert_array_equal(same.positions, contacts.positions)
+    with pytest.raises(MotionError, match="up_axis must be"):
+        detect_contacts(skel, world, fps=24.0, up_axis="W")
+
+
+def test_ik_errors_are_motion_and_skeleton_errors():
+    assert issubclass(IKError, MotionError) and issubclass(IKError, SkeletonError)
 
 
 def test_sliding_is_the_horizontal_travel_during_contacts():
@@ -103,6 +116,37 @@ def test_locking_the_cmu_walk_removes_the_sliding():
     clip = result.clip(skel, "locked")
     np.testing.assert_allclose(clip.animation.sample_local(float(result.times[7])),
                                result.local[7], rtol=1e-6, atol=2e-6)  # float32 rounding
+
+
+def test_locking_cmu_retargeted_onto_the_human_removes_the_sliding():
+    """Issue 19 item 3: CMU 01_01 on the shared human, feet locked (120 frames: the first
+    second, the feet shuffling)."""
+    import warnings
+
+    from warpskin.character import load_character
+    from warpskin.motion import retarget
+
+    cmu = load_character(shared_file("rigged", "cmu_01_01.bvh"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the human's materials are not imported
+        human = load_character(shared_file("rigged", "bcn_human.glb"))
+    clip = retarget(cmu, human, frames=120)
+    result = lock_feet(human, clip, device="cpu")
+    contacts = result.contacts
+    assert contacts.feet == ["B_Ankle_Left", "B_Ankle_Right"]
+    assert result.local.shape[0] == 120
+    assert (contacts.contact.sum(axis=0) >= 60).all()  # planted over half the slice
+    assert (result.sliding_before > 0.02).all()  # measured 0.050, 0.053 leg lengths
+    assert (result.sliding_after < 0.01 * result.sliding_before).all()  # measured 3.7e-5
+    assert (result.pin_error < 1e-4 * contacts.leg_length).all()
+    # the locked clip is a clip of the human: the feet stay on their pins when it is replayed
+    locked = result.clip(human.skeleton, "locked")
+    assert locked.animation.skeleton is human.skeleton
+    ankle = human.skeleton.index("B_Ankle_Left")
+    f = int(np.flatnonzero(contacts.contact[:, 0])[10])
+    replayed = human.skeleton.world_transforms(locked.animation.sample_local(
+        float(result.times[f])))[ankle, :3, 3]
+    np.testing.assert_allclose(replayed, result.positions_after[f, 0], atol=1e-5)
 
 
 def _bobbing_crowd(instances):
