@@ -135,21 +135,26 @@ class atomic_write_path:  # noqa: N801 - used like open()
 
     def __init__(self, path: str | os.PathLike):
         self.path = Path(path)
+        self.tmp: Path | None = None
 
     def __enter__(self) -> Path:
         folder = self.path.parent if str(self.path.parent) else Path(".")
         if not folder.is_dir():
             raise OutputError(f"{self.path}: output folder {folder} does not exist")
-        try:
-            fd, tmp = tempfile.mkstemp(prefix=f".{self.path.stem}.", suffix=self.path.suffix,
-                                       dir=folder)
-        except OSError as exc:
-            raise OutputError(f"{self.path}: cannot write: {exc.strerror}") from None
-        os.close(fd)
-        self.tmp = Path(tmp)
+        # an interrupt never lands between making the temporary and knowing its name
+        with deferred_signals():
+            try:
+                fd, tmp = tempfile.mkstemp(prefix=f".{self.path.stem}.",
+                                           suffix=self.path.suffix, dir=folder)
+            except OSError as exc:
+                raise OutputError(f"{self.path}: cannot write: {exc.strerror}") from None
+            os.close(fd)
+            self.tmp = Path(tmp)
         return self.tmp
 
     def __exit__(self, exc_type, exc, tb) -> None:
+        if self.tmp is None:  # interrupted before the temporary existed: nothing to undo
+            return
         if exc_type is not None:
             remove_temporaries(self.tmp)
             return

@@ -465,7 +465,7 @@ def bake_scene(
     if isinstance(scene, Crowd):  # shared rigs and one launch per stage: warpskin.usd.crowd
         from .crowd import bake_crowd
 
-        if memory_budget is not None or flatten:
+        if flatten or memory_budget not in (None, UNBOUNDED):
             raise SceneError(f"{scene.name}: a crowd bake is not chunked (it holds one frame of "
                              "every instance at a time); --memory-budget and --flatten apply "
                              "to other scenes")
