@@ -126,3 +126,47 @@ def test_cli_refuses_in_one_line_and_allows_with_the_flag(tmp_path, capsys, comm
     captured = capsys.readouterr()
     assert "3 joints" in captured.out or command == "bake"
     assert out.exists() or command == "info"
+
+
+# -- the same rule for USD rigs: sublayers, references, payloads ---------------------------
+
+
+@pytest.mark.parametrize("arc", ["subLayers", "references", "payload"])
+def test_usd_layers_outside_the_folder_are_refused(tmp_path, arc, no_network):
+    from test_hardening_importers_usdskel import rig_text
+
+    (tmp_path / "secret").mkdir()
+    (tmp_path / "rig").mkdir()
+    (tmp_path / "secret" / "s.usda").write_text('#usda 1.0\ndef Xform "Secret" {}\n')
+    text = rig_text()
+    if arc == "subLayers":
+        text = text.replace("(\n    defaultPrim", "(\n    subLayers = [@../secret/s.usda@]\n"
+                            "    defaultPrim", 1)
+    else:
+        keyword = "prepend references" if arc == "references" else "prepend payload"
+        text += (f'\ndef Xform "Extra" (\n    {keyword} = @{tmp_path}/secret/s.usda@</Secret>\n'
+                 ")\n{\n}\n")
+    path = tmp_path / "rig" / "rig.usda"
+    path.write_text(text)
+    with pytest.raises(CharacterError, match=r"rig\.usda: layer asset path '.*s\.usda' "
+                       r".*outside the folder"):
+        load_character(path)
+    assert load_character(path, allow_outside_uris=True).joint_count == 3
+
+
+def test_usd_layer_inside_the_folder_naming_one_outside_is_refused(tmp_path):
+    from test_hardening_importers_usdskel import rig_text
+
+    (tmp_path / "rig" / "sub").mkdir(parents=True)
+    (tmp_path / "secret.usda").write_text('#usda 1.0\ndef Xform "Secret" {}\n')
+    (tmp_path / "rig" / "sub" / "inner.usda").write_text(
+        '#usda 1.0\n(\n    subLayers = [@../../secret.usda@]\n)\n')
+    text = rig_text().replace("(\n    defaultPrim", "(\n    subLayers = [@sub/inner.usda@]\n"
+                              "    defaultPrim", 1)
+    path = tmp_path / "rig" / "rig.usda"
+    path.write_text(text)
+    with pytest.raises(CharacterError, match=r"inner\.usda: layer asset path "
+                       r"'\.\./\.\./secret\.usda' resolves to .*outside the folder"):
+        load_character(path)
+    (tmp_path / "rig" / "sub" / "inner.usda").write_text('#usda 1.0\n')
+    assert load_character(path).joint_count == 3  # a sublayer inside the folder is fine

@@ -270,8 +270,9 @@ def load_character(path: str | os.PathLike, *, allow_outside_uris: bool = False,
 
     Args:
         path: The rig file.
-        allow_outside_uris: glTF: read buffers (and accept image URIs) outside the file's
-            folder (absolute paths, ``..``); off by default, as rig files come from strangers.
+        allow_outside_uris: Read files outside the rig file's folder (absolute paths, ``..``):
+            glTF buffers (and image URIs), USD sublayers, references and payloads; off by
+            default, as rig files come from strangers.
         **options: Passed to the format's loader.
 
     Raises:
@@ -290,7 +291,9 @@ def load_character(path: str | os.PathLike, *, allow_outside_uris: bool = False,
 
         return load_gltf(path, allow_outside_uris=allow_outside_uris, **options)
     if suffix == ".bvh":
-        from .importers.bvh import load_bvh as loader
-    else:
-        from .importers.usdskel import load_usdskel as loader
-    return loader(path, **options)
+        from .importers.bvh import load_bvh
+
+        return load_bvh(path, **options)
+    from .importers.usdskel import load_usdskel
+
+    return load_usdskel(path, allow_outside_uris=allow_outside_uris, **options)

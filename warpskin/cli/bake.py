@@ -59,8 +59,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="also render a PNG preview next to the output")
     parser.add_argument("--no-progress", action="store_true", help="never show a progress bar")
     parser.add_argument("--allow-outside-uris", action="store_true",
-                        help="glTF rigs: read buffers outside the file's folder (absolute "
-                        "paths, ..); refused by default (docs/IMPORT.md)")
+                        help="rigs: read glTF buffers and USD layers outside the file's "
+                        "folder (absolute paths, ..); refused by default (docs/IMPORT.md)")
     parser.set_defaults(func=run)
 
 

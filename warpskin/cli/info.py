@@ -27,8 +27,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="add Gaussian and mean curvature statistics and the total "
                         "angle defect")
     parser.add_argument("--allow-outside-uris", action="store_true",
-                        help="glTF rigs: read buffers outside the file's folder (absolute "
-                        "paths, ..); refused by default (docs/IMPORT.md)")
+                        help="rigs: read glTF buffers and USD layers outside the file's "
+                        "folder (absolute paths, ..); refused by default (docs/IMPORT.md)")
     parser.set_defaults(func=run)
 
 

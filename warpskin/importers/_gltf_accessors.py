@@ -12,7 +12,7 @@ Every accessor form of the spec (§3.6, §5.1) is read:
   :data:`MAX_ZERO_VALUES` values per file (their size is not bounded by any bytes in the file);
 * buffers from a GLB's ``BIN`` chunk, ``data:`` URIs (base64 or percent-encoded) or files in
   the ``.gltf``'s folder (percent-decoded relative URIs, checked by
-  :mod:`warpskin.importers._gltf_uri`: nothing outside the folder unless allowed).
+  :mod:`warpskin.importers._uris`: nothing outside the folder unless allowed).
 
 Bounds are checked before any view is made or any array allocated (an accessor over a
 ``bufferView`` holds at most what the view's bytes hold, so memory follows the file's size);
@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from ..character import CharacterError
-from ._gltf_uri import decode_data_uri, resolve_file_uri
+from ._uris import decode_data_uri, resolve_file_uri
 
 __all__ = ["AccessorReader", "COMPONENT_DTYPES", "COMPONENT_NAMES", "MAX_ZERO_VALUES",
            "TYPE_SHAPES"]
@@ -89,7 +89,7 @@ class AccessorReader:
         path: The file, for error messages and relative buffer URIs.
         glb_bin: The GLB ``BIN`` chunk (buffer 0 without a URI), or None.
         allow_outside_uris: Read buffer files outside the file's folder (absolute paths,
-            ``..``); off by default, see :mod:`warpskin.importers._gltf_uri`.
+            ``..``); off by default, see :mod:`warpskin.importers._uris`.
     """
 
     def __init__(self, doc: Any, path: Path, glb_bin: bytes | None = None, *,

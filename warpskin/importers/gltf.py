@@ -54,8 +54,8 @@ from ..weights import MAX_INFLUENCES, SkinWeights
 from ._float32 import FLOAT32_MAX, first_beyond_float32
 from ._gltf_accessors import COMPONENT_NAMES, AccessorReader
 from ._gltf_json import MAX_JSON_BYTES, document_from_json, parse_json
-from ._gltf_uri import check_image_uris
 from ._names import identifier, unique_names
+from ._uris import check_image_uris
 
 __all__ = ["load_gltf", "read_gltf_document", "sample_channel"]
 
@@ -901,7 +901,7 @@ def load_gltf(path: str | Path, *, allow_outside_uris: bool = False) -> Characte
         path: The ``.gltf`` or ``.glb`` file.
         allow_outside_uris: Read buffers (and accept image URIs) outside the file's folder:
             absolute paths and ``..``. Off by default: rig files come from strangers
-            (:mod:`warpskin.importers._gltf_uri`). Schemes other than ``data:`` stay refused.
+            (:mod:`warpskin.importers._uris`). Schemes other than ``data:`` stay refused.
 
     Raises:
         CharacterError: For a file that cannot be read as a rigged glTF character (one line

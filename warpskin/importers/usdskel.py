@@ -42,6 +42,7 @@ from ..skeleton import Skeleton
 from ..weights import MAX_INFLUENCES, SkinWeights
 from ._float32 import FLOAT32_MAX, first_beyond_float32
 from ._names import sanitize_names
+from ._uris import check_usd_layers
 
 __all__ = ["load_usdskel"]
 
@@ -122,12 +123,15 @@ def _find_skeletons(stage, cache, predicate):
     return list(found.values())
 
 
-def load_usdskel(path: str | os.PathLike, *, skeleton: str | None = None) -> Character:
+def load_usdskel(path: str | os.PathLike, *, skeleton: str | None = None,
+                 allow_outside_uris: bool = False) -> Character:
     """Read a UsdSkel rig: one skeleton, the meshes bound to it and its animation.
 
     Args:
         path: The USD file.
         skeleton: Prim path of the Skeleton to import when the file has several.
+        allow_outside_uris: Follow sublayers, references and payloads outside the file's
+            folder (refused by default: :func:`~warpskin.importers._uris.check_usd_layers`).
 
     Returns:
         A :class:`~warpskin.character.Character` (meshes in skeleton space, ``up_axis`` and
@@ -142,6 +146,7 @@ def load_usdskel(path: str | os.PathLike, *, skeleton: str | None = None) -> Cha
     from ..usd.read import UsdReadError, open_stage, read_mesh_topology, read_points
 
     path = Path(path)
+    check_usd_layers(path, allow_outside=allow_outside_uris)
     try:
         stage = open_stage(path)
     except UsdReadError as exc:
