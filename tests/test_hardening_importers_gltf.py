@@ -361,3 +361,41 @@ def test_the_document_reads_like_pygltflib(tmp_path):
     assert vars(doc.meshes[0].primitives[0].attributes).keys() == {"POSITION", "JOINTS_0",
                                                                    "WEIGHTS_0"}
     assert doc.accessors[0].sparse is None and doc.scene == 0 and len(blob) > 0
+
+
+# -- item 3: one long channel is not padded into every channel --------------------------
+
+
+def test_a_long_channel_beside_short_ones_costs_its_own_keys(tmp_path, rng):
+    """40 two-key rotation channels and one of 50,000 keys: the sampler's key tables were
+    padded to the longest channel for every channel (41 × 50,001 × 12 float64, 197 MB)."""
+    from gltf_builder import reference_quat_matrix, reference_sample
+
+    b = GltfBuilder()
+    root, mid, tip = chain_rig(b, ibm=False)
+    extra = [b.node(f"e{k}", parent=root, translation=(0.1 * k, 0.0, 0.0)) for k in range(40)]
+    b.doc["skins"][0]["joints"] += extra
+    long_times = np.linspace(0.0, 100.0, 50_000).astype(np.float32).astype(np.float64)
+    long_keys = rng.normal(size=(50_000, 4))
+    long_keys /= np.linalg.norm(long_keys, axis=1, keepdims=True)
+    long_keys = long_keys.astype(np.float32).astype(np.float64)  # as the file stores them
+    channels = [(mid, "rotation", long_times, long_keys, "LINEAR")]
+    short = [quat_z(0.0), quat_z(1.0)]
+    channels += [(e, "rotation", [0.0, 100.0], short, "LINEAR") for e in extra]
+    b.animation(channels)
+    path = b.write(tmp_path / "long.glb")
+    tracemalloc.start()
+    try:
+        character = load_character(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 40e6, peak
+    animation = character.clips[0].animation
+    names = list(character.skeleton.names)
+    for t in (0.0, 12.3456, 50.0, 99.99, 100.0):
+        local = animation.sample_local(t)
+        for node, keys, times in ((mid, long_keys, long_times), (extra[7], short, [0, 100])):
+            want = reference_sample("LINEAR", "rotation", times, keys, t)
+            got = local[names.index(b.doc["nodes"][node]["name"])][:3, :3]
+            np.testing.assert_allclose(got, reference_quat_matrix(want), atol=1e-6)

@@ -801,17 +801,27 @@ def sample_channel(interpolation: str, path: str, times: np.ndarray, values: np.
 
 
 class _ClipSampler:
-    """Every channel of a clip, sampled at once per time (padded key tables, numpy)."""
+    """Every channel of a clip, sampled at once per time (padded key tables, numpy).
+
+    Channels are grouped by interpolation, width and key count within a factor of 2, so the
+    padding costs at most as much as the keys themselves: one long channel beside many short
+    ones is not copied into every row. Long rows find their key by binary search.
+    """
+
+    #: Rows of more keys than this find the key by ``np.searchsorted`` (else one comparison
+    #: pass over the padded row, faster for short rows).
+    SEARCH_KEYS = 64
 
     def __init__(self, channels: list[tuple[str, str, np.ndarray, np.ndarray]]):
         self.count = len(channels)
         self.out = np.zeros((self.count, 4))
         self.time: float | None = None
         self.groups = []
-        keyed: dict[tuple[str, bool], list[int]] = {}
-        for k, (path, interp, _, _) in enumerate(channels):
-            keyed.setdefault((interp, path == "rotation"), []).append(k)
-        for (interp, rotation), rows in keyed.items():
+        keyed: dict[tuple[str, bool, int], list[int]] = {}
+        for k, (path, interp, times, _) in enumerate(channels):
+            size = int(len(times)).bit_length()  # key counts within a factor of 2
+            keyed.setdefault((interp, path == "rotation", size), []).append(k)
+        for (interp, rotation, _), rows in keyed.items():
             width = 4 if rotation else 3
             kmax = max(len(channels[k][2]) for k in rows) + 1
             times = np.full((len(rows), kmax), np.inf)
@@ -836,7 +846,11 @@ class _ClipSampler:
         for interp, rotation, rows, times, values, counts, width in self.groups:
             n = len(rows)
             r = np.arange(n)
-            k = np.count_nonzero(times <= time, axis=1) - 1
+            if times.shape[1] > self.SEARCH_KEYS:
+                k = np.array([np.searchsorted(times[i, : counts[i]], time, side="right")
+                              for i in range(n)]) - 1
+            else:
+                k = np.count_nonzero(times <= time, axis=1) - 1
             before = k < 0
             after = k >= counts - 1
             k = np.clip(k, 0, np.maximum(counts - 2, 0))
