@@ -113,12 +113,16 @@ def check_image_uris(doc: Any, path: Path, *, allow_outside: bool = False) -> No
             resolve_file_uri(uri, path, f"image {i}", allow_outside=allow_outside)
 
 
-def check_usd_layers(path: Path, *, allow_outside: bool = False) -> None:
+def check_usd_layers(path: Path, *, allow_outside: bool = False) -> list:
     """Refuse a USD file whose sublayers, references or payloads (at any depth) leave its folder.
 
     Each layer is opened alone (``Sdf.Layer``, nothing composed) and its composition asset
     paths checked before the stage is composed, so nothing outside the folder is read.
     Package-internal paths (``x.usdz[inner.usda]``) and expressions are left to USD.
+
+    Returns:
+        The opened ``Sdf.Layer`` s: keep them while the stage is opened, so that USD's layer
+        registry hands them over instead of parsing each file again.
 
     Raises:
         CharacterError: One line naming the layer, the asset path and where it resolves.
@@ -127,6 +131,7 @@ def check_usd_layers(path: Path, *, allow_outside: bool = False) -> None:
 
     path = Path(path)
     seen: set[Path] = set()
+    layers = []
     stack = [path.resolve()]
     while stack:
         layer_path = stack.pop()
@@ -139,6 +144,7 @@ def check_usd_layers(path: Path, *, allow_outside: bool = False) -> None:
             layer = None  # unreadable: Usd.Stage.Open reports it in one line
         if layer is None:
             continue
+        layers.append(layer)
         shown = path if layer_path == path.resolve() else layer_path
         for asset in layer.GetCompositionAssetDependencies():
             asset = str(asset)
@@ -148,3 +154,4 @@ def check_usd_layers(path: Path, *, allow_outside: bool = False) -> None:
                                       percent=False, noun="layer asset path")
             if target.is_file():
                 stack.append(target)
+    return layers

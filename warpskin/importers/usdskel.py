@@ -146,11 +146,12 @@ def load_usdskel(path: str | os.PathLike, *, skeleton: str | None = None,
     from ..usd.read import UsdReadError, open_stage, read_mesh_topology, read_points
 
     path = Path(path)
-    check_usd_layers(path, allow_outside=allow_outside_uris)
+    layers = check_usd_layers(path, allow_outside=allow_outside_uris)
     try:
         stage = open_stage(path)
     except UsdReadError as exc:
         raise CharacterError(str(exc)) from None
+    del layers  # the stage holds them now
     predicate = Usd.PrimDefaultPredicate
     cache = UsdSkel.Cache()
     skeletons = _find_skeletons(stage, cache, predicate)
