@@ -373,11 +373,10 @@ def load_bvh(path: str | os.PathLike) -> Character:
                 translation = Keyframes(times, position)
             rotation_channels = [c for c, ch in enumerate(joint.channels) if ch in _ROTATION]
             if rotation_channels:
-                q = np.zeros((frame_count, 4))
-                q[:, 3] = 1.0
+                q = None
                 for c in rotation_channels:  # R = R_first · R_second · …
                     axis = _axis_quats(_ROTATION[joint.channels[c]], values[:, c])
-                    q = _quat_multiply_rows(q, axis)
+                    q = axis if q is None else _quat_multiply_rows(q, axis)
                 rotation = RotationKeys(times, q)
             tracks[name] = JointTrack(translation=translation, rotation=rotation)
         animation = SkeletonAnimation(skeleton, tracks, time_unit="seconds")
