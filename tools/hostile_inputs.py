@@ -9,7 +9,8 @@ checkout (e.g. the code before the fixes, unpacked with ``git archive``) with th
     .venv/bin/python tools/hostile_inputs.py --out /tmp/hostile --pythonpath /tmp/base
     .venv/bin/python tools/hostile_inputs.py --out /tmp/hostile --big      # + the 200 MB cases
 
-Prints one line per case: name, command, exit status, seconds, peak RSS, the first stderr line.
+Prints one line per case: name, command, exit status, wall and CPU seconds (user + system:
+less dependent on a shared machine's load), peak RSS, the first stderr line.
 """
 
 from __future__ import annotations
@@ -108,8 +109,8 @@ def binary_usda(out: Path) -> Path:
     return path
 
 
-def measure(command: list[str], env: dict) -> tuple[int, float, float, str]:
-    """``(exit status, seconds, peak RSS MB, first stderr line)`` of one process."""
+def measure(command: list[str], env: dict) -> tuple[int, float, float, float, str]:
+    """``(exit status, wall seconds, CPU seconds, peak RSS MB, first stderr line)``."""
     result = subprocess.run(["/usr/bin/time", "-v", *command], capture_output=True, text=True,
                             env=env, check=False, cwd="/")  # not the checkout: PYTHONPATH wins
     err = result.stderr
@@ -117,9 +118,11 @@ def measure(command: list[str], env: dict) -> tuple[int, float, float, str]:
     parts = [float(p) for p in seconds.split(":")]
     wall = parts[-1] + 60 * parts[-2] + (3600 * parts[-3] if len(parts) == 3 else 0)
     rss = int(re.search(r"Maximum resident set size \(kbytes\): (\d+)", err).group(1)) / 1024
+    cpu = sum(float(re.search(rf"{kind} time \(seconds\): (\S+)", err).group(1))
+              for kind in ("User", "System"))
     first = next((line for line in err.splitlines() if line.startswith(("warpskin", "Trace"))),
                  err.strip().splitlines()[0] if err.strip() else "")
-    return result.returncode, wall, rss, first[:150]
+    return result.returncode, wall, cpu, rss, first[:150]
 
 
 def main() -> int:
@@ -153,10 +156,10 @@ def main() -> int:
         argv = [sys.executable, "-m", "warpskin", command[0], str(path)]
         if command[0] == "bake":
             argv += ["-o", str(args.out / (path.stem + ".usda")), "--no-progress"]
-        code, wall, rss, first = measure(argv, env)
+        code, wall, cpu, rss, first = measure(argv, env)
         size = path.stat().st_size / 1e6
         print(f"{name:<22} {command[0]:<5} {size:8.2f} MB  exit {code:>3}  {wall:7.2f} s  "
-              f"{rss:8.0f} MB  {first}", flush=True)
+              f"cpu {cpu:7.2f} s  {rss:8.0f} MB  {first}", flush=True)
     return 0
 
 

@@ -92,7 +92,7 @@ class AccessorReader:
             ``..``); off by default, see :mod:`warpskin.importers._uris`.
     """
 
-    def __init__(self, doc: Any, path: Path, glb_bin: bytes | None = None, *,
+    def __init__(self, doc: Any, path: Path, glb_bin: bytes | memoryview | None = None, *,
                  allow_outside_uris: bool = False):
         self.doc = doc
         self.path = Path(path)

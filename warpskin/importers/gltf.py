@@ -73,11 +73,11 @@ _PATH_WIDTH = {"translation": 3, "rotation": 4, "scale": 3}
 # -- the container ---------------------------------------------------------------------------
 
 
-def read_gltf_document(path: str | Path) -> tuple[Any, bytes | None]:
+def read_gltf_document(path: str | Path) -> tuple[Any, memoryview | None]:
     """Parse a ``.gltf`` or ``.glb`` file: the JSON once, within the limits of ``_gltf_json``.
 
     Returns:
-        ``(document, BIN chunk bytes or None)``; the document is a
+        ``(document, BIN chunk bytes (a view of the file's) or None)``; the document is a
         :class:`~warpskin.importers._gltf_json.GltfObject` with pygltflib's ``GLTF2`` field
         names (absent fields read as None).
 
@@ -107,9 +107,8 @@ def read_gltf_document(path: str | Path) -> tuple[Any, bytes | None]:
     del data
     raw = parse_json(text, path)
     del text
-    version = raw.get("asset", {}).get("version", "") if isinstance(raw.get("asset"), dict) \
-        else ""
-    version = str(version)
+    asset = raw.get("asset")
+    version = str(asset.get("version", "")) if isinstance(asset, dict) else ""
     if not version.startswith("2."):
         raise CharacterError(f"{path}: glTF version {version or '?'!s}; only glTF 2.0 is read")
     doc = document_from_json(raw, path)
@@ -120,7 +119,7 @@ def read_gltf_document(path: str | Path) -> tuple[Any, bytes | None]:
     return doc, glb_bin
 
 
-def _split_glb(path: Path, data: bytes) -> tuple[str, bytes | None]:
+def _split_glb(path: Path, data: bytes) -> tuple[str, memoryview | None]:
     """JSON text and BIN chunk of a GLB container, with its header and chunks checked."""
     if len(data) < 12:
         raise CharacterError(f"{path}: truncated GLB: {len(data)} bytes, the header needs 12")
@@ -147,7 +146,7 @@ def _split_glb(path: Path, data: bytes) -> tuple[str, bytes | None]:
                 f"{path}: truncated GLB: chunk {chunk} needs {size} bytes, "
                 f"{length - offset} are left"
             )
-        body = data[offset : offset + size]
+        body = memoryview(data)[offset : offset + size]  # no copy of a big BIN chunk
         if chunk == 0 and kind != _CHUNK_JSON:
             raise CharacterError(f"{path}: GLB's first chunk is not JSON")
         if kind == _CHUNK_JSON and text is None:
@@ -155,7 +154,7 @@ def _split_glb(path: Path, data: bytes) -> tuple[str, bytes | None]:
                 raise CharacterError(f"{path}: GLB JSON chunk of {size} bytes is over the "
                                      f"limit of {MAX_JSON_BYTES} (MAX_JSON_BYTES)")
             try:
-                text = body.decode("utf-8")
+                text = str(body, "utf-8")
             except UnicodeDecodeError:
                 raise CharacterError(f"{path}: GLB JSON chunk is not UTF-8") from None
         elif kind == _CHUNK_BIN and binary is None:
