@@ -399,3 +399,22 @@ def test_a_long_channel_beside_short_ones_costs_its_own_keys(tmp_path, rng):
             want = reference_sample("LINEAR", "rotation", times, keys, t)
             got = local[names.index(b.doc["nodes"][node]["name"])][:3, :3]
             np.testing.assert_allclose(got, reference_quat_matrix(want), atol=1e-6)
+
+
+def test_info_on_a_skinless_gltf_with_a_huge_zero_accessor_is_one_line(tmp_path, capsys):
+    """Without a skin, ``info`` reads the file as a plain mesh through trimesh, which allocated
+    the declared zeros (150M points: 22 GB and minutes before it was killed); the declared
+    sizes are checked first. Just over the limit here, so a regression stays affordable."""
+    from warpskin.cli import main
+
+    b = GltfBuilder()
+    b.node("plain", mesh=b.mesh(STRIP, STRIP_FACES))
+    position = b.doc["meshes"][0]["primitives"][0]["attributes"]["POSITION"]
+    accessor = b.doc["accessors"][position]
+    for key in ("bufferView", "min", "max"):
+        accessor.pop(key)
+    accessor["count"] = 2**25 // 3 + 1
+    path = b.write(tmp_path / "plain.gltf")
+    assert main(["info", str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "MAX_ZERO_VALUES" in err[0] and str(path) in err[0]

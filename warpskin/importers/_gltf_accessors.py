@@ -105,6 +105,27 @@ class AccessorReader:
     def error(self, message: str) -> CharacterError:
         return CharacterError(f"{self.path}: {message}")
 
+    def check_zero_accessors(self) -> None:
+        """Refuse more than :data:`MAX_ZERO_VALUES` zeros declared by accessors without view.
+
+        Checked for the whole file before anything allocates them (also another reader:
+        trimesh, for a glTF without skin).
+        """
+        total = 0
+        for index, acc in enumerate(self.doc.accessors or []):
+            shape = TYPE_SHAPES.get(acc.type)
+            if acc.bufferView is not None or shape is None or not isinstance(acc.count, int):
+                continue  # bounded by its view's bytes, or refused when decoded
+            total += max(acc.count, 0) * shape[0] * shape[1]
+            if total > MAX_ZERO_VALUES:
+                raise self._too_many_zeros(index, acc)
+
+    def _too_many_zeros(self, index: int, acc: Any) -> CharacterError:
+        return self.error(
+            f"accessor {index}: {acc.count} {acc.type} elements without a bufferView (zeros) "
+            f"are over the limit of {MAX_ZERO_VALUES} such values per file (MAX_ZERO_VALUES)"
+        )
+
     # -- buffers ------------------------------------------------------------------------
     def buffer(self, index: int) -> bytes:
         """The bytes of buffer ``index`` (loaded once)."""
@@ -207,10 +228,7 @@ class AccessorReader:
         if acc.bufferView is None:
             self._zero_values += count * components
             if self._zero_values > MAX_ZERO_VALUES:
-                raise self.error(
-                    f"{what}: {count} {acc.type} elements without a bufferView (zeros) are over "
-                    f"the limit of {MAX_ZERO_VALUES} such values per file (MAX_ZERO_VALUES)"
-                )
+                raise self._too_many_zeros(index, acc)
             values = np.zeros((count, components), dtype=dtype)
         else:
             data, stride = self.buffer_view(acc.bufferView, what)

@@ -202,6 +202,7 @@ class _Importer:
         self.reader = AccessorReader(self.doc, path, glb_bin,
                                      allow_outside_uris=allow_outside_uris)
         check_image_uris(self.doc, path, allow_outside=allow_outside_uris)
+        self.reader.check_zero_accessors()  # also guards trimesh's read of a skinless file
         self.warn = _Warner(path)
         self.nodes = self.doc.nodes or []
 
