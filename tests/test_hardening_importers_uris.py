@@ -170,3 +170,24 @@ def test_usd_layer_inside_the_folder_naming_one_outside_is_refused(tmp_path):
         load_character(path)
     (tmp_path / "rig" / "sub" / "inner.usda").write_text('#usda 1.0\n')
     assert load_character(path).joint_count == 3  # a sublayer inside the folder is fine
+
+
+@pytest.mark.parametrize("uri", ["absolute", "../secret/x.bin"])
+def test_info_on_a_gltf_without_skin_refuses_outside_buffers_too(tmp_path, capsys, uri):
+    """Without a skin, ``info`` reads the file as a plain mesh (trimesh): the URIs are checked
+    before that, by the importer (trimesh's own resolver refused these too, with its message;
+    the rule no longer depends on it)."""
+    from test_gltf import STRIP, STRIP_FACES
+
+    b = GltfBuilder()
+    b.node("plain", mesh=b.mesh(STRIP, STRIP_FACES))
+    (tmp_path / "secret").mkdir()
+    (tmp_path / "rig").mkdir()
+    path = b.write(tmp_path / "secret" / "x.gltf", external=True)
+    doc = json.loads(path.read_text())
+    path.unlink()
+    target = tmp_path / "rig" / "x.gltf"
+    _with_uri(target, doc, str(tmp_path / "secret" / "x.bin") if uri == "absolute" else uri)
+    assert main(["info", str(target)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"warpskin: error: {target}: buffer 0: URI")

@@ -24,7 +24,7 @@ from typing import Any
 
 from ..character import CharacterError
 
-__all__ = ["check_image_uris", "check_usd_layers", "decode_data_uri", "resolve_file_uri"]
+__all__ = ["check_document_uris", "check_usd_layers", "decode_data_uri", "resolve_file_uri"]
 
 #: RFC 3986 scheme: a letter, then letters, digits, ``+``, ``-``, ``.``, then ``:``.
 _SCHEME = re.compile(r"^([A-Za-z][A-Za-z0-9+.\-]*):")
@@ -100,17 +100,19 @@ def resolve_file_uri(uri: str, path: Path, what: str, *, allow_outside: bool = F
     return target
 
 
-def check_image_uris(doc: Any, path: Path, *, allow_outside: bool = False) -> None:
-    """Refuse a document whose image URIs reach outside its folder (images are not read).
+def check_document_uris(doc: Any, path: Path, *, allow_outside: bool = False) -> None:
+    """Refuse a glTF document whose buffer or image URIs reach outside its folder.
 
-    A file pointing its textures at ``/etc`` or ``../..`` is not a rig from a careful
-    exporter; refusing it as a whole keeps the rule simple: no URI of an imported file leaves
-    its folder.
+    Checked up front, before anything is read: images are not imported at all, and a file
+    without skin goes on to another reader (trimesh, for ``warpskin info``). A file pointing
+    its textures at ``/etc`` or ``../..`` is not a rig from a careful exporter; refusing it as
+    a whole keeps the rule simple: no URI of an imported file leaves its folder.
     """
-    for i, image in enumerate(doc.images or []):
-        uri = image.uri
-        if isinstance(uri, str) and not uri.startswith("data:"):
-            resolve_file_uri(uri, path, f"image {i}", allow_outside=allow_outside)
+    for kind, items in (("buffer", doc.buffers), ("image", doc.images)):
+        for i, item in enumerate(items or []):
+            uri = item.uri
+            if isinstance(uri, str) and not uri.startswith("data:"):
+                resolve_file_uri(uri, path, f"{kind} {i}", allow_outside=allow_outside)
 
 
 def check_usd_layers(path: Path, *, allow_outside: bool = False) -> list:

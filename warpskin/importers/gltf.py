@@ -55,7 +55,7 @@ from ._float32 import FLOAT32_MAX, first_beyond_float32
 from ._gltf_accessors import COMPONENT_NAMES, AccessorReader
 from ._gltf_json import MAX_JSON_BYTES, document_from_json, parse_json
 from ._names import identifier, unique_names
-from ._uris import check_image_uris
+from ._uris import check_document_uris
 
 __all__ = ["load_gltf", "read_gltf_document", "sample_channel"]
 
@@ -201,7 +201,7 @@ class _Importer:
         self.doc, glb_bin = read_gltf_document(path)
         self.reader = AccessorReader(self.doc, path, glb_bin,
                                      allow_outside_uris=allow_outside_uris)
-        check_image_uris(self.doc, path, allow_outside=allow_outside_uris)
+        check_document_uris(self.doc, path, allow_outside=allow_outside_uris)
         self.reader.check_zero_accessors()  # also guards trimesh's read of a skinless file
         self.warn = _Warner(path)
         self.nodes = self.doc.nodes or []
