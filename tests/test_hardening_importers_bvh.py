@@ -4,11 +4,11 @@ float32, a UTF-8 byte-order mark."""
 from __future__ import annotations
 
 import re
-import tracemalloc
 
 import numpy as np
 import pytest
 from test_bvh import arm_frames, arm_text
+from test_hardening_importers_gltf import traced_peak
 
 from warpskin.character import CharacterError
 from warpskin.cli import main
@@ -85,12 +85,7 @@ def test_frame_block_is_not_split_into_python_strings(tmp_path):
     with open(path, "w") as stream:
         stream.write(chain_header(joints, frames))
         np.savetxt(stream, data, fmt="%.4f")
-    tracemalloc.start()
-    try:
-        character = load_bvh(path)
-        peak = tracemalloc.get_traced_memory()[1]
-    finally:
-        tracemalloc.stop()
+    character, peak = traced_peak(load_bvh, path)
     assert character.joint_count == joints and character.clips[0].frame_rate == 120.0
     assert peak < 6 * data.nbytes, (peak, data.nbytes)
     got = character.clips[0].animation.sample_local(777 / 120.0)

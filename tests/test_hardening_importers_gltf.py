@@ -17,6 +17,16 @@ from test_gltf import STRIP, STRIP_FACES, chain_rig, evaluate, quat_z, strip_wei
 from warpskin.character import CharacterError, CharacterWarning, load_character
 
 
+def traced_peak(load, *args):
+    """``(load(*args), peak bytes tracemalloc saw meanwhile)`` (numpy reports to it)."""
+    tracemalloc.start()
+    try:
+        result = load(*args)
+        return result, tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
 def _rig_with_weights(tmp_path, name, *, joints=None, weights=None, **mesh_options):
     """The chain rig plus a second strip mesh whose JOINTS_0/WEIGHTS_0 are given."""
     b = GltfBuilder()
@@ -96,15 +106,15 @@ def test_huge_accessor_without_buffer_view_is_refused_before_allocating(tmp_path
     b.doc["accessors"][weights]["count"] = count
     path = b.write(tmp_path / "zeros.gltf")
     assert path.stat().st_size < 5000
-    tracemalloc.start()
-    try:
-        with pytest.raises(CharacterError, match=rf"zeros\.gltf: accessor {weights}: {count} "
-                           r"VEC4 elements without a bufferView \(zeros\) are over the limit of "
-                           r"33554432 .*MAX_ZERO_VALUES"):
+    with pytest.raises(CharacterError, match=rf"zeros\.gltf: accessor {weights}: {count} "
+                       r"VEC4 elements without a bufferView \(zeros\) are over the limit of "
+                       r"33554432 .*MAX_ZERO_VALUES"):
+        tracemalloc.start()
+        try:
             load_character(path)
-        peak = tracemalloc.get_traced_memory()[1]
-    finally:
-        tracemalloc.stop()
+        finally:
+            peak = tracemalloc.get_traced_memory()[1]
+            tracemalloc.stop()
     assert peak < 50e6, peak
 
 
@@ -384,12 +394,7 @@ def test_a_long_channel_beside_short_ones_costs_its_own_keys(tmp_path, rng):
     channels += [(e, "rotation", [0.0, 100.0], short, "LINEAR") for e in extra]
     b.animation(channels)
     path = b.write(tmp_path / "long.glb")
-    tracemalloc.start()
-    try:
-        character = load_character(path)
-        peak = tracemalloc.get_traced_memory()[1]
-    finally:
-        tracemalloc.stop()
+    character, peak = traced_peak(load_character, path)
     assert peak < 40e6, peak
     animation = character.clips[0].animation
     names = list(character.skeleton.names)
