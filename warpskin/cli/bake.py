@@ -90,8 +90,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="print the summary as one JSON object (path, format, frames, "
                              "timings, notes, rig_scale_deviation) instead of text")
     parser.add_argument("--allow-outside-uris", action="store_true",
-                        help="glTF rigs: read buffers outside the file's folder (absolute "
-                        "paths, ..); refused by default (docs/IMPORT.md)")
+                        help="rigs: read glTF buffers and USD layers outside the file's "
+                        "folder (absolute paths, ..); refused by default (docs/IMPORT.md)")
     from ..exporters.command import add_arguments as add_gltf_arguments
 
     add_gltf_arguments(parser)

@@ -54,8 +54,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--frames", type=int, help="number of frames (default: the whole clip)")
     parser.add_argument("--device", default="cpu", help="Warp device: cpu (default) or cuda:0")
     parser.add_argument("--allow-outside-uris", action="store_true",
-                        help="glTF inputs: read buffers outside the file's folder (absolute "
-                        "paths, ..); refused by default (docs/IMPORT.md)")
+                        help="rigs: read glTF buffers and USD layers outside the file's "
+                        "folder (absolute paths, ..); refused by default (docs/IMPORT.md)")
     parser.add_argument("--json", action="store_true",
                         help="print one JSON object (joint map, root scale, output) on stdout")
     parser.add_argument("--preview", action="store_true",

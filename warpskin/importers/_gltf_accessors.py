@@ -12,7 +12,7 @@ Every accessor form of the spec (§3.6, §5.1) is read:
   :data:`MAX_ZERO_VALUES` values per file (their size is not bounded by any bytes in the file);
 * buffers from a GLB's ``BIN`` chunk, ``data:`` URIs (base64 or percent-encoded) or files in
   the ``.gltf``'s folder (percent-decoded relative URIs, checked by
-  :mod:`warpskin.importers._gltf_uri`: nothing outside the folder unless allowed).
+  :mod:`warpskin.importers._uris`: nothing outside the folder unless allowed).
 
 Bounds are checked before any view is made or any array allocated (an accessor over a
 ``bufferView`` holds at most what the view's bytes hold, so memory follows the file's size);
@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from ..character import CharacterError
-from ._gltf_uri import decode_data_uri, resolve_file_uri
+from ._uris import decode_data_uri, resolve_file_uri
 
 __all__ = ["AccessorReader", "COMPONENT_DTYPES", "COMPONENT_NAMES", "MAX_ZERO_VALUES",
            "TYPE_SHAPES"]
@@ -89,10 +89,10 @@ class AccessorReader:
         path: The file, for error messages and relative buffer URIs.
         glb_bin: The GLB ``BIN`` chunk (buffer 0 without a URI), or None.
         allow_outside_uris: Read buffer files outside the file's folder (absolute paths,
-            ``..``); off by default, see :mod:`warpskin.importers._gltf_uri`.
+            ``..``); off by default, see :mod:`warpskin.importers._uris`.
     """
 
-    def __init__(self, doc: Any, path: Path, glb_bin: bytes | None = None, *,
+    def __init__(self, doc: Any, path: Path, glb_bin: bytes | memoryview | None = None, *,
                  allow_outside_uris: bool = False):
         self.doc = doc
         self.path = Path(path)
@@ -104,6 +104,27 @@ class AccessorReader:
 
     def error(self, message: str) -> CharacterError:
         return CharacterError(f"{self.path}: {message}")
+
+    def check_zero_accessors(self) -> None:
+        """Refuse more than :data:`MAX_ZERO_VALUES` zeros declared by accessors without view.
+
+        Checked for the whole file before anything allocates them (also another reader:
+        trimesh, for a glTF without skin).
+        """
+        total = 0
+        for index, acc in enumerate(self.doc.accessors or []):
+            shape = TYPE_SHAPES.get(acc.type)
+            if acc.bufferView is not None or shape is None or not isinstance(acc.count, int):
+                continue  # bounded by its view's bytes, or refused when decoded
+            total += max(acc.count, 0) * shape[0] * shape[1]
+            if total > MAX_ZERO_VALUES:
+                raise self._too_many_zeros(index, acc)
+
+    def _too_many_zeros(self, index: int, acc: Any) -> CharacterError:
+        return self.error(
+            f"accessor {index}: {acc.count} {acc.type} elements without a bufferView (zeros) "
+            f"are over the limit of {MAX_ZERO_VALUES} such values per file (MAX_ZERO_VALUES)"
+        )
 
     # -- buffers ------------------------------------------------------------------------
     def buffer(self, index: int) -> bytes:
@@ -207,10 +228,7 @@ class AccessorReader:
         if acc.bufferView is None:
             self._zero_values += count * components
             if self._zero_values > MAX_ZERO_VALUES:
-                raise self.error(
-                    f"{what}: {count} {acc.type} elements without a bufferView (zeros) are over "
-                    f"the limit of {MAX_ZERO_VALUES} such values per file (MAX_ZERO_VALUES)"
-                )
+                raise self._too_many_zeros(index, acc)
             values = np.zeros((count, components), dtype=dtype)
         else:
             data, stride = self.buffer_view(acc.bufferView, what)

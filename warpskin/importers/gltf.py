@@ -65,8 +65,8 @@ from . import vrm_springs
 from ._float32 import FLOAT32_MAX, first_beyond_float32
 from ._gltf_accessors import COMPONENT_NAMES, AccessorReader
 from ._gltf_json import MAX_JSON_BYTES, document_from_json, parse_json
-from ._gltf_uri import check_image_uris
 from ._names import identifier, unique_names
+from ._uris import check_document_uris
 
 __all__ = ["load_gltf", "read_gltf_document", "sample_channel"]
 
@@ -84,11 +84,11 @@ _PATH_WIDTH = {"translation": 3, "rotation": 4, "scale": 3}
 # -- the container ---------------------------------------------------------------------------
 
 
-def read_gltf_document(path: str | Path) -> tuple[Any, bytes | None]:
+def read_gltf_document(path: str | Path) -> tuple[Any, memoryview | None]:
     """Parse a ``.gltf`` or ``.glb`` file: the JSON once, within the limits of ``_gltf_json``.
 
     Returns:
-        ``(document, BIN chunk bytes or None)``; the document is a
+        ``(document, BIN chunk bytes (a view of the file's) or None)``; the document is a
         :class:`~warpskin.importers._gltf_json.GltfObject` with pygltflib's ``GLTF2`` field
         names (absent fields read as None).
 
@@ -118,9 +118,8 @@ def read_gltf_document(path: str | Path) -> tuple[Any, bytes | None]:
     del data
     raw = parse_json(text, path)
     del text
-    version = raw.get("asset", {}).get("version", "") if isinstance(raw.get("asset"), dict) \
-        else ""
-    version = str(version)
+    asset = raw.get("asset")
+    version = str(asset.get("version", "")) if isinstance(asset, dict) else ""
     if not version.startswith("2."):
         raise CharacterError(f"{path}: glTF version {version or '?'!s}; only glTF 2.0 is read")
     doc = document_from_json(raw, path)
@@ -131,7 +130,7 @@ def read_gltf_document(path: str | Path) -> tuple[Any, bytes | None]:
     return doc, glb_bin
 
 
-def _split_glb(path: Path, data: bytes) -> tuple[str, bytes | None]:
+def _split_glb(path: Path, data: bytes) -> tuple[str, memoryview | None]:
     """JSON text and BIN chunk of a GLB container, with its header and chunks checked."""
     if len(data) < 12:
         raise CharacterError(f"{path}: truncated GLB: {len(data)} bytes, the header needs 12")
@@ -158,7 +157,7 @@ def _split_glb(path: Path, data: bytes) -> tuple[str, bytes | None]:
                 f"{path}: truncated GLB: chunk {chunk} needs {size} bytes, "
                 f"{length - offset} are left"
             )
-        body = data[offset : offset + size]
+        body = memoryview(data)[offset : offset + size]  # no copy of a big BIN chunk
         if chunk == 0 and kind != _CHUNK_JSON:
             raise CharacterError(f"{path}: GLB's first chunk is not JSON")
         if kind == _CHUNK_JSON and text is None:
@@ -166,7 +165,7 @@ def _split_glb(path: Path, data: bytes) -> tuple[str, bytes | None]:
                 raise CharacterError(f"{path}: GLB JSON chunk of {size} bytes is over the "
                                      f"limit of {MAX_JSON_BYTES} (MAX_JSON_BYTES)")
             try:
-                text = body.decode("utf-8")
+                text = str(body, "utf-8")
             except UnicodeDecodeError:
                 raise CharacterError(f"{path}: GLB JSON chunk is not UTF-8") from None
         elif kind == _CHUNK_BIN and binary is None:
@@ -213,7 +212,8 @@ class _Importer:
         self.doc, glb_bin = read_gltf_document(path)
         self.reader = AccessorReader(self.doc, path, glb_bin,
                                      allow_outside_uris=allow_outside_uris)
-        check_image_uris(self.doc, path, allow_outside=allow_outside_uris)
+        check_document_uris(self.doc, path, allow_outside=allow_outside_uris)
+        self.reader.check_zero_accessors()  # also guards trimesh's read of a skinless file
         self.warn = _Warner(path)
         self.nodes = self.doc.nodes or []
         #: node index → the SkinBindings of its mesh's primitives that have morph targets
@@ -954,17 +954,27 @@ def sample_channel(interpolation: str, path: str, times: np.ndarray, values: np.
 
 
 class _ClipSampler:
-    """Every channel of a clip, sampled at once per time (padded key tables, numpy)."""
+    """Every channel of a clip, sampled at once per time (padded key tables, numpy).
+
+    Channels are grouped by interpolation, width and key count within a factor of 2, so the
+    padding costs at most as much as the keys themselves: one long channel beside many short
+    ones is not copied into every row. Long rows find their key by binary search.
+    """
+
+    #: Rows of more keys than this find the key by ``np.searchsorted`` (else one comparison
+    #: pass over the padded row, faster for short rows).
+    SEARCH_KEYS = 64
 
     def __init__(self, channels: list[tuple[str, str, np.ndarray, np.ndarray]]):
         self.count = len(channels)
         self.out = np.zeros((self.count, 4))
         self.time: float | None = None
         self.groups = []
-        keyed: dict[tuple[str, bool], list[int]] = {}
-        for k, (path, interp, _, _) in enumerate(channels):
-            keyed.setdefault((interp, path == "rotation"), []).append(k)
-        for (interp, rotation), rows in keyed.items():
+        keyed: dict[tuple[str, bool, int], list[int]] = {}
+        for k, (path, interp, times, _) in enumerate(channels):
+            size = int(len(times)).bit_length()  # key counts within a factor of 2
+            keyed.setdefault((interp, path == "rotation", size), []).append(k)
+        for (interp, rotation, _), rows in keyed.items():
             width = 4 if rotation else 3
             kmax = max(len(channels[k][2]) for k in rows) + 1
             times = np.full((len(rows), kmax), np.inf)
@@ -989,7 +999,11 @@ class _ClipSampler:
         for interp, rotation, rows, times, values, counts, width in self.groups:
             n = len(rows)
             r = np.arange(n)
-            k = np.count_nonzero(times <= time, axis=1) - 1
+            if times.shape[1] > self.SEARCH_KEYS:
+                k = np.array([np.searchsorted(times[i, : counts[i]], time, side="right")
+                              for i in range(n)]) - 1
+            else:
+                k = np.count_nonzero(times <= time, axis=1) - 1
             before = k < 0
             after = k >= counts - 1
             k = np.clip(k, 0, np.maximum(counts - 2, 0))
@@ -1056,7 +1070,7 @@ def load_gltf(path: str | Path, *, allow_outside_uris: bool = False) -> Characte
         path: The ``.gltf`` or ``.glb`` file.
         allow_outside_uris: Read buffers (and accept image URIs) outside the file's folder:
             absolute paths and ``..``. Off by default: rig files come from strangers
-            (:mod:`warpskin.importers._gltf_uri`). Schemes other than ``data:`` stay refused.
+            (:mod:`warpskin.importers._uris`). Schemes other than ``data:`` stay refused.
 
     Raises:
         CharacterError: For a file that cannot be read as a rigged glTF character (one line
