@@ -94,7 +94,7 @@ KNOWN_CIRCLES = {
     # load_character (character.py) dispatches to the importers, which build Characters:
     # the data classes (or load_character) move to their own module
     frozenset({"warpskin.character", "warpskin.importers._gltf_accessors",
-               "warpskin.importers._gltf_json", "warpskin.importers._gltf_uri",
+               "warpskin.importers._gltf_json", "warpskin.importers._uris",
                "warpskin.importers.bvh", "warpskin.importers.gltf",
                "warpskin.importers.usdskel", "warpskin.importers.vrm_springs"}),
     # Mesh.load / Mesh.save call io, which builds Meshes

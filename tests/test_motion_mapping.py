@@ -141,3 +141,24 @@ def test_map_file_and_duplicates(tmp_path):
         load_joint_map(path)
     with pytest.raises(MotionError, match="cannot read"):
         load_joint_map(tmp_path / "missing.toml")
+
+
+def test_joints_no_rule_pairs_map_by_the_same_name():
+    # fingers and a prop carry no role; on a copy of the skeleton they map to themselves
+    names = ["hips", "spine", "hand_l", "LThumb", "LFingers", "sword", "hand_r", "RThumb"]
+    parents = [None, "hips", "spine", "hand_l", "hand_l", "hand_r", "spine", "hand_r"]
+    positions = np.array([(0, 1, 0), (0, 1.3, 0), (0.5, 1.4, 0), (0.55, 1.45, 0),
+                          (0.6, 1.4, 0), (-0.6, 1.4, 0), (-0.5, 1.4, 0), (-0.55, 1.45, 0)])
+    skeleton = Skeleton.from_positions(names, parents, positions)
+    assert "LThumb" not in {skeleton.names[j] for j in joint_roles(skeleton)}
+    assert auto_map(skeleton, skeleton) == {n: n for n in names}
+    # role pairs come first: a same-named joint taken by a role is not paired twice (the
+    # target's pelvis plays the source's hips; the target's prop called "hips" stays free)
+    target_names = ["pelvis", "spine", "hand_l", "LThumb", "LFingers", "sword", "hand_r",
+                    "hips"]
+    target_parents = [None, "pelvis", "spine", "hand_l", "hand_l", "hand_r", "spine",
+                      "hand_r"]
+    target = Skeleton.from_positions(target_names, target_parents, positions)
+    mapped = auto_map(skeleton, target)
+    assert mapped["pelvis"] == "hips" and "hips" not in mapped
+    assert mapped["LThumb"] == "LThumb" and mapped["sword"] == "sword"

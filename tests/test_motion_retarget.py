@@ -236,7 +236,8 @@ def test_hips_below_a_ground_root_carry_the_root_motion(cmu):
 
 def test_retargeting_onto_itself_is_the_identity(cmu):
     r = Retargeter(cmu, cmu)
-    assert r.root_scale == 1.0 and len(r.mapping.mapped) == 23  # auto_map: the named joints
+    # auto_map: the 23 role joints, then the fingers and thumbs by their own names
+    assert r.root_scale == 1.0 and r.mapping.mapped == {n: n for n in cmu.skeleton.names}
     full = retarget(cmu, cmu, mapping={n: n for n in cmu.skeleton.names}, fps=30, frames=40)
     times = np.arange(40) / 30.0
     want = reference_world(cmu.skeleton, cmu.clips[0], times)

@@ -80,21 +80,25 @@ def deferred_signals():
 
     wanted = (signal.SIGINT, signal.SIGTERM)
     previous = {}
-    _deferring.append(True)
+    mark = object()
     try:
+        # inside the try: a signal landing right here must not leave the mark behind, which
+        # would turn every later deferral of the process into a no-op
+        _deferring.append(mark)
         for signum in wanted:
             previous[signum] = signal.signal(signum, record)
         yield
     finally:
         for signum, handler in previous.items():
             signal.signal(signum, handler)
-        _deferring.pop()
+        if mark in _deferring:
+            _deferring.remove(mark)
         if arrived:
             _deliver(arrived[0], previous.get(arrived[0]))
 
 
 #: Non-empty while a :func:`deferred_signals` block is open (main thread only).
-_deferring: list[bool] = []
+_deferring: list[object] = []
 
 
 def _deliver(signum: int, handler) -> None:
@@ -141,15 +145,22 @@ class atomic_write_path:  # noqa: N801 - used like open()
         folder = self.path.parent if str(self.path.parent) else Path(".")
         if not folder.is_dir():
             raise OutputError(f"{self.path}: output folder {folder} does not exist")
-        # an interrupt never lands between making the temporary and knowing its name
-        with deferred_signals():
-            try:
-                fd, tmp = tempfile.mkstemp(prefix=f".{self.path.stem}.",
-                                           suffix=self.path.suffix, dir=folder)
-            except OSError as exc:
-                raise OutputError(f"{self.path}: cannot write: {exc.strerror}") from None
-            os.close(fd)
-            self.tmp = Path(tmp)
+        # an interrupt never lands between making the temporary and knowing its name; one
+        # delivered as the deferral ends leaves no temporary (__exit__ will not run then)
+        try:
+            with deferred_signals():
+                try:
+                    fd, tmp = tempfile.mkstemp(prefix=f".{self.path.stem}.",
+                                               suffix=self.path.suffix, dir=folder)
+                except OSError as exc:
+                    raise OutputError(f"{self.path}: cannot write: {exc.strerror}") from None
+                os.close(fd)
+                self.tmp = Path(tmp)
+        except BaseException:
+            if self.tmp is not None:
+                remove_temporaries(self.tmp)
+                self.tmp = None
+            raise
         return self.tmp
 
     def __exit__(self, exc_type, exc, tb) -> None:

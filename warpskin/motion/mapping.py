@@ -22,6 +22,8 @@ same role and side:
 * Ties in a sided role (``LHipJoint`` and ``LeftUpLeg`` are both thighs by name): a strong
   word (``upleg``, ``thigh``) beats a weak one (``hip``), then the deeper joint of one path
   wins; each role of each side takes one joint.
+* Same names: a joint no role pairs (fingers, props, every joint of a skeleton retargeted onto
+  a copy of itself) maps to the source joint of exactly its name, when that one is free.
 
 A TOML file overrides it (:func:`load_joint_map`)::
 
@@ -216,6 +218,14 @@ def auto_map(source_skeleton: Skeleton, target_skeleton: Skeleton) -> dict[str, 
     for key, targets in dst.items():
         if key in src:
             pairs.extend(_pair_chain(src[key], targets))
+    # joints no role rule pairs but that carry the same name in both skeletons (fingers,
+    # props, the joints of a skeleton retargeted onto a copy of itself) map to each other
+    taken_t, taken_s = {t for t, _ in pairs}, {s for _, s in pairs}
+    source_index = {name: k for k, name in enumerate(source_skeleton.names)}
+    for t, name in enumerate(target_skeleton.names):
+        s = source_index.get(name)
+        if t not in taken_t and s is not None and s not in taken_s:
+            pairs.append((t, s))
     pairs.sort()
     return {target_skeleton.names[t]: source_skeleton.names[s] for t, s in pairs}
 
