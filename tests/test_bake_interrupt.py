@@ -41,14 +41,14 @@ CHILD = textwrap.dedent('''
     SIGNALS = {signal.SIGINT, signal.SIGTERM}
     raise_on_sigterm()
     window = []
-    real_save = bake._save
+    real_save = bake.save_stage
 
     def timed_save(*args):
         window.append(time.perf_counter())
         real_save(*args)
         window.append(time.perf_counter())
 
-    bake._save = timed_save
+    bake.save_stage = timed_save
 
     def scene():
         s = Scene("cow", timeline=Timeline(30, 24.0))

@@ -99,8 +99,6 @@ KNOWN_CIRCLES = {
                "warpskin.importers.usdskel", "warpskin.importers.vrm_springs"}),
     # Mesh.load / Mesh.save call io, which builds Meshes
     frozenset({"warpskin.io", "warpskin.mesh"}),
-    # bake_scene dispatches crowds to usd/crowd, which reuses BakeResult and the file plumbing
-    frozenset({"warpskin.usd.bake", "warpskin.usd.crowd"}),
 }
 
 

@@ -57,7 +57,14 @@ from pxr import Sdf, Usd, UsdGeom, UsdSkel, Vt
 from ..atomic import atomic_write_path
 from ..crowd import Crowd, CrowdModel
 from ..errors import SceneError
-from .bake import JOINT_FRAME_BYTES, POINT_FRAME_BYTES, BakeResult, _frame_range, _save, _writing
+from .result import (
+    JOINT_FRAME_BYTES,
+    POINT_FRAME_BYTES,
+    BakeResult,
+    frames_to_bake,
+    save_stage,
+    writing_result,
+)
 from .skel import bind_skin_weights
 from .stage import (
     check_usd_path,
@@ -95,8 +102,8 @@ def estimate_crowd_frame_bytes(crowd: Crowd, fmt: str, suffix: str) -> int:
     """Estimated bytes one frame of ``crowd`` adds to a ``suffix`` file baked in ``fmt``.
 
     A SkelAnimation per instance (``"skel"``, ``"both"``) and a point cache per instance and
-    mesh (``"points"``, ``"both"``), at :data:`warpskin.usd.bake.JOINT_FRAME_BYTES` and
-    :data:`~warpskin.usd.bake.POINT_FRAME_BYTES`; the shared rigs are not counted.
+    mesh (``"points"``, ``"both"``), at :data:`warpskin.usd.result.JOINT_FRAME_BYTES` and
+    :data:`~warpskin.usd.result.POINT_FRAME_BYTES`; the shared rigs are not counted.
     """
     kind = "usda" if suffix.lower() == ".usda" else "usdc"
     total = 0
@@ -257,7 +264,7 @@ def bake_crowd(
             the module docstring says which clients play which).
 
     Returns:
-        A :class:`~warpskin.usd.bake.BakeResult`.
+        A :class:`~warpskin.usd.result.BakeResult`.
 
     Raises:
         OutputError: If the output cannot be written.
@@ -271,7 +278,7 @@ def bake_crowd(
     if instancing not in CROWD_INSTANCING:
         raise SceneError(f"unknown instancing {instancing!r}; expected one of "
                          f"{', '.join(CROWD_INSTANCING)}")
-    frames = _frame_range(crowd, frame_range)
+    frames = frames_to_bake(crowd, frame_range)
     model = model if model is not None else crowd.finalize(device)
     timeline = crowd.timeline
     model.step(timeline.at(frames.start))  # loads (maybe compiles) every kernel, untimed
@@ -283,7 +290,7 @@ def bake_crowd(
     skinning = " and ".join(m.upper() for m in methods)
     result.notes.append(f"{len(crowd.instances)} instances of {len(crowd.rigs)} rig(s), "
                         f"{model.joint_count} joints, skinning {skinning}")
-    with _writing(path, result, start), atomic_write_path(path) as tmp:
+    with writing_result(path, result, start), atomic_write_path(path) as tmp:
         stage, root = create_stage(tmp, default_prim=crowd.name, fps=timeline.fps,
                                    start=frames.start, end=frames.stop - 1, up_axis=crowd.up_axis,
                                    meters_per_unit=crowd.meters_per_unit)
@@ -301,6 +308,6 @@ def bake_crowd(
             result.write_seconds += _time.perf_counter() - t1
             if progress is not None:
                 progress(frame_time.frame - frames.start + 1, len(frames))
-        _save(stage, path, result)
+        save_stage(stage, path, result)
         del stage
     return result

@@ -30,8 +30,8 @@ from ..animation import _trs_matrices
 from ..atomic import atomic_write_path
 from ..character import Character, CharacterError
 from ..scene import prim_name
-from .bake import BakeResult, _save, _writing
 from .helpers import BoneCurvesWriter, bone_curve_points
+from .result import BakeResult, save_stage, writing_result
 from .skel import SkelAnimationWriter
 from .stage import check_usd_path, create_stage
 
@@ -79,7 +79,7 @@ def write_skeleton_animation(
         bones: Also write the bones as guide curves (with BVH End Sites).
 
     Returns:
-        A :class:`~warpskin.usd.bake.BakeResult` (``format="skel"``, ``vertices=0``,
+        A :class:`~warpskin.usd.result.BakeResult` (``format="skel"``, ``vertices=0``,
         ``evaluated=False``: nothing runs on a device).
 
     Raises:
@@ -98,7 +98,7 @@ def write_skeleton_animation(
                         evaluated=False, setup_seconds=_time.perf_counter() - start)
     if not character.meshes:
         result.notes.append(f"{character.name}: no mesh; skeleton and animation only")
-    with _writing(path, result, start), atomic_write_path(path) as tmp:
+    with writing_result(path, result, start), atomic_write_path(path) as tmp:
         name = prim_name(character.name)
         stage, root = create_stage(tmp, default_prim=name, fps=fps, start=0, end=frames - 1,
                                    up_axis=character.up_axis, meters_per_unit=units)
@@ -106,7 +106,7 @@ def write_skeleton_animation(
                               f"{character.source or character.name}")
         _write(stage, root.GetPath().AppendChild("rig"), character, animation, timeline,
                bones, result)
-        _save(stage, path, result)
+        save_stage(stage, path, result)
         del stage
     return result
 
