@@ -32,7 +32,7 @@ def pig_rig(samples: int = 241) -> CrowdRig:
 
 def human_rig(path: str | os.PathLike = HUMAN) -> CrowdRig:
     """The shared human (3 meshes, 54 joints, one clip), through ``warpskin.load_character``."""
-    from warpskin.character import load_character
+    from warpskin.importers import load_character
 
     return CrowdRig.from_character(load_character(path), name="human")
 

@@ -79,7 +79,7 @@ def build_scene(fps: float = 24.0, frames: int | None = None, substeps: int = 2,
         stiffness, drag, gravity: The chain's spring settings.
         human: The human's file (default :data:`HUMAN`); without it a stand-in tail swings.
     """
-    from warpskin.character import load_character
+    from warpskin.importers import load_character
 
     path = Path(human) if human else HUMAN
     if path.is_file():

@@ -10,7 +10,8 @@ import pytest
 from conftest import SHARED_DATA, shared_file
 from pxr import Usd, UsdGeom, UsdSkel
 
-from warpskin.character import CharacterError, load_character
+from warpskin.character import CharacterError
+from warpskin.importers import load_character
 from warpskin.importers.bvh import load_bvh, sanitize_names
 from warpskin.usd import validate_file
 from warpskin.usd.skel_only import write_skeleton_animation

@@ -15,15 +15,9 @@ from pxr import Usd, UsdSkel
 from test_gltf import STRIP, STRIP_FACES, chain_rig, evaluate, quat_z, rigged
 from usd_checks import usd_skinned_points
 
-from warpskin.character import (
-    WEIGHT_SOURCES,
-    Character,
-    CharacterError,
-    SkinBinding,
-    is_rig_path,
-    load_character,
-)
+from warpskin.character import WEIGHT_SOURCES, Character, CharacterError, SkinBinding
 from warpskin.errors import SkeletonError
+from warpskin.importers import is_rig_path, load_character
 from warpskin.mesh import Mesh
 from warpskin.skeleton import Skeleton
 from warpskin.usd import bake_scene

@@ -208,8 +208,8 @@ def test_weights_painted_in_a_gltf_vertex_attribute(tmp_path, device):
     """A ``_JIGGLE`` attribute of a glTF primitive becomes the jiggle weight map."""
     from gltf_builder import GltfBuilder
 
-    from warpskin.character import load_character
     from warpskin.dynamics import add_jiggle
+    from warpskin.importers import load_character
 
     mesh = cylinder_mesh(length=1.0, radius=0.1, sides=8, rings=6)
     b = GltfBuilder()

@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 from spring_files import HAIR, HAIR_LENGTH, NODES, TAIL, write_spring_file
 
-from warpskin.character import CharacterError, CharacterWarning, load_character
+from warpskin.character import CharacterError, CharacterWarning
 from warpskin.cli import main
 from warpskin.dynamics import simulate_animation, simulate_clip
+from warpskin.importers import load_character
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
 PLAYER = ROOT / "tools" / "js" / "springbone_reference.mjs"

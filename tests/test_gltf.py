@@ -22,7 +22,8 @@ from gltf_builder import (
     reference_slerp,
 )
 
-from warpskin.character import CharacterError, CharacterWarning, NoRigError, load_character
+from warpskin.character import CharacterError, CharacterWarning, NoRigError
+from warpskin.importers import load_character
 from warpskin.importers.gltf import sample_channel
 from warpskin.scene import Evaluator
 

@@ -26,9 +26,9 @@ import pytest
 from blender_client import bpy_python_or_skip, run_blender_script
 from conftest import shared_file
 
-from warpskin.character import load_character
 from warpskin.cli import main
 from warpskin.exporters.gltf import stage_to_gltf
+from warpskin.importers import load_character
 from warpskin.scene import Evaluator
 from warpskin.scenes import load_scene
 

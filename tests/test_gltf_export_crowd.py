@@ -27,10 +27,10 @@ from test_gltf_export_clients import (
     world_diagonal,
 )
 
-from warpskin.character import load_character
 from warpskin.cli import main
 from warpskin.exporters.gltf import GltfExportError, export_gltf, stage_to_gltf
 from warpskin.exporters.gltf_crowd import export_crowd_gltf
+from warpskin.importers import load_character
 from warpskin.scenes import load_scene
 
 

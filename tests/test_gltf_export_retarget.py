@@ -14,9 +14,9 @@ import numpy as np
 from conftest import shared_file
 from test_gltf_export_clients import assert_valid, warpskin_world, world_diagonal
 
-from warpskin.character import load_character
 from warpskin.cli import main
 from warpskin.exporters.gltf import stage_to_gltf
+from warpskin.importers import load_character
 from warpskin.usd.read import (
     find_mesh_prims,
     make_xform_cache,

@@ -6,8 +6,9 @@ from __future__ import annotations
 
 import pytest
 
-from warpskin.character import CharacterError, load_character
+from warpskin.character import CharacterError
 from warpskin.cli import main
+from warpskin.importers import load_character
 
 
 def _one_line(capsys) -> str:

@@ -14,7 +14,8 @@ import pytest
 from gltf_builder import GltfBuilder, reference_skinned_points
 from test_gltf import STRIP, STRIP_FACES, chain_rig, evaluate, quat_z, strip_weights
 
-from warpskin.character import CharacterError, CharacterWarning, load_character
+from warpskin.character import CharacterError, CharacterWarning
+from warpskin.importers import load_character
 
 
 def traced_peak(load, *args):

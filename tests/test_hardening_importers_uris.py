@@ -17,8 +17,9 @@ import pytest
 from gltf_builder import GltfBuilder
 from test_gltf import chain_rig
 
-from warpskin.character import CharacterError, load_character
+from warpskin.character import CharacterError
 from warpskin.cli import main
+from warpskin.importers import load_character
 
 
 def _split_rig(tmp_path: Path) -> tuple[Path, Path, dict]:

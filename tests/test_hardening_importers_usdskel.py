@@ -9,7 +9,8 @@ import warnings
 import numpy as np
 import pytest
 
-from warpskin.character import CharacterError, CharacterWarning, load_character
+from warpskin.character import CharacterError, CharacterWarning
+from warpskin.importers import load_character
 
 JOINTS = '["root", "root/mid", "root/mid/tip"]'
 

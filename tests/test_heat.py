@@ -520,8 +520,9 @@ def test_meshes_of_one_character_are_solved_as_one_welded_surface(device):
 def test_character_scene_and_bake_with_heat_weights(tmp_path, capsys):
     from conftest import shared_file
 
-    from warpskin.character import WEIGHT_SOURCES, load_character
+    from warpskin.character import WEIGHT_SOURCES
     from warpskin.cli import main
+    from warpskin.importers import load_character
 
     path = shared_file("rigged", "simple_skin.gltf")
     assert "heat" in WEIGHT_SOURCES

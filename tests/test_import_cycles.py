@@ -91,12 +91,6 @@ def circles(graph: dict[str, set[str]]) -> list[frozenset[str]]:
 
 #: Circles not broken yet, each an API move coordinated with other work in flight:
 KNOWN_CIRCLES = {
-    # load_character (character.py) dispatches to the importers, which build Characters:
-    # the data classes (or load_character) move to their own module
-    frozenset({"warpskin.character", "warpskin.importers._gltf_accessors",
-               "warpskin.importers._gltf_json", "warpskin.importers._gltf_uri",
-               "warpskin.importers.bvh", "warpskin.importers.gltf",
-               "warpskin.importers.usdskel", "warpskin.importers.vrm_springs"}),
     # Mesh.load / Mesh.save call io, which builds Meshes
     frozenset({"warpskin.io", "warpskin.mesh"}),
 }

@@ -13,8 +13,8 @@ from pxr import Usd, UsdSkel
 from test_cli_rig import assert_one_line_error, run
 from test_gltf import chain_rig, quat_z, rigged
 
-from warpskin.character import load_character
 from warpskin.crowd import Crowd, CrowdClip, CrowdInstance, CrowdRig
+from warpskin.importers import load_character
 from warpskin.mesh import Mesh
 from warpskin.motion import crossfade
 from warpskin.scenes import data_path

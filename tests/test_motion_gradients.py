@@ -231,7 +231,7 @@ def test_fit_to_markers_moves_them_onto_their_targets(device, rng):
 
 
 def test_fit_the_human_from_rest_to_a_frame_of_its_clip():
-    from warpskin.character import load_character
+    from warpskin.importers import load_character
 
     with pytest.warns(UserWarning):
         human = load_character(shared_file("rigged", "bcn_human.glb"))

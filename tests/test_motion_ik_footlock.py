@@ -97,7 +97,7 @@ def test_pins_are_the_contacts_mean_positions_with_ramps():
 
 
 def test_locking_the_cmu_walk_removes_the_sliding():
-    from warpskin.character import load_character
+    from warpskin.importers import load_character
 
     walk = load_character(shared_file("rigged", "cmu_01_01.bvh"))
     result = lock_feet(walk, frames=600, device="cpu")
@@ -123,7 +123,7 @@ def test_locking_cmu_retargeted_onto_the_human_removes_the_sliding():
     second, the feet shuffling)."""
     import warnings
 
-    from warpskin.character import load_character
+    from warpskin.importers import load_character
     from warpskin.motion import retarget
 
     cmu = load_character(shared_file("rigged", "cmu_01_01.bvh"))
@@ -248,7 +248,7 @@ def test_crowd_legs_must_hang_below_the_root():
 
 
 def test_sample_poses_matches_the_host_sampling(device):
-    from warpskin.character import load_character
+    from warpskin.importers import load_character
     from warpskin.motion.footlock import sample_poses
 
     with pytest.warns(UserWarning):

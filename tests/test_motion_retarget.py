@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from conftest import shared_file
 
-from warpskin.character import load_character
+from warpskin.importers import load_character
 from warpskin.motion import Retargeter, auto_map, character_with_clip, retarget, sample_clip
 from warpskin.motion.errors import MotionError
 from warpskin.motion.variants import variant

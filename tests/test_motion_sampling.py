@@ -8,7 +8,8 @@ import pytest
 from conftest import shared_file
 
 from warpskin.animation import JointTrack, RotationKeys, SkeletonAnimation, axis_angle_rotation
-from warpskin.character import Clip, load_character
+from warpskin.character import Clip
+from warpskin.importers import load_character
 from warpskin.motion import clip_from_samples, sample_clip, world_poses
 from warpskin.motion.errors import MotionError
 from warpskin.motion.joints import is_ancestor, up_index, up_vector

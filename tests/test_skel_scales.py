@@ -168,7 +168,7 @@ def test_a_gltf_with_3ds_max_scales_plays_its_own_skinning_in_usd(tmp_path):
     by ``--format skel`` matches the glTF spec's skinning (float64, ``gltf_builder``)."""
     from gltf_builder import GltfBuilder, reference_skinned_points
 
-    from warpskin.character import load_character
+    from warpskin.importers import load_character
 
     b = GltfBuilder()
     scales = [(1.0, 1.0, 1.0), (BIG,) * 3, (1 / BIG,) * 3, (-1.0, 1.0, 1.0)]

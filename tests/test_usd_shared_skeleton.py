@@ -19,9 +19,9 @@ from usd_checks import tube, usd_skinned_points
 from warpskin.animation import JointTrack, SkeletonAnimation, axis_angle_rotation
 from warpskin.batch.jobs import expand_chunks
 from warpskin.batch.stitch import chunk_path, stitch_take
-from warpskin.character import load_character
 from warpskin.deform.skin import Skinning
 from warpskin.deform.surface import NormalOffset
+from warpskin.importers import load_character
 from warpskin.scene import Scene
 from warpskin.skeleton import Skeleton
 from warpskin.timeline import Timeline

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 from pxr import Gf, Usd, UsdGeom, UsdSkel, Vt
 
-from warpskin.character import CharacterError, load_character
+from warpskin.character import CharacterError
+from warpskin.importers import load_character
 from warpskin.scenes import load_scene
 from warpskin.usd import bake_scene, baked_points
 

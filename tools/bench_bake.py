@@ -191,7 +191,7 @@ def bench_bake(args, folder: Path) -> dict:
 
 
 def human_scene(frames: int):
-    from warpskin.character import load_character
+    from warpskin.importers import load_character
 
     character = load_character(HUMAN)
     return character, character.scene(None, frames=frames)

@@ -150,7 +150,7 @@ def bench_crowd_lock(args, device, sync, character, rows):
 def bench_cmu(args, device, rows, result):
     import warp as wp
 
-    from warpskin.character import load_character
+    from warpskin.importers import load_character
     from warpskin.motion import lock_feet, retarget
     from warpskin.motion.footlock import sample_poses
 

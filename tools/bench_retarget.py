@@ -43,7 +43,7 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--json", help="write the figures here")
     args = parser.parse_args()
-    from warpskin.character import load_character
+    from warpskin.importers import load_character
     from warpskin.motion import Retargeter
     from warpskin.motion.sampling import ClipSamples
 

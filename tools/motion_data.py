@@ -31,7 +31,7 @@ def rigged(name: str) -> Path:
 
 def load_quietly(path: Path):
     """A character loaded without its import warnings (materials are not imported ...)."""
-    from warpskin.character import load_character
+    from warpskin.importers import load_character
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -80,7 +80,7 @@ def merge(parts: list[np.ndarray], faces: list[np.ndarray]):
 
 
 def cmu_on_human(images: Path | None) -> dict:
-    from warpskin.character import load_character
+    from warpskin.importers import load_character
     from warpskin.motion import (
         Retargeter,
         character_with_clip,

@@ -87,8 +87,8 @@ def main() -> int:
     import matplotlib.pyplot as plt
 
     from warpskin.atomic import atomic_write_path
-    from warpskin.character import load_character
     from warpskin.dynamics import simulate_animation
+    from warpskin.importers import load_character
     from warpskin.preview import contact_sheet, frame_camera, framing_points, render_frames
 
     character = load_character(args.human)

@@ -36,7 +36,7 @@ def main(argv=None) -> int:
     import matplotlib.pyplot as plt
 
     from warpskin.atomic import atomic_write_path
-    from warpskin.character import load_character
+    from warpskin.importers import load_character
     from warpskin.motion import lock_feet, retarget
     from warpskin.motion.footlock import pin_targets
 

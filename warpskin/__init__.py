@@ -1,6 +1,6 @@
 """warpskin: deform and animate triangle meshes with NVIDIA Warp; export time-sampled USD."""
 
-from .character import Character, load_character
+from .character import Character
 from .errors import (
     DeformerError,
     MeshError,
@@ -10,6 +10,7 @@ from .errors import (
     TransformError,
     WarpskinError,
 )
+from .importers import load_character
 from .mesh import DeviceMesh, Mesh
 from .params import Keyframes
 from .skeleton import Skeleton

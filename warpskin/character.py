@@ -1,7 +1,7 @@
 """One model of a rigged character, whatever file it came from.
 
 A :class:`Character` is meshes + one skeleton + a skin binding per mesh + named clips. The
-importers (glTF 2.0, UsdSkel, BVH in :mod:`warpskin.importers`) all return one, and
+importers (glTF 2.0, UsdSkel, BVH: :func:`warpskin.importers.load_character`) all return one, and
 :meth:`Character.scene` turns it into a :class:`~warpskin.scene.Scene` for a clip at an fps,
 so that Python users and ``warpskin bake RIG`` run the same code.
 
@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import math
 import numbers
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -39,7 +38,6 @@ __all__ = [
     "Clip",
     "NoRigError",
     "SkinBinding",
-    "load_character",
 ]
 
 #: Weight sources a bake can use: the file's own, or warpskin's automatic ones.
@@ -307,46 +305,3 @@ class Character:
             scene.add(binding.mesh, skinning=skinning, name=binding.name,
                       transform=binding.transform)
         return scene
-
-
-RIG_SUFFIXES = (".gltf", ".glb", ".vrm", ".bvh", ".usd", ".usda", ".usdc", ".usdz")
-
-
-def is_rig_path(path: str | os.PathLike) -> bool:
-    """True when ``path`` names a file :func:`load_character` reads (by suffix)."""
-    return Path(path).suffix.lower() in RIG_SUFFIXES
-
-
-def load_character(path: str | os.PathLike, *, allow_outside_uris: bool = False,
-                   **options) -> Character:
-    """Import a rigged character or motion capture: glTF (``.gltf``/``.glb``/``.vrm``), BVH, USD.
-
-    Args:
-        path: The rig file.
-        allow_outside_uris: Read files outside the rig file's folder (absolute paths, ``..``):
-            glTF buffers (and image URIs), USD sublayers, references and payloads; off by
-            default, as rig files come from strangers.
-        **options: Passed to the format's loader.
-
-    Raises:
-        CharacterError: For a missing, unreadable or invalid file (one line naming the file).
-    """
-    path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix not in RIG_SUFFIXES:
-        raise CharacterError(
-            f"{path}: not a rig file (expected one of {', '.join(RIG_SUFFIXES)})"
-        )
-    if not path.is_file():
-        raise CharacterError(f"{path}: no such file")
-    if suffix in (".gltf", ".glb", ".vrm"):
-        from .importers.gltf import load_gltf
-
-        return load_gltf(path, allow_outside_uris=allow_outside_uris, **options)
-    if suffix == ".bvh":
-        from .importers.bvh import load_bvh
-
-        return load_bvh(path, **options)
-    from .importers.usdskel import load_usdskel
-
-    return load_usdskel(path, allow_outside_uris=allow_outside_uris, **options)

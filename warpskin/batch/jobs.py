@@ -229,7 +229,7 @@ def _choice(value: Any, where: str, key: str, choices: tuple[str, ...]) -> str:
 
 
 def _parse_job(index: int, table: dict[str, Any], base: Path, source: str) -> Job:
-    from ..character import is_rig_path
+    from ..importers import is_rig_path
     from ..scenes import find_scene
     from ..usd.stage import USD_EXTENSIONS
 

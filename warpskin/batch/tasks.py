@@ -161,7 +161,7 @@ def build_job_scene(job: Job):
     from ..timeline import Timeline
 
     if job.kind == "rig":
-        from ..character import load_character
+        from ..importers import load_character
 
         character = load_character(job.scene)
         if character.springs:  # as `warpskin bake`: the file's springs, simulated from frame 0

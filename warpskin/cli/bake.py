@@ -1,7 +1,7 @@
 """``warpskin bake SCENE|RIG -o OUT.usda|.usdc``: evaluate a scene and write time-sampled USD.
 
 RIG is a rigged character or motion capture (``.glb``/``.gltf``, ``.bvh``, ``.usd*``): it is
-imported by :func:`warpskin.character.load_character` and one of its clips is baked through
+imported by :func:`warpskin.importers.load_character` and one of its clips is baked through
 :meth:`warpskin.character.Character.scene`, the same code as in Python.
 """
 
@@ -170,7 +170,7 @@ def run(args: argparse.Namespace) -> int:
     meters = args.meters_per_unit
     if meters is not None and not (math.isfinite(meters) and meters > 0):
         raise WarpskinError(f"--meters-per-unit must be a finite number > 0, got {meters}")
-    from ..character import is_rig_path
+    from ..importers import is_rig_path
 
     if is_rig_path(args.scene):
         return _run_rig(args, device, meters)
@@ -208,7 +208,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _run_rig(args: argparse.Namespace, device, meters: float | None) -> int:
     """Bake a clip of a rig file (see the module docstring)."""
-    from ..character import load_character
+    from ..importers import load_character
 
     if args.options:
         raise WarpskinError("--set applies to scene files, not to rig files")

@@ -61,7 +61,8 @@ def mesh_summary(mesh) -> dict:
 
 def _rig_summary(path: str, *, allow_outside_uris: bool = False):
     """``(merged mesh or None, rig block)`` of a rig file; None, None for a glTF without skin."""
-    from ..character import NoRigError, load_character
+    from ..character import NoRigError
+    from ..importers import load_character
     from ..mesh import Mesh
 
     try:
@@ -84,7 +85,7 @@ def _rig_summary(path: str, *, allow_outside_uris: bool = False):
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..character import is_rig_path
+    from ..importers import is_rig_path
     from ._common import read_mesh
 
     rig = mesh = None

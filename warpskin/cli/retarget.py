@@ -1,6 +1,6 @@
 """``warpskin retarget MOTION --onto CHARACTER -o OUT.usd*|.glb|.gltf``: one rig's clip on another.
 
-MOTION and CHARACTER are anything :func:`warpskin.character.load_character` reads (BVH, glTF,
+MOTION and CHARACTER are anything :func:`warpskin.importers.load_character` reads (BVH, glTF,
 UsdSkel, the skeleton-only USD this command writes for a bare skeleton). The clip is retargeted
 by :func:`warpskin.motion.retarget` (joints mapped by name unless ``--map MAP.toml`` says
 otherwise) and written like ``warpskin bake`` writes a rig's clip: a point cache, a UsdSkel
@@ -68,8 +68,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..character import load_character
     from ..exporters.command import check_gltf_options
+    from ..importers import load_character
     from ..motion import Retargeter, character_with_clip
     from .bake import _bake_and_report, _check_frames_and_fps, _write_motion
 

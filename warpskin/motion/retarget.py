@@ -132,7 +132,7 @@ class Retargeter:
 
     Args:
         source: The character whose clips are retargeted (anything
-            :func:`~warpskin.character.load_character` reads).
+            :func:`~warpskin.importers.load_character` reads).
         target: The character that plays them (meshes optional: a bare skeleton works).
         mapping: None (automatic, :func:`~warpskin.motion.auto_map`), a ``{target: source}``
             dict applied over the automatic map, a TOML map file path (the same) or a

@@ -4,7 +4,7 @@
 * ``.gltf``: the file and the external buffers and images its JSON names (URIs relative to
   its folder; one that leaves the folder is refused), nothing else of the folder.
 * ``.usd``/``.usda``/``.usdc``: converted to a GLB in a temporary folder: a UsdSkel rig
-  through the importer (:func:`warpskin.character.load_character`) as a skinned glTF with every
+  through the importer (:func:`warpskin.importers.load_character`) as a skinned glTF with every
   clip (morph targets where it skins with dual quaternions), any other baked file (a point
   cache) through :mod:`warpskin.usd.read` as morph targets, one per time code.
 """
@@ -89,8 +89,9 @@ def _gltf_asset(path: Path) -> ViewerAsset:
 
 def usd_to_gltf(path: Path, out: Path) -> None:
     """Convert a baked USD file to a GLB (see the module docstring)."""
-    from ..character import CharacterError, load_character
+    from ..character import CharacterError
     from ..exporters.gltf import export_gltf
+    from ..importers import load_character
 
     try:
         character = load_character(path)
