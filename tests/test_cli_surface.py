@@ -9,9 +9,9 @@ from conftest import PROJECT_DATA
 from surface_reference import adjacency, reference_smooth
 
 from warpskin.cli import main
-from warpskin.io import load_mesh, save_mesh
+from warpskin.io import save_mesh
 from warpskin.measures import enclosed_volume
-from warpskin.mesh import Mesh
+from warpskin.mesh import Mesh, load_mesh
 
 
 @pytest.fixture

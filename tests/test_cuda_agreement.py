@@ -23,7 +23,7 @@ TOL = 1e-6
 
 @pytest.fixture(scope="module")
 def cow():
-    from warpskin.io import load_mesh
+    from warpskin.mesh import load_mesh
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # cow.off has one coincident vertex

@@ -6,8 +6,7 @@ import trimesh
 from conftest import PROJECT_DATA, shared_mesh
 
 from warpskin.curvature import compute_curvature, curvature_statistics
-from warpskin.io import load_mesh
-from warpskin.mesh import Mesh
+from warpskin.mesh import Mesh, load_mesh
 
 
 def _angle(p, a, b):

@@ -8,8 +8,8 @@ from conftest import PROJECT_DATA
 
 from warpskin.cli import main
 from warpskin.errors import OutputError
-from warpskin.io import load_mesh, parse_off, save_mesh
-from warpskin.mesh import Mesh
+from warpskin.io import save_mesh
+from warpskin.mesh import Mesh, load_mesh, parse_off
 from warpskin.preview import MeshRenderer, PreviewError
 from warpskin.smoothing import SmoothingError, smooth_mesh
 from warpskin.usd.stage import check_usd_path

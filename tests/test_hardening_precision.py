@@ -8,8 +8,8 @@ import trimesh
 from pxr import Usd, UsdGeom
 
 from warpskin.cli import main
-from warpskin.io import load_mesh, save_mesh
-from warpskin.mesh import Mesh
+from warpskin.io import save_mesh
+from warpskin.mesh import Mesh, load_mesh
 from warpskin.smoothing import smooth_mesh
 
 FAR = np.array([1.0e6, -2.5e5, 3.0e5])

@@ -14,8 +14,8 @@ from warpskin.cli import main
 from warpskin.deform.base import Deformer
 from warpskin.deform.surface import Smooth, Wave
 from warpskin.errors import SceneError
-from warpskin.io import load_mesh, save_mesh
-from warpskin.mesh import Mesh
+from warpskin.io import save_mesh
+from warpskin.mesh import Mesh, load_mesh
 from warpskin.scene import Scene
 from warpskin.smoothing import SmoothingError, smooth_mesh
 from warpskin.timeline import Timeline

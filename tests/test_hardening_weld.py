@@ -11,8 +11,7 @@ import pytest
 from warpskin.cli import main
 from warpskin.curvature import compute_curvature
 from warpskin.errors import MeshError, MeshWarning
-from warpskin.io import load_mesh, parse_off
-from warpskin.mesh import Mesh
+from warpskin.mesh import Mesh, load_mesh, parse_off
 from warpskin.smoothing import smooth_mesh
 
 NX, NY = 16, 20  # 320 quads on a bumpy grid

@@ -89,11 +89,8 @@ def circles(graph: dict[str, set[str]]) -> list[frozenset[str]]:
     return found
 
 
-#: Circles not broken yet, each an API move coordinated with other work in flight:
-KNOWN_CIRCLES = {
-    # Mesh.load / Mesh.save call io, which builds Meshes
-    frozenset({"warpskin.io", "warpskin.mesh"}),
-}
+#: Circles not broken yet, each with what breaking it takes (none left).
+KNOWN_CIRCLES: set[frozenset[str]] = set()
 
 
 def test_no_import_circle_but_the_known_ones():

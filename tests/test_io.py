@@ -12,7 +12,8 @@ from conftest import PROJECT_DATA, SHARED_MESHES, require_shared_data, shared_me
 
 from warpskin import Mesh, MeshError, MeshWarning
 from warpskin.errors import OutputError
-from warpskin.io import load_mesh, parse_off, save_mesh, triangulate_polygon
+from warpskin.io import save_mesh, triangulate_polygon
+from warpskin.mesh import load_mesh, parse_off
 
 
 # -- independent header readers (no code from warpskin.io) -----------------------------------

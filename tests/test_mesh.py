@@ -9,8 +9,7 @@ import pytest
 from conftest import PROJECT_DATA
 
 from warpskin import Mesh, MeshError, MeshWarning
-from warpskin.io import load_mesh
-from warpskin.mesh import MeshIndexError
+from warpskin.mesh import MeshIndexError, load_mesh
 
 SQUARE = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], dtype=float)
 TWO = np.array([[0, 1, 2], [0, 2, 3]])

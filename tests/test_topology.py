@@ -11,8 +11,8 @@ from conftest import PROJECT_DATA, shared_mesh
 from warpskin.kernels import topology as kt
 
 from warpskin import MeshError, MeshWarning, build_topology
-from warpskin.io import load_mesh
 from warpskin.launch import launch_elements
+from warpskin.mesh import load_mesh
 from warpskin.topology import (
     MeshIndexError,
     add_face_to_star,

@@ -64,7 +64,7 @@ def torus_series(lams, weighting):
 
 def cube_analysis() -> None:
     """Offsets of a cube: coarse (8 vertices) and subdivided, by normal weighting."""
-    from warpskin.io import load_mesh
+    from warpskin.mesh import load_mesh
 
     coarse = load_mesh(ROOT / "data" / "cube_quad.off", check=False)
     side = np.ptp(coarse.points[:, 0])

@@ -19,8 +19,8 @@ import numpy as np  # noqa: E402
 import warp as wp  # noqa: E402
 
 from warpskin.atomic import atomic_write_path  # noqa: E402
-from warpskin.io import load_mesh  # noqa: E402
 from warpskin.measures import enclosed_volume, surface_area  # noqa: E402
+from warpskin.mesh import load_mesh  # noqa: E402
 from warpskin.smoothing import LaplacianSmoother  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -1,4 +1,9 @@
-"""Reading and writing meshes.
+"""Reading and writing mesh files, as arrays: this module builds no Mesh.
+
+The readers return :class:`MeshArrays` (the arguments of a :class:`~warpskin.mesh.Mesh`);
+:func:`warpskin.mesh.load_mesh` (``Mesh.load``) and :func:`warpskin.mesh.parse_off` build the
+Mesh from them, and :func:`save_mesh` (``Mesh.save``) writes any mesh. So ``mesh`` imports
+``io`` and never the other way.
 
 OFF is parsed here in full (``OFF``/``COFF``/``NOFF``/``STOFF`` headers, comments, counts on the
 header line, per-vertex and per-face colours, polygons of any size triangulated by ear
@@ -16,16 +21,17 @@ import contextvars
 import math
 import os
 import re
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from .atomic import atomic_write_path
 from .errors import MeshError
-from .mesh import Mesh
 from .names import identifier
 
-__all__ = ["load_mesh", "save_mesh", "parse_off", "triangulate_polygon", "weld_on_load"]
+__all__ = ["MeshArrays", "read_mesh_file", "save_mesh", "parse_off_arrays",
+           "triangulate_polygon", "weld_on_load", "welding_on_load"]
 
 TRIMESH_FORMATS = {".obj", ".ply", ".stl", ".glb", ".gltf"}
 SUPPORTED_FORMATS = {".off", *TRIMESH_FORMATS}
@@ -33,16 +39,38 @@ WRITE_FORMATS = {".off", ".obj", ".ply", ".stl", ".glb"}
 _HEADER = re.compile(r"^(ST)?(C)?(N)?(4)?(n)?OFF$")
 
 
-def load_mesh(path: str | os.PathLike, *, check: bool = True) -> Mesh:
-    """Load a triangle mesh from a file.
+@dataclass
+class MeshArrays:
+    """A mesh file's contents: the arguments of :class:`~warpskin.mesh.Mesh`.
+
+    Attributes:
+        points: ``(V, 3)`` float64 positions.
+        faces: ``(F, 3)`` vertex indices of the triangles (polygons triangulated).
+        name: Mesh name (the file's stem, as an identifier).
+        source: The file, for error messages (None: text parsed without a file).
+        vertex_colors: ``(V, 3|4)`` colours in [0, 1], or None.
+        polygon_of_face: ``(F,)`` polygon of each triangle (OFF), or None.
+        polygons: ``(offsets, corners)`` of the file's polygons when some have more than
+            three corners (OFF), or None.
+    """
+
+    points: np.ndarray
+    faces: np.ndarray
+    name: str
+    source: str | None = None
+    vertex_colors: np.ndarray | None = None
+    polygon_of_face: np.ndarray | None = None
+    polygons: tuple[np.ndarray, np.ndarray] | None = None
+
+
+def read_mesh_file(path: str | os.PathLike) -> MeshArrays:
+    """Read the arrays of a triangle mesh file (:func:`warpskin.mesh.load_mesh` builds the Mesh).
 
     Args:
         path: An ``.off``, ``.obj``, ``.ply``, ``.stl``, ``.glb`` or ``.gltf`` file.
-        check: Warn (:class:`~warpskin.errors.MeshWarning`) about degenerate faces and
-            unreferenced vertices, with counts.
 
     Returns:
-        The mesh, its polygons triangulated. ``Mesh.vertex_colors`` holds COFF colours.
+        The file's arrays, its polygons triangulated; ``vertex_colors`` holds COFF colours.
 
     Raises:
         MeshError: If the file is missing, unreadable, of an unsupported format or invalid.
@@ -60,16 +88,10 @@ def load_mesh(path: str | os.PathLike, *, check: bool = True) -> Mesh:
     if not path.is_file():
         raise MeshError("not a regular file (a folder?)", path=str(path))
     if suffix == ".off":
-        mesh = parse_off(_read_text(path), source=str(path))
-    elif suffix == ".stl":
-        mesh = _load_stl(path)
-    else:
-        mesh = _load_with_trimesh(path)
-    if _WELD_ON_LOAD.get():
-        mesh = mesh.weld()
-    if check:
-        mesh.check()
-    return mesh
+        return parse_off_arrays(_read_text(path), source=str(path))
+    if suffix == ".stl":
+        return _load_stl(path)
+    return _load_with_trimesh(path)
 
 
 _WELD_ON_LOAD: contextvars.ContextVar[bool] = contextvars.ContextVar("weld_on_load",
@@ -78,7 +100,7 @@ _WELD_ON_LOAD: contextvars.ContextVar[bool] = contextvars.ContextVar("weld_on_lo
 
 @contextlib.contextmanager
 def weld_on_load():
-    """Within the block, :func:`load_mesh` (and ``Mesh.load``) welds coincident vertices.
+    """Within the block, :func:`warpskin.mesh.load_mesh` (``Mesh.load``) welds coincident vertices.
 
     ``warpskin bake --weld`` builds a scene inside it, so the scene's meshes are welded as they
     are read, before any deformer, weight or vertex index refers to them.
@@ -88,6 +110,11 @@ def weld_on_load():
         yield
     finally:
         _WELD_ON_LOAD.reset(token)
+
+
+def welding_on_load() -> bool:
+    """Whether a :func:`weld_on_load` block is open (in this thread or task)."""
+    return _WELD_ON_LOAD.get()
 
 
 def _read_text(path: Path) -> str:
@@ -106,8 +133,9 @@ def _read_text(path: Path) -> str:
                         line=data[: exc.start].count(b"\n") + 1) from None
 
 
-def parse_off(text: str, *, source: str | None = None, name: str | None = None) -> Mesh:
-    """Parse the text of an OFF file.
+def parse_off_arrays(text: str, *, source: str | None = None,
+                     name: str | None = None) -> MeshArrays:
+    """Parse the text of an OFF file (:func:`warpskin.mesh.parse_off` builds the Mesh).
 
     Lines hold one record each: the header keyword (``OFF``, ``COFF``, ``NOFF``, ``CNOFF``,
     ``STOFF`` ...), the counts ``vertices faces [edges]`` (on the header line or the next),
@@ -121,7 +149,7 @@ def parse_off(text: str, *, source: str | None = None, name: str | None = None) 
         name: Mesh name; defaults to the file's stem.
 
     Returns:
-        The triangulated mesh; ``polygon_of_face`` maps each triangle to its polygon.
+        The triangulated mesh's arrays; ``polygon_of_face`` maps each triangle to its polygon.
 
     Raises:
         MeshError: On a bad header, wrong counts, a truncated file, non-numeric or non-finite
@@ -197,9 +225,9 @@ def parse_off(text: str, *, source: str | None = None, name: str | None = None) 
                         f"({vertex_count} vertices, {face_count} faces)", path=where,
                         line=extra[0][0])
     stem = name or (Path(source).stem if source else "mesh")
-    return Mesh(points, triangles, vertex_colors=colors, name=identifier(stem), source=source,
-                polygon_of_face=polygon_of_face,
-                polygons=polygons if len(polygons[1]) > 3 * len(polygons[0][1:]) else None)
+    return MeshArrays(points, triangles, name=identifier(stem), source=source,
+                      vertex_colors=colors, polygon_of_face=polygon_of_face,
+                      polygons=polygons if len(polygons[1]) > 3 * len(polygons[0][1:]) else None)
 
 
 def _clip(text: str, width: int = 60) -> str:
@@ -352,7 +380,7 @@ def triangulate_polygon(points: np.ndarray, corners: list[int]) -> list[list[int
     return triangles
 
 
-def _load_stl(path: Path) -> Mesh:
+def _load_stl(path: Path) -> MeshArrays:
     """An STL triangle soup with exactly coincident corners merged (first appearance order)."""
     import trimesh
 
@@ -376,10 +404,10 @@ def _load_stl(path: Path) -> Mesh:
     rank = np.empty_like(order)
     rank[order] = np.arange(order.size)
     faces = rank[inverse.ravel()].reshape(-1, 3)
-    return Mesh(unique[order], faces, name=identifier(path.stem), source=str(path))
+    return MeshArrays(unique[order], faces, name=identifier(path.stem), source=str(path))
 
 
-def _load_with_trimesh(path: Path) -> Mesh:
+def _load_with_trimesh(path: Path) -> MeshArrays:
     import trimesh
 
     suffix = path.suffix.lower()
@@ -398,12 +426,12 @@ def _load_with_trimesh(path: Path) -> Mesh:
     visual = getattr(loaded, "visual", None)
     if getattr(visual, "kind", None) == "vertex":
         colors = np.asarray(visual.vertex_colors, dtype=np.float64) / 255.0
-    return Mesh(np.asarray(vertices), np.asarray(faces), vertex_colors=colors,
-                name=identifier(path.stem), source=str(path))
+    return MeshArrays(np.asarray(vertices), np.asarray(faces), name=identifier(path.stem),
+                      source=str(path), vertex_colors=colors)
 
 
-def save_mesh(mesh: Mesh, path: str | os.PathLike) -> None:
-    """Write ``mesh`` to ``path``; the format follows the extension.
+def save_mesh(mesh, path: str | os.PathLike) -> None:
+    """Write ``mesh``, a :class:`~warpskin.mesh.Mesh`, to ``path``; the format follows the suffix.
 
     OFF (``COFF`` when the mesh has colours) is written with 17 significant digits, so it loads
     back bit-identical; so is PLY (binary, float64 vertices). OBJ (8 decimals) and GLB
@@ -438,7 +466,7 @@ def save_mesh(mesh: Mesh, path: str | os.PathLike) -> None:
             tm.export(str(tmp), file_type=suffix[1:], **options)
 
 
-def _write_off(mesh: Mesh, path: Path) -> None:
+def _write_off(mesh, path: Path) -> None:
     colors = mesh.vertex_colors
     header = "COFF" if colors is not None else "OFF"
     polygons = mesh.polygons
@@ -460,7 +488,7 @@ def _write_off(mesh: Mesh, path: Path) -> None:
                        + "\n" for start, stop in zip(offsets[:-1].tolist(), offsets[1:].tolist()))
 
 
-def _write_ply(mesh: Mesh, path: Path) -> None:
+def _write_ply(mesh, path: Path) -> None:
     """Write binary little-endian PLY: float64 vertices, 8-bit RGBA colours if any.
 
     Float64 keeps the round trip bit-identical, even far from the origin.

@@ -13,9 +13,11 @@ import warp as wp
 
 from .devices import get_device
 from .errors import MeshError, MeshWarning
+from .io import MeshArrays, parse_off_arrays, read_mesh_file, save_mesh, welding_on_load
 from .topology import MeshIndexError, Topology, _copy_with_range, build_topology
 
-__all__ = ["Mesh", "DeviceMesh", "MeshIndexError", "get_device", "warn_unwelded"]
+__all__ = ["Mesh", "DeviceMesh", "MeshIndexError", "get_device", "load_mesh", "parse_off",
+           "warn_unwelded"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -103,15 +105,18 @@ class Mesh:
     # -- construction ---------------------------------------------------------------------
     @classmethod
     def load(cls, path: str | os.PathLike, **kwargs: Any) -> Mesh:
-        """Load a mesh file (OFF, OBJ, PLY, STL, GLB); see :func:`warpskin.io.load_mesh`."""
-        from .io import load_mesh
-
+        """Load a mesh file (OFF, OBJ, PLY, STL, GLB); see :func:`load_mesh`."""
         return load_mesh(path, **kwargs)
+
+    @classmethod
+    def from_arrays(cls, arrays: MeshArrays) -> Mesh:
+        """The mesh of a file's arrays (:func:`warpskin.io.read_mesh_file`'s result)."""
+        return cls(arrays.points, arrays.faces, vertex_colors=arrays.vertex_colors,
+                   name=arrays.name, source=arrays.source,
+                   polygon_of_face=arrays.polygon_of_face, polygons=arrays.polygons)
 
     def save(self, path: str | os.PathLike) -> None:
         """Write the mesh; the format follows the extension (see :func:`warpskin.io.save_mesh`)."""
-        from .io import save_mesh
-
         save_mesh(self, path)
 
     def copy(self) -> Mesh:
@@ -372,6 +377,46 @@ class Mesh:
 
 #: A mesh is reported unwelded when at least this fraction of its vertices are coincident.
 UNWELDED_FRACTION = 0.5
+
+
+def load_mesh(path: str | os.PathLike, *, check: bool = True) -> Mesh:
+    """Load a triangle mesh from a file (``Mesh.load``); read by :func:`warpskin.io.read_mesh_file`.
+
+    Args:
+        path: An ``.off``, ``.obj``, ``.ply``, ``.stl``, ``.glb`` or ``.gltf`` file.
+        check: Warn (:class:`~warpskin.errors.MeshWarning`) about degenerate faces and
+            unreferenced vertices, with counts.
+
+    Returns:
+        The mesh, its polygons triangulated. ``Mesh.vertex_colors`` holds COFF colours; inside
+        :func:`warpskin.io.weld_on_load`, coincident vertices are welded.
+
+    Raises:
+        MeshError: If the file is missing, unreadable, of an unsupported format or invalid.
+    """
+    mesh = Mesh.from_arrays(read_mesh_file(path))
+    if welding_on_load():
+        mesh = mesh.weld()
+    if check:
+        mesh.check()
+    return mesh
+
+
+def parse_off(text: str, *, source: str | None = None, name: str | None = None) -> Mesh:
+    """The mesh of an OFF file's text (format and errors: :func:`warpskin.io.parse_off_arrays`).
+
+    Args:
+        text: The file's contents.
+        source: File name for error messages (``"<text>"`` when None).
+        name: Mesh name; defaults to the file's stem.
+
+    Returns:
+        The triangulated mesh; ``polygon_of_face`` maps each triangle to its polygon.
+
+    Raises:
+        MeshError: For a malformed file; the message names the line and the vertex or face.
+    """
+    return Mesh.from_arrays(parse_off_arrays(text, source=source, name=name))
 
 
 def warn_unwelded(mesh: Mesh, what: str, *, stacklevel: int = 3) -> bool:

@@ -15,7 +15,7 @@ def add_weld_option(parser) -> None:
 
 def read_mesh(path: str, *, weld: bool = False):
     """``(mesh, merged)``: the mesh file at ``path``, welded when ``weld`` (with the count)."""
-    from ..io import load_mesh
+    from ..mesh import load_mesh
 
     mesh = load_mesh(path, check=not weld)
     if not weld:
