@@ -89,19 +89,8 @@ def circles(graph: dict[str, set[str]]) -> list[frozenset[str]]:
     return found
 
 
-#: Circles not broken yet, each an API move coordinated with other work in flight:
-KNOWN_CIRCLES = {
-    # load_character (character.py) dispatches to the importers, which build Characters:
-    # the data classes (or load_character) move to their own module
-    frozenset({"warpskin.character", "warpskin.importers._gltf_accessors",
-               "warpskin.importers._gltf_json", "warpskin.importers._uris",
-               "warpskin.importers.bvh", "warpskin.importers.gltf",
-               "warpskin.importers.usdskel", "warpskin.importers.vrm_springs"}),
-    # Mesh.load / Mesh.save call io, which builds Meshes
-    frozenset({"warpskin.io", "warpskin.mesh"}),
-    # bake_scene dispatches crowds to usd/crowd, which reuses BakeResult and the file plumbing
-    frozenset({"warpskin.usd.bake", "warpskin.usd.crowd"}),
-}
+#: Circles not broken yet, each with what breaking it takes (none left).
+KNOWN_CIRCLES: set[frozenset[str]] = set()
 
 
 def test_no_import_circle_but_the_known_ones():
