@@ -34,9 +34,8 @@ SHARED_DATA=${SHARED_DATA:-/work/shared/data}
 # project's venv resolved them. Group "py" holds the small ones (cholespy: the heat solver).
 WHEELS_usd="usd-core==26.11"
 WHEELS_igl="libigl==2.6.3"
-WHEELS_py="trimesh==5.2.0 pygltflib==1.16.5 dataclasses-json==0.6.7 marshmallow==3.26.2 cholespy==2.2.0
-  Deprecated==1.3.1 dask==2026.8.0 distributed==2026.8.0 partd==1.4.2 locket==1.0.0
-  tblib==3.2.2 tornado==6.6.2 zict==3.0.0"
+WHEELS_py="trimesh==5.2.0 cholespy==2.2.0 dask==2026.8.0 distributed==2026.8.0 partd==1.4.2
+  locket==1.0.0 tblib==3.2.2 tornado==6.6.2 zict==3.0.0"
 
 root() { git rev-parse --show-toplevel 2>/dev/null || pwd; }
 
@@ -142,7 +141,7 @@ export NCCL_NVLS_ENABLE=0 TORCH_SYMM_MEM_DISABLE_MULTICAST=1 NVSHMEM_DISABLE_NVL
 EOF
   # shellcheck disable=SC1091
   . /tmp/devenv.sh
-  python3 -c 'import warp, pxr, trimesh, igl, pygltflib, dask, torch, warpskin
+  python3 -c 'import warp, pxr, trimesh, igl, dask, torch, warpskin
 warp.init(); print("warp", warp.__version__, "torch", torch.__version__,
 [warp.get_device(d).name for d in warp.get_cuda_devices()])' ||
     echo "setup: an import failed (above); the work goes on" >&2
