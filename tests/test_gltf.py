@@ -535,6 +535,44 @@ def test_error_singular_inverse_bind_matrix(tmp_path):
         load_character(path)
 
 
+@pytest.mark.parametrize("case,edit,message", [
+    # the first bad matrix is named, whichever check fails (all are checked together)
+    ("first", lambda m: (m.__setitem__((2, 0, 0), 0.0), m.__setitem__((1, 3, 0), 0.5)),
+     r"inverse bind matrix 1 \(joint node 1\) is singular or not affine \(det 1\)"),
+    ("nan", lambda m: m.__setitem__((0, 2, 3), np.nan),
+     r"inverse bind matrix 0 \(joint node 0\) is singular or not affine \(det 0\)"),
+    ("row", lambda m: m.__setitem__((2, 3, 3), 2.0),
+     r"inverse bind matrix 2 \(joint node 2\) is singular or not affine \(det 1\)"),
+    ("tiny", lambda m: m.__setitem__((2, slice(0, 3), slice(0, 3)), 1e-5 * np.eye(3)),
+     r"inverse bind matrix 2 \(joint node 2\) is singular or not affine \(det 1e-15\)"),
+])
+def test_error_inverse_bind_matrices_name_the_first_bad_one(tmp_path, case, edit, message):
+    b = GltfBuilder()
+    chain_rig(b, ibm=False)
+    matrices = np.repeat(np.eye(4)[None], 3, axis=0)
+    edit(matrices)
+    b.doc["skins"][0]["inverseBindMatrices"] = b.matrices(matrices)
+    path = b.write(tmp_path / f"{case}.gltf")
+    with pytest.raises(CharacterError, match=rf"{case}\.gltf: skin 0: {message}"):
+        load_character(path)
+
+
+def test_bind_pose_is_the_inverse_of_each_inverse_bind_matrix(tmp_path):
+    b = GltfBuilder()
+    chain_rig(b, ibm=False)
+    rng = np.random.default_rng(7)
+    matrices = np.repeat(np.eye(4)[None], 3, axis=0)
+    matrices[:, :3, :3] += rng.uniform(-0.3, 0.3, (3, 3, 3))
+    matrices[:, :3, 3] = rng.uniform(-2, 2, (3, 3))
+    b.doc["skins"][0]["inverseBindMatrices"] = b.matrices(matrices)
+    skeleton = load_character(b.write(tmp_path / "bind.gltf")).skeleton
+    for k in range(3):  # reference: numpy's inverse of each matrix alone
+        j = skeleton.names.index(("root", "mid", "tip")[k])
+        stored = matrices[k].astype(np.float32).astype(np.float64)  # the accessor is float32
+        np.testing.assert_allclose(skeleton.bind_world[j], np.linalg.inv(stored),
+                                   atol=1e-12)
+
+
 def test_error_unknown_clip_lists_the_clips(tmp_path):
     b = GltfBuilder()
     root, mid, tip = chain_rig(b)

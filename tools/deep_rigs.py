@@ -32,10 +32,11 @@ from test_hardening_limits import chain_bvh, chain_glb  # noqa: E402
 
 
 def run(args: list[str], limit_gb: float, folder: Path, pythonpath: str | None = None
-        ) -> tuple[float, float, int, str]:
-    """``(seconds, peak RSS GB, exit status, first output line)`` of ``warpskin *args``.
+        ) -> tuple[float, float, float, int, str]:
+    """``(wall s, CPU s, peak RSS GB, exit status, first output line)`` of ``warpskin *args``.
 
-    Measured by GNU time (``/usr/bin/time``: elapsed seconds and maximum resident set size).
+    Measured by GNU time (``/usr/bin/time``: elapsed seconds, user + system CPU seconds, less
+    dependent on a shared machine's load, and maximum resident set size).
     """
     limit = int(limit_gb * 1024**3)
 
@@ -44,13 +45,14 @@ def run(args: list[str], limit_gb: float, folder: Path, pythonpath: str | None =
 
     report = folder / "time.txt"
     env = dict(os.environ, **({"PYTHONPATH": pythonpath} if pythonpath else {}))
-    done = subprocess.run(["/usr/bin/time", "-o", str(report), "-f", "%e %M", sys.executable,
+    done = subprocess.run(["/usr/bin/time", "-o", str(report), "-f", "%e %U %S %M", sys.executable,
                            "-m", "warpskin", *args, "--no-progress"], capture_output=True,
                           text=True, preexec_fn=cap, env=env, cwd=folder)
-    seconds, kilobytes = report.read_text().split()[-2:]
+    seconds, user, system, kilobytes = report.read_text().split()[-4:]
     text = (done.stdout + done.stderr).strip().splitlines()
     first = next((line for line in text if not line.startswith(("Warp", "Command"))), "")
-    return float(seconds), int(kilobytes) / 1024**2, done.returncode, first[:150]
+    return (float(seconds), float(user) + float(system), int(kilobytes) / 1024**2,
+            done.returncode, first[:150])
 
 
 def main() -> None:
@@ -58,6 +60,7 @@ def main() -> None:
     parser.add_argument("--joints", type=int, default=20_000)
     parser.add_argument("--bvh-depth", type=int, default=10_000)
     parser.add_argument("--limit-gb", type=float, default=6.0)
+    parser.add_argument("--only", help="run only the cases whose name contains this")
     parser.add_argument("--pythonpath", help="PYTHONPATH of the bakes: another warpskin "
                         "version (e.g. an extracted older commit) to compare with")
     args = parser.parse_args()
@@ -72,13 +75,16 @@ def main() -> None:
             (f"glTF chain {args.joints}, default", [str(glb)], ".usdc"),
             (f"BVH chain {args.bvh_depth}, default", [str(bvh)], ".usda"),
         ]
-        print(f"{'case':<32} {'seconds':>8} {'peak GB':>8} {'exit':>4}  output")
+        print(f"{'case':<32} {'wall s':>8} {'CPU s':>8} {'peak GB':>8} {'exit':>4}  output")
         for k, (name, bake, suffix) in enumerate(cases):
+            if args.only and args.only not in name:
+                continue
             out = folder / f"out{k}{suffix}"
-            seconds, peak, code, first = run(["bake", *bake, "-o", str(out)], args.limit_gb,
+            seconds, cpu, peak, code, first = run(["bake", *bake, "-o", str(out)], args.limit_gb,
                                              folder, args.pythonpath)
             size = f" ({out.stat().st_size / 1e6:.1f} MB)" if out.exists() else ""
-            print(f"{name:<32} {seconds:8.2f} {peak:8.2f} {code:>4}  {first}{size}")
+            print(f"{name:<32} {seconds:8.2f} {cpu:8.2f} {peak:8.2f} {code:>4}  {first}{size}",
+                  flush=True)
     print(f"load: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f}")
 
 

@@ -142,10 +142,12 @@ def main() -> int:
              ("200,000 empty nodes", lambda: empty_nodes(args.out), ["info"]),
              ("200,000 empty nodes", lambda: empty_nodes(args.out), ["bake"]),
              ("BVH take 20 MB", lambda: long_take(args.out, 20), ["info"]),
+             ("BVH take 20 MB", lambda: long_take(args.out, 20), ["bake"]),
              ("binary .usda", lambda: binary_usda(args.out), ["info"])]
     if args.big:
         cases += [("nested JSON 200 MB", lambda: nested_json(args.out, 200), ["info"]),
-                  ("BVH take 200 MB", lambda: long_take(args.out, 200), ["info"])]
+                  ("BVH take 200 MB", lambda: long_take(args.out, 200), ["info"]),
+                  ("BVH take 200 MB", lambda: long_take(args.out, 200), ["bake"])]
     made: dict[str, Path] = {}
     for name, make, command in cases:
         if args.only and args.only not in name:

@@ -363,13 +363,8 @@ class _Importer:
                         f"{len(joints)} MAT4 expected"
                     )
                 ibm = flat.reshape(-1, 4, 4).transpose(0, 2, 1)
-            for k, (j, m) in enumerate(zip(joints, ibm, strict=True)):
-                det = np.linalg.det(m[:3, :3]) if np.isfinite(m).all() else 0.0
-                if abs(det) < 1e-12 or not np.allclose(m[3], [0, 0, 0, 1], atol=1e-6):
-                    raise self.error(
-                        f"skin {s}: inverse bind matrix {k} (joint node {j}) is singular or "
-                        f"not affine (det {det:.3g})"
-                    )
+            self._check_inverse_binds(s, joints, ibm)
+            for j, m in zip(joints, ibm, strict=True):
                 if j in bind_inverse:
                     other, previous = bind_inverse[j]
                     scale = max(1.0, float(np.abs(previous).max()))
@@ -385,10 +380,13 @@ class _Importer:
         joint_nodes.update(extra)  # nodes other parts need as joints (vrm_springs)
         # non-joint ancestors: kept when animated or not the identity
         members = set(joint_nodes)
+        identity = np.isclose(self.local, np.eye(4), atol=1e-12).all(axis=(1, 2))
+        walked: set[int] = set()  # each ancestor decided once: linear in the node count
         for j in joint_nodes:
             p = int(self.parent[j])
-            while p >= 0 and p not in joint_nodes:
-                if p in animated or not np.allclose(self.local[p], np.eye(4), atol=1e-12):
+            while p >= 0 and p not in joint_nodes and p not in walked:
+                walked.add(p)
+                if p in animated or not identity[p]:
                     members.add(p)
                 p = int(self.parent[p])
         nodes = [i for i in self.order if i in members]
@@ -405,9 +403,10 @@ class _Importer:
             if self.names[i] != n
         }
         index = {node: k for k, node in enumerate(nodes)}
-        bind = np.empty((len(nodes), 4, 4))
-        for k, i in enumerate(nodes):
-            bind[k] = np.linalg.inv(bind_inverse[i][1]) if i in bind_inverse else self.world[i]
+        bind = self.world[nodes]
+        bound = [k for k, i in enumerate(nodes) if i in bind_inverse]
+        if bound:  # one batched inverse (each matrix was checked invertible)
+            bind[bound] = np.linalg.inv(np.stack([bind_inverse[nodes[k]][1] for k in bound]))
         try:
             self.skeleton = Skeleton(
                 names,
@@ -420,6 +419,24 @@ class _Importer:
             raise self.error(f"skeleton: {exc}") from None
         self.skeleton_nodes = nodes
         self.joint_of_node = {i: int(self.skeleton.stored_index[k]) for i, k in index.items()}
+
+    def _check_inverse_binds(self, s: int, joints: list[int], ibm: np.ndarray) -> None:
+        """Refuse the first singular or non-affine ``(J, 4, 4)`` inverse bind of skin ``s``.
+
+        All matrices are checked together (one batched determinant); a non-finite matrix counts
+        as singular (det 0), and the bottom row must be ``(0, 0, 0, 1)`` within 1e-6.
+        """
+        finite = np.isfinite(ibm).all(axis=(1, 2))
+        det = np.zeros(len(ibm))
+        det[finite] = np.linalg.det(ibm[finite, :3, :3])
+        affine = np.isclose(ibm[:, 3], [0.0, 0.0, 0.0, 1.0], atol=1e-6).all(axis=1)
+        bad = (np.abs(det) < 1e-12) | ~affine
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise self.error(
+                f"skin {s}: inverse bind matrix {k} (joint node {joints[k]}) is singular or "
+                f"not affine (det {det[k]:.3g})"
+            )
 
     def warn_joints_outside_scene(self, skins: list[int], in_scene: set[int]) -> None:
         """glTF-Validator's NODE_SKIN_NO_SCENE: joints that are not in the imported scene.
