@@ -77,6 +77,26 @@ def test_missing_components_keep_rest_and_keys_interpolate(skel):
     np.testing.assert_allclose(hand[:3, 3], [0.3, 0, 0])
 
 
+@pytest.mark.parametrize("counts", [(40, 25), (5000, 3001)])  # one scan / a search per row
+def test_long_irregular_keys_interpolate_like_numpy(skel, counts):
+    rng = np.random.default_rng(3)
+    keys = {}
+    for name, count in zip(("arm", "hand"), counts, strict=True):
+        times = np.cumsum(rng.uniform(0.001, 0.01, count))
+        keys[name] = (times, rng.uniform(-1, 1, (count, 3)))
+    anim = SkeletonAnimation(
+        skel, {n: JointTrack(translation=Keyframes(t, v)) for n, (t, v) in keys.items()}
+    )
+    last = max(t[-1] for t, _ in keys.values())
+    probes = np.concatenate([[-1.0, 0.0, last + 1.0], keys["arm"][0][::97],
+                             keys["hand"][0][::89], rng.uniform(0, last, 50)])
+    for time in probes:
+        local = anim.sample_local(time)
+        for name, (t, v) in keys.items():  # reference: np.interp holds the ends
+            expected = [np.interp(time, t, v[:, c]) for c in range(3)]
+            np.testing.assert_allclose(local[skel.index(name)][:3, 3], expected, atol=1e-12)
+
+
 def test_procedural_matrix_and_trs_tracks(skel):
     def matrix(t):
         m = np.eye(4)

@@ -252,6 +252,10 @@ def _key_table(rows: list[tuple[np.ndarray, np.ndarray]], width: int) -> tuple:
     return times, values
 
 
+_KEY_SCAN_LIMIT = 4096
+"""Key-table size (rows × keys) up to which :func:`_key_interval` compares every key."""
+
+
 def _key_interval(times: np.ndarray, time: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rows, first key index and fraction ``u ∈ [0, 1]`` of ``time`` in padded key tables.
 
@@ -259,7 +263,11 @@ def _key_interval(times: np.ndarray, time: float) -> tuple[np.ndarray, np.ndarra
     (the padding time is ``+inf``): values are held outside the key range.
     """
     rows = np.arange(times.shape[0])
-    lo = np.maximum(np.count_nonzero(times <= time, axis=1) - 1, 0)
+    if times.size <= _KEY_SCAN_LIMIT:  # small tables: one comparison pass is fastest
+        after = np.count_nonzero(times <= time, axis=1)
+    else:  # long takes: a binary search per row, O(rows · log keys) (a scan made bakes O(F²))
+        after = np.array([np.searchsorted(row, time, side="right") for row in times])
+    lo = np.maximum(after - 1, 0)
     t0 = times[rows, lo]
     u = np.clip((time - t0) / (times[rows, lo + 1] - t0), 0.0, 1.0)
     return rows, lo, u
