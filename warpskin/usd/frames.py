@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
+from ..atomic import deferred_signals
 from ..errors import SceneError
 from ..kernels.finite import find_non_finite_points_kernel
 from ..launch import launch_elements
@@ -459,15 +460,22 @@ def stream_frames(source, times: Sequence[FrameTime]) -> Iterator[Frame]:
         source.submit(time, slot)
         return source.collect(slot)
 
+    # Signals are held back while this thread is inside the pool's locks (submit, waiting for a
+    # result, shutting down) and delivered right after: a KeyboardInterrupt raised inside
+    # threading's internals could leave a lock held that the worker then waits on forever.
     pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="warpskin-bake")
     pending = None
     try:
-        pending = pool.submit(job, times[0], 0)
+        with deferred_signals():
+            pending = pool.submit(job, times[0], 0)
         for k in range(n):
-            following = pool.submit(job, times[k + 1], (k + 1) % 2) if k + 1 < n else None
-            current, pending = pending, following
-            yield current.result()
+            with deferred_signals():
+                following = pool.submit(job, times[k + 1], (k + 1) % 2) if k + 1 < n else None
+                current, pending = pending, following
+                frame = current.result()
+            yield frame
     finally:
-        if pending is not None:
-            pending.cancel()
-        pool.shutdown(wait=True)
+        with deferred_signals():
+            if pending is not None:
+                pending.cancel()
+            pool.shutdown(wait=True)
