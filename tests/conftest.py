@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 import warp as wp
 
+from warpskin.deform.base import Deformer
+
 ROOT = Path(__file__).resolve().parents[1]
 #: ``../shared/data`` beside the checkout, or ``WARPSKIN_SHARED_DATA`` (a device machine, where
 #: ``tools/device.sh`` carries a copy)
@@ -86,3 +88,34 @@ def cancelled_normal_count(mesh) -> int:
                        for k in range(3)], axis=1)
     cancelled = (total > 0) & (np.linalg.norm(summed, axis=1) <= CANCELLED_NORMALS * total)
     return int(np.count_nonzero(cancelled))
+
+
+def count_allocations(monkeypatch) -> list[str]:
+    """Record every Warp array allocation from now on (the list it returns grows by one name
+    per ``wp.array`` made); ``monkeypatch.undo()`` stops it."""
+    allocations: list[str] = []
+    for method in ("_init_new", "_init_from_data"):
+        original = getattr(wp.array, method)
+
+        def counting(self, *args, _original=original, _method=method, **kwargs):
+            allocations.append(_method)
+            return _original(self, *args, **kwargs)
+
+        monkeypatch.setattr(wp.array, method, counting)
+    return allocations
+
+
+class FailAt(Deformer):
+    """A test deformer: copies the points through, and raises ``RuntimeError(message)`` at
+    one frame (a bake that fails part way)."""
+
+    name = "fail"
+
+    def __init__(self, frame: int, message: str = "failed"):
+        self.frame = frame
+        self.message = message
+
+    def apply(self, points_in, points_out, time) -> None:
+        if time.frame == self.frame:
+            raise RuntimeError(self.message)
+        wp.copy(points_out, points_in)

@@ -8,6 +8,7 @@ import signal
 
 import numpy as np
 import pytest
+from conftest import FailAt
 from pxr import Usd, Vt
 from usd_checks import assert_same_samples
 
@@ -127,22 +128,6 @@ def test_a_second_chunked_bake_replaces_the_first_takes_chunks(tmp_path):
     assert second.chunks == first.chunks > 1
     assert {p.name for p in chunk_folder(path).iterdir()} == {p.name for p in second.files}
     assert not {p.name for p in first.files} & {p.name for p in second.files}
-
-
-class FailAt(Deformer):
-    """Test deformer: copies points, raises at one frame (a bake failing in a later chunk)."""
-
-    name = "fail"
-
-    def __init__(self, frame: int):
-        self.frame = frame
-
-    def apply(self, points_in, points_out, time):
-        if time.frame == self.frame:
-            raise RuntimeError("failed")
-        import warp as wp
-
-        wp.copy(points_out, points_in)
 
 
 def test_a_failing_chunked_bake_removes_its_chunks_and_keeps_the_old_output(tmp_path):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import warp as wp
+from conftest import count_allocations
 from pxr import Gf, Usd, UsdGeom, UsdSkel
 from scipy.spatial.transform import Rotation
 
@@ -215,11 +216,7 @@ def test_a_captured_frame_allocates_nothing_and_replays(rigs, monkeypatch):
     model.step(0.3)
     expected = model.all_points()
     model.step(0.0)
-    allocations = []
-    for method in ("_init_new", "_init_from_data"):
-        original = getattr(wp.array, method)
-        monkeypatch.setattr(wp.array, method, lambda self, *a, _o=original, **k:
-                            allocations.append(1) or _o(self, *a, **k))
+    allocations = count_allocations(monkeypatch)
     with single_threaded(), wp.ScopedCapture(device="cpu") as capture:
         model.step(0.3)
     monkeypatch.undo()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import warp as wp
+from conftest import count_allocations
 from spring_reference import ReferenceRig, compose
 
 from warpskin import transforms
@@ -362,15 +363,7 @@ def test_step_allocates_nothing_and_replays_from_a_capture(monkeypatch):
     a, b = model.state(), model.state()
     model.init(a, dev)
     rest = dev.world.numpy().copy()
-    allocations = []
-    for method in ("_init_new", "_init_from_data"):
-        original = getattr(wp.array, method)
-
-        def counting(self, *args, _original=original, _method=method, **kwargs):
-            allocations.append(_method)
-            return _original(self, *args, **kwargs)
-
-        monkeypatch.setattr(wp.array, method, counting)
+    allocations = count_allocations(monkeypatch)
     with single_threaded(), wp.ScopedCapture(device="cpu") as capture:
         model.step(a, b, 1 / 60, dev)
         a.assign(b)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import warp as wp
-from conftest import PROJECT_DATA
+from conftest import PROJECT_DATA, count_allocations
 from scipy.spatial.transform import Rotation
 
 from warpskin import Mesh
@@ -107,20 +107,7 @@ def test_step_allocates_nothing_and_replays_under_cpu_capture(sphere, monkeypatc
     state = model.state()
     evaluator = Evaluator(model)
     evaluator.step(state, scene.timeline.at(0))  # loads the kernels before the capture
-    allocations = []
-    original_new = wp.array._init_new
-    original_data = wp.array._init_from_data
-
-    def counting_new(self, *args, **kwargs):
-        allocations.append("new")
-        return original_new(self, *args, **kwargs)
-
-    def counting_data(self, *args, **kwargs):
-        allocations.append("data")
-        return original_data(self, *args, **kwargs)
-
-    monkeypatch.setattr(wp.array, "_init_new", counting_new)
-    monkeypatch.setattr(wp.array, "_init_from_data", counting_data)
+    allocations = count_allocations(monkeypatch)
     with single_threaded(), wp.ScopedCapture(device="cpu") as capture:
         evaluator.step(state, scene.timeline.at(6))
     assert allocations == []

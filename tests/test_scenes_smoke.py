@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import count_allocations
 from pxr import Usd, UsdGeom
 
 from warpskin.crowd import Crowd
@@ -104,15 +105,7 @@ def test_scene_step_allocates_nothing_under_cpu_capture(name, monkeypatch):
     state = model.state()
     evaluator = Evaluator(model)
     evaluator.step(state, scene.timeline.at(0))
-    allocations = []
-    for method in ("_init_new", "_init_from_data"):
-        original = getattr(wp.array, method)
-
-        def counting(self, *args, _original=original, _method=method, **kwargs):
-            allocations.append(_method)
-            return _original(self, *args, **kwargs)
-
-        monkeypatch.setattr(wp.array, method, counting)
+    allocations = count_allocations(monkeypatch)
     with single_threaded(), wp.ScopedCapture(device="cpu"):
         evaluator.step(state, scene.timeline.at(FRAMES - 1))
     assert allocations == []

@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import PROJECT_DATA
+from conftest import PROJECT_DATA, FailAt
 from pxr import Gf, Usd, UsdGeom
 from scipy.spatial.transform import Rotation
 
 from warpskin import Mesh
-from warpskin.deform.base import Deformer
 from warpskin.deform.influence import InfluenceSphere
 from warpskin.deform.rigid import Rotate
 from warpskin.errors import OutputError
@@ -178,28 +177,12 @@ def test_open_meshes_are_double_sided_closed_ones_are_not(tmp_path, sphere):
         "pig": True, "strip": True, "ball": False}
 
 
-class FailAt(Deformer):
-    """Test deformer: copies points, raises at one frame (an interrupted bake)."""
-
-    name = "fail"
-
-    def __init__(self, frame: int):
-        self.frame = frame
-
-    def apply(self, points_in, points_out, time):
-        if time.frame == self.frame:
-            raise RuntimeError("interrupted")
-        import warp as wp
-
-        wp.copy(points_out, points_in)
-
-
 def test_interrupted_bake_keeps_the_good_file_and_leaves_no_temp(tmp_path, sphere):
     path = tmp_path / "good.usdc"
     bake_scene(spin_scene(sphere), path, device="cpu")
     good = path.read_bytes()
     scene = Scene("broken", timeline=Timeline(FRAMES, FPS))
-    scene.add(sphere, deformers=[FailAt(2)])
+    scene.add(sphere, deformers=[FailAt(2, "interrupted")])
     with pytest.raises(RuntimeError, match="interrupted"):
         bake_scene(scene, path, device="cpu")
     assert path.read_bytes() == good
