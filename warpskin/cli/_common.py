@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["add_weld_option", "read_mesh"]
+__all__ = ["add_outside_uris_option", "add_weld_option", "read_mesh"]
 
 
 def add_weld_option(parser) -> None:
@@ -11,6 +11,13 @@ def add_weld_option(parser) -> None:
                         help="merge coincident vertices after loading (an unwelded mesh, each "
                         "face with its own corners, has no neighbours across faces); the "
                         "output then has fewer vertices")
+
+
+def add_outside_uris_option(parser) -> None:
+    """The ``--allow-outside-uris`` flag of the subcommands that read rig files."""
+    parser.add_argument("--allow-outside-uris", action="store_true",
+                        help="rigs: read glTF buffers and USD layers outside the file's "
+                        "folder (absolute paths, ..); refused by default (docs/IMPORT.md)")
 
 
 def read_mesh(path: str, *, weld: bool = False):

@@ -19,6 +19,7 @@ from ..devices import get_device
 from ..errors import WarpskinError
 from ..exporters import is_gltf_path
 from ..report import ProgressBar, format_bytes, require_free_space  # noqa: F401 - re-exported
+from ._common import add_outside_uris_option
 
 ORDER = 1
 
@@ -89,9 +90,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--json", action="store_true",
                         help="print the summary as one JSON object (path, format, frames, "
                              "timings, notes, rig_scale_deviation) instead of text")
-    parser.add_argument("--allow-outside-uris", action="store_true",
-                        help="rigs: read glTF buffers and USD layers outside the file's "
-                        "folder (absolute paths, ..); refused by default (docs/IMPORT.md)")
+    add_outside_uris_option(parser)
     from ..exporters.command import add_arguments as add_gltf_arguments
 
     add_gltf_arguments(parser)

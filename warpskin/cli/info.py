@@ -13,7 +13,7 @@ import json
 
 import numpy as np
 
-from ._common import add_weld_option
+from ._common import add_outside_uris_option, add_weld_option
 
 ORDER = 10
 
@@ -27,9 +27,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--curvature", action="store_true",
                         help="add Gaussian and mean curvature statistics and the total "
                         "angle defect")
-    parser.add_argument("--allow-outside-uris", action="store_true",
-                        help="rigs: read glTF buffers and USD layers outside the file's "
-                        "folder (absolute paths, ..); refused by default (docs/IMPORT.md)")
+    add_outside_uris_option(parser)
     parser.set_defaults(func=run)
 
 

@@ -21,6 +21,7 @@ import sys
 
 from ..devices import get_device
 from ..errors import WarpskinError
+from ._common import add_outside_uris_option
 
 ORDER = 2
 
@@ -53,9 +54,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="frames per second (default: the source clip's rate)")
     parser.add_argument("--frames", type=int, help="number of frames (default: the whole clip)")
     parser.add_argument("--device", default="cpu", help="Warp device: cpu (default) or cuda:0")
-    parser.add_argument("--allow-outside-uris", action="store_true",
-                        help="rigs: read glTF buffers and USD layers outside the file's "
-                        "folder (absolute paths, ..); refused by default (docs/IMPORT.md)")
+    add_outside_uris_option(parser)
     parser.add_argument("--json", action="store_true",
                         help="print one JSON object (joint map, root scale, output) on stdout")
     parser.add_argument("--preview", action="store_true",
