@@ -96,10 +96,15 @@ class BlendShape:
         indices = np.flatnonzero(moved)
         return cls(name, indices, offsets[moved], normals)
 
-    def dense(self, vertex_count: int) -> np.ndarray:
-        """``(V, 3)`` float64 offsets of every vertex (zero where the shape does not move)."""
+    def dense(self, vertex_count: int, *, normals: bool = False) -> np.ndarray:
+        """``(V, 3)`` float64 offsets of every vertex (zero where the shape does not move).
+
+        With ``normals``: the normal offsets instead (zeros when the shape has none).
+        """
         out = np.zeros((vertex_count, 3))
-        out[self.indices] = self.offsets
+        values = self.normal_offsets if normals else self.offsets
+        if values is not None:
+            out[self.indices] = values
         return out
 
 

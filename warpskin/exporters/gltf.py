@@ -103,10 +103,7 @@ def _shape_targets(skinning, vertex_count: int) -> tuple[list[dict], list[str]]:
     for shape in shapes:
         target = {"POSITION": shape.dense(vertex_count)}
         if with_normals:
-            normals = np.zeros((vertex_count, 3))
-            if shape.normal_offsets is not None:
-                normals[shape.indices] = shape.normal_offsets
-            target["NORMAL"] = normals
+            target["NORMAL"] = shape.dense(vertex_count, normals=True)
         targets.append(target)
     return targets, [shape.name for shape in shapes]
 
