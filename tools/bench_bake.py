@@ -38,6 +38,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from contextlib import nullcontext
 from pathlib import Path
 
 import numpy as np
@@ -65,12 +66,19 @@ def dragon_scene(frames: int):
 
 
 def writer_seconds(vertices: int, frames: int, folder: Path, *, from_numpy: bool = False,
-                   repeats: int = 2) -> float:
-    """Best-of-``repeats`` seconds to write and save ``frames`` distinct frames of a point cache."""
+                   repeats: int = 2, durable: bool = True) -> float:
+    """Best-of-``repeats`` seconds to write and save ``frames`` distinct frames of a point cache.
+
+    ``durable``: saved as every bake saves (:class:`warpskin.atomic.atomic_write_path`: a
+    temporary, USD's save, fsync, rename), so the bytes are on disk when the clock stops, as
+    they are when a bake returns; False: USD's save alone (the bytes may still be in the page
+    cache).
+    """
     from pxr import Usd, Vt
 
     import warpskin.usd.points as points_module
     from warpskin import Mesh
+    from warpskin.atomic import atomic_write_path
     from warpskin.usd.points import PointCacheWriter
 
     rng = np.random.default_rng(0)
@@ -86,14 +94,15 @@ def writer_seconds(vertices: int, frames: int, folder: Path, *, from_numpy: bool
     try:
         for k in range(repeats):
             path = folder / f"writer_{k}.usdc"
-            stage = Usd.Stage.CreateNew(str(path))
-            writer = PointCacheWriter(stage, "/mesh", mesh)
             t0 = time.perf_counter()
-            for f, values in enumerate(data):
-                writer.write_frame(f, values, values)
-            stage.GetRootLayer().Save()
+            with atomic_write_path(path) if durable else nullcontext(path) as target:
+                stage = Usd.Stage.CreateNew(str(target))
+                writer = PointCacheWriter(stage, "/mesh", mesh)
+                for f, values in enumerate(data):
+                    writer.write_frame(f, values, values)
+                stage.GetRootLayer().Save()
+                del stage, writer
             best = min(best, time.perf_counter() - t0)
-            del stage, writer
             path.unlink()
     finally:
         points_module.vec3f_array = original
@@ -172,6 +181,7 @@ def timed_bake(scene, path: Path, device: str, **options) -> dict:
             "evaluate_ms_per_frame": 1000 * result.evaluate_seconds / result.frames,
             "write_ms_per_frame": 1000 * result.write_seconds / result.frames,
             "frame_source": result.frame_source, "file_size": result.file_size,
+            "save_seconds": result.save_seconds,
             "load": load()}
 
 
@@ -180,13 +190,16 @@ def bench_bake(args, folder: Path) -> dict:
     timed_bake(dragon_scene(3), folder / "warm.usdc", args.device)  # loads the kernels
     bake = timed_bake(dragon_scene(frames), folder / "dragon.usdc", args.device)
     (folder / "dragon.usdc").unlink()
-    writer = writer_seconds(bake["vertices"], frames, folder, repeats=1)
+    writer = writer_seconds(bake["vertices"], frames, folder, repeats=2)
+    cached = writer_seconds(bake["vertices"], frames, folder, repeats=2, durable=False)
     bake["writer_seconds"] = writer
+    bake["writer_seconds_without_fsync"] = cached
     bake["ratio_to_writer"] = bake["wall_seconds"] / writer
     print(f"bake dragon on {args.device}: {frames} frames in {bake['wall_seconds']:.2f} s "
           f"(evaluate {bake['evaluate_ms_per_frame']:.2f}, write {bake['write_ms_per_frame']:.2f}"
-          f" ms/frame); writer alone {writer:.2f} s: {bake['ratio_to_writer']:.2f}x "
-          f"(load {load()})")
+          f" ms/frame, save {bake['save_seconds']:.2f} s); writer alone, saved as a bake saves "
+          f"(fsync, rename) {writer:.2f} s: {bake['ratio_to_writer']:.2f}x; without the fsync "
+          f"{cached:.2f} s (load {load()})")
     return bake
 
 

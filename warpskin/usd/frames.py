@@ -264,21 +264,21 @@ class SceneFrames:
             self._copies = _HostCopies(model.device, {
                 k: o.device_mesh.vertex_count
                 for k, (o, n) in enumerate(zip(model.objects, self.needs)) if n.points})
-        self._flags: dict[int, wp.array] = {}
         self._frames: list[Frame | None] = [None, None]
 
-    def _check_finite(self, index: int, buffers, model_object, time: FrameTime) -> None:
-        flags = self._flags.get(index)
-        if flags is None:
-            flags = wp.empty(_finite_blocks(buffers.points.shape[0]), dtype=wp.int32,
-                             device=buffers.points.device)
-            self._flags[index] = flags
-        name = model_object.object.name
-        if first_non_finite(buffers.points, flags) >= 0:
+    def _check_finite(self, points: np.ndarray, normals: np.ndarray, model_object,
+                      time: FrameTime) -> None:
+        """Raise for non-finite host ``points`` or ``normals`` (and what skinning recorded).
+
+        numpy on the host arrays: 0.04 ms for 100k points, a tenth of the device reduction's
+        launches and host read on the CPU.
+        """
+        check_skinning(self.model.device)  # the host has waited: raise what skinning recorded
+        if not np.isfinite(points).all():
             label, vertex = _blame(model_object, time)
-            raise _non_finite_error(time, name, label, vertex)
-        if first_non_finite(buffers.normals, flags) >= 0:
-            raise _normals_error(time, name)
+            raise _non_finite_error(time, model_object.object.name, label, vertex)
+        if not np.isfinite(normals).all():
+            raise _normals_error(time, model_object.object.name)
 
     def submit(self, time: FrameTime, slot: int) -> None:
         """Evaluate ``time`` into ``slot`` and gather what it writes.
@@ -298,9 +298,9 @@ class SceneFrames:
             part = ObjectFrame(helpers=model_object.helpers(time))
             if needs.points:
                 buffers = state.objects[k]
-                if copies is None:  # CPU: checked now, read in place
-                    self._check_finite(k, buffers, model_object, time)
+                if copies is None:  # CPU: read in place, checked now
                     part.points, part.normals = buffers.points.numpy(), buffers.normals.numpy()
+                    self._check_finite(part.points, part.normals, model_object, time)
                 else:
                     copies.enqueue(slot, k, buffers.points, buffers.normals)
                     part.points, part.normals = copies.arrays(slot, k)
