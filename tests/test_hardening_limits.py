@@ -146,11 +146,11 @@ Usage = namedtuple("Usage", "total used free")
 
 def test_the_default_frames_of_a_motion_go_through_the_disk_estimate(tmp_path, capsys,
                                                                      monkeypatch):
-    rig = chain_bvh(tmp_path / "hour.bvh", 20, frames=2, frame_time=3600.0)  # an hour
-    out = tmp_path / "hour.usda"
+    rig = chain_bvh(tmp_path / "long.bvh", 20, frames=2, frame_time=1200.0)  # 20 minutes
+    out = tmp_path / "long.usda"
     monkeypatch.setattr(shutil, "disk_usage", lambda path: Usage(10**9, 10**9 - 10**6, 10**6))
     code, _, err = run(capsys, "bake", str(rig), "-o", str(out), "--no-progress", "--fps", "30")
-    assert_one_line_error(code, err, str(out), f"{3600 * 30 + 1} frames of 20 joints",
+    assert_one_line_error(code, err, str(out), f"{1200 * 30 + 1} frames of 20 joints",
                           "1.0 MB free")
     assert not out.exists()
 
@@ -173,3 +173,26 @@ def test_clip_timeline_applies_the_frame_limit_to_given_and_default_counts():
     infinite = Clip("endless", SkeletonAnimation(skeleton, time_unit="seconds"), float("inf"))
     with pytest.raises(CharacterError, match="'endless' lasts inf s: no end"):
         infinite.timeline(24)
+
+
+# -- item 3: a take longer than a default bake (the 200 MB motion-capture take) -----------------
+
+def test_a_clip_longer_than_the_default_take_is_refused_until_frames_asks(tmp_path, capsys):
+    from warpskin.cli.bake import DEFAULT_TAKE_FRAMES
+
+    # two frames a minute apart: 60 s, so 60,001 frames at 1000 fps by default
+    rig = chain_bvh(tmp_path / "take.bvh", 3, frames=2, frame_time=60.0)
+    out = tmp_path / "take.usdc"
+    code, _, err = run(capsys, "bake", str(rig), "-o", str(out), "--no-progress",
+                       "--fps", "1000")
+    assert_one_line_error(code, err, str(rig), "'take'", "60001 frames at 1000 fps",
+                          f"over the {DEFAULT_TAKE_FRAMES} frames", "--frames 60001")
+    assert not out.exists()
+    # asked for: baked (a part of it here, to keep the test short); a lower rate fits too
+    code, _, err = run(capsys, "bake", str(rig), "-o", str(out), "--no-progress",
+                       "--fps", "1000", "--frames", "120")
+    assert code == 0, err
+    assert Usd.Stage.Open(str(out)).GetEndTimeCode() == 119
+    code, _, err = run(capsys, "bake", str(rig), "-o", str(out), "--no-progress", "--fps", "30")
+    assert code == 0, err
+    assert Usd.Stage.Open(str(out)).GetEndTimeCode() == 1800

@@ -380,7 +380,8 @@ class _Channel:
         for rows, times, values, slerp in self._tables:
             r, lo, u = _key_interval(times, time)
             a, b = values[r, lo], values[r, lo + 1]
-            self.values[rows] = _slerp_rows(a, b, u) if slerp else a + u[:, None] * (b - a)
+            with np.errstate(over="ignore", invalid="ignore"):  # checked: a SkeletonError
+                self.values[rows] = _slerp_rows(a, b, u) if slerp else a + u[:, None] * (b - a)
         scalar_ok = self.width == 1 or self.what == "scale"
         for row, fn in self.calls:
             v = fn(time)
@@ -391,6 +392,27 @@ class _Channel:
             else:
                 self.values[row] = self.coerce(row, v)
         return self.values
+
+
+    def sample_many(self, times: np.ndarray) -> np.ndarray:
+        """``(F, n, D)`` values of every row at each of ``times`` ``(F,)`` (no function rows).
+
+        Row by row over all the frames at once, with the arithmetic of :meth:`sample` (the
+        same bits): one binary search per keyed row instead of one per row and frame.
+        """
+        if self.calls:
+            raise ValueError("sample_many: rows animated by functions are sampled per frame")
+        out = np.repeat(self.values[None], len(times), axis=0)
+        for rows, key_times, key_values, slerp in self._tables:
+            for k, row in enumerate(rows):
+                after = np.searchsorted(key_times[k], times, side="right")
+                lo = np.maximum(after - 1, 0)
+                t0 = key_times[k, lo]
+                u = np.clip((times - t0) / (key_times[k, lo + 1] - t0), 0.0, 1.0)
+                a, b = key_values[k, lo], key_values[k, lo + 1]
+                with np.errstate(over="ignore", invalid="ignore"):  # checked: a SkeletonError
+                    out[:, row] = _slerp_rows(a, b, u) if slerp else a + u[:, None] * (b - a)
+        return out
 
 
 class _TrackSampler:
@@ -495,6 +517,44 @@ class _TrackSampler:
             r[self.rows] /= np.linalg.norm(r[self.rows], axis=1)[:, None]
         if len(self.relative_rows):
             r[self.relative_rows] = _quat_multiply_rows(self.rest_rotation, r[self.relative_rows])
+        return t, r, s
+
+    @property
+    def samples_many(self) -> bool:
+        """Whether :meth:`sample_many` applies (no Python-function components or matrices)."""
+        channels = (self.translation, self.rotation, self.scale, self.angle)
+        return not self.matrix_rows and not any(c.calls for c in channels)
+
+    def sample_many(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`sample` at each of ``times`` ``(F,)`` (only where :attr:`samples_many`).
+
+        Returns:
+            ``(F, J, 3)``, ``(F, J, 4)``, ``(F, J, 3)`` new arrays, the bits of :meth:`sample`
+            frame by frame.
+        """
+        t = self.translation.sample_many(times)
+        s = self.scale.sample_many(times)
+        r = self.rotation.sample_many(times)
+        if len(self.axis_rows):
+            half = 0.5 * self.angle.sample_many(times)[:, :, 0]
+            r[:, self.axis_rows, :3] = self.axes[None] * np.sin(half)[:, :, None]
+            r[:, self.axis_rows, 3] = np.cos(half)
+        if len(self.rows):
+            rows = self.rows
+            norm = np.linalg.norm(r[:, rows], axis=2)
+            ok = (np.isfinite(t[:, rows]).all(2) & np.isfinite(r[:, rows]).all(2)
+                  & np.isfinite(s[:, rows]).all(2) & (norm >= 1e-12))
+            if not ok.all():
+                f, k = np.unravel_index(int(np.argmin(ok)), ok.shape)
+                raise SkeletonError(f"joint {self.names[rows[k]]!r}: non-finite or zero "
+                                    f"transform at time {float(times[f])}")
+            r[:, rows] /= norm[:, :, None]
+        if len(self.relative_rows):
+            frames, count = len(times), len(self.relative_rows)
+            rest = np.broadcast_to(self.rest_rotation, (frames, count, 4)).reshape(-1, 4)
+            relative = r[:, self.relative_rows].reshape(-1, 4)
+            r[:, self.relative_rows] = _quat_multiply_rows(rest, relative).reshape(frames,
+                                                                                    count, 4)
         return t, r, s
 
     def matrices(self, time: float) -> dict[int, tuple | np.ndarray]:
@@ -637,6 +697,14 @@ class SkeletonAnimation:
         """
         return self._sampler().fixed_scales.copy()
 
+    def scales_are_constant(self) -> bool:
+        """Whether every joint's sampled scale is the same at every time.
+
+        True when no track animates a scale: no scale keys, functions or matrix tracks.
+        """
+        sampler = self._sampler()
+        return not (sampler.scale._tables or sampler.scale.calls or sampler.matrix_rows)
+
     def sample_trs(self, time: FrameTime | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Local transforms at ``time`` as UsdSkel needs them.
 
@@ -664,6 +732,46 @@ class SkeletonAnimation:
                     )
                 r[j] /= norm
         return t, r, s
+
+    def sample_trs_many(self, times: Sequence[FrameTime | float]
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`sample_trs` at each of ``times``, stacked: the same values, bit for bit.
+
+        Keyframed and constant tracks are sampled for all the frames at once (one binary
+        search per keyed joint, not one per joint and frame: a long motion-capture take is
+        sampled ~50× faster); tracks with Python functions or matrices frame by frame.
+
+        Returns:
+            ``(F, J, 3)`` translations, ``(F, J, 4)`` unit quaternions (x, y, z, w), ``(F, J,
+            3)`` scales, float64 (signs as sampled: see :func:`transforms.quat_sign_continuous`).
+        """
+        sampler = self._sampler()
+        values = np.array([self.time_value(time) for time in times], dtype=np.float64)
+        if sampler.samples_many:
+            return sampler.sample_many(values)
+        count = self.skeleton.joint_count
+        t, r, s = np.empty((len(values), count, 3)), np.empty((len(values), count, 4)), \
+            np.empty((len(values), count, 3))
+        for f, value in enumerate(values):
+            t[f], r[f], s[f] = self.sample_trs(float(value))
+        return t, r, s
+
+    def local_matrices(self, translations: np.ndarray, rotations: np.ndarray,
+                       scales: np.ndarray) -> np.ndarray:
+        """``(F, J, 4, 4)`` local transforms of :meth:`sample_trs_many`'s values.
+
+        Joints without a track take their rest matrix (as :meth:`sample_local` does); the
+        others ``T · R · S`` of their values (the bits of :meth:`sample_local`, except for
+        matrix tracks, rebuilt from their decomposition: to float precision).
+        """
+        frames, count = translations.shape[:2]
+        local = np.empty((frames, count, 4, 4))
+        _trs_matrices(translations.reshape(-1, 3), rotations.reshape(-1, 4),
+                      scales.reshape(-1, 3), local.reshape(-1, 4, 4))
+        rest = self._sampler().rest_rows
+        if len(rest):
+            local[:, rest] = self.skeleton.rest_local[rest]
+        return local
 
     def sample_timeline(self, timeline: Timeline) -> dict[str, np.ndarray]:
         """Every frame of ``timeline``, for writing a ``SkelAnimation``.

@@ -451,15 +451,9 @@ def sample_clip_table(clip: CrowdClip) -> tuple[np.ndarray, np.ndarray, np.ndarr
     Returns:
         ``(translations (S, J, 3), rotations (S, J, 4), scales (S, J, 3))`` float64 at
         :meth:`CrowdClip.sample_times`; rotations sign-continuous along the samples, scales
-        exact (:meth:`SkeletonAnimation.sample_trs`).
+        exact (:meth:`SkeletonAnimation.sample_trs_many`).
     """
-    times = clip.sample_times()
-    joints = clip.animation.skeleton.joint_count
-    t = np.empty((len(times), joints, 3))
-    r = np.empty((len(times), joints, 4))
-    s = np.empty((len(times), joints, 3))
-    for k, time in enumerate(times):
-        t[k], r[k], s[k] = clip.animation.sample_trs(float(time))
+    t, r, s = clip.animation.sample_trs_many(clip.sample_times())
     return t, quat_sign_continuous(r), s
 
 

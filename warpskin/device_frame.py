@@ -279,13 +279,13 @@ def compile_clip(
         axes[j] = r[3]
     if baked:
         times = _bake_times(animation, timeline, names[baked[0]])
-        trs = [animation.sample_trs(time) for time in times]
+        translations, rotations, scales = animation.sample_trs_many(times)
         for j in baked:
             # sign-continuous keys: slerp takes the short arc anyway
-            q = quat_sign_continuous([frame[1][j] for frame in trs])
-            start_t, n = tables.add(times, [frame[0][j] for frame in trs])
+            q = quat_sign_continuous(rotations[:, j])
+            start_t, n = tables.add(times, translations[:, j])
             start_r, _ = tables.add(times, q)
-            start_s, _ = tables.add(times, [frame[2][j] for frame in trs])
+            start_s, _ = tables.add(times, scales[:, j])
             channels[j, :9] = [tk.LINEAR, start_t, n, tk.SLERP, start_r, n, tk.LINEAR, start_s, n]
     device = wp.get_device(device)
     rest_rotation = np.asarray(rest_r, dtype=np.float32).reshape(count, 4)

@@ -463,19 +463,21 @@ class Skeleton:
 
     # -- kinematics on the host (float64) -----------------------------------------------------
     def world_transforms(self, local: Any) -> np.ndarray:
-        """Forward kinematics on the host: ``(J, 4, 4)`` local → world, float64.
+        """Forward kinematics on the host: ``(..., J, 4, 4)`` local → world, float64.
 
         Args:
-            local: ``(J, 4, 4)`` local transforms in stored order.
+            local: ``(J, 4, 4)`` local transforms in stored order, or ``(F, J, 4, 4)`` for
+                ``F`` frames at once (one matrix product per joint for all the frames).
         """
         local = np.asarray(local, dtype=np.float64)
-        if local.shape != (self.joint_count, 4, 4):
+        if local.shape[-3:] != (self.joint_count, 4, 4) or local.ndim not in (3, 4):
             raise SkeletonError(
                 f"expected local transforms of shape ({self.joint_count}, 4, 4), got {local.shape}"
             )
         world = np.empty_like(local)
         for j, p in enumerate(self.parents):
-            world[j] = local[j] if p < 0 else world[p] @ local[j]
+            world[..., j, :, :] = (local[..., j, :, :] if p < 0
+                                   else world[..., p, :, :] @ local[..., j, :, :])
         return world
 
     def skinning_matrices(self, local: Any) -> np.ndarray:

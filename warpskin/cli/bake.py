@@ -205,6 +205,27 @@ def run(args: argparse.Namespace) -> int:
         return _bake_and_report(args, scene, device)
 
 
+#: Most frames a rig file's clip is baked to by default (no ``--frames``): a 50,000-frame
+#: motion-capture take (about 7 minutes at 120 fps) writes in about 10 s; a longer clip is
+#: refused in one line until ``--frames`` asks for it (docs/IMPORT.md, "Limits").
+DEFAULT_TAKE_FRAMES = 50_000
+
+
+def _check_default_take(args: argparse.Namespace, character) -> None:
+    """Refuse, without ``--frames``, a clip whose whole length is over the default take."""
+    if args.frames is not None:
+        return
+    clip = character.clip(args.clip)
+    timeline = character.clip_timeline(clip, args.fps, None)
+    count = timeline.frame_count
+    if count > DEFAULT_TAKE_FRAMES:
+        raise WarpskinError(
+            f"{args.scene}: clip {clip.name!r} is {count} frames at {timeline.fps:g} fps "
+            f"({clip.duration / 60:.1f} min), over the {DEFAULT_TAKE_FRAMES} frames a bake "
+            f"takes unless asked: give --frames {count} to bake all of it, or fewer frames or "
+            "a lower --fps")
+
+
 def _run_rig(args: argparse.Namespace, device, meters: float | None) -> int:
     """Bake a clip of a rig file (see the module docstring)."""
     from ..importers import load_character
@@ -217,6 +238,7 @@ def _run_rig(args: argparse.Namespace, device, meters: float | None) -> int:
                             "--settle apply to rigs with springs (VRMC_springBone)")
     if args.then or args.crossfade is not None:  # the sequence first: springs simulate it all
         character = _sequence(args, character)
+    _check_default_take(args, character)
     if character.springs and not args.no_dynamics:  # the clip with its springs simulated
         from ..dynamics import simulate_clip
 

@@ -297,15 +297,13 @@ class _Animation:
 
 
 def sample_clip(animation, timeline) -> dict[str, np.ndarray]:
-    """Per-frame ``sample_trs`` of ``animation`` on ``timeline``, quaternion signs continuous.
+    """``sample_trs_many`` of ``animation`` on ``timeline``, quaternion signs continuous.
 
     Returns:
         ``{"translation": (F, J, 3), "rotation": (F, J, 4), "scale": (F, J, 3)}`` float64.
     """
-    t, r, s = zip(*(animation.sample_trs(time) for time in timeline), strict=True)
-    return {"translation": np.stack(t),
-            "rotation": transforms.quat_sign_continuous(np.stack(r)),
-            "scale": np.stack(s)}
+    t, r, s = animation.sample_trs_many(list(timeline))
+    return {"translation": t, "rotation": transforms.quat_sign_continuous(r), "scale": s}
 
 
 def add_morph_node(doc: GltfDocument, name: str, mesh, rest_normals: np.ndarray,

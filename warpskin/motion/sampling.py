@@ -1,10 +1,11 @@
 """A clip sampled at many times at once, and a clip made of per-frame keys.
 
 :func:`sample_clip` returns every joint's local translation, rotation and scale at ``F`` clip
-times as arrays (numpy float64), vectorized over the times for the track kinds the importers
-make (:class:`~warpskin.animation.RotationKeys`, :class:`~warpskin.params.Keyframes`,
-constants, axis-angle rotations); other tracks (Python functions, procedural matrices) are
-sampled frame by frame with :meth:`SkeletonAnimation.sample_trs`, so every clip works.
+times as arrays (numpy float64): :meth:`SkeletonAnimation.sample_trs_many`, vectorized over
+the times for the track kinds the importers make (:class:`~warpskin.animation.RotationKeys`,
+:class:`~warpskin.params.Keyframes`, constants, axis-angle rotations) and frame by frame for
+the others (Python functions, procedural matrices), with the bits of
+:meth:`SkeletonAnimation.sample_trs` either way.
 :func:`clip_from_samples` turns such arrays back into a :class:`~warpskin.character.Clip` with
 one key per sample (rotations slerped, translations and scales lerped between them), which
 bakes, crowds and the USD writers take like an imported clip.
@@ -17,11 +18,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..animation import (
-    AxisAngleRotation,
     JointTrack,
     RotationKeys,
     SkeletonAnimation,
-    _slerp_rows,
 )
 from ..character import Clip
 from ..params import Keyframes
@@ -55,61 +54,6 @@ class ClipSamples:
         return int(self.times.shape[0])
 
 
-def _keys_at(times: np.ndarray, key_times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Key interval index and fraction of each time; values held outside the key range."""
-    if key_times.size == 1:
-        return np.zeros(times.size, int), np.zeros(times.size)
-    lo = np.clip(np.searchsorted(key_times, times, side="right") - 1, 0, key_times.size - 2)
-    u = np.clip((times - key_times[lo]) / (key_times[lo + 1] - key_times[lo]), 0.0, 1.0)
-    return lo, u
-
-
-def _lerp_keys(times: np.ndarray, keys: Keyframes, width: int) -> np.ndarray:
-    values = np.asarray(keys.values, np.float64).reshape(len(keys.times), -1)
-    if values.shape[1] == 1 and width == 3:
-        values = np.repeat(values, 3, axis=1)
-    lo, u = _keys_at(times, keys.times)
-    if keys.times.size == 1:
-        return np.repeat(values[:1], times.size, axis=0)
-    return values[lo] + u[:, None] * (values[lo + 1] - values[lo])
-
-
-def _slerp_keys(times: np.ndarray, keys: RotationKeys) -> np.ndarray:
-    lo, u = _keys_at(times, keys.times)
-    rots = keys.rotations
-    if keys.times.size == 1:
-        return np.repeat(rots[:1], times.size, axis=0)
-    return _slerp_rows(rots[lo], rots[lo + 1], u)
-
-
-def _vector(value, times: np.ndarray, width: int) -> np.ndarray | None:
-    """A constant or keyed translation / scale over ``times``; None for a function."""
-    if isinstance(value, Keyframes):
-        return _lerp_keys(times, value, width)
-    if callable(value):
-        return None
-    v = np.broadcast_to(np.asarray(value, np.float64), (width,))
-    return np.repeat(v[None], times.size, axis=0)
-
-
-def _rotation(value, times: np.ndarray) -> np.ndarray | None:
-    if isinstance(value, RotationKeys):
-        return _slerp_keys(times, value)
-    if isinstance(value, AxisAngleRotation):
-        angle = value.angle
-        if isinstance(angle, Keyframes):
-            a = _lerp_keys(times, angle, 1)[:, 0]
-        elif callable(angle):
-            return None
-        else:
-            a = np.full(times.size, float(angle))
-        return np.concatenate([value.axis * np.sin(a / 2)[:, None], np.cos(a / 2)[:, None]], 1)
-    if callable(value):
-        return None
-    q = np.asarray(value, np.float64)
-    return np.repeat((q / np.linalg.norm(q))[None], times.size, axis=0)
-
-
 def sample_clip(clip: Clip, times=None, *, fps: float | None = None,
                 frames: int | None = None) -> ClipSamples:
     """Every joint's local pose at many clip times.
@@ -124,7 +68,7 @@ def sample_clip(clip: Clip, times=None, *, fps: float | None = None,
 
     Returns:
         A :class:`ClipSamples`. Joints without a track hold their rest pose; scales are the
-        tracks' values (not float16-rounded) where vectorized.
+        tracks' values (never float16-rounded).
     """
     animation = clip.animation
     skeleton = animation.skeleton
@@ -132,36 +76,7 @@ def sample_clip(clip: Clip, times=None, *, fps: float | None = None,
         timeline = clip.timeline(fps, frames)
         times = np.arange(timeline.frame_count) / timeline.fps
     times = np.atleast_1d(np.asarray(times, np.float64))
-    count = times.size
-    rest_t, rest_r, rest_s = skeleton.rest_trs()
-    t = np.repeat(rest_t[None], count, axis=0)
-    r = np.repeat(rest_r[None], count, axis=0)
-    s = np.repeat(rest_s[None], count, axis=0)
-    fallback = False
-    for j, track in animation.tracks.items():
-        if track.matrix is not None:
-            fallback = True
-            break
-        parts = []
-        for value, width, target in ((track.translation, 3, t), (track.scale, 3, s)):
-            if value is not None:
-                sampled = _vector(value, times, width)
-                parts.append(sampled is not None)
-                if sampled is not None:
-                    target[:, j] = sampled
-        if track.rotation is not None:
-            q = _rotation(track.rotation, times)
-            parts.append(q is not None)
-            if q is not None:
-                r[:, j] = qmul(rest_r[j], q) if track.relative_rotation else q
-        elif track.relative_rotation:
-            r[:, j] = rest_r[j]
-        if not all(parts):
-            fallback = True
-            break
-    if fallback:  # a Python-function track somewhere: the animation's own sampler
-        for k, time in enumerate(times):
-            t[k], r[k], s[k] = animation.sample_trs(float(time))
+    t, r, s = animation.sample_trs_many(times)
     return ClipSamples(skeleton, times, t, quat_sign_continuous(r), s)
 
 

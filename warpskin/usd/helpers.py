@@ -73,13 +73,14 @@ def bone_curve_points(joint_world: np.ndarray, joint_parent: np.ndarray) -> np.n
     skin weights, with leaf bones extended): this is only what the bone curves draw.
 
     Args:
-        joint_world: ``(J, 4, 4)`` world (mesh-space) joint transforms, column-vector.
+        joint_world: ``(J, 4, 4)`` world (mesh-space) joint transforms, column-vector (or
+            ``(F, J, 4, 4)``: ``(F, B, 2, 3)`` for ``F`` frames).
         joint_parent: ``(J,)`` parent index per joint, −1 for a root.
     """
     parent = np.asarray(joint_parent)
     children = np.flatnonzero(parent >= 0)
-    origins = np.asarray(joint_world)[:, :3, 3]
-    return np.stack([origins[parent[children]], origins[children]], axis=1)
+    origins = np.asarray(joint_world)[..., :3, 3]
+    return np.stack([origins[..., parent[children], :], origins[..., children, :]], axis=-2)
 
 
 class BoneCurvesWriter:
@@ -113,12 +114,15 @@ class BoneCurvesWriter:
         if transform is not None:
             set_transform(self.curves, transform)
         self.bone_count = bone_count
+        self._points = self.curves.GetPointsAttr()
+        self._extent = self.curves.GetExtentAttr()
+        self._widths = self.curves.GetWidthsAttr().Get()
 
     def write_frame(self, frame: float, segments: np.ndarray) -> None:
         """Time-sample the bones' end points ``(B, 2, 3)`` and the extent."""
         time = Usd.TimeCode(frame)
         points = vec3f_array(np.asarray(segments).reshape(-1, 3), "bone end points")
-        self.curves.GetPointsAttr().Set(points, time)
-        widths = self.curves.GetWidthsAttr().Get()
-        extent = UsdGeom.Curves.ComputeExtent(points, widths)
-        self.curves.GetExtentAttr().Set(extent, time)
+        extent = UsdGeom.Curves.ComputeExtent(points, self._widths)
+        with Sdf.ChangeBlock():  # one change notification for the two
+            self._points.Set(points, time)
+            self._extent.Set(extent, time)

@@ -199,6 +199,33 @@ class JointSampler:
         return raw, stored
 
 
+    def sample_many(self, times: Sequence[FrameTime]
+                    ) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
+        """:meth:`sample` at each of ``times`` at once: ``(raw, stored)`` stacked ``(F, J, ·)``.
+
+        The values and signs :meth:`sample` gives frame by frame, bit for bit (signs continuous
+        from the previous sample of either method), for a fraction of the cost on long takes
+        (:meth:`~warpskin.animation.SkeletonAnimation.sample_trs_many`).
+        """
+        raw = translations, rotations, scales = self.animation.sample_trs_many(times)
+        if len(times) == 0:
+            return raw, raw
+        before = self._previous_rotations
+        if before is not None:
+            rotations = quat_sign_continuous(np.concatenate([before[None], rotations]))[1:]
+        else:
+            rotations = quat_sign_continuous(rotations)
+        self._previous_rotations = rotations[-1]
+        if self._folded:
+            translations = translations * self._inherited[:, None]
+            scales = scales * (self._inherited / self.folds)[:, None]
+        stored = (np.ascontiguousarray(translations, np.float32),
+                  np.ascontiguousarray(rotations, np.float32),
+                  np.ascontiguousarray(scales, np.float16))
+        self.folded_scales = scales[-1]
+        return raw, stored
+
+
 class SkelAnimationWriter:
     """The ``skeleton`` and ``animation`` prims of a rig under ``path``, and their time samples.
 
@@ -208,9 +235,14 @@ class SkelAnimationWriter:
     continuous rotations and ``half3`` scales (:class:`JointSampler`).
     """
 
-    def __init__(self, stage: Usd.Stage, path: Sdf.Path, skeleton: Any, animation: Any):
+    def __init__(self, stage: Usd.Stage, path: Sdf.Path, skeleton: Any, animation: Any, *,
+                 constant_scales_once: bool = False):
         self.animation = animation
         self.sampler = JointSampler(skeleton, animation)
+        # scales no track animates are the same every frame: one default value instead of a
+        # sample per frame (not in value-clip chunks, whose default values USD ignores)
+        self._scales_once = constant_scales_once and animation.scales_are_constant()
+        self._scales_written = False
         joints = Vt.TokenArray(list(skeleton.joint_paths))
         skel = UsdSkel.Skeleton.Define(stage, path.AppendChild("skeleton"))
         skel.CreateJointsAttr(joints)
@@ -250,11 +282,15 @@ class SkelAnimationWriter:
         code = Usd.TimeCode(frame)
         values = (vec3f_array(translations),
                   # Gf.Quatf's memory layout is (x, y, z, w) (imaginary first), as warpskin's
-                  Vt.QuatfArray.FromNumpy(rotations), Vt.Vec3hArray.FromNumpy(scales))
+                  Vt.QuatfArray.FromNumpy(rotations))
         with Sdf.ChangeBlock():  # one change notification for the three
-            for attribute, value in zip((self._translations, self._rotations, self._scales),
-                                        values):
-                attribute.Set(value, code)
+            self._translations.Set(values[0], code)
+            self._rotations.Set(values[1], code)
+            if not self._scales_once:
+                self._scales.Set(Vt.Vec3hArray.FromNumpy(scales), code)
+            elif not self._scales_written:
+                self._scales.Set(Vt.Vec3hArray.FromNumpy(scales))
+                self._scales_written = True
 
 
 class RigSampler:

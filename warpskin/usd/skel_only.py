@@ -26,7 +26,6 @@ import time as _time
 import numpy as np
 from pxr import Sdf, UsdGeom, UsdSkel
 
-from ..animation import _trs_matrices
 from ..atomic import atomic_write_path
 from ..character import Character, CharacterError
 from ..scene import prim_name
@@ -46,14 +45,15 @@ def _positive(name: str, value) -> float:
 
 
 def _end_site_points(character: Character, world: np.ndarray) -> np.ndarray:
-    """``(E, 2, 3)`` segments joint → End Site for ``world`` ``(J, 4, 4)`` transforms."""
+    """``(..., E, 2, 3)`` segments joint → End Site for ``world`` ``(..., J, 4, 4)``."""
     sites = character.end_sites
     if not sites:
-        return np.zeros((0, 2, 3))
+        return np.zeros(world.shape[:-3] + (0, 2, 3))
     joints = np.array([character.skeleton.index(name) for name in sites])
     offsets = np.array([np.append(np.asarray(v, float), 1.0) for v in sites.values()])
-    tips = np.einsum("eab,eb->ea", world[joints], offsets)[:, :3]
-    return np.stack([world[joints, :3, 3], tips], axis=1)
+    at = world[..., joints, :, :]
+    tips = np.einsum("...eab,eb->...ea", at, offsets)[..., :3]
+    return np.stack([at[..., :3, 3], tips], axis=-2)
 
 
 def write_skeleton_animation(
@@ -114,7 +114,7 @@ def write_skeleton_animation(
 def _write(stage, path: Sdf.Path, character, animation, timeline, bones, result) -> None:
     skeleton = character.skeleton
     UsdSkel.Root.Define(stage, path)
-    joints = SkelAnimationWriter(stage, path, skeleton, animation)
+    joints = SkelAnimationWriter(stage, path, skeleton, animation, constant_scales_once=True)
     parents = np.asarray(skeleton.parents)
 
     curves = None
@@ -131,14 +131,23 @@ def _write(stage, path: Sdf.Path, character, animation, timeline, bones, result)
         curves = BoneCurvesWriter(stage, helpers.GetPath().AppendChild("bones"), bone_count,
                                   width=0.004 * diagonal if diagonal > 0 else 0.01)
 
-    for time in timeline:
+    frames = list(timeline)
+    for first in range(0, len(frames), _BLOCK):
         t0 = _time.perf_counter()
-        raw = joints.write_frame(time.frame, time)
+        block = frames[first:first + _BLOCK]
+        raw, stored = joints.sampler.sample_many(block)
+        segments = None
         if curves is not None:  # from the sampled (t, r, s): one sampling per frame
-            local = np.empty((skeleton.joint_count, 4, 4))
-            _trs_matrices(*raw, local)
-            world = skeleton.world_transforms(local)
+            world = skeleton.world_transforms(animation.local_matrices(*raw))
             segments = np.concatenate([bone_curve_points(world, parents),
-                                       _end_site_points(character, world)])
-            curves.write_frame(time.frame, segments)
+                                       _end_site_points(character, world)], axis=-3)
+        for k, time in enumerate(block):
+            joints.write_sample(time.frame, tuple(values[k] for values in stored))
+            if segments is not None:
+                curves.write_frame(time.frame, segments[k])
         result.write_seconds += _time.perf_counter() - t0
+
+
+#: Frames sampled at once (vectorized over the block: 1,024 frames of 31 joints hold 2 MB of
+#: float64 world matrices).
+_BLOCK = 1024

@@ -109,13 +109,19 @@ def vec3f_array(values: np.ndarray, what: str = "values") -> Vt.Vec3fArray:
 
     ``Vt.Vec3fArray.FromNumpy`` converts element by element (1.0 ms for 100k points, 17× a
     memcpy: docs/BAKE.md); this allocates the array and fills its storage through a numpy view
-    (:func:`vt_array_view`), 0.08 ms, then checks the float32 values are finite.
+    (:func:`vt_array_view`), 0.08 ms, then checks the float32 values are finite. Below
+    :data:`_VIEW_FILL_ROWS` rows ``FromNumpy`` of the float32 rows is faster (1 µs for 31).
 
     Raises:
         Float32RangeError: A value is NaN or beyond float32's range (±3.4e38): a file must
             never hold ``inf`` written silently (e.g. joints chained past float32 at a frame).
     """
     values = np.asarray(values).reshape(-1, 3)
+    if len(values) < _VIEW_FILL_ROWS:  # small arrays (joints, bones): the view costs more
+        with np.errstate(over="ignore", invalid="ignore"):
+            stored = np.ascontiguousarray(values, dtype=np.float32)
+        _check_float32(stored, values, what)
+        return Vt.Vec3fArray.FromNumpy(stored)
     array = Vt.Vec3fArray(len(values))
     if len(values):
         view = vt_array_view(array, np.float32, (len(values), 3))
@@ -123,6 +129,11 @@ def vec3f_array(values: np.ndarray, what: str = "values") -> Vt.Vec3fArray:
             view[...] = values
         _check_float32(view, values, what)
     return array
+
+
+#: Rows from which :func:`vec3f_array` fills a new array through a view (about 25 µs of
+#: fixed cost) rather than ``FromNumpy`` (about 10 ns a row): the two cross near 2,500 rows.
+_VIEW_FILL_ROWS = 2048
 
 
 def _check_float32(stored: np.ndarray, values: np.ndarray, what: str) -> None:
