@@ -186,12 +186,19 @@ def timed_bake(scene, path: Path, device: str, **options) -> dict:
 
 
 def bench_bake(args, folder: Path) -> dict:
+    """The dragon's bake against the writer alone: interleaved, best of ``args.repeats`` each."""
     frames = args.frames
     timed_bake(dragon_scene(3), folder / "warm.usdc", args.device)  # loads the kernels
-    bake = timed_bake(dragon_scene(frames), folder / "dragon.usdc", args.device)
-    (folder / "dragon.usdc").unlink()
-    writer = writer_seconds(bake["vertices"], frames, folder, repeats=2)
-    cached = writer_seconds(bake["vertices"], frames, folder, repeats=2, durable=False)
+    bake, writer, cached = None, float("inf"), float("inf")
+    for _ in range(args.repeats):
+        run = timed_bake(dragon_scene(frames), folder / "dragon.usdc", args.device)
+        (folder / "dragon.usdc").unlink()
+        if bake is None or run["wall_seconds"] < bake["wall_seconds"]:
+            bake = run
+        writer = min(writer, writer_seconds(run["vertices"], frames, folder, repeats=1))
+        cached = min(cached, writer_seconds(run["vertices"], frames, folder, repeats=1,
+                                            durable=False))
+    bake["repeats"] = args.repeats
     bake["writer_seconds"] = writer
     bake["writer_seconds_without_fsync"] = cached
     bake["ratio_to_writer"] = bake["wall_seconds"] / writer
@@ -317,6 +324,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--what", default="writer,bake,rig",
                         help="comma-separated sections: writer, bake, rig, rss")
     parser.add_argument("--frames", type=int, default=60, help="dragon bake frames")
+    parser.add_argument("--repeats", type=int, default=3,
+                        help="dragon bake and writer runs, interleaved; the best of each")
     parser.add_argument("--writer-frames", type=int, default=60)
     parser.add_argument("--rig-frames", type=int, default=100, help="human bake frames")
     parser.add_argument("--big-frames", type=int, default=10, help="1M character frames")

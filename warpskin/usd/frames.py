@@ -50,6 +50,12 @@ FRAME_SOURCES = ("auto", "scene", "device")
 _FINITE_RUN = 32
 
 
+#: Bytes of points and normals per frame from which a CUDA bake of the scene evaluator runs its
+#: frames in a worker thread (H100 host: the 100k dragon's bake 1.32× → 1.20× the writer's
+#: time; the 3,014-vertex human would drop from 334 to 233 frames/s).
+THREADED_FRAME_BYTES = 1_000_000
+
+
 def _finite_blocks(n: int) -> int:
     return max(1, -(-n // _FINITE_RUN))
 
@@ -257,7 +263,14 @@ class SceneFrames:
         self.rigs = list(rigs)
         self.evaluate = any(n.points for n in self.needs)
         self.states = [state, model.state() if self.evaluate else state]
-        self.threaded = model.device.is_cpu
+        # CPU: one worker thread (the kernels release the GIL). CUDA: the worker runs the
+        # Python side of a frame (the deformers' host work, the launches, the copies'
+        # enqueueing) beside the writer only where the writer's copies of large frames leave
+        # it the GIL; for small frames a hand-off per frame costs more than it hides
+        # (:data:`THREADED_FRAME_BYTES`, docs/BAKE.md)
+        frame_bytes = sum(24 * o.device_mesh.vertex_count
+                          for o, n in zip(model.objects, self.needs) if n.points)
+        self.threaded = model.device.is_cpu or frame_bytes >= THREADED_FRAME_BYTES
         self.evaluate_seconds = 0.0
         self._copies = None
         if model.device.is_cuda if host_copies is None else host_copies:
