@@ -196,3 +196,13 @@ def test_a_clip_longer_than_the_default_take_is_refused_until_frames_asks(tmp_pa
     code, _, err = run(capsys, "bake", str(rig), "-o", str(out), "--no-progress", "--fps", "30")
     assert code == 0, err
     assert Usd.Stage.Open(str(out)).GetEndTimeCode() == 1800
+
+
+def test_retargeting_a_clip_longer_than_the_default_take_is_refused(tmp_path, capsys):
+    motion = chain_bvh(tmp_path / "take.bvh", 3, frames=2, frame_time=60.0)
+    onto = chain_bvh(tmp_path / "onto.bvh", 3)
+    out = tmp_path / "onto.usdc"
+    code, _, err = run(capsys, "retarget", str(motion), "--onto", str(onto), "-o", str(out),
+                       "--fps", "1000")
+    assert_one_line_error(code, err, str(motion), "60001 frames at 1000 fps", "--frames 60001")
+    assert not out.exists()

@@ -40,7 +40,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("-o", "--output", required=True,
                         help="output file, .usda (text), .usdc or .usd (binary); .glb or "
                         ".gltf: glTF 2.0 (docs/GLTF.md)")
-    parser.add_argument("--frames", type=int, help="number of frames (default: the scene's)")
+    parser.add_argument("--frames", type=int,
+                        help="number of frames (default: the scene's, or a rig clip's whole "
+                             "length up to 50,000 frames)")
     parser.add_argument("--fps", type=float, help="frames per second (default: the scene's)")
     parser.add_argument("--device", default="cpu", help="Warp device: cpu (default) or cuda:0")
     parser.add_argument("--method", choices=("lbs", "dqs"),
@@ -211,8 +213,11 @@ def run(args: argparse.Namespace) -> int:
 DEFAULT_TAKE_FRAMES = 50_000
 
 
-def _check_default_take(args: argparse.Namespace, character) -> None:
-    """Refuse, without ``--frames``, a clip whose whole length is over the default take."""
+def _check_default_take(args: argparse.Namespace, character, path) -> None:
+    """Refuse, without ``--frames``, a clip of ``path`` longer than the default take.
+
+    The default take is :data:`DEFAULT_TAKE_FRAMES`; the message names the file and clip.
+    """
     if args.frames is not None:
         return
     clip = character.clip(args.clip)
@@ -220,7 +225,7 @@ def _check_default_take(args: argparse.Namespace, character) -> None:
     count = timeline.frame_count
     if count > DEFAULT_TAKE_FRAMES:
         raise WarpskinError(
-            f"{args.scene}: clip {clip.name!r} is {count} frames at {timeline.fps:g} fps "
+            f"{path}: clip {clip.name!r} is {count} frames at {timeline.fps:g} fps "
             f"({clip.duration / 60:.1f} min), over the {DEFAULT_TAKE_FRAMES} frames a bake "
             f"takes unless asked: give --frames {count} to bake all of it, or fewer frames or "
             "a lower --fps")
@@ -238,7 +243,7 @@ def _run_rig(args: argparse.Namespace, device, meters: float | None) -> int:
                             "--settle apply to rigs with springs (VRMC_springBone)")
     if args.then or args.crossfade is not None:  # the sequence first: springs simulate it all
         character = _sequence(args, character)
-    _check_default_take(args, character)
+    _check_default_take(args, character, args.scene)
     if character.springs and not args.no_dynamics:  # the clip with its springs simulated
         from ..dynamics import simulate_clip
 

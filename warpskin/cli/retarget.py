@@ -52,7 +52,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="skinning method (default: the character's own, else lbs)")
     parser.add_argument("--fps", type=float,
                         help="frames per second (default: the source clip's rate)")
-    parser.add_argument("--frames", type=int, help="number of frames (default: the whole clip)")
+    parser.add_argument("--frames", type=int,
+                        help="number of frames (default: the whole clip, up to 50,000 frames)")
     parser.add_argument("--device", default="cpu", help="Warp device: cpu (default) or cuda:0")
     add_outside_uris_option(parser)
     parser.add_argument("--json", action="store_true",
@@ -70,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
     from ..exporters.command import check_gltf_options
     from ..importers import load_character
     from ..motion import Retargeter, character_with_clip
-    from .bake import _bake_and_report, _check_frames_and_fps, _write_motion
+    from .bake import _bake_and_report, _check_default_take, _check_frames_and_fps, _write_motion
 
     gltf = check_gltf_options(args)
     if not gltf:  # glTF output goes to the exporter (warpskin.exporters.command)
@@ -80,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
     _check_frames_and_fps(args.frames, args.fps)
     device = get_device(args.device)
     source = load_character(args.motion, allow_outside_uris=args.allow_outside_uris)
+    _check_default_take(args, source, args.motion)
     target = load_character(args.onto, allow_outside_uris=args.allow_outside_uris)
     if not target.meshes and args.format not in (None, "skel"):
         raise WarpskinError(f"{args.onto}: has no mesh (a bare skeleton); --format "
