@@ -232,7 +232,17 @@ class SkelAnimationWriter:
     Shared by :class:`SkelRigWriter` and :mod:`warpskin.usd.skel_only` (no mesh): ``joints``,
     ``jointNames``, bind and rest transforms with exact constant scales folded (module
     docstring), the ``skel:animationSource``, and per frame the folded translations, sign-
-    continuous rotations and ``half3`` scales (:class:`JointSampler`).
+    continuous rotations and ``half3`` scales (:meth:`write_sample` of what
+    :attr:`sampler`, a :class:`JointSampler`, gives).
+
+    Args:
+        stage: The stage.
+        path: The rig's prim path (``skeleton`` and ``animation`` are made under it).
+        skeleton: The skeleton.
+        animation: Its animation.
+        constant_scales_once: Scales that no track animates are authored once, as the
+            attribute's default value, instead of a time sample per frame (one layer only:
+            value-clip chunks ignore default values).
     """
 
     def __init__(self, stage: Usd.Stage, path: Sdf.Path, skeleton: Any, animation: Any, *,
@@ -264,17 +274,6 @@ class SkelAnimationWriter:
         )
         self.skel = skel
         self.anim = anim
-
-    def write_frame(self, frame: float, time: FrameTime) -> tuple[np.ndarray, ...]:
-        """Time-sample every joint's local translation, rotation and scale at ``time``.
-
-        Returns:
-            The sampled ``(translations, rotations, scales)``
-            (:meth:`~warpskin.animation.SkeletonAnimation.sample_trs`, before folding).
-        """
-        raw, stored = self.sampler.sample(time)
-        self.write_sample(frame, stored)
-        return raw
 
     def write_sample(self, frame: float, stored: tuple[np.ndarray, ...]) -> None:
         """Time-sample ``stored`` (:meth:`JointSampler.sample`'s second value) at ``frame``."""

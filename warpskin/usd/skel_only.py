@@ -137,7 +137,7 @@ def _write(stage, path: Sdf.Path, character, animation, timeline, bones, result)
         block = frames[first:first + _BLOCK]
         raw, stored = joints.sampler.sample_many(block)
         segments = None
-        if curves is not None:  # from the sampled (t, r, s): one sampling per frame
+        if curves is not None:  # FK of the block from the same sampled (t, r, s)
             world = skeleton.world_transforms(animation.local_matrices(*raw))
             segments = np.concatenate([bone_curve_points(world, parents),
                                        _end_site_points(character, world)], axis=-3)
