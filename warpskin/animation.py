@@ -288,6 +288,16 @@ def _slerp_rows(a: np.ndarray, b: np.ndarray, u: np.ndarray) -> np.ndarray:
     return q / norm[:, None]
 
 
+def _interpolate(a: np.ndarray, b: np.ndarray, u: np.ndarray, slerp: bool) -> np.ndarray:
+    """Rows ``a`` → ``b`` at fractions ``u`` ``(n,)``: slerp of unit quaternions, else lerp.
+
+    Overflow gives non-finite rows without a numpy warning: the samplers refuse them with a
+    :class:`~warpskin.errors.SkeletonError` naming the joint.
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        return _slerp_rows(a, b, u) if slerp else a + u[:, None] * (b - a)
+
+
 def _quat_multiply_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise Hamilton products ``a ⊗ b`` of ``(n, 4)`` quaternions ``(x, y, z, w)``."""
     ax, ay, az, aw = a[:, 0], a[:, 1], a[:, 2], a[:, 3]
@@ -379,9 +389,7 @@ class _Channel:
         """Evaluate every animated row at ``time`` into :attr:`values` (returned)."""
         for rows, times, values, slerp in self._tables:
             r, lo, u = _key_interval(times, time)
-            a, b = values[r, lo], values[r, lo + 1]
-            with np.errstate(over="ignore", invalid="ignore"):  # checked: a SkeletonError
-                self.values[rows] = _slerp_rows(a, b, u) if slerp else a + u[:, None] * (b - a)
+            self.values[rows] = _interpolate(values[r, lo], values[r, lo + 1], u, slerp)
         scalar_ok = self.width == 1 or self.what == "scale"
         for row, fn in self.calls:
             v = fn(time)
@@ -409,9 +417,7 @@ class _Channel:
                 lo = np.maximum(after - 1, 0)
                 t0 = key_times[k, lo]
                 u = np.clip((times - t0) / (key_times[k, lo + 1] - t0), 0.0, 1.0)
-                a, b = key_values[k, lo], key_values[k, lo + 1]
-                with np.errstate(over="ignore", invalid="ignore"):  # checked: a SkeletonError
-                    out[:, row] = _slerp_rows(a, b, u) if slerp else a + u[:, None] * (b - a)
+                out[:, row] = _interpolate(key_values[k, lo], key_values[k, lo + 1], u, slerp)
         return out
 
 
@@ -484,18 +490,23 @@ class _TrackSampler:
         fixed[~exact] = np.nan
         self.fixed_scales = fixed
 
-    def _check(self, time: float) -> None:
-        t = self.translation.values[self.rows]
-        r = self.rotation.values[self.rows]
-        s = self._scale[self.rows]
-        norm = np.linalg.norm(r, axis=1)
-        ok = np.isfinite(t).all(1) & np.isfinite(r).all(1) & np.isfinite(s).all(1)
-        ok &= norm >= 1e-12
+    def _checked_norms(self, times: np.ndarray, t: np.ndarray, r: np.ndarray,
+                       s: np.ndarray) -> np.ndarray:
+        """``(F, n)`` norms of the tracked rows' quaternions in ``r`` ``(F, J, 4)``.
+
+        Raises:
+            SkeletonError: Naming the first joint and time (of ``times`` ``(F,)``) whose
+                translation, rotation or scale is not finite, or whose rotation is zero.
+        """
+        rows = self.rows
+        norm = np.linalg.norm(r[:, rows], axis=2)
+        ok = (np.isfinite(t[:, rows]).all(2) & np.isfinite(r[:, rows]).all(2)
+              & np.isfinite(s[:, rows]).all(2) & (norm >= 1e-12))
         if not ok.all():
-            j = self.rows[int(np.argmin(ok))]
-            raise SkeletonError(
-                f"joint {self.names[j]!r}: non-finite or zero transform at time {time}"
-            )
+            f, k = np.unravel_index(int(np.argmin(ok)), ok.shape)
+            raise SkeletonError(f"joint {self.names[rows[k]]!r}: non-finite or zero "
+                                f"transform at time {float(times[f])}")
+        return norm
 
     def sample(self, time: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(J, 3)`` translations, ``(J, 4)`` unit quaternions, ``(J, 3)`` scales at ``time``.
@@ -513,8 +524,8 @@ class _TrackSampler:
             r[self.axis_rows, :3] = self.axes * np.sin(half)[:, None]
             r[self.axis_rows, 3] = np.cos(half)
         if len(self.rows):
-            self._check(time)
-            r[self.rows] /= np.linalg.norm(r[self.rows], axis=1)[:, None]
+            norm = self._checked_norms(np.array([time]), t[None], r[None], s[None])[0]
+            r[self.rows] /= norm[:, None]
         if len(self.relative_rows):
             r[self.relative_rows] = _quat_multiply_rows(self.rest_rotation, r[self.relative_rows])
         return t, r, s
@@ -540,15 +551,7 @@ class _TrackSampler:
             r[:, self.axis_rows, :3] = self.axes[None] * np.sin(half)[:, :, None]
             r[:, self.axis_rows, 3] = np.cos(half)
         if len(self.rows):
-            rows = self.rows
-            norm = np.linalg.norm(r[:, rows], axis=2)
-            ok = (np.isfinite(t[:, rows]).all(2) & np.isfinite(r[:, rows]).all(2)
-                  & np.isfinite(s[:, rows]).all(2) & (norm >= 1e-12))
-            if not ok.all():
-                f, k = np.unravel_index(int(np.argmin(ok)), ok.shape)
-                raise SkeletonError(f"joint {self.names[rows[k]]!r}: non-finite or zero "
-                                    f"transform at time {float(times[f])}")
-            r[:, rows] /= norm[:, :, None]
+            r[:, self.rows] /= self._checked_norms(times, t, r, s)[:, :, None]
         if len(self.relative_rows):
             frames, count = len(times), len(self.relative_rows)
             rest = np.broadcast_to(self.rest_rotation, (frames, count, 4)).reshape(-1, 4)
@@ -750,8 +753,9 @@ class SkeletonAnimation:
         if sampler.samples_many:
             return sampler.sample_many(values)
         count = self.skeleton.joint_count
-        t, r, s = np.empty((len(values), count, 3)), np.empty((len(values), count, 4)), \
-            np.empty((len(values), count, 3))
+        t = np.empty((len(values), count, 3))
+        r = np.empty((len(values), count, 4))
+        s = np.empty((len(values), count, 3))
         for f, value in enumerate(values):
             t[f], r[f], s[f] = self.sample_trs(float(value))
         return t, r, s

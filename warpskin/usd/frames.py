@@ -268,8 +268,8 @@ class SceneFrames:
         # enqueueing) beside the writer only where the writer's copies of large frames leave
         # it the GIL; for small frames a hand-off per frame costs more than it hides
         # (:data:`THREADED_FRAME_BYTES`, docs/BAKE.md)
-        frame_bytes = sum(24 * o.device_mesh.vertex_count
-                          for o, n in zip(model.objects, self.needs) if n.points)
+        frame_bytes = sum(b.points.capacity + b.normals.capacity
+                          for b, n in zip(state.objects, self.needs) if n.points)
         self.threaded = model.device.is_cpu or frame_bytes >= THREADED_FRAME_BYTES
         self.evaluate_seconds = 0.0
         self._copies = None

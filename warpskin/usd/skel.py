@@ -186,18 +186,10 @@ class JointSampler:
             scales (J, 3) float16)`` as the ``SkelAnimation`` holds them.
         """
         raw = translations, rotations, scales = self.animation.sample_trs(time)
-        if self._previous_rotations is not None:  # keep quaternion signs continuous
-            rotations = quat_sign_continuous(np.stack([self._previous_rotations, rotations]))[1]
-        self._previous_rotations = rotations
-        if self._folded:  # see the module docstring: E_parent · t, E_parent · s / E_j
-            translations = translations * self._inherited[:, None]
-            scales = scales * (self._inherited / self.folds)[:, None]
-        stored = (np.ascontiguousarray(translations, np.float32),
-                  np.ascontiguousarray(rotations, np.float32),
-                  np.ascontiguousarray(scales, np.float16))
+        rotations = self._continue_signs(rotations[None])[0]
+        scales, stored = self._store(translations, rotations, scales)
         self.folded_scales = scales
         return raw, stored
-
 
     def sample_many(self, times: Sequence[FrameTime]
                     ) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
@@ -210,20 +202,34 @@ class JointSampler:
         raw = translations, rotations, scales = self.animation.sample_trs_many(times)
         if len(times) == 0:
             return raw, raw
-        before = self._previous_rotations
-        if before is not None:
-            rotations = quat_sign_continuous(np.concatenate([before[None], rotations]))[1:]
+        rotations = self._continue_signs(rotations)
+        scales, stored = self._store(translations, rotations, scales)
+        self.folded_scales = scales[-1]
+        return raw, stored
+
+    def _continue_signs(self, rotations: np.ndarray) -> np.ndarray:
+        """``(F, J, 4)`` rotations with signs continuous from the previous sample's."""
+        if self._previous_rotations is not None:
+            rotations = np.concatenate([self._previous_rotations[None], rotations])
+            rotations = quat_sign_continuous(rotations)[1:]
         else:
             rotations = quat_sign_continuous(rotations)
         self._previous_rotations = rotations[-1]
+        return rotations
+
+    def _store(self, translations: np.ndarray, rotations: np.ndarray,
+               scales: np.ndarray) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+        """``(folded scales, stored values)`` of sampled ``(..., J, ·)`` joint values.
+
+        Folded: ``E_parent · t`` and ``E_parent · s / E_j`` (module docstring); stored: the
+        float32 translations and rotations and float16 scales the ``SkelAnimation`` holds.
+        """
         if self._folded:
             translations = translations * self._inherited[:, None]
             scales = scales * (self._inherited / self.folds)[:, None]
-        stored = (np.ascontiguousarray(translations, np.float32),
-                  np.ascontiguousarray(rotations, np.float32),
-                  np.ascontiguousarray(scales, np.float16))
-        self.folded_scales = scales[-1]
-        return raw, stored
+        return scales, (np.ascontiguousarray(translations, np.float32),
+                        np.ascontiguousarray(rotations, np.float32),
+                        np.ascontiguousarray(scales, np.float16))
 
 
 class SkelAnimationWriter:
