@@ -32,14 +32,14 @@ CHILD = textwrap.dedent('''
 
     import warpskin.usd.bake as bake
     from warpskin import Mesh, Timeline
-    from warpskin.atomic import raise_on_sigterm
+    from warpskin.atomic import raise_on_interrupts
     from warpskin.deform.rigid import Rotate
     from warpskin.scene import Scene
     from warpskin.scenes import data_path
 
     folder = Path(sys.argv[1])
     SIGNALS = {signal.SIGINT, signal.SIGTERM}
-    raise_on_sigterm()
+    raise_on_interrupts()  # the command line's handlers
     window = []
     real_save = bake.save_stage
 

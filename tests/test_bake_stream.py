@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import signal
+import time
 
 import numpy as np
 import pytest
@@ -13,7 +14,13 @@ from pxr import Usd, Vt
 from usd_checks import assert_same_samples
 
 from warpskin import Mesh, Timeline
-from warpskin.atomic import Terminated, atomic_write_path, deferred_signals, raise_on_sigterm
+from warpskin.atomic import (
+    Terminated,
+    atomic_write_path,
+    deferred_signals,
+    raise_on_interrupts,
+    raise_on_sigterm,
+)
 from warpskin.batch.stitch import chunk_folder
 from warpskin.deform.base import Deformer
 from warpskin.deform.rigid import Rotate
@@ -222,6 +229,31 @@ def test_deferred_signals_deliver_sigterm_as_terminated_and_nest():
         assert delivered_inside is False
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+@pytest.mark.parametrize("signum, expected", [(signal.SIGINT, KeyboardInterrupt),
+                                              (signal.SIGTERM, Terminated)])
+def test_an_interrupt_inside_a_finalizer_is_raised_after_it(signum, expected):
+    """Python drops what a ``__del__`` raises ("Exception ignored"): Warp frees its arrays in
+    one, so a Ctrl-C handled there was lost (the interrupt stress test caught it)."""
+    class Finalized:
+        def __del__(self):
+            signal.raise_signal(signum)  # the handler runs here, inside the finalizer
+            finalized.append(True)
+
+    finalized = []
+    previous = raise_on_interrupts()
+    try:
+        with pytest.raises(expected) as raised:
+            Finalized()  # dropped at once: __del__ runs
+            deadline = time.monotonic() + 5.0
+            while time.monotonic() < deadline:
+                time.sleep(0.01)
+        assert type(raised.value) is expected
+        assert finalized == [True]  # the finalizer ran to its end
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
 
 
 def test_a_failed_write_removes_the_writers_own_temporaries_and_nothing_else(tmp_path):

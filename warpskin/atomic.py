@@ -12,13 +12,14 @@ from __future__ import annotations
 
 import os
 import tempfile
+import time
 from contextlib import contextmanager
 from pathlib import Path
 
 from .errors import OutputError
 
 __all__ = ["TEMPORARY_PART", "Terminated", "atomic_write_path", "deferred_signals",
-           "raise_on_sigterm", "remove_temporaries"]
+           "raise_on_interrupts", "raise_on_sigterm", "remove_temporaries"]
 
 #: Regular expression of the random part of a temporary name (``tempfile.mkstemp``'s eight
 #: characters): :class:`atomic_write_path` writes ``.<stem>.<random><suffix>`` beside the output.
@@ -33,15 +34,55 @@ class Terminated(KeyboardInterrupt):
     """
 
 
+def _in_finalizer(frame) -> bool:
+    """Whether ``frame`` runs inside a ``__del__`` (Python ignores what a finalizer raises)."""
+    while frame is not None:
+        if frame.f_code.co_name == "__del__":
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _raise_later_if_finalizing(signum: int, frame) -> bool:
+    """Send ``signum`` again when ``frame`` is inside a finalizer; True if it was sent.
+
+    A handler raising inside a ``__del__`` (Warp frees its arrays in one, at any allocation)
+    would have its exception printed as "Exception ignored" and dropped: the interrupt lost.
+    A helper thread sends it again to the main thread a millisecond later
+    (``signal.raise_signal`` here would run this handler again at once, recursively); once the
+    finalizer has returned, it raises where it can reach the caller.
+    """
+    if not _in_finalizer(frame):
+        return False
+    import signal
+    import threading
+
+    main = threading.main_thread().ident
+
+    def send_again() -> None:
+        time.sleep(0.001)
+        signal.pthread_kill(main, signum)
+
+    threading.Thread(target=send_again, name="warpskin-signal", daemon=True).start()
+    return True
+
+
 def _raise_terminated(signum, frame) -> None:
-    raise Terminated(f"terminated by signal {signum}")
+    if not _raise_later_if_finalizing(signum, frame):
+        raise Terminated(f"terminated by signal {signum}")
+
+
+def _raise_interrupted(signum, frame) -> None:
+    if not _raise_later_if_finalizing(signum, frame):
+        raise KeyboardInterrupt
 
 
 def raise_on_sigterm():
     """Make SIGTERM raise :class:`Terminated` in the main thread instead of ending the process.
 
     SIGTERM is what ``kill``, Dask and job schedulers send; by default it ends Python at once,
-    leaving the temporary file of a write in progress behind.
+    leaving the temporary file of a write in progress behind. A signal arriving inside an
+    object's finalizer is raised once the finalizer has returned (never dropped).
 
     Returns:
         The previous handler (to restore with ``signal.signal``), or None when called off the
@@ -53,6 +94,27 @@ def raise_on_sigterm():
     if threading.current_thread() is not threading.main_thread():
         return None
     return signal.signal(signal.SIGTERM, _raise_terminated)
+
+
+def raise_on_interrupts() -> dict:
+    """:func:`raise_on_sigterm`, and SIGINT raising ``KeyboardInterrupt`` the same way.
+
+    Python's own SIGINT handler raises wherever the main thread is, a finalizer included,
+    where the ``KeyboardInterrupt`` is dropped; this one raises it once the finalizer has
+    returned. The command line installs both for the whole command.
+
+    Returns:
+        ``{signal number: previous handler}`` (to restore with ``signal.signal``); empty off
+        the main thread (nothing is changed).
+    """
+    import signal
+
+    previous = {}
+    terminate = raise_on_sigterm()
+    if terminate is not None:
+        previous[signal.SIGTERM] = terminate
+        previous[signal.SIGINT] = signal.signal(signal.SIGINT, _raise_interrupted)
+    return previous
 
 
 @contextmanager

@@ -63,9 +63,9 @@ def main(argv: list[str] | None = None) -> int:
     # stdout carries only the command's own output: no Warp banner or module-load lines.
     wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
     init_warp_quietly()
-    from ..atomic import Terminated, raise_on_sigterm
+    from ..atomic import Terminated, raise_on_interrupts
 
-    previous = raise_on_sigterm()  # kill cleans up like Ctrl-C: no temporary files left
+    previous = raise_on_interrupts()  # kill cleans up like Ctrl-C: no temporary files left
     try:
         return int(args.func(args) or EXIT_OK)
     except WarpskinError as exc:
@@ -87,10 +87,10 @@ def main(argv: list[str] | None = None) -> int:
                   "'warpskin --debug ...' for the traceback)", file=sys.stderr)
         return EXIT_FAILURE
     finally:
-        if previous is not None:
-            import signal
+        import signal
 
-            signal.signal(signal.SIGTERM, previous)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
 if __name__ == "__main__":
