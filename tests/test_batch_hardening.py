@@ -228,3 +228,20 @@ def test_the_sweep_removes_only_this_batchs_temporaries(tmp_path):
     assert sorted(sweep_temporaries([job])) == sorted(stale)
     assert not any(p.exists() for p in stale)
     assert all(p.is_file() for p in keep) and foreign.is_file()
+
+
+def test_workers_are_given_the_cache_folder_warp_adds_its_version_to(monkeypatch, tmp_path):
+    """Handed the versioned folder itself, a worker compiled into <cache>/<version>/<version>."""
+    import warp as wp
+
+    from warpskin.batch.engine import _warp_cache_path
+
+    monkeypatch.delenv("WARP_CACHE_PATH", raising=False)
+    versioned = tmp_path / "warp" / wp.config.version
+    monkeypatch.setattr(wp.config, "kernel_cache_dir", str(versioned))
+    base = _warp_cache_path()
+    assert base == str(tmp_path / "warp")
+    # what a fresh worker resolves from it: Warp's rule, base + version
+    assert os.path.join(os.path.realpath(base), wp.config.version) == os.path.realpath(versioned)
+    monkeypatch.setenv("WARP_CACHE_PATH", str(tmp_path / "given"))
+    assert _warp_cache_path() == str(tmp_path / "given")  # an explicit path is passed on

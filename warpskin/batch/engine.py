@@ -114,15 +114,26 @@ class BatchSummary:
 
 
 def _warp_cache_path() -> str | None:
+    """The ``WARP_CACHE_PATH`` that gives a worker process this process's kernel cache.
+
+    Warp adds its version to that folder, so without ``WARP_CACHE_PATH`` it is the parent of
+    this process's (versioned) ``kernel_cache_dir``: handed the versioned folder itself, a
+    worker compiled into ``<cache>/<version>/<version>`` instead of sharing the cache, and
+    every later process warned about the stray folder.
+    """
     path = os.environ.get("WARP_CACHE_PATH")
     if path:
         return path
     try:
         import warp as wp
 
-        return wp.config.kernel_cache_dir
+        cache = wp.config.kernel_cache_dir
+        version = wp.config.version
     except (ImportError, AttributeError):
         return None
+    if cache and os.path.basename(os.path.normpath(cache)) == version:
+        return os.path.dirname(os.path.normpath(cache))
+    return cache
 
 
 @contextlib.contextmanager
