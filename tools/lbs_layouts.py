@@ -75,6 +75,14 @@ def reference(points, indices, weights, matrices, rows):
     return np.einsum("vij,vj->vi", blend[:, :3, :3], p) + blend[:, :3, 3]
 
 
+def add_timer_options(parser) -> None:
+    """``--stat`` and ``--clock``: how :class:`Timer` summarizes its repeats."""
+    parser.add_argument("--stat", choices=("median", "min"), default="median",
+                        help="statistic of the repeats (min resists a loaded machine)")
+    parser.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                        help="CPU device: wall seconds or process CPU seconds (a loaded host)")
+
+
 class Timer:
     def __init__(self, wp, device, repeat, stat="median", clock="wall"):
         self.wp, self.device, self.repeat = wp, wp.get_device(device), repeat
@@ -133,10 +141,7 @@ def main(argv=None) -> int:
     parser.add_argument("--repeat", type=int, default=7)
     parser.add_argument("--threads", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--profile", action="store_true", help="one launch each (ncu)")
-    parser.add_argument("--stat", choices=("median", "min"), default="median",
-                        help="statistic of the repeats (min resists a loaded machine)")
-    parser.add_argument("--clock", choices=("wall", "cpu"), default="wall",
-                        help="CPU device: wall seconds or process CPU seconds (a loaded host)")
+    add_timer_options(parser)
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args(argv)
 

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from lbs_layouts import Timer, make_indices  # noqa: E402 - the peer tool's helpers
+from lbs_layouts import Timer, add_timer_options, make_indices  # noqa: E402 - the peer tool's helpers
 
 
 def _rig(wp, device, vertices, joints, pattern, seed=18):
@@ -142,10 +142,7 @@ def main(argv=None) -> int:
     parser.add_argument("--threads", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--mesh-vertices", type=int, default=None,
                         help="skin_mesh size (default: --vertices)")
-    parser.add_argument("--stat", choices=("median", "min"), default="median",
-                        help="statistic of the repeats (min resists a loaded machine)")
-    parser.add_argument("--clock", choices=("wall", "cpu"), default="wall",
-                        help="CPU device: wall seconds or process CPU seconds (a loaded host)")
+    add_timer_options(parser)
     parser.add_argument("--profile", action="store_true",
                         help="run each case once, bare then public (for ncu), and stop")
     parser.add_argument("--json", type=Path, default=None)
